@@ -1,0 +1,226 @@
+// matmul.wgsl — out[M,N] = epilogue(A[M,K] · W[K,N] + bias[N]), the linear layers of the network.
+//
+// Bindings (group 0):
+//   0 params   uniform Params
+//   1 a        array<f32>  A, row-major [M, K], element (m, k) at off_a + m*K + k
+//   2 w        array<u32>  W, row-major [K, N]: f32 bits, or (W_F16) two f16 per word, element 2i low
+//   3 bias     array<f32>  [N]            (read only when flags & 1)
+//   4 res      array<f32>  residual [M,N] at off_r + m*N + n (read only when flags & 4)
+//   5 out      array<f32>  [M, N] at off_o + m*N + n
+// Epilogue: v = acc (+ bias) ; v = gelu(v) if flags & 2 ; v += res if flags & 4.
+//   Linear+residual is also the ZeroConv add of Align3R/HuPrior3R (a per-token linear accumulated
+//   into an existing tensor).
+// Entry points: matmul_cpu (lavapipe tuning), matmul_gpu (shared-memory tiles).
+
+struct Params {
+    m: u32,
+    k: u32,
+    n: u32,
+    off_a: u32,
+    off_r: u32,
+    off_o: u32,
+    flags: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> a: array<f32>;
+@group(0) @binding(2) var<storage, read> w: array<u32>;
+@group(0) @binding(3) var<storage, read> bias: array<f32>;
+@group(0) @binding(4) var<storage, read> res: array<f32>;
+@group(0) @binding(5) var<storage, read_write> out: array<f32>;
+
+override W_F16: bool = false;
+
+fn load_w(i: u32) -> f32 {
+    if (W_F16) {
+        let pair = unpack2x16float(w[i >> 1u]);
+        return select(pair.x, pair.y, (i & 1u) == 1u);
+    }
+    return bitcast<f32>(w[i]);
+}
+
+// Four consecutive weights starting at element i (all in range).
+fn load_w4(i: u32) -> vec4<f32> {
+    if (W_F16) {
+        if ((i & 1u) == 0u) {
+            let j = i >> 1u;
+            return vec4<f32>(unpack2x16float(w[j]), unpack2x16float(w[j + 1u]));
+        }
+        return vec4<f32>(load_w(i), load_w(i + 1u), load_w(i + 2u), load_w(i + 3u));
+    }
+    return bitcast<vec4<f32>>(vec4<u32>(w[i], w[i + 1u], w[i + 2u], w[i + 3u]));
+}
+
+fn epilogue(row: u32, col: u32, acc: f32) {
+    var v = acc;
+    if ((p.flags & 1u) != 0u) {
+        v += bias[col];
+    }
+    if ((p.flags & 2u) != 0u) {
+        v = gelu_f32(v);
+    }
+    if ((p.flags & 4u) != 0u) {
+        v += res[p.off_r + row * p.n + col];
+    }
+    out[p.off_o + row * p.n + col] = v;
+}
+
+// ---- CPU-device (lavapipe) tuning: the no-shared-memory "broadcast" kernel -------------------
+// A workgroup is 8 lanes along the columns; it owns 8 rows × 128 columns. Lane l holds 8 rows ×
+// 4 vec4 at columns band*128 + j*32 + l*4 (j = 0..3), so each j is one contiguous 128-byte load
+// across the lanes, and every lane reads the same A value (rows come from the workgroup id only).
+// Workgroups walk down the row blocks of one column band before moving on, which keeps the
+// band of W in cache.
+const CPU_ROWS: u32 = 8u;
+const CPU_BAND: u32 = 128u;
+
+@compute @workgroup_size(8)
+fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lane: u32) {
+    let row_blocks = (p.m + CPU_ROWS - 1u) / CPU_ROWS;
+    let bands = (p.n + CPU_BAND - 1u) / CPU_BAND;
+    let flat = flat_workgroup(wid, nwg);
+    if (flat >= row_blocks * bands) {
+        return;
+    }
+    let r0 = (flat % row_blocks) * CPU_ROWS;
+    let c0 = (flat / row_blocks) * CPU_BAND + lane * 4u;
+    var acc: array<array<vec4<f32>, 4>, 8>;
+    for (var i = 0u; i < 8u; i++) {
+        for (var j = 0u; j < 4u; j++) {
+            acc[i][j] = vec4<f32>(0.0);
+        }
+    }
+    // Row base offsets, clamped so the last block reads valid rows (their results are dropped).
+    var abase: array<u32, 8>;
+    for (var i = 0u; i < 8u; i++) {
+        abase[i] = p.off_a + min(r0 + i, p.m - 1u) * p.k;
+    }
+    let full = (c0 + 3u * 32u + 4u) <= p.n;
+    if (full) {
+        for (var k = 0u; k < p.k; k++) {
+            let wrow = k * p.n + c0;
+            let b0 = load_w4(wrow);
+            let b1 = load_w4(wrow + 32u);
+            let b2 = load_w4(wrow + 64u);
+            let b3 = load_w4(wrow + 96u);
+            for (var i = 0u; i < 8u; i++) {
+                let av = a[abase[i] + k];
+                acc[i][0] = fma(vec4<f32>(av), b0, acc[i][0]);
+                acc[i][1] = fma(vec4<f32>(av), b1, acc[i][1]);
+                acc[i][2] = fma(vec4<f32>(av), b2, acc[i][2]);
+                acc[i][3] = fma(vec4<f32>(av), b3, acc[i][3]);
+            }
+        }
+    } else {
+        // Ragged last band: per-column guards.
+        for (var k = 0u; k < p.k; k++) {
+            var b: array<vec4<f32>, 4>;
+            for (var j = 0u; j < 4u; j++) {
+                var v = vec4<f32>(0.0);
+                for (var e = 0u; e < 4u; e++) {
+                    let c = c0 + j * 32u + e;
+                    if (c < p.n) {
+                        v[e] = load_w(k * p.n + c);
+                    }
+                }
+                b[j] = v;
+            }
+            for (var i = 0u; i < 8u; i++) {
+                let av = vec4<f32>(a[abase[i] + k]);
+                for (var j = 0u; j < 4u; j++) {
+                    acc[i][j] = fma(av, b[j], acc[i][j]);
+                }
+            }
+        }
+    }
+    for (var i = 0u; i < 8u; i++) {
+        let r = r0 + i;
+        if (r >= p.m) {
+            break;
+        }
+        for (var j = 0u; j < 4u; j++) {
+            for (var e = 0u; e < 4u; e++) {
+                let c = c0 + j * 32u + e;
+                if (c < p.n) {
+                    epilogue(r, c, acc[i][j][e]);
+                }
+            }
+        }
+    }
+}
+
+// ---- GPU tuning: 64×64 output tiles, 16×16 threads of 4×4 outputs, K in steps of 16 ----------
+const TM: u32 = 64u;
+const TN: u32 = 64u;
+const TK: u32 = 16u;
+var<workgroup> tile_a: array<f32, 1024>; // [TK][TM], transposed so a thread's 4 rows are adjacent
+var<workgroup> tile_b: array<f32, 1024>; // [TK][TN]
+
+@compute @workgroup_size(16, 16)
+fn matmul_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_id) lid: vec3<u32>) {
+    let row_tiles = (p.m + TM - 1u) / TM;
+    let col_tiles = (p.n + TN - 1u) / TN;
+    let flat = flat_workgroup(wid, nwg);
+    // The whole workgroup returns together, so the barriers below stay uniform.
+    if (flat >= row_tiles * col_tiles) {
+        return;
+    }
+    let r0 = (flat % row_tiles) * TM;
+    let c0 = (flat / row_tiles) * TN;
+    let tid = lid.y * 16u + lid.x;
+    var acc: array<array<f32, 4>, 4>;
+    for (var i = 0u; i < 4u; i++) {
+        for (var j = 0u; j < 4u; j++) {
+            acc[i][j] = 0.0;
+        }
+    }
+    for (var k0 = 0u; k0 < p.k; k0 += TK) {
+        // 256 threads load 1024 elements of each tile.
+        for (var e = 0u; e < 4u; e++) {
+            let idx = tid + e * 256u;
+            // A tile: row idx / TK, k idx % TK.
+            let ar = idx / TK;
+            let ak = idx % TK;
+            var av = 0.0;
+            if (r0 + ar < p.m && k0 + ak < p.k) {
+                av = a[p.off_a + (r0 + ar) * p.k + k0 + ak];
+            }
+            tile_a[ak * TM + ar] = av;
+            // B tile: k idx / TN, col idx % TN.
+            let bk = idx / TN;
+            let bc = idx % TN;
+            var bv = 0.0;
+            if (k0 + bk < p.k && c0 + bc < p.n) {
+                bv = load_w((k0 + bk) * p.n + c0 + bc);
+            }
+            tile_b[bk * TN + bc] = bv;
+        }
+        workgroupBarrier();
+        for (var kk = 0u; kk < TK; kk++) {
+            var av: array<f32, 4>;
+            var bv: array<f32, 4>;
+            for (var i = 0u; i < 4u; i++) {
+                av[i] = tile_a[kk * TM + lid.y * 4u + i];
+                bv[i] = tile_b[kk * TN + lid.x * 4u + i];
+            }
+            for (var i = 0u; i < 4u; i++) {
+                for (var j = 0u; j < 4u; j++) {
+                    acc[i][j] = fma(av[i], bv[j], acc[i][j]);
+                }
+            }
+        }
+        workgroupBarrier();
+    }
+    for (var i = 0u; i < 4u; i++) {
+        let r = r0 + lid.y * 4u + i;
+        for (var j = 0u; j < 4u; j++) {
+            let c = c0 + lid.x * 4u + j;
+            if (r < p.m && c < p.n) {
+                epilogue(r, c, acc[i][j]);
+            }
+        }
+    }
+}

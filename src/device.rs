@@ -1,0 +1,377 @@
+//! GPU device: adapter choice, the limits and features we request, the capability report
+//! (`huprior3r info`), and the error plumbing that turns wgpu validation errors into values.
+
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+
+/// Which kernel tuning the hot ops (matmul, attention, conv) use.
+///
+/// `Gpu`: workgroup tiles in shared memory. `Cpu`: the no-shared-memory "broadcast" kernels that
+/// suit llvmpipe, where workgroup barriers are coroutine switches (engine.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Tuning {
+    Gpu,
+    Cpu,
+}
+
+impl Tuning {
+    pub fn parse(s: &str) -> Result<Tuning> {
+        match s.to_ascii_lowercase().as_str() {
+            "gpu" => Ok(Tuning::Gpu),
+            "cpu" | "lavapipe" => Ok(Tuning::Cpu),
+            other => Err(Error::Other(format!(
+                "unknown tuning `{other}` (expected gpu or cpu)"
+            ))),
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Tuning::Gpu => "gpu",
+            Tuning::Cpu => "cpu",
+        }
+    }
+}
+
+/// How to pick and configure the device. Fields left `None` fall back to the environment
+/// (`HUPRIOR3R_ADAPTER`, `HUPRIOR3R_TUNING`) and then to the defaults.
+#[derive(Clone, Debug, Default)]
+pub struct DeviceOptions {
+    /// An adapter index (as `huprior3r info` lists them) or a case-insensitive substring of its name.
+    pub adapter: Option<String>,
+    /// Force a kernel tuning instead of choosing it from the adapter's device type.
+    pub tuning: Option<Tuning>,
+    /// Plan as if `max_storage_buffer_binding_size` were this small (tests of the split planner).
+    pub binding_limit: Option<u64>,
+}
+
+impl DeviceOptions {
+    pub fn from_env() -> Self {
+        DeviceOptions {
+            adapter: std::env::var("HUPRIOR3R_ADAPTER")
+                .ok()
+                .filter(|s| !s.is_empty()),
+            tuning: std::env::var("HUPRIOR3R_TUNING")
+                .ok()
+                .and_then(|s| Tuning::parse(&s).ok()),
+            binding_limit: None,
+        }
+    }
+}
+
+struct Inner {
+    adapter: wgpu::Adapter,
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    features: wgpu::Features,
+    tuning: Tuning,
+    binding_limit: u64,
+    uncaptured: Arc<Mutex<Vec<String>>>,
+}
+
+/// An open GPU device. Cheap to clone (shared handle).
+#[derive(Clone)]
+pub struct Device {
+    inner: Arc<Inner>,
+}
+
+fn type_rank(t: wgpu::DeviceType) -> u32 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = wgpu::Backends::VULKAN;
+    wgpu::Instance::new(desc)
+}
+
+/// Every adapter the Vulkan loader reports, in preference order (discrete > integrated > CPU).
+pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
+    let inst = instance();
+    let mut ads: Vec<wgpu::Adapter> =
+        pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
+    ads.sort_by_key(|a| type_rank(a.get_info().device_type));
+    ads.iter().map(|a| a.get_info()).collect()
+}
+
+impl Device {
+    /// Opens the preferred adapter (or the one `opts.adapter` names).
+    pub fn new(opts: &DeviceOptions) -> Result<Device> {
+        let inst = instance();
+        let mut ads: Vec<wgpu::Adapter> =
+            pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
+        ads.sort_by_key(|a| type_rank(a.get_info().device_type));
+        if ads.is_empty() {
+            return Err(Error::NoAdapter {
+                detail: " (the Vulkan loader reported no adapter)".into(),
+            });
+        }
+        let adapter = match &opts.adapter {
+            None => ads.swap_remove(0),
+            Some(sel) => {
+                let idx = if let Ok(i) = sel.parse::<usize>() {
+                    (i < ads.len()).then_some(i)
+                } else {
+                    let s = sel.to_ascii_lowercase();
+                    ads.iter()
+                        .position(|a| a.get_info().name.to_ascii_lowercase().contains(&s))
+                };
+                match idx {
+                    Some(i) => ads.swap_remove(i),
+                    None => {
+                        let names: Vec<String> = ads.iter().map(|a| a.get_info().name).collect();
+                        return Err(Error::NoAdapter {
+                            detail: format!(" matching `{sel}` (available: {})", names.join(", ")),
+                        });
+                    }
+                }
+            }
+        };
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        // Only the features we use, and only where the adapter has them.
+        let wanted = wgpu::Features::TIMESTAMP_QUERY
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
+            | wgpu::Features::SHADER_F16;
+        let features = adapter.features() & wanted;
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("huprior3r"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
+            .map_err(|e| Error::DeviceRequest(e.to_string()))?;
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        let sink = uncaptured.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().unwrap().push(e.to_string());
+        }));
+        let tuning = opts.tuning.unwrap_or(match info.device_type {
+            wgpu::DeviceType::Cpu => Tuning::Cpu,
+            _ => Tuning::Gpu,
+        });
+        let hw_binding = limits.max_storage_buffer_binding_size as u64;
+        let binding_limit = opts.binding_limit.map_or(hw_binding, |b| b.min(hw_binding));
+        Ok(Device {
+            inner: Arc::new(Inner {
+                adapter,
+                device,
+                queue,
+                info,
+                limits,
+                features,
+                tuning,
+                binding_limit,
+                uncaptured,
+            }),
+        })
+    }
+
+    /// Opens a device from the environment's options (`HUPRIOR3R_ADAPTER`, `HUPRIOR3R_TUNING`).
+    pub fn from_env() -> Result<Device> {
+        Device::new(&DeviceOptions::from_env())
+    }
+
+    pub fn wgpu(&self) -> &wgpu::Device {
+        &self.inner.device
+    }
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.inner.queue
+    }
+    pub fn adapter(&self) -> &wgpu::Adapter {
+        &self.inner.adapter
+    }
+    pub fn info(&self) -> &wgpu::AdapterInfo {
+        &self.inner.info
+    }
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.inner.limits
+    }
+    pub fn features(&self) -> wgpu::Features {
+        self.inner.features
+    }
+    pub fn tuning(&self) -> Tuning {
+        self.inner.tuning
+    }
+    /// The largest storage binding the planner may create (the device limit, or a lower test override).
+    pub fn binding_limit(&self) -> u64 {
+        self.inner.binding_limit
+    }
+    pub fn storage_alignment(&self) -> u64 {
+        self.inner.limits.min_storage_buffer_offset_alignment as u64
+    }
+    pub fn uniform_alignment(&self) -> u64 {
+        self.inner.limits.min_uniform_buffer_offset_alignment as u64
+    }
+    pub fn max_buffer_size(&self) -> u64 {
+        self.inner.limits.max_buffer_size
+    }
+    pub fn has_timestamps(&self) -> bool {
+        self.inner
+            .features
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Blocks until all submitted work is done. Call from one thread only (engine.md: wgpu-core
+    /// 30.0.2 asserts when several threads wait with timeouts on long lavapipe kernels).
+    pub fn wait(&self) -> Result<()> {
+        self.inner
+            .device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .map_err(|e| Error::Gpu {
+                during: "wait".into(),
+                msg: e.to_string(),
+            })?;
+        self.take_uncaptured("wait")
+    }
+
+    /// Runs `f` inside a validation + out-of-memory error scope and returns what it caught as an error.
+    pub fn scoped<T>(&self, during: &str, f: impl FnOnce() -> T) -> Result<T> {
+        let oom = self
+            .inner
+            .device
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self
+            .inner
+            .device
+            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let v = pollster::block_on(val.pop());
+        let o = pollster::block_on(oom.pop());
+        if let Some(e) = v.or(o) {
+            return Err(Error::Gpu {
+                during: during.to_string(),
+                msg: e.to_string(),
+            });
+        }
+        self.take_uncaptured(during)?;
+        Ok(out)
+    }
+
+    fn take_uncaptured(&self, during: &str) -> Result<()> {
+        let mut errs = self.inner.uncaptured.lock().unwrap();
+        if errs.is_empty() {
+            Ok(())
+        } else {
+            let msg = errs.join("; ");
+            errs.clear();
+            Err(Error::Gpu {
+                during: during.to_string(),
+                msg,
+            })
+        }
+    }
+
+    /// The adapter report printed by `huprior3r info`.
+    pub fn report(&self) -> String {
+        let i = &self.inner.info;
+        let l = &self.inner.limits;
+        let f = self.inner.features;
+        let mut s = String::new();
+        use std::fmt::Write;
+        let _ = writeln!(s, "adapter:      {}", i.name);
+        let _ = writeln!(s, "backend:      {:?}", i.backend);
+        let _ = writeln!(s, "device type:  {:?}", i.device_type);
+        let _ = writeln!(s, "driver:       {} ({})", i.driver, i.driver_info);
+        let _ = writeln!(s, "vendor/device: {:#06x}/{:#06x}", i.vendor, i.device);
+        let _ = writeln!(s, "tuning:       {}", self.inner.tuning.name());
+        let _ = writeln!(
+            s,
+            "features:     shader-f16={} timestamp-query={} timestamps-inside-passes={}",
+            f.contains(wgpu::Features::SHADER_F16),
+            f.contains(wgpu::Features::TIMESTAMP_QUERY),
+            f.contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES)
+        );
+        let adapter_f = self.inner.adapter.features();
+        let _ = writeln!(
+            s,
+            "adapter also: subgroup={} pipeline-statistics={}",
+            adapter_f.contains(wgpu::Features::SUBGROUP),
+            adapter_f.contains(wgpu::Features::PIPELINE_STATISTICS_QUERY)
+        );
+        let _ = writeln!(s, "limits:");
+        let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+        let _ = writeln!(
+            s,
+            "  max_storage_buffer_binding_size   {} ({:.1} MiB){}",
+            l.max_storage_buffer_binding_size,
+            mib(l.max_storage_buffer_binding_size as u64),
+            if self.inner.binding_limit < l.max_storage_buffer_binding_size as u64 {
+                format!(", planner limited to {}", self.inner.binding_limit)
+            } else {
+                String::new()
+            }
+        );
+        let _ = writeln!(
+            s,
+            "  max_buffer_size                   {} ({:.1} MiB)",
+            l.max_buffer_size,
+            mib(l.max_buffer_size)
+        );
+        let _ = writeln!(
+            s,
+            "  max_storage_buffers_per_shader_stage {}",
+            l.max_storage_buffers_per_shader_stage
+        );
+        let _ = writeln!(
+            s,
+            "  max_uniform_buffer_binding_size   {}",
+            l.max_uniform_buffer_binding_size
+        );
+        let _ = writeln!(
+            s,
+            "  min_storage_buffer_offset_alignment {}",
+            l.min_storage_buffer_offset_alignment
+        );
+        let _ = writeln!(
+            s,
+            "  min_uniform_buffer_offset_alignment {}",
+            l.min_uniform_buffer_offset_alignment
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_workgroup_storage_size {}",
+            l.max_compute_workgroup_storage_size
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_invocations_per_workgroup {}",
+            l.max_compute_invocations_per_workgroup
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_workgroup_size        {}x{}x{}",
+            l.max_compute_workgroup_size_x,
+            l.max_compute_workgroup_size_y,
+            l.max_compute_workgroup_size_z
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_workgroups_per_dimension {}",
+            l.max_compute_workgroups_per_dimension
+        );
+        if f.contains(wgpu::Features::TIMESTAMP_QUERY) {
+            let _ = writeln!(
+                s,
+                "  timestamp period                  {} ns",
+                self.inner.queue.get_timestamp_period()
+            );
+        }
+        s
+    }
+}

@@ -1,0 +1,125 @@
+//! Profiles of one forward: per-node time, tables grouped by op and by node, Chrome-trace JSON.
+
+use std::collections::BTreeMap;
+use std::fmt::Write;
+
+#[derive(Clone, Debug)]
+pub struct NodeTime {
+    pub name: String,
+    pub kind: &'static str,
+    /// Summed over the node's launches.
+    pub ns: f64,
+    pub start_ns: f64,
+    pub flops: u64,
+    pub bytes: u64,
+    pub launches: usize,
+}
+
+#[derive(Clone, Debug)]
+pub struct Profile {
+    /// Where the times come from (GPU timestamps or wall clock).
+    pub source: &'static str,
+    pub nodes: Vec<NodeTime>,
+}
+
+fn rate(x: u64, ns: f64) -> f64 {
+    if ns > 0.0 {
+        x as f64 / ns
+    } else {
+        0.0
+    }
+}
+
+impl Profile {
+    pub fn total_ns(&self) -> f64 {
+        self.nodes.iter().map(|n| n.ns).sum()
+    }
+
+    /// Sum of node times for nodes of op kind `kind`.
+    pub fn kind_ns(&self, kind: &str) -> f64 {
+        self.nodes
+            .iter()
+            .filter(|n| n.kind == kind)
+            .map(|n| n.ns)
+            .sum()
+    }
+
+    /// Table grouped by op kind: count, total/avg µs, % of the forward, GFLOP/s, GB/s.
+    pub fn table_by_op(&self) -> String {
+        let mut g: BTreeMap<&str, (usize, f64, u64, u64)> = BTreeMap::new();
+        for n in &self.nodes {
+            let e = g.entry(n.kind).or_default();
+            e.0 += 1;
+            e.1 += n.ns;
+            e.2 += n.flops;
+            e.3 += n.bytes;
+        }
+        let total = self.total_ns();
+        let mut rows: Vec<_> = g.into_iter().collect();
+        rows.sort_by(|a, b| b.1 .1.total_cmp(&a.1 .1));
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "{:<18} {:>6} {:>12} {:>10} {:>7} {:>9} {:>8}",
+            "op", "count", "total µs", "avg µs", "%", "GFLOP/s", "GB/s"
+        );
+        for (k, (c, ns, f, b)) in rows {
+            let _ = writeln!(
+                s,
+                "{:<18} {:>6} {:>12.1} {:>10.1} {:>6.1}% {:>9.2} {:>8.2}",
+                k,
+                c,
+                ns / 1e3,
+                ns / 1e3 / c as f64,
+                100.0 * ns / total.max(1e-9),
+                rate(f, ns),
+                rate(b, ns)
+            );
+        }
+        let _ = writeln!(s, "total {:.1} µs ({})", total / 1e3, self.source);
+        s
+    }
+
+    /// Table of every node in execution order.
+    pub fn table_by_node(&self) -> String {
+        let total = self.total_ns();
+        let mut s = String::new();
+        let _ = writeln!(
+            s,
+            "{:<40} {:<16} {:>8} {:>12} {:>7} {:>9} {:>8}",
+            "node", "op", "launches", "µs", "%", "GFLOP/s", "GB/s"
+        );
+        for n in &self.nodes {
+            let _ = writeln!(
+                s,
+                "{:<40} {:<16} {:>8} {:>12.1} {:>6.1}% {:>9.2} {:>8.2}",
+                n.name,
+                n.kind,
+                n.launches,
+                n.ns / 1e3,
+                100.0 * n.ns / total.max(1e-9),
+                rate(n.flops, n.ns),
+                rate(n.bytes, n.ns)
+            );
+        }
+        s
+    }
+
+    /// Chrome trace-event JSON (open in Perfetto or chrome://tracing).
+    pub fn chrome_trace(&self) -> String {
+        let events: Vec<serde_json::Value> = self
+            .nodes
+            .iter()
+            .map(|n| {
+                serde_json::json!({
+                    "name": n.name, "cat": n.kind, "ph": "X", "pid": 0, "tid": 0,
+                    "ts": if n.start_ns.is_finite() { n.start_ns / 1e3 } else { 0.0 },
+                    "dur": n.ns / 1e3,
+                    "args": { "flops": n.flops, "bytes": n.bytes, "launches": n.launches }
+                })
+            })
+            .collect();
+        serde_json::json!({ "traceEvents": events, "displayTimeUnit": "ms", "otherData": { "source": self.source } })
+            .to_string()
+    }
+}

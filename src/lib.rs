@@ -1,0 +1,19 @@
+//! huprior3r: a static-graph GPU inference engine on raw `wgpu` with hand-written WGSL kernels,
+//! built to run the HuPrior3R / Align3R / DUSt3R networks.
+//!
+//! Layers, bottom up: [`device`] (adapter, limits, capability report) → [`graph`] (tensors, op
+//! nodes, planner, executor, profiler) → [`ops`] (one module per kernel family: shape checks,
+//! params, dispatch sizes, FLOP/byte counts, and the CPU reference of each kernel).
+//! Shaders live in `shaders/`, one file per op family; [`shaders`] registers every variant.
+
+pub mod device;
+pub mod error;
+pub mod graph;
+pub mod ops;
+pub mod shaders;
+pub mod tensor;
+
+pub use device::{Device, DeviceOptions, Tuning};
+pub use error::{Error, Result};
+pub use graph::{ExecOptions, Executable, Graph, TensorId};
+pub use tensor::{DType, HostTensor};
