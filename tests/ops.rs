@@ -29,3 +29,43 @@ fn matmul() {
 fn elementwise() {
     family("elementwise");
 }
+
+#[test]
+fn layer_norm() {
+    family("layer_norm");
+}
+
+#[test]
+fn softmax() {
+    family("softmax");
+}
+
+#[test]
+fn attention() {
+    family("attention");
+}
+
+#[test]
+fn rope() {
+    family("rope");
+}
+
+#[test]
+fn conv2d() {
+    family("conv2d");
+}
+
+#[test]
+fn patch_embed() {
+    family("patch_embed");
+}
+
+#[test]
+fn resize() {
+    family("resize");
+}
+
+#[test]
+fn layout() {
+    family("layout");
+}

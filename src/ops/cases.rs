@@ -78,6 +78,14 @@ pub fn all(mode: Mode) -> Vec<OpCase> {
     let mut v = Vec::new();
     v.extend(super::matmul::cases(mode));
     v.extend(super::elementwise::cases(mode));
+    v.extend(super::layer_norm::cases(mode));
+    v.extend(super::softmax::cases(mode));
+    v.extend(super::attention::cases(mode));
+    v.extend(super::rope::cases(mode));
+    v.extend(super::conv2d::cases(mode));
+    v.extend(super::patch_embed::cases(mode));
+    v.extend(super::resize::cases(mode));
+    v.extend(super::layout::cases(mode));
     v
 }
 

@@ -14,9 +14,17 @@ use crate::device::Tuning;
 use crate::shaders::Kernel;
 use crate::tensor::{DType, HostTensor};
 
+pub mod attention;
 pub mod cases;
+pub mod conv2d;
 pub mod elementwise;
+pub mod layer_norm;
+pub mod layout;
 pub mod matmul;
+pub mod patch_embed;
+pub mod resize;
+pub mod rope;
+pub mod softmax;
 
 /// Shape and storage type of a graph tensor.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -178,6 +186,14 @@ pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     v.extend(matmul::all_kernels());
     v.extend(elementwise::all_kernels());
+    v.extend(layer_norm::all_kernels());
+    v.extend(softmax::all_kernels());
+    v.extend(attention::all_kernels());
+    v.extend(rope::all_kernels());
+    v.extend(conv2d::all_kernels());
+    v.extend(patch_embed::all_kernels());
+    v.extend(resize::all_kernels());
+    v.extend(layout::all_kernels());
     v.sort();
     v.dedup();
     v

@@ -1,0 +1,1 @@
+// layout.wgsl — placeholder, being implemented.

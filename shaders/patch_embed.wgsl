@@ -1,0 +1,1 @@
+// patch_embed.wgsl — placeholder, being implemented.

@@ -1,0 +1,1 @@
+// resize.wgsl — placeholder, being implemented.

@@ -1,0 +1,1 @@
+// rope.wgsl — placeholder, being implemented.
