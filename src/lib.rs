@@ -6,10 +6,12 @@
 //! params, dispatch sizes, FLOP/byte counts, and the CPU reference of each kernel).
 //! Shaders live in `shaders/`, one file per op family; [`shaders`] registers every variant.
 
+pub mod bench;
 pub mod device;
 pub mod error;
 pub mod graph;
 pub mod ops;
+pub mod selftest;
 pub mod shaders;
 pub mod tensor;
 
