@@ -7,6 +7,8 @@
 //   3 bias     array<f32>  [N]            (read only when flags & 1)
 //   4 res      array<f32>  residual [M,N] at off_r + m*N + n (read only when flags & 4)
 //   5 out      array<f32>  [M, N] at off_o + m*N + n
+//   6 w4       array<vec4<f32>>   the weight buffer again (f32, W_VEC: N % 4 == 0)
+//   7 wh4      array<vec2<u32>>   the weight buffer again (f16, W_VEC: N % 4 == 0)
 // Epilogue: v = acc (+ bias) ; v = gelu(v) if flags & 2 ; v += res if flags & 4.
 //   Linear+residual is also the ZeroConv add of Align3R/HuPrior3R (a per-token linear accumulated
 //   into an existing tensor).
@@ -29,8 +31,13 @@ struct Params {
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
+// The same weight buffer again, as 16-byte (f32) or 8-byte (f16) vectors of 4 weights, used when
+// N % 4 == 0 (W_VEC): one vector load per lane instead of four scalar ones.
+@group(0) @binding(6) var<storage, read> w4: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read> wh4: array<vec2<u32>>;
 
 override W_F16: bool = false;
+override W_VEC: bool = false;
 
 fn load_w(i: u32) -> f32 {
     if (W_F16) {
@@ -40,8 +47,15 @@ fn load_w(i: u32) -> f32 {
     return bitcast<f32>(w[i]);
 }
 
-// Four consecutive weights starting at element i (all in range).
+// Four consecutive weights starting at element i (all in range; i % 4 == 0 when W_VEC).
 fn load_w4(i: u32) -> vec4<f32> {
+    if (W_VEC) {
+        if (W_F16) {
+            let q = wh4[i >> 2u];
+            return vec4<f32>(unpack2x16float(q.x), unpack2x16float(q.y));
+        }
+        return w4[i >> 2u];
+    }
     if (W_F16) {
         if ((i & 1u) == 0u) {
             let j = i >> 1u;
@@ -86,66 +100,89 @@ fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     }
     let r0 = (flat % row_blocks) * CPU_ROWS;
     let c0 = (flat / row_blocks) * CPU_BAND + lane * 4u;
-    var acc: array<array<vec4<f32>, 4>, 8>;
-    for (var i = 0u; i < 8u; i++) {
-        for (var j = 0u; j < 4u; j++) {
-            acc[i][j] = vec4<f32>(0.0);
-        }
-    }
-    // Row base offsets, clamped so the last block reads valid rows (their results are dropped).
-    var abase: array<u32, 8>;
-    for (var i = 0u; i < 8u; i++) {
-        abase[i] = p.off_a + min(r0 + i, p.m - 1u) * p.k;
-    }
+    // Accumulators are named registers rather than an array, so the driver never spills them to
+    // indexed scratch memory; row offsets depend on the workgroup only, so A loads are uniform.
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0);
+    let ra0 = p.off_a + min(r0 + 0u, p.m - 1u) * p.k;
+    let ra1 = p.off_a + min(r0 + 1u, p.m - 1u) * p.k;
+    let ra2 = p.off_a + min(r0 + 2u, p.m - 1u) * p.k;
+    let ra3 = p.off_a + min(r0 + 3u, p.m - 1u) * p.k;
+    let ra4 = p.off_a + min(r0 + 4u, p.m - 1u) * p.k;
+    let ra5 = p.off_a + min(r0 + 5u, p.m - 1u) * p.k;
+    let ra6 = p.off_a + min(r0 + 6u, p.m - 1u) * p.k;
+    let ra7 = p.off_a + min(r0 + 7u, p.m - 1u) * p.k;
     let full = (c0 + 3u * 32u + 4u) <= p.n;
-    if (full) {
-        for (var k = 0u; k < p.k; k++) {
-            let wrow = k * p.n + c0;
-            let b0 = load_w4(wrow);
-            let b1 = load_w4(wrow + 32u);
-            let b2 = load_w4(wrow + 64u);
-            let b3 = load_w4(wrow + 96u);
-            for (var i = 0u; i < 8u; i++) {
-                let av = a[abase[i] + k];
-                acc[i][0] = fma(vec4<f32>(av), b0, acc[i][0]);
-                acc[i][1] = fma(vec4<f32>(av), b1, acc[i][1]);
-                acc[i][2] = fma(vec4<f32>(av), b2, acc[i][2]);
-                acc[i][3] = fma(vec4<f32>(av), b3, acc[i][3]);
-            }
+    for (var k = 0u; k < p.k; k++) {
+        let wrow = k * p.n + c0;
+        var b0: vec4<f32>;
+        var b1: vec4<f32>;
+        var b2: vec4<f32>;
+        var b3: vec4<f32>;
+        if (full) {
+            b0 = load_w4(wrow + 0u);
+            b1 = load_w4(wrow + 32u);
+            b2 = load_w4(wrow + 64u);
+            b3 = load_w4(wrow + 96u);
+        } else {
+            b0 = load_w4_guarded(k, c0 + 0u);
+            b1 = load_w4_guarded(k, c0 + 32u);
+            b2 = load_w4_guarded(k, c0 + 64u);
+            b3 = load_w4_guarded(k, c0 + 96u);
         }
-    } else {
-        // Ragged last band: per-column guards.
-        for (var k = 0u; k < p.k; k++) {
-            var b: array<vec4<f32>, 4>;
-            for (var j = 0u; j < 4u; j++) {
-                var v = vec4<f32>(0.0);
-                for (var e = 0u; e < 4u; e++) {
-                    let c = c0 + j * 32u + e;
-                    if (c < p.n) {
-                        v[e] = load_w(k * p.n + c);
-                    }
-                }
-                b[j] = v;
-            }
-            for (var i = 0u; i < 8u; i++) {
-                let av = vec4<f32>(a[abase[i] + k]);
-                for (var j = 0u; j < 4u; j++) {
-                    acc[i][j] = fma(av, b[j], acc[i][j]);
-                }
-            }
+        let a0 = vec4<f32>(a[ra0 + k]);
+        acc0_0 = fma(a0, b0, acc0_0); acc0_1 = fma(a0, b1, acc0_1); acc0_2 = fma(a0, b2, acc0_2); acc0_3 = fma(a0, b3, acc0_3);
+        let a1 = vec4<f32>(a[ra1 + k]);
+        acc1_0 = fma(a1, b0, acc1_0); acc1_1 = fma(a1, b1, acc1_1); acc1_2 = fma(a1, b2, acc1_2); acc1_3 = fma(a1, b3, acc1_3);
+        let a2 = vec4<f32>(a[ra2 + k]);
+        acc2_0 = fma(a2, b0, acc2_0); acc2_1 = fma(a2, b1, acc2_1); acc2_2 = fma(a2, b2, acc2_2); acc2_3 = fma(a2, b3, acc2_3);
+        let a3 = vec4<f32>(a[ra3 + k]);
+        acc3_0 = fma(a3, b0, acc3_0); acc3_1 = fma(a3, b1, acc3_1); acc3_2 = fma(a3, b2, acc3_2); acc3_3 = fma(a3, b3, acc3_3);
+        let a4 = vec4<f32>(a[ra4 + k]);
+        acc4_0 = fma(a4, b0, acc4_0); acc4_1 = fma(a4, b1, acc4_1); acc4_2 = fma(a4, b2, acc4_2); acc4_3 = fma(a4, b3, acc4_3);
+        let a5 = vec4<f32>(a[ra5 + k]);
+        acc5_0 = fma(a5, b0, acc5_0); acc5_1 = fma(a5, b1, acc5_1); acc5_2 = fma(a5, b2, acc5_2); acc5_3 = fma(a5, b3, acc5_3);
+        let a6 = vec4<f32>(a[ra6 + k]);
+        acc6_0 = fma(a6, b0, acc6_0); acc6_1 = fma(a6, b1, acc6_1); acc6_2 = fma(a6, b2, acc6_2); acc6_3 = fma(a6, b3, acc6_3);
+        let a7 = vec4<f32>(a[ra7 + k]);
+        acc7_0 = fma(a7, b0, acc7_0); acc7_1 = fma(a7, b1, acc7_1); acc7_2 = fma(a7, b2, acc7_2); acc7_3 = fma(a7, b3, acc7_3);
+    }
+    store_row(r0 + 0u, c0, array<vec4<f32>, 4>(acc0_0, acc0_1, acc0_2, acc0_3), 4u);
+    store_row(r0 + 1u, c0, array<vec4<f32>, 4>(acc1_0, acc1_1, acc1_2, acc1_3), 4u);
+    store_row(r0 + 2u, c0, array<vec4<f32>, 4>(acc2_0, acc2_1, acc2_2, acc2_3), 4u);
+    store_row(r0 + 3u, c0, array<vec4<f32>, 4>(acc3_0, acc3_1, acc3_2, acc3_3), 4u);
+    store_row(r0 + 4u, c0, array<vec4<f32>, 4>(acc4_0, acc4_1, acc4_2, acc4_3), 4u);
+    store_row(r0 + 5u, c0, array<vec4<f32>, 4>(acc5_0, acc5_1, acc5_2, acc5_3), 4u);
+    store_row(r0 + 6u, c0, array<vec4<f32>, 4>(acc6_0, acc6_1, acc6_2, acc6_3), 4u);
+    store_row(r0 + 7u, c0, array<vec4<f32>, 4>(acc7_0, acc7_1, acc7_2, acc7_3), 4u);
+}
+
+// Four weights of row k from column c, zero past the last column (ragged last band).
+fn load_w4_guarded(k: u32, c: u32) -> vec4<f32> {
+    var v = vec4<f32>(0.0);
+    for (var e = 0u; e < 4u; e++) {
+        if (c + e < p.n) {
+            v[e] = load_w(k * p.n + c + e);
         }
     }
-    for (var i = 0u; i < 8u; i++) {
-        let r = r0 + i;
-        if (r >= p.m) {
-            break;
-        }
-        for (var j = 0u; j < 4u; j++) {
-            for (var e = 0u; e < 4u; e++) {
-                let c = c0 + j * 32u + e;
-                if (c < p.n) {
-                    epilogue(r, c, acc[i][j][e]);
-                }
+    return v;
+}
+
+fn store_row(r: u32, c0: u32, vs: array<vec4<f32>, 4>, nv: u32) {
+    if (r >= p.m) {
+        return;
+    }
+    for (var j = 0u; j < nv; j++) {
+        for (var e = 0u; e < 4u; e++) {
+            let c = c0 + j * 32u + e;
+            if (c < p.n) {
+                epilogue(r, c, vs[j][e]);
             }
         }
     }

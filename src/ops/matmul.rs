@@ -42,7 +42,9 @@ impl MatMul {
             Tuning::Cpu => "matmul_cpu",
             Tuning::Gpu => "matmul_gpu",
         };
-        Kernel::new("matmul", entry).with("W_F16", (self.w_dtype == DType::F16) as u32)
+        Kernel::new("matmul", entry)
+            .with("W_F16", (self.w_dtype == DType::F16) as u32)
+            .with("W_VEC", (self.n % 4 == 0) as u32)
     }
     fn input_index(&self) -> (Option<usize>, Option<usize>) {
         let b = self.bias.then_some(2);
@@ -130,6 +132,8 @@ impl Op for MatMul {
                 Bind::Input(b.unwrap_or(0)),
                 Bind::Input(r.unwrap_or(0)),
                 Bind::Output,
+                Bind::Input(1),
+                Bind::Input(1),
             ],
             workgroups: grid_1d(groups),
         }]
