@@ -20,9 +20,7 @@ impl Tuning {
         match s.to_ascii_lowercase().as_str() {
             "gpu" => Ok(Tuning::Gpu),
             "cpu" | "lavapipe" => Ok(Tuning::Cpu),
-            other => Err(Error::Other(format!(
-                "unknown tuning `{other}` (expected gpu or cpu)"
-            ))),
+            other => Err(Error::Other(format!("unknown tuning `{other}` (expected gpu or cpu)"))),
         }
     }
     pub fn name(self) -> &'static str {
@@ -48,9 +46,7 @@ pub struct DeviceOptions {
 impl DeviceOptions {
     pub fn from_env() -> Self {
         DeviceOptions {
-            adapter: std::env::var("HUPRIOR3R_ADAPTER")
-                .ok()
-                .filter(|s| !s.is_empty()),
+            adapter: std::env::var("HUPRIOR3R_ADAPTER").ok().filter(|s| !s.is_empty()),
             tuning: std::env::var("HUPRIOR3R_TUNING")
                 .ok()
                 .and_then(|s| Tuning::parse(&s).ok()),
@@ -96,8 +92,7 @@ fn instance() -> wgpu::Instance {
 /// Every adapter the Vulkan loader reports, in preference order (discrete > integrated > CPU).
 pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
     let inst = instance();
-    let mut ads: Vec<wgpu::Adapter> =
-        pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
+    let mut ads: Vec<wgpu::Adapter> = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
     ads.sort_by_key(|a| type_rank(a.get_info().device_type));
     ads.iter().map(|a| a.get_info()).collect()
 }
@@ -106,8 +101,7 @@ impl Device {
     /// Opens the preferred adapter (or the one `opts.adapter` names).
     pub fn new(opts: &DeviceOptions) -> Result<Device> {
         let inst = instance();
-        let mut ads: Vec<wgpu::Adapter> =
-            pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
+        let mut ads: Vec<wgpu::Adapter> = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
         ads.sort_by_key(|a| type_rank(a.get_info().device_type));
         if ads.is_empty() {
             return Err(Error::NoAdapter {
@@ -151,8 +145,8 @@ impl Device {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         };
-        let (device, queue) = pollster::block_on(adapter.request_device(&desc))
-            .map_err(|e| Error::DeviceRequest(e.to_string()))?;
+        let (device, queue) =
+            pollster::block_on(adapter.request_device(&desc)).map_err(|e| Error::DeviceRequest(e.to_string()))?;
         let uncaptured = Arc::new(Mutex::new(Vec::new()));
         let sink = uncaptured.clone();
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
@@ -219,9 +213,7 @@ impl Device {
         self.inner.limits.max_buffer_size
     }
     pub fn has_timestamps(&self) -> bool {
-        self.inner
-            .features
-            .contains(wgpu::Features::TIMESTAMP_QUERY)
+        self.inner.features.contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
     /// Blocks until all submitted work is done. Call from one thread only (engine.md: wgpu-core
@@ -242,14 +234,8 @@ impl Device {
 
     /// Runs `f` inside a validation + out-of-memory error scope and returns what it caught as an error.
     pub fn scoped<T>(&self, during: &str, f: impl FnOnce() -> T) -> Result<T> {
-        let oom = self
-            .inner
-            .device
-            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let val = self
-            .inner
-            .device
-            .push_error_scope(wgpu::ErrorFilter::Validation);
+        let oom = self.inner.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.inner.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let out = f();
         let v = pollster::block_on(val.pop());
         let o = pollster::block_on(oom.pop());
@@ -356,9 +342,7 @@ impl Device {
         let _ = writeln!(
             s,
             "  max_compute_workgroup_size        {}x{}x{}",
-            l.max_compute_workgroup_size_x,
-            l.max_compute_workgroup_size_y,
-            l.max_compute_workgroup_size_z
+            l.max_compute_workgroup_size_x, l.max_compute_workgroup_size_y, l.max_compute_workgroup_size_z
         );
         let _ = writeln!(
             s,

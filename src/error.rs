@@ -37,10 +37,7 @@ pub enum Error {
     Input { name: String, msg: String },
 
     #[error("I/O error on {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
 
     #[error("{0}")]
     Other(String),

@@ -135,11 +135,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.cmd {
         Cmd::Info => info(&cli),
-        Cmd::BenchOps {
-            filter,
-            iters,
-            json,
-        } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref()),
+        Cmd::BenchOps { filter, iters, json } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref()),
         Cmd::Selftest { out } => selftest(&cli, out),
     };
     match r {

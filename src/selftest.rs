@@ -30,22 +30,10 @@ fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
     for l in 0..2 {
         let p = |s: &str| format!("blocks.{l}.{s}");
         let s = 1.0 / (C as f32).sqrt();
-        let w1 = g.weight(
-            &p("mlp.fc1.weight"),
-            &rng.tensor(&[C, HIDDEN], -s, s),
-            DType::F32,
-        )?;
-        let b1 = g.weight(
-            &p("mlp.fc1.bias"),
-            &rng.tensor(&[HIDDEN], -0.1, 0.1),
-            DType::F32,
-        )?;
+        let w1 = g.weight(&p("mlp.fc1.weight"), &rng.tensor(&[C, HIDDEN], -s, s), DType::F32)?;
+        let b1 = g.weight(&p("mlp.fc1.bias"), &rng.tensor(&[HIDDEN], -0.1, 0.1), DType::F32)?;
         let s2 = 1.0 / (HIDDEN as f32).sqrt();
-        let w2 = g.weight(
-            &p("mlp.fc2.weight"),
-            &rng.tensor(&[HIDDEN, C], -s2, s2),
-            DType::F16,
-        )?;
+        let w2 = g.weight(&p("mlp.fc2.weight"), &rng.tensor(&[HIDDEN, C], -s2, s2), DType::F16)?;
         let b2 = g.weight(&p("mlp.fc2.bias"), &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
         let a = g.linear_gelu(&p("mlp.fc1"), h, w1, Some(b1))?;
         h = g.linear_residual(&p("mlp.fc2"), a, w2, Some(b2), h)?;
@@ -54,11 +42,7 @@ fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
         let f = g.linear(&p("prior"), h, proj, None)?;
         h = g.gated_fusion(&p("fuse"), h, gate, f)?;
     }
-    let wh = g.weight(
-        "head.proj.weight",
-        &rng.tensor(&[C, 4], -0.2, 0.2),
-        DType::F32,
-    )?;
+    let wh = g.weight("head.proj.weight", &rng.tensor(&[C, 4], -0.2, 0.2), DType::F32)?;
     let raw = g.linear("head.proj", h, wh, None)?;
     let out = g.dust3r_post("head.post", raw)?;
     g.output("pts_conf", out)?;

@@ -60,11 +60,7 @@ impl Kernel {
     pub fn label(&self) -> String {
         let mut s = format!("{}.{}", self.file, self.entry);
         if !self.constants.is_empty() {
-            let c: Vec<String> = self
-                .constants
-                .iter()
-                .map(|(k, v)| format!("{k}={v}"))
-                .collect();
+            let c: Vec<String> = self.constants.iter().map(|(k, v)| format!("{k}={v}")).collect();
             s.push_str(&format!("[{}]", c.join(",")));
         }
         s
@@ -90,23 +86,15 @@ pub fn validate(kernel: &Kernel) -> Result<()> {
     };
     let src = kernel.source()?;
     let module = naga::front::wgsl::parse_str(src).map_err(|e| err(e.emit_to_string(src)))?;
-    let mut validator = naga::valid::Validator::new(
-        naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::all(),
-    );
-    let info = validator
-        .validate(&module)
-        .map_err(|e| err(e.emit_to_string(src)))?;
+    let mut validator =
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+    let info = validator.validate(&module).map_err(|e| err(e.emit_to_string(src)))?;
     if !module.entry_points.iter().any(|ep| ep.name == kernel.entry) {
         return Err(err(format!("no entry point `{}`", kernel.entry)));
     }
     let mut constants = naga::back::PipelineConstants::default();
     for (k, v) in &kernel.constants {
-        if !module
-            .overrides
-            .iter()
-            .any(|(_, o)| o.name.as_deref() == Some(*k))
-        {
+        if !module.overrides.iter().any(|(_, o)| o.name.as_deref() == Some(*k)) {
             return Err(err(format!("no override constant `{k}`")));
         }
         constants.insert(k.to_string(), *v as f64);
@@ -123,8 +111,7 @@ pub fn validate(kernel: &Kernel) -> Result<()> {
         shader_stage: naga::ShaderStage::Compute,
         entry_point: kernel.entry.to_string(),
     };
-    naga::back::spv::write_vec(&module2, &info2, &opts, Some(&pipe))
-        .map_err(|e| err(format!("SPIR-V: {e}")))?;
+    naga::back::spv::write_vec(&module2, &info2, &opts, Some(&pipe)).map_err(|e| err(format!("SPIR-V: {e}")))?;
     Ok(())
 }
 
@@ -136,11 +123,7 @@ mod tests {
     #[test]
     fn every_kernel_variant_validates() {
         let kernels = crate::ops::all_kernels();
-        assert!(
-            kernels.len() >= 10,
-            "too few kernels registered: {}",
-            kernels.len()
-        );
+        assert!(kernels.len() >= 10, "too few kernels registered: {}", kernels.len());
         let mut failures = Vec::new();
         for k in &kernels {
             if let Err(e) = validate(k) {
@@ -171,9 +154,6 @@ mod tests {
         let e = validate(&k).unwrap_err().to_string();
         assert!(e.contains("NO_SUCH_CONSTANT"), "{e}");
         let k = Kernel::new("matmul", "no_such_entry");
-        assert!(validate(&k)
-            .unwrap_err()
-            .to_string()
-            .contains("no_such_entry"));
+        assert!(validate(&k).unwrap_err().to_string().contains("no_such_entry"));
     }
 }

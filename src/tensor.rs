@@ -29,9 +29,7 @@ impl DType {
         match s {
             "f32" => Ok(DType::F32),
             "f16" => Ok(DType::F16),
-            other => Err(Error::Other(format!(
-                "unknown dtype `{other}` (expected f32 or f16)"
-            ))),
+            other => Err(Error::Other(format!("unknown dtype `{other}` (expected f32 or f16)"))),
         }
     }
 }
@@ -77,8 +75,7 @@ impl HostTensor {
         match dtype {
             DType::F32 => bytemuck::cast_slice(&self.data).to_vec(),
             DType::F16 => {
-                let mut h: Vec<half::f16> =
-                    self.data.iter().map(|&x| half::f16::from_f32(x)).collect();
+                let mut h: Vec<half::f16> = self.data.iter().map(|&x| half::f16::from_f32(x)).collect();
                 if h.len() % 2 == 1 {
                     h.push(half::f16::ZERO);
                 }
@@ -93,11 +90,7 @@ impl HostTensor {
             DType::F32 => self.clone(),
             DType::F16 => HostTensor {
                 shape: self.shape.clone(),
-                data: self
-                    .data
-                    .iter()
-                    .map(|&x| half::f16::from_f32(x).to_f32())
-                    .collect(),
+                data: self.data.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect(),
             },
         }
     }

@@ -4,9 +4,7 @@
 use huprior3r::ops::cases::{compare, test_device, Tol};
 use huprior3r::ops::matmul::Epilogue;
 use huprior3r::tensor::Rng;
-use huprior3r::{
-    DType, Device, DeviceOptions, Error, ExecOptions, Executable, Graph, HostTensor, TensorId,
-};
+use huprior3r::{DType, Device, DeviceOptions, Error, ExecOptions, Executable, Graph, HostTensor, TensorId};
 
 /// A small MLP block: LN-free residual MLP chain with several intermediates of different sizes,
 /// so reuse has something to share.
@@ -16,41 +14,21 @@ fn mlp_graph(rng: &mut Rng, n: usize, c: usize, hidden: usize, dt: DType) -> (Gr
     let mut h: TensorId = x;
     for l in 0..3 {
         let w1 = g
-            .weight(
-                &format!("l{l}.fc1.w"),
-                &rng.tensor(&[c, hidden], -0.2, 0.2),
-                dt,
-            )
+            .weight(&format!("l{l}.fc1.w"), &rng.tensor(&[c, hidden], -0.2, 0.2), dt)
             .unwrap();
         let b1 = g
-            .weight(
-                &format!("l{l}.fc1.b"),
-                &rng.tensor(&[hidden], -0.1, 0.1),
-                DType::F32,
-            )
+            .weight(&format!("l{l}.fc1.b"), &rng.tensor(&[hidden], -0.1, 0.1), DType::F32)
             .unwrap();
         let w2 = g
-            .weight(
-                &format!("l{l}.fc2.w"),
-                &rng.tensor(&[hidden, c], -0.2, 0.2),
-                dt,
-            )
+            .weight(&format!("l{l}.fc2.w"), &rng.tensor(&[hidden, c], -0.2, 0.2), dt)
             .unwrap();
         let b2 = g
-            .weight(
-                &format!("l{l}.fc2.b"),
-                &rng.tensor(&[c], -0.1, 0.1),
-                DType::F32,
-            )
+            .weight(&format!("l{l}.fc2.b"), &rng.tensor(&[c], -0.1, 0.1), DType::F32)
             .unwrap();
-        let a = g
-            .linear_gelu(&format!("l{l}.fc1"), h, w1, Some(b1))
-            .unwrap();
+        let a = g.linear_gelu(&format!("l{l}.fc1"), h, w1, Some(b1)).unwrap();
         let s = g.sigmoid(&format!("l{l}.gate"), a).unwrap();
         let m = g.mul(&format!("l{l}.gated"), a, s).unwrap();
-        h = g
-            .linear_residual(&format!("l{l}.fc2"), m, w2, Some(b2), h)
-            .unwrap();
+        h = g.linear_residual(&format!("l{l}.fc2"), m, w2, Some(b2), h).unwrap();
     }
     g.output("y", h).unwrap();
     let input = rng.tensor(&[n, c], -1.0, 1.0);
@@ -123,9 +101,7 @@ fn tensors_over_the_binding_limit_are_split_into_row_chunks() {
     let w1 = g
         .weight("w1", &rng.tensor(&[c, hidden], -0.3, 0.3), DType::F32)
         .unwrap();
-    let b1 = g
-        .weight("b1", &rng.tensor(&[hidden], -0.1, 0.1), DType::F32)
-        .unwrap();
+    let b1 = g.weight("b1", &rng.tensor(&[hidden], -0.1, 0.1), DType::F32).unwrap();
     let w2 = g
         .weight("w2", &rng.tensor(&[hidden, c], -0.3, 0.3), DType::F16)
         .unwrap();
@@ -154,10 +130,7 @@ fn tensors_over_the_binding_limit_are_split_into_row_chunks() {
     );
     for st in &exe.plan().steps {
         for (_, ws) in &st.chunks {
-            assert!(
-                ws.iter().all(|w| w.size <= 4096),
-                "a window exceeds the limit: {ws:?}"
-            );
+            assert!(ws.iter().all(|w| w.size <= 4096), "a window exceeds the limit: {ws:?}");
         }
     }
     let xv = rng.tensor(&[n, c], -1.0, 1.0);
@@ -201,17 +174,12 @@ fn a_weight_over_the_binding_limit_is_a_clear_error() {
 fn shape_errors_name_the_op_the_node_and_both_shapes() {
     let mut g = Graph::new();
     let x = g.input("x", &[5, 7]).unwrap();
-    let w = g
-        .weight("w", &HostTensor::zeros(&[8, 3]), DType::F32)
-        .unwrap();
+    let w = g.weight("w", &HostTensor::zeros(&[8, 3]), DType::F32).unwrap();
     let e = g.linear("enc.fc1", x, w, None).unwrap_err();
     assert!(matches!(e, Error::Shape { .. }));
     let s = e.to_string();
     assert!(
-        s.contains("matmul")
-            && s.contains("enc.fc1")
-            && s.contains("[5, 7]")
-            && s.contains("[8, 3]"),
+        s.contains("matmul") && s.contains("enc.fc1") && s.contains("[5, 7]") && s.contains("[8, 3]"),
         "{s}"
     );
     let b = g.input("b", &[5, 6]).unwrap();
@@ -232,10 +200,7 @@ fn bad_run_inputs_are_rejected_by_name() {
     let exe = Executable::compile(&dev, &g, &ExecOptions::default()).unwrap();
     let wrong = HostTensor::zeros(&[4, 3]);
     let e = exe.run(&[("x", &wrong)]).unwrap_err().to_string();
-    assert!(
-        e.contains("`x`") && e.contains("[4, 3]") && e.contains("[3, 4]"),
-        "{e}"
-    );
+    assert!(e.contains("`x`") && e.contains("[4, 3]") && e.contains("[3, 4]"), "{e}");
     let e = exe.run(&[]).unwrap_err().to_string();
     assert!(e.contains("`x`") && e.contains("not given"), "{e}");
     let mut nan = HostTensor::zeros(&[3, 4]);
@@ -257,9 +222,7 @@ fn an_unknown_adapter_name_lists_the_available_ones() {
     .expect("must fail")
     .to_string();
     assert!(
-        e.contains("no-such-gpu-xyz")
-            && e.contains("available")
-            && e.contains("mesa-vulkan-drivers"),
+        e.contains("no-such-gpu-xyz") && e.contains("available") && e.contains("mesa-vulkan-drivers"),
         "{e}"
     );
 }
@@ -274,13 +237,7 @@ fn profile_reports_every_node() {
     assert_eq!(p.nodes.len(), g.nodes().len());
     assert!(p.total_ns() > 0.0);
     let table = p.table_by_op();
-    assert!(
-        table.contains("matmul") && table.contains("sigmoid"),
-        "{table}"
-    );
+    assert!(table.contains("matmul") && table.contains("sigmoid"), "{table}");
     let trace: serde_json::Value = serde_json::from_str(&p.chrome_trace()).unwrap();
-    assert_eq!(
-        trace["traceEvents"].as_array().unwrap().len(),
-        g.nodes().len()
-    );
+    assert_eq!(trace["traceEvents"].as_array().unwrap().len(), g.nodes().len());
 }

@@ -119,9 +119,7 @@ impl Executable {
         let lim = PlanLimits {
             binding_limit: device.binding_limit(),
             storage_alignment: align,
-            max_buffer_size: device
-                .max_buffer_size()
-                .saturating_sub(2 * opts.guard_bytes),
+            max_buffer_size: device.max_buffer_size().saturating_sub(2 * opts.guard_bytes),
             reuse: opts.reuse,
         };
         let plan = Plan::new(g, &lim)?;
@@ -265,10 +263,8 @@ impl Executable {
         // Pipelines, cached per (kernel, read-only signature).
         let t2 = Instant::now();
         let mut modules: HashMap<&'static str, wgpu::ShaderModule> = HashMap::new();
-        let mut pipelines: HashMap<
-            (Kernel, Vec<bool>),
-            (wgpu::ComputePipeline, wgpu::BindGroupLayout),
-        > = HashMap::new();
+        let mut pipelines: HashMap<(Kernel, Vec<bool>), (wgpu::ComputePipeline, wgpu::BindGroupLayout)> =
+            HashMap::new();
         for p in &pending {
             let sig: Vec<bool> = p.windows.iter().map(|w| w.1).collect();
             let key = (p.kernel.clone(), sig.clone());
@@ -320,8 +316,7 @@ impl Executable {
                     bind_group_layouts: &[Some(&bgl)],
                     immediate_size: 0,
                 });
-                let constants: Vec<(&str, f64)> =
-                    k.constants.iter().map(|(n, v)| (*n, *v as f64)).collect();
+                let constants: Vec<(&str, f64)> = k.constants.iter().map(|(n, v)| (*n, *v as f64)).collect();
                 let pipe = wdev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(&label),
                     layout: Some(&layout),
@@ -460,11 +455,7 @@ impl Executable {
             }
         }
         for (name, b, meta) in &self.inputs {
-            let matches: Vec<&&HostTensor> = given
-                .iter()
-                .filter(|(n, _)| n == name)
-                .map(|(_, t)| t)
-                .collect();
+            let matches: Vec<&&HostTensor> = given.iter().filter(|(n, _)| n == name).map(|(_, t)| t).collect();
             let t = match matches.as_slice() {
                 [t] => *t,
                 [] => {
@@ -483,10 +474,7 @@ impl Executable {
             if t.shape != meta.shape {
                 return Err(Error::Input {
                     name: name.clone(),
-                    msg: format!(
-                        "shape {:?}, the graph was built for {:?}",
-                        t.shape, meta.shape
-                    ),
+                    msg: format!("shape {:?}, the graph was built for {:?}", t.shape, meta.shape),
                 });
             }
             if self.opts.check_inputs {
@@ -533,8 +521,7 @@ impl Executable {
         self.device.scoped("dispatch", || {
             while start < self.launches.len() {
                 let end = (start + per).min(self.launches.len());
-                let mut enc =
-                    dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+                let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                 self.record(start..end, &mut enc);
                 self.device.queue().submit([enc.finish()]);
                 start = end;
@@ -583,9 +570,7 @@ impl Executable {
             return Ok(());
         }
         let dev = self.device.wgpu();
-        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("guards"),
-        });
+        let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("guards") });
         let mut stagings = Vec::new();
         let mut which = Vec::new();
         for (i, spec) in self.plan.buffers.iter().enumerate() {
@@ -663,8 +648,7 @@ impl Executable {
                     mapped_at_creation: false,
                 });
                 self.device.scoped("profiling dispatch", || {
-                    let mut enc =
-                        dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+                    let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                     for (j, l) in self.launches[start..end].iter().enumerate() {
                         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                             label: None,
@@ -702,8 +686,7 @@ impl Executable {
             for (i, l) in self.launches.iter().enumerate() {
                 let t = Instant::now();
                 self.device.scoped("profiling dispatch", || {
-                    let mut enc =
-                        dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+                    let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                     {
                         let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                             label: None,

@@ -128,10 +128,7 @@ impl Graph {
         if t.0 < self.tensors.len() {
             Ok(())
         } else {
-            Err(Error::Graph(format!(
-                "tensor id {} does not belong to this graph",
-                t.0
-            )))
+            Err(Error::Graph(format!("tensor id {} does not belong to this graph", t.0)))
         }
     }
 
@@ -141,13 +138,7 @@ impl Graph {
     }
 
     /// Appends a node. Op constructors call this after checking shapes; `output` must be f32.
-    pub fn add_node(
-        &mut self,
-        name: &str,
-        op: Arc<dyn Op>,
-        inputs: &[TensorId],
-        output: &[usize],
-    ) -> Result<TensorId> {
+    pub fn add_node(&mut self, name: &str, op: Arc<dyn Op>, inputs: &[TensorId], output: &[usize]) -> Result<TensorId> {
         for &i in inputs {
             self.check_id(i)?;
         }
@@ -174,10 +165,7 @@ impl Graph {
     }
 
     /// Runs the whole graph with the ops' CPU references (the oracle of the engine tests).
-    pub fn run_reference(
-        &self,
-        inputs: &[(&str, &HostTensor)],
-    ) -> Result<Vec<(String, HostTensor)>> {
+    pub fn run_reference(&self, inputs: &[(&str, &HostTensor)]) -> Result<Vec<(String, HostTensor)>> {
         let mut vals: Vec<Option<HostTensor>> = vec![None; self.tensors.len()];
         for (i, t) in self.tensors.iter().enumerate() {
             match &t.source {
@@ -203,11 +191,7 @@ impl Graph {
             }
         }
         for n in &self.nodes {
-            let ins: Vec<&HostTensor> = n
-                .inputs
-                .iter()
-                .map(|i| vals[i.0].as_ref().unwrap())
-                .collect();
+            let ins: Vec<&HostTensor> = n.inputs.iter().map(|i| vals[i.0].as_ref().unwrap()).collect();
             let out = n.op.reference(&ins, self.meta(n.output));
             vals[n.output.0] = Some(out);
         }
@@ -221,9 +205,7 @@ impl Graph {
 
 fn check_shape(name: &str, shape: &[usize]) -> Result<()> {
     if shape.is_empty() || shape.contains(&0) {
-        return Err(Error::Graph(format!(
-            "tensor `{name}` has an empty shape {shape:?}"
-        )));
+        return Err(Error::Graph(format!("tensor `{name}` has an empty shape {shape:?}")));
     }
     if shape
         .iter()

@@ -79,34 +79,29 @@ impl Plan {
 
         let mut buffers: Vec<BufferSpec> = Vec::new();
         let mut locations: Vec<Option<Location>> = vec![None; g.tensors.len()];
-        let new_buffer =
-            |buffers: &mut Vec<BufferSpec>, role: BufferRole, size: u64, what: &str| {
-                if size > lim.max_buffer_size {
-                    return Err(Error::DeviceLimit(format!(
-                        "{what} needs a {size}-byte buffer; the device allows at most {} bytes",
-                        lim.max_buffer_size
-                    )));
-                }
-                buffers.push(BufferSpec { role, size });
-                Ok(buffers.len() - 1)
-            };
+        let new_buffer = |buffers: &mut Vec<BufferSpec>, role: BufferRole, size: u64, what: &str| {
+            if size > lim.max_buffer_size {
+                return Err(Error::DeviceLimit(format!(
+                    "{what} needs a {size}-byte buffer; the device allows at most {} bytes",
+                    lim.max_buffer_size
+                )));
+            }
+            buffers.push(BufferSpec { role, size });
+            Ok(buffers.len() - 1)
+        };
         // Inputs and constants that the live part of the graph reads, or that are outputs.
         for (i, t) in g.tensors.iter().enumerate() {
             let needed = last_use[i].is_some() || is_output(TensorId(i));
             if !needed {
                 continue;
             }
-            let role = match &t.source {
-                Source::Input(n) => BufferRole::Input(n.clone()),
-                Source::Constant(_) => BufferRole::Constant(i),
+            // Constants are padded to 16 bytes so kernels may also view them as vec4 arrays.
+            let (role, size) = match &t.source {
+                Source::Input(n) => (BufferRole::Input(n.clone()), round4(t.meta.bytes())),
+                Source::Constant(_) => (BufferRole::Constant(i), round16(t.meta.bytes())),
                 Source::Node(_) => continue,
             };
-            let b = new_buffer(
-                &mut buffers,
-                role,
-                round4(t.meta.bytes()),
-                &describe(g, TensorId(i)),
-            )?;
+            let b = new_buffer(&mut buffers, role, size, &describe(g, TensorId(i)))?;
             locations[i] = Some(Location { buffer: b });
         }
         // Node outputs: outputs get their own buffer; intermediates share pool buffers.
@@ -140,8 +135,7 @@ impl Plan {
                     continue;
                 }
                 seen.push(i);
-                let intermediate =
-                    matches!(g.tensors[i.0].source, Source::Node(_)) && !is_output(i);
+                let intermediate = matches!(g.tensors[i.0].source, Source::Node(_)) && !is_output(i);
                 if lim.reuse && intermediate && last_use[i.0] == Some(s) {
                     free.push(locations[i.0].unwrap().buffer);
                 }
@@ -157,11 +151,7 @@ impl Plan {
         for &n in &order {
             let node = &g.nodes[n];
             let in_meta: Vec<TensorMeta> = node.inputs.iter().map(|&i| g.meta(i).clone()).collect();
-            let in_loc: Vec<Location> = node
-                .inputs
-                .iter()
-                .map(|&i| locations[i.0].unwrap())
-                .collect();
+            let in_loc: Vec<Location> = node.inputs.iter().map(|&i| locations[i.0].unwrap()).collect();
             let out_meta = g.meta(node.output).clone();
             let out_loc = locations[node.output.0].unwrap();
             let chunks = plan_chunks(g, n, &in_meta, &in_loc, &out_meta, out_loc, lim)?;
@@ -178,6 +168,10 @@ impl Plan {
 
 fn round4(b: u64) -> u64 {
     b.div_ceil(4) * 4
+}
+
+fn round16(b: u64) -> u64 {
+    b.div_ceil(16) * 16
 }
 
 fn describe(g: &Graph, t: TensorId) -> String {
@@ -253,11 +247,17 @@ fn window(loc: Location, meta: &TensorMeta, rows: Range<usize>, align: u64) -> (
     )
 }
 
-fn whole(loc: Location, meta: &TensorMeta) -> Window {
+fn whole(g: &Graph, t: TensorId, loc: Location) -> Window {
+    let bytes = g.meta(t).bytes();
+    let size = if matches!(g.tensors[t.0].source, Source::Constant(_)) {
+        round16(bytes)
+    } else {
+        round4(bytes)
+    };
     Window {
         buffer: loc.buffer,
         offset: 0,
-        size: round4(meta.bytes()),
+        size,
     }
 }
 
@@ -273,17 +273,10 @@ fn plan_chunks(
     let node = &g.nodes[n];
     let op = &node.op;
     let fits = |w: &Window| w.size <= lim.binding_limit;
-    let mut windows: Vec<Window> = in_meta
-        .iter()
-        .zip(in_loc)
-        .map(|(m, &l)| whole(l, m))
-        .collect();
-    windows.push(whole(out_loc, out_meta));
+    let mut windows: Vec<Window> = node.inputs.iter().zip(in_loc).map(|(&t, &l)| whole(g, t, l)).collect();
+    windows.push(whole(g, node.output, out_loc));
     if windows.iter().all(fits) {
-        return Ok(vec![(
-            Chunk::whole(out_meta.rows(), in_meta.len()),
-            windows,
-        )]);
+        return Ok(vec![(Chunk::whole(out_meta.rows(), in_meta.len()), windows)]);
     }
     let too_big = |w: &[Window]| -> String {
         let names: Vec<String> = w
@@ -291,11 +284,7 @@ fn plan_chunks(
             .enumerate()
             .filter(|(_, w)| !fits(w))
             .map(|(k, w)| {
-                let t = if k < in_meta.len() {
-                    node.inputs[k]
-                } else {
-                    node.output
-                };
+                let t = if k < in_meta.len() { node.inputs[k] } else { node.output };
                 format!("{} ({} bytes)", describe(g, t), w.size)
             })
             .collect();
@@ -324,7 +313,7 @@ fn plan_chunks(
             for (k, m) in in_meta.iter().enumerate() {
                 match op.input_rows(k, r0..r1, in_meta) {
                     InputRows::Whole => {
-                        ws.push(whole(in_loc[k], m));
+                        ws.push(whole(g, node.inputs[k], in_loc[k]));
                         ins.push((0, 0));
                     }
                     InputRows::Rows(r) => {

@@ -37,11 +37,7 @@ impl Profile {
 
     /// Sum of node times for nodes of op kind `kind`.
     pub fn kind_ns(&self, kind: &str) -> f64 {
-        self.nodes
-            .iter()
-            .filter(|n| n.kind == kind)
-            .map(|n| n.ns)
-            .sum()
+        self.nodes.iter().filter(|n| n.kind == kind).map(|n| n.ns).sum()
     }
 
     /// Table grouped by op kind: count, total/avg µs, % of the forward, GFLOP/s, GB/s.

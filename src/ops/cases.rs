@@ -41,9 +41,7 @@ impl Tol {
 
 /// Builds one case: declares inputs and constants on the graph and returns the input values and
 /// the tensor to check.
-pub type Build = Box<
-    dyn Fn(&mut Graph, &mut Rng) -> Result<(Vec<(String, HostTensor)>, TensorId)> + Send + Sync,
->;
+pub type Build = Box<dyn Fn(&mut Graph, &mut Rng) -> Result<(Vec<(String, HostTensor)>, TensorId)> + Send + Sync>;
 
 pub struct OpCase {
     /// Op family (`matmul`, `attention`, …): tests and benchmarks select by it.
@@ -59,10 +57,7 @@ impl OpCase {
         family: &'static str,
         name: impl Into<String>,
         tol: Tol,
-        build: impl Fn(&mut Graph, &mut Rng) -> Result<(Vec<(String, HostTensor)>, TensorId)>
-            + Send
-            + Sync
-            + 'static,
+        build: impl Fn(&mut Graph, &mut Rng) -> Result<(Vec<(String, HostTensor)>, TensorId)> + Send + Sync + 'static,
     ) -> OpCase {
         OpCase {
             family,
@@ -91,10 +86,7 @@ pub fn all(mode: Mode) -> Vec<OpCase> {
 
 /// The cases of one family.
 pub fn family(mode: Mode, family: &str) -> Vec<OpCase> {
-    all(mode)
-        .into_iter()
-        .filter(|c| c.family == family)
-        .collect()
+    all(mode).into_iter().filter(|c| c.family == family).collect()
 }
 
 #[derive(Clone, Debug)]
@@ -138,8 +130,7 @@ impl CaseResult {
 
 /// Compares GPU output with the CPU reference value by value.
 pub fn compare(name: &str, gpu: &HostTensor, reference: &HostTensor) -> CaseResult {
-    let (mut se, mut sr, mut max_abs, mut max_ref, mut nonfinite) =
-        (0f64, 0f64, 0f64, 0f64, 0usize);
+    let (mut se, mut sr, mut max_abs, mut max_ref, mut nonfinite) = (0f64, 0f64, 0f64, 0f64, 0usize);
     for (&g, &r) in gpu.data.iter().zip(&reference.data) {
         if !g.is_finite() {
             nonfinite += 1;
@@ -224,8 +215,7 @@ pub fn test_device() -> (MutexGuard<'static, ()>, Device) {
     static DEV: OnceLock<std::result::Result<Device, String>> = OnceLock::new();
     static LOCK: Mutex<()> = Mutex::new(());
     let guard = LOCK.lock().unwrap_or_else(|p| p.into_inner());
-    let dev =
-        DEV.get_or_init(|| Device::new(&DeviceOptions::from_env()).map_err(|e| e.to_string()));
+    let dev = DEV.get_or_init(|| Device::new(&DeviceOptions::from_env()).map_err(|e| e.to_string()));
     match dev {
         Ok(d) => (guard, d.clone()),
         Err(e) => panic!("{e}"),

@@ -161,12 +161,8 @@ impl Op for Elementwise {
             Elementwise::Unary(Unary::Sigmoid) => "sigmoid",
             Elementwise::Unary(Unary::Relu) => "relu",
             Elementwise::Unary(Unary::Copy) => "copy",
-            Elementwise::Binary {
-                op: Binary::Add, ..
-            } => "add",
-            Elementwise::Binary {
-                op: Binary::Mul, ..
-            } => "mul",
+            Elementwise::Binary { op: Binary::Add, .. } => "add",
+            Elementwise::Binary { op: Binary::Mul, .. } => "mul",
             Elementwise::GatedFusion => "gated_fusion",
             Elementwise::Dust3rPost => "dust3r_post",
         }
@@ -185,9 +181,7 @@ impl Op for Elementwise {
     }
     fn input_rows(&self, input: usize, out: Range<usize>, inputs: &[TensorMeta]) -> InputRows {
         match self {
-            Elementwise::Binary { len_b, .. } if input == 1 && *len_b != inputs[0].numel() => {
-                InputRows::Whole
-            }
+            Elementwise::Binary { len_b, .. } if input == 1 && *len_b != inputs[0].numel() => InputRows::Whole,
             _ => InputRows::Rows(out),
         }
     }
@@ -207,11 +201,7 @@ impl Op for Elementwise {
                 (
                     Kernel::new("elementwise", "binary").with("BINARY_OP", *op as u32),
                     vec![Bind::Input(0), Bind::Input(1), Bind::Input(0), Bind::Output],
-                    if *len_b == ctx.inputs[0].numel() {
-                        n
-                    } else {
-                        *len_b
-                    },
+                    if *len_b == ctx.inputs[0].numel() { n } else { *len_b },
                 )
             }
             Elementwise::GatedFusion => (
@@ -278,10 +268,7 @@ impl Op for Elementwise {
             }
             Elementwise::Dust3rPost => x
                 .chunks(4)
-                .flat_map(|p| {
-                    dust3r_post_ref([p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64])
-                        .map(|v| v as f32)
-                })
+                .flat_map(|p| dust3r_post_ref([p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64]).map(|v| v as f32))
                 .collect(),
         };
         HostTensor {
@@ -333,12 +320,7 @@ impl Graph {
             ));
         }
         let len_b = sb.iter().product();
-        self.add_node(
-            name,
-            Arc::new(Elementwise::Binary { op, len_b }),
-            &[a, b],
-            &sa,
-        )
+        self.add_node(name, Arc::new(Elementwise::Binary { op, len_b }), &[a, b], &sa)
     }
     pub fn add(&mut self, name: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
         self.binary(name, Binary::Add, a, b)
@@ -348,13 +330,7 @@ impl Graph {
     }
 
     /// Gated fusion `a + sigmoid(g) ⊙ b` (HuPrior3R FFM: F_fused = F_mono + G ⊙ F_cross).
-    pub fn gated_fusion(
-        &mut self,
-        name: &str,
-        a: TensorId,
-        g: TensorId,
-        b: TensorId,
-    ) -> Result<TensorId> {
+    pub fn gated_fusion(&mut self, name: &str, a: TensorId, g: TensorId, b: TensorId) -> Result<TensorId> {
         self.check_f32("gated_fusion", name, &[a, g, b])?;
         let s = self.shape(a).to_vec();
         for (what, t) in [("gate", g), ("b", b)] {
@@ -416,11 +392,7 @@ pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
                 v.push(OpCase::new("elementwise", name, Tol::F32, move |g, rng| {
                     let mut ins = Vec::new();
                     let a = rand_input(g, rng, &mut ins, "a", &s, -2.0, 2.0)?;
-                    let bs = if bcast {
-                        vec![*s.last().unwrap()]
-                    } else {
-                        s.clone()
-                    };
+                    let bs = if bcast { vec![*s.last().unwrap()] } else { s.clone() };
                     let b = rand_input(g, rng, &mut ins, "b", &bs, -2.0, 2.0)?;
                     Ok((ins, g.binary("op", op, a, b)?))
                 }));

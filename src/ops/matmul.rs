@@ -268,24 +268,12 @@ impl Graph {
     }
 
     /// Linear layer: `x · w + bias`.
-    pub fn linear(
-        &mut self,
-        name: &str,
-        x: TensorId,
-        w: TensorId,
-        bias: Option<TensorId>,
-    ) -> Result<TensorId> {
+    pub fn linear(&mut self, name: &str, x: TensorId, w: TensorId, bias: Option<TensorId>) -> Result<TensorId> {
         self.matmul_ext(name, x, w, bias, None, Epilogue::default(), None)
     }
 
     /// Linear layer followed by exact GELU (the MLP's fc1).
-    pub fn linear_gelu(
-        &mut self,
-        name: &str,
-        x: TensorId,
-        w: TensorId,
-        bias: Option<TensorId>,
-    ) -> Result<TensorId> {
+    pub fn linear_gelu(&mut self, name: &str, x: TensorId, w: TensorId, bias: Option<TensorId>) -> Result<TensorId> {
         self.matmul_ext(name, x, w, bias, None, Epilogue { gelu: true }, None)
     }
 
@@ -319,42 +307,36 @@ impl Graph {
 pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
     use super::cases::{rand_input, Mode, OpCase, Tol, TUNINGS};
     let mut v = Vec::new();
-    let mut push = |m: usize,
-                    k: usize,
-                    n: usize,
-                    dt: DType,
-                    tuning: Option<Tuning>,
-                    bias: bool,
-                    gelu: bool,
-                    res: bool| {
-        let name = format!(
-            "matmul/{}/{}/m{m}k{k}n{n}{}{}{}",
-            tuning.map_or("device", |t| t.name()),
-            dt.name(),
-            if bias { "+bias" } else { "" },
-            if gelu { "+gelu" } else { "" },
-            if res { "+res" } else { "" }
-        );
-        let tol = if dt == DType::F16 { Tol::F16 } else { Tol::F32 };
-        v.push(OpCase::new("matmul", name, tol, move |g, rng| {
-            let mut ins = Vec::new();
-            let x = rand_input(g, rng, &mut ins, "x", &[m, k], -1.0, 1.0)?;
-            let s = 1.0 / (k as f32).sqrt();
-            let w = g.weight("w", &rng.tensor(&[k, n], -s, s), dt)?;
-            let b = if bias {
-                Some(g.weight("b", &rng.tensor(&[n], -0.5, 0.5), DType::F32)?)
-            } else {
-                None
-            };
-            let r = if res {
-                Some(rand_input(g, rng, &mut ins, "res", &[m, n], -1.0, 1.0)?)
-            } else {
-                None
-            };
-            let y = g.matmul_ext("mm", x, w, b, r, Epilogue { gelu }, tuning)?;
-            Ok((ins, y))
-        }));
-    };
+    let mut push =
+        |m: usize, k: usize, n: usize, dt: DType, tuning: Option<Tuning>, bias: bool, gelu: bool, res: bool| {
+            let name = format!(
+                "matmul/{}/{}/m{m}k{k}n{n}{}{}{}",
+                tuning.map_or("device", |t| t.name()),
+                dt.name(),
+                if bias { "+bias" } else { "" },
+                if gelu { "+gelu" } else { "" },
+                if res { "+res" } else { "" }
+            );
+            let tol = if dt == DType::F16 { Tol::F16 } else { Tol::F32 };
+            v.push(OpCase::new("matmul", name, tol, move |g, rng| {
+                let mut ins = Vec::new();
+                let x = rand_input(g, rng, &mut ins, "x", &[m, k], -1.0, 1.0)?;
+                let s = 1.0 / (k as f32).sqrt();
+                let w = g.weight("w", &rng.tensor(&[k, n], -s, s), dt)?;
+                let b = if bias {
+                    Some(g.weight("b", &rng.tensor(&[n], -0.5, 0.5), DType::F32)?)
+                } else {
+                    None
+                };
+                let r = if res {
+                    Some(rand_input(g, rng, &mut ins, "res", &[m, n], -1.0, 1.0)?)
+                } else {
+                    None
+                };
+                let y = g.matmul_ext("mm", x, w, b, r, Epilogue { gelu }, tuning)?;
+                Ok((ins, y))
+            }));
+        };
     match mode {
         Mode::Test => {
             let shapes = [
