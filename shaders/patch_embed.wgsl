@@ -1,1 +1,0 @@
-// patch_embed.wgsl — placeholder, being implemented.
