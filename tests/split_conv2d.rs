@@ -6,9 +6,7 @@
 use huprior3r::device::{Device, DeviceOptions, Tuning};
 use huprior3r::graph::{ExecOptions, Executable, Graph, TensorId};
 use huprior3r::ops::cases::{compare, test_device, Tol, CASE_GUARD_BYTES};
-use huprior3r::ops::conv2d::{
-    conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams,
-};
+use huprior3r::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams};
 use huprior3r::ops::patch_embed::patch_embed_weight_from_torch;
 use huprior3r::tensor::{DType, HostTensor, Rng};
 
@@ -46,9 +44,7 @@ fn build(case: &Case, tuning: Tuning, dt: DType) -> (Graph, HostTensor) {
             let x = g.input("x", &hwc).unwrap();
             let w = conv_weight_from_torch(&rng.tensor(&[cout, hwc[2], k, k], -0.3, 0.3)).unwrap();
             let w = g.weight("w", &w, dt).unwrap();
-            let b = g
-                .weight("b", &rng.tensor(&[cout], -0.5, 0.5), DType::F32)
-                .unwrap();
+            let b = g.weight("b", &rng.tensor(&[cout], -0.5, 0.5), DType::F32).unwrap();
             let prm = Conv2dParams::new(k, s, p).with_tuning(Some(tuning));
             y = g.conv2d("conv", x, w, Some(b), prm).unwrap();
         }
@@ -59,26 +55,16 @@ fn build(case: &Case, tuning: Tuning, dt: DType) -> (Graph, HostTensor) {
             let w = g
                 .weight("w", &conv_transpose_weight_from_torch(&w).unwrap(), dt)
                 .unwrap();
-            let b = g
-                .weight("b", &rng.tensor(&[cout], -0.5, 0.5), DType::F32)
-                .unwrap();
-            y = g
-                .conv_transpose2d("convt", x, w, Some(b), k, Some(tuning))
-                .unwrap();
+            let b = g.weight("b", &rng.tensor(&[cout], -0.5, 0.5), DType::F32).unwrap();
+            y = g.conv_transpose2d("convt", x, w, Some(b), k, Some(tuning)).unwrap();
         }
         Case::Patch { hw, c, patch } => {
             input = rng.tensor(&[hw[0], hw[1], 3], -1.0, 1.0);
             let x = g.input("x", &[hw[0], hw[1], 3]).unwrap();
             let w = rng.tensor(&[c, 3, patch, patch], -0.1, 0.1);
-            let w = g
-                .weight("w", &patch_embed_weight_from_torch(&w).unwrap(), dt)
-                .unwrap();
-            let b = g
-                .weight("b", &rng.tensor(&[c], -0.5, 0.5), DType::F32)
-                .unwrap();
-            y = g
-                .patch_embed_ext("pe", x, w, b, patch, Some(tuning))
-                .unwrap();
+            let w = g.weight("w", &patch_embed_weight_from_torch(&w).unwrap(), dt).unwrap();
+            let b = g.weight("b", &rng.tensor(&[c], -0.5, 0.5), DType::F32).unwrap();
+            y = g.patch_embed_ext("pe", x, w, b, patch, Some(tuning)).unwrap();
         }
     }
     g.output("out", y).unwrap();
@@ -141,9 +127,7 @@ fn split_convs_match_reference() {
                 let ins = [("x", &input)];
                 let unsplit = {
                     let (_lock, dev) = test_device();
-                    Executable::compile(&dev, &g, &opts(&dev))
-                        .unwrap()
-                        .launch_count()
+                    Executable::compile(&dev, &g, &opts(&dev)).unwrap().launch_count()
                 };
                 let exe = Executable::compile(&small, &g, &opts(&small)).unwrap();
                 let got = exe.run(&ins).unwrap();

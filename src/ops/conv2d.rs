@@ -158,9 +158,7 @@ impl Conv2d {
         let wo = self.wo();
         let (oy0, oy1) = (q.start / wo, (q.end - 1) / wo);
         let lo = (oy0 * self.stride).saturating_sub(self.pad);
-        let hi = (oy1 * self.stride + self.k)
-            .saturating_sub(self.pad)
-            .min(self.h);
+        let hi = (oy1 * self.stride + self.k).saturating_sub(self.pad).min(self.h);
         let lo = lo.min(self.h - 1);
         lo..hi.max(lo + 1)
     }
@@ -522,10 +520,7 @@ impl Graph {
             pix_per_row: 0,
         };
         let (ho, wo) = (op.ho(), op.wo());
-        let op = Conv2d {
-            pix_per_row: wo,
-            ..op
-        };
+        let op = Conv2d { pix_per_row: wo, ..op };
         let mut inputs = vec![x, w];
         inputs.extend(bias);
         self.add_node(name, Arc::new(op), &inputs, &[ho, wo, cout])
@@ -604,13 +599,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             } else {
                 None
             };
-            let y = g.conv2d(
-                "conv",
-                x,
-                wt,
-                b,
-                Conv2dParams::new(k, s, p).with_tuning(tuning),
-            )?;
+            let y = g.conv2d("conv", x, wt, b, Conv2dParams::new(k, s, p).with_tuning(tuning))?;
             Ok((ins, y))
         }));
     };
@@ -664,14 +653,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                     conv(&mut v, hwc, ksp, bias, dt, Some(t));
                 }
             }
-            conv(
-                &mut v,
-                [7, 9, 5, 6],
-                [3, 1, 1],
-                true,
-                DType::F16,
-                Some(Tuning::Cpu),
-            );
+            conv(&mut v, [7, 9, 5, 6], [3, 1, 1], true, DType::F16, Some(Tuning::Cpu));
             let tshapes: [([usize; 4], usize, bool); 5] = [
                 ([1, 1, 1, 1], 2, true),
                 ([5, 7, 6, 9], 2, true),
@@ -691,22 +673,8 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             for dt in [DType::F32, DType::F16] {
                 conv(&mut v, [72, 128, 256, 256], [3, 1, 1], true, dt, None);
             }
-            conv(
-                &mut v,
-                [288, 512, 128, 128],
-                [3, 1, 1],
-                true,
-                DType::F32,
-                None,
-            );
-            conv(
-                &mut v,
-                [18, 32, 768, 768],
-                [3, 2, 1],
-                true,
-                DType::F32,
-                None,
-            );
+            conv(&mut v, [288, 512, 128, 128], [3, 1, 1], true, DType::F32, None);
+            conv(&mut v, [18, 32, 768, 768], [3, 2, 1], true, DType::F32, None);
             convt(&mut v, [18, 32, 96, 96], 4, true, DType::F32, None);
         }
     }
@@ -719,13 +687,7 @@ mod tests {
     use crate::tensor::Rng;
 
     /// conv2d straight from PyTorch's NCHW / OIHW definitions, to check the layout conversion.
-    fn torch_conv2d(
-        x: &[f32],
-        [cin, h, w]: [usize; 3],
-        wt: &[f32],
-        cout: usize,
-        [k, s, p]: [usize; 3],
-    ) -> Vec<f64> {
+    fn torch_conv2d(x: &[f32], [cin, h, w]: [usize; 3], wt: &[f32], cout: usize, [k, s, p]: [usize; 3]) -> Vec<f64> {
         let ho = (h + 2 * p - k) / s + 1;
         let wo = (w + 2 * p - k) / s + 1;
         let mut out = vec![0f64; cout * ho * wo];
@@ -780,11 +742,7 @@ mod tests {
             None,
         );
         let (ho, wo) = ((h + 2 * p - k) / s + 1, (w + 2 * p - k) / s + 1);
-        let want = nchw_to_hwc(
-            &want.iter().map(|&v| v as f32).collect::<Vec<_>>(),
-            cout,
-            ho * wo,
-        );
+        let want = nchw_to_hwc(&want.iter().map(|&v| v as f32).collect::<Vec<_>>(), cout, ho * wo);
         for (a, b) in got.iter().zip(&want) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
         }
@@ -816,14 +774,7 @@ mod tests {
             }
         }
         let gw = conv_transpose_weight_from_torch(&wt).unwrap();
-        let got = conv_transpose2d_ref(
-            &nchw_to_hwc(&x, cin, h * w),
-            [h, w, cin],
-            &gw.data,
-            cout,
-            k,
-            None,
-        );
+        let got = conv_transpose2d_ref(&nchw_to_hwc(&x, cin, h * w), [h, w, cin], &gw.data, cout, k, None);
         let want = nchw_to_hwc(&want, cout, ho * wo);
         for (a, b) in got.iter().zip(&want) {
             assert!((a - b).abs() < 1e-5, "{a} vs {b}");
@@ -834,17 +785,13 @@ mod tests {
     fn bad_shapes_are_errors() {
         let mut g = Graph::new();
         let x = g.input("x", &[4, 4, 3]).unwrap();
-        let w = g
-            .weight("w", &HostTensor::zeros(&[9 * 2, 5]), DType::F32)
-            .unwrap();
+        let w = g.weight("w", &HostTensor::zeros(&[9 * 2, 5]), DType::F32).unwrap();
         let e = g
             .conv2d("c", x, w, None, Conv2dParams::new(3, 1, 1))
             .unwrap_err()
             .to_string();
         assert!(e.contains("[4, 4, 3]") && e.contains("[18, 5]"), "{e}");
-        let w = g
-            .weight("w2", &HostTensor::zeros(&[25 * 3, 5]), DType::F32)
-            .unwrap();
+        let w = g.weight("w2", &HostTensor::zeros(&[25 * 3, 5]), DType::F32).unwrap();
         let e = g
             .conv2d("c", x, w, None, Conv2dParams::new(5, 1, 0))
             .unwrap_err()

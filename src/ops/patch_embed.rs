@@ -72,13 +72,7 @@ impl Op for PatchEmbed {
 /// CPU reference from the spec, f64: `tokens[y·w + x, c] = b[c] + Σ_{ci, ky, kx}
 /// W[c, ci, ky, kx] · img[P·y + ky, P·x + kx, ci]`, with `W[c, ci, ky, kx]` read from the GPU
 /// layout at `((ky·P + kx)·Cin + ci, c)`.
-pub fn patch_embed_ref(
-    img: &[f32],
-    [h, w, cin]: [usize; 3],
-    wt: &[f32],
-    bias: &[f32],
-    patch: usize,
-) -> Vec<f32> {
+pub fn patch_embed_ref(img: &[f32], [h, w, cin]: [usize; 3], wt: &[f32], bias: &[f32], patch: usize) -> Vec<f32> {
     let c_out = bias.len();
     let (ph, pw) = (h / patch, w / patch);
     let mut out = vec![0f32; ph * pw * c_out];
@@ -144,16 +138,7 @@ impl Graph {
                 "image height {h} and width {wd} (shape {xs:?}) must both be multiples of the patch size {patch}"
             )));
         }
-        let cout = check_weight(
-            self,
-            "patch_embed",
-            name,
-            w,
-            Some(b),
-            patch * patch,
-            cin,
-            &xs,
-        )?;
+        let cout = check_weight(self, "patch_embed", name, w, Some(b), patch * patch, cin, &xs)?;
         let conv = Conv2d {
             h,
             w: wd,
@@ -168,12 +153,7 @@ impl Graph {
             pix_per_row: 1,
         };
         let n = (h / patch) * (wd / patch);
-        self.add_node(
-            name,
-            Arc::new(PatchEmbed { conv }),
-            &[img, w, b],
-            &[n, cout],
-        )
+        self.add_node(name, Arc::new(PatchEmbed { conv }), &[img, w, b], &[n, cout])
     }
 }
 
@@ -182,11 +162,7 @@ impl Graph {
 pub fn cases(mode: Mode) -> Vec<OpCase> {
     use super::cases::{rand_input, Tol, TUNINGS};
     let mut v = Vec::new();
-    let push = |v: &mut Vec<OpCase>,
-                [h, w, c]: [usize; 3],
-                patch: usize,
-                dt: DType,
-                tuning: Option<Tuning>| {
+    let push = |v: &mut Vec<OpCase>, [h, w, c]: [usize; 3], patch: usize, dt: DType, tuning: Option<Tuning>| {
         let name = format!(
             "patch_embed/{}/{}/{h}x{w}x3->{c}/p{patch}",
             tuning.map_or("device", |t| t.name()),
@@ -236,15 +212,10 @@ mod tests {
     fn non_multiple_sizes_are_errors() {
         let mut g = Graph::new();
         let img = g.input("img", &[40, 32, 3]).unwrap();
-        let w = g
-            .weight("w", &HostTensor::zeros(&[768, 8]), DType::F32)
-            .unwrap();
+        let w = g.weight("w", &HostTensor::zeros(&[768, 8]), DType::F32).unwrap();
         let b = g.weight("b", &HostTensor::zeros(&[8]), DType::F32).unwrap();
         let e = g.patch_embed("pe", img, w, b, 16).unwrap_err().to_string();
-        assert!(
-            e.contains("40") && e.contains("32") && e.contains("16"),
-            "{e}"
-        );
+        assert!(e.contains("40") && e.contains("32") && e.contains("16"), "{e}");
         let img = g.input("img2", &[32, 32, 3]).unwrap();
         let y = g.patch_embed("pe", img, w, b, 16).unwrap();
         assert_eq!(g.shape(y), &[4, 8]);
