@@ -81,13 +81,20 @@ fn epilogue(row: u32, col: u32, acc: f32) {
 }
 
 // ---- CPU-device (lavapipe) tuning: the no-shared-memory "broadcast" kernel -------------------
-// A workgroup is 8 lanes along the columns; it owns 8 rows × 128 columns. Lane l holds 8 rows ×
-// 4 vec4 at columns band*128 + j*32 + l*4 (j = 0..3), so each j is one contiguous 128-byte load
-// across the lanes, and every lane reads the same A value (rows come from the workgroup id only).
-// Workgroups walk down the row blocks of one column band before moving on, which keeps the
-// band of W in cache.
-const CPU_ROWS: u32 = 8u;
-const CPU_BAND: u32 = 128u;
+// A workgroup is 8 lanes along the columns; it owns CPU_ROWS rows × CPU_BAND columns. Lane l
+// holds CPU_ROWS rows × CPU_VECS vec4 at columns band*CPU_BAND + j*32 + l*4, so each j is one
+// contiguous 128-byte load across the lanes, and every lane reads the same A value (rows come
+// from the workgroup id only). Workgroups walk down the row blocks of one column band before
+// moving on, which keeps the band of W in cache.
+// Why this shape (measured on llvmpipe 22.3, engine.md): an A load whose address is uniform over
+// the workgroup is one scalar load + broadcast, nearly free; a lane-dependent W load is done lane
+// by lane with a bounds check (about 60 FMA-times per vec4 across 8 lanes), so each loaded W
+// vector must feed many rows. 16 rows × 8 vec4 measured ~1.6× faster than 8 rows × 4 vec4;
+// accumulators are named variables, since local arrays live in scratch memory.
+// ---- begin generated: tools/gen_matmul_cpu.py 16 8 (do not edit by hand) ----
+const CPU_ROWS: u32 = 16u;
+const CPU_VECS: u32 = 8u;
+const CPU_BAND: u32 = 256u;
 
 @compute @workgroup_size(8)
 fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -100,16 +107,22 @@ fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     }
     let r0 = (flat % row_blocks) * CPU_ROWS;
     let c0 = (flat / row_blocks) * CPU_BAND + lane * 4u;
-    // Accumulators are named registers rather than an array, so the driver never spills them to
-    // indexed scratch memory; row offsets depend on the workgroup only, so A loads are uniform.
-    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0);
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0);
+    var acc8_0 = vec4<f32>(0.0); var acc8_1 = vec4<f32>(0.0); var acc8_2 = vec4<f32>(0.0); var acc8_3 = vec4<f32>(0.0); var acc8_4 = vec4<f32>(0.0); var acc8_5 = vec4<f32>(0.0); var acc8_6 = vec4<f32>(0.0); var acc8_7 = vec4<f32>(0.0);
+    var acc9_0 = vec4<f32>(0.0); var acc9_1 = vec4<f32>(0.0); var acc9_2 = vec4<f32>(0.0); var acc9_3 = vec4<f32>(0.0); var acc9_4 = vec4<f32>(0.0); var acc9_5 = vec4<f32>(0.0); var acc9_6 = vec4<f32>(0.0); var acc9_7 = vec4<f32>(0.0);
+    var acc10_0 = vec4<f32>(0.0); var acc10_1 = vec4<f32>(0.0); var acc10_2 = vec4<f32>(0.0); var acc10_3 = vec4<f32>(0.0); var acc10_4 = vec4<f32>(0.0); var acc10_5 = vec4<f32>(0.0); var acc10_6 = vec4<f32>(0.0); var acc10_7 = vec4<f32>(0.0);
+    var acc11_0 = vec4<f32>(0.0); var acc11_1 = vec4<f32>(0.0); var acc11_2 = vec4<f32>(0.0); var acc11_3 = vec4<f32>(0.0); var acc11_4 = vec4<f32>(0.0); var acc11_5 = vec4<f32>(0.0); var acc11_6 = vec4<f32>(0.0); var acc11_7 = vec4<f32>(0.0);
+    var acc12_0 = vec4<f32>(0.0); var acc12_1 = vec4<f32>(0.0); var acc12_2 = vec4<f32>(0.0); var acc12_3 = vec4<f32>(0.0); var acc12_4 = vec4<f32>(0.0); var acc12_5 = vec4<f32>(0.0); var acc12_6 = vec4<f32>(0.0); var acc12_7 = vec4<f32>(0.0);
+    var acc13_0 = vec4<f32>(0.0); var acc13_1 = vec4<f32>(0.0); var acc13_2 = vec4<f32>(0.0); var acc13_3 = vec4<f32>(0.0); var acc13_4 = vec4<f32>(0.0); var acc13_5 = vec4<f32>(0.0); var acc13_6 = vec4<f32>(0.0); var acc13_7 = vec4<f32>(0.0);
+    var acc14_0 = vec4<f32>(0.0); var acc14_1 = vec4<f32>(0.0); var acc14_2 = vec4<f32>(0.0); var acc14_3 = vec4<f32>(0.0); var acc14_4 = vec4<f32>(0.0); var acc14_5 = vec4<f32>(0.0); var acc14_6 = vec4<f32>(0.0); var acc14_7 = vec4<f32>(0.0);
+    var acc15_0 = vec4<f32>(0.0); var acc15_1 = vec4<f32>(0.0); var acc15_2 = vec4<f32>(0.0); var acc15_3 = vec4<f32>(0.0); var acc15_4 = vec4<f32>(0.0); var acc15_5 = vec4<f32>(0.0); var acc15_6 = vec4<f32>(0.0); var acc15_7 = vec4<f32>(0.0);
     let ra0 = p.off_a + min(r0 + 0u, p.m - 1u) * p.k;
     let ra1 = p.off_a + min(r0 + 1u, p.m - 1u) * p.k;
     let ra2 = p.off_a + min(r0 + 2u, p.m - 1u) * p.k;
@@ -118,50 +131,109 @@ fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     let ra5 = p.off_a + min(r0 + 5u, p.m - 1u) * p.k;
     let ra6 = p.off_a + min(r0 + 6u, p.m - 1u) * p.k;
     let ra7 = p.off_a + min(r0 + 7u, p.m - 1u) * p.k;
-    let full = (c0 + 3u * 32u + 4u) <= p.n;
+    let ra8 = p.off_a + min(r0 + 8u, p.m - 1u) * p.k;
+    let ra9 = p.off_a + min(r0 + 9u, p.m - 1u) * p.k;
+    let ra10 = p.off_a + min(r0 + 10u, p.m - 1u) * p.k;
+    let ra11 = p.off_a + min(r0 + 11u, p.m - 1u) * p.k;
+    let ra12 = p.off_a + min(r0 + 12u, p.m - 1u) * p.k;
+    let ra13 = p.off_a + min(r0 + 13u, p.m - 1u) * p.k;
+    let ra14 = p.off_a + min(r0 + 14u, p.m - 1u) * p.k;
+    let ra15 = p.off_a + min(r0 + 15u, p.m - 1u) * p.k;
+    let full = (c0 + 32u * (CPU_VECS - 1u) + 4u) <= p.n;
     for (var k = 0u; k < p.k; k++) {
         let wrow = k * p.n + c0;
         var b0: vec4<f32>;
         var b1: vec4<f32>;
         var b2: vec4<f32>;
         var b3: vec4<f32>;
+        var b4: vec4<f32>;
+        var b5: vec4<f32>;
+        var b6: vec4<f32>;
+        var b7: vec4<f32>;
         if (full) {
             b0 = load_w4(wrow + 0u);
             b1 = load_w4(wrow + 32u);
             b2 = load_w4(wrow + 64u);
             b3 = load_w4(wrow + 96u);
+            b4 = load_w4(wrow + 128u);
+            b5 = load_w4(wrow + 160u);
+            b6 = load_w4(wrow + 192u);
+            b7 = load_w4(wrow + 224u);
         } else {
             b0 = load_w4_guarded(k, c0 + 0u);
             b1 = load_w4_guarded(k, c0 + 32u);
             b2 = load_w4_guarded(k, c0 + 64u);
             b3 = load_w4_guarded(k, c0 + 96u);
+            b4 = load_w4_guarded(k, c0 + 128u);
+            b5 = load_w4_guarded(k, c0 + 160u);
+            b6 = load_w4_guarded(k, c0 + 192u);
+            b7 = load_w4_guarded(k, c0 + 224u);
         }
         let a0 = vec4<f32>(a[ra0 + k]);
-        acc0_0 = fma(a0, b0, acc0_0); acc0_1 = fma(a0, b1, acc0_1); acc0_2 = fma(a0, b2, acc0_2); acc0_3 = fma(a0, b3, acc0_3);
+        acc0_0 = fma(a0, b0, acc0_0); acc0_1 = fma(a0, b1, acc0_1); acc0_2 = fma(a0, b2, acc0_2); acc0_3 = fma(a0, b3, acc0_3); acc0_4 = fma(a0, b4, acc0_4); acc0_5 = fma(a0, b5, acc0_5); acc0_6 = fma(a0, b6, acc0_6); acc0_7 = fma(a0, b7, acc0_7);
         let a1 = vec4<f32>(a[ra1 + k]);
-        acc1_0 = fma(a1, b0, acc1_0); acc1_1 = fma(a1, b1, acc1_1); acc1_2 = fma(a1, b2, acc1_2); acc1_3 = fma(a1, b3, acc1_3);
+        acc1_0 = fma(a1, b0, acc1_0); acc1_1 = fma(a1, b1, acc1_1); acc1_2 = fma(a1, b2, acc1_2); acc1_3 = fma(a1, b3, acc1_3); acc1_4 = fma(a1, b4, acc1_4); acc1_5 = fma(a1, b5, acc1_5); acc1_6 = fma(a1, b6, acc1_6); acc1_7 = fma(a1, b7, acc1_7);
         let a2 = vec4<f32>(a[ra2 + k]);
-        acc2_0 = fma(a2, b0, acc2_0); acc2_1 = fma(a2, b1, acc2_1); acc2_2 = fma(a2, b2, acc2_2); acc2_3 = fma(a2, b3, acc2_3);
+        acc2_0 = fma(a2, b0, acc2_0); acc2_1 = fma(a2, b1, acc2_1); acc2_2 = fma(a2, b2, acc2_2); acc2_3 = fma(a2, b3, acc2_3); acc2_4 = fma(a2, b4, acc2_4); acc2_5 = fma(a2, b5, acc2_5); acc2_6 = fma(a2, b6, acc2_6); acc2_7 = fma(a2, b7, acc2_7);
         let a3 = vec4<f32>(a[ra3 + k]);
-        acc3_0 = fma(a3, b0, acc3_0); acc3_1 = fma(a3, b1, acc3_1); acc3_2 = fma(a3, b2, acc3_2); acc3_3 = fma(a3, b3, acc3_3);
+        acc3_0 = fma(a3, b0, acc3_0); acc3_1 = fma(a3, b1, acc3_1); acc3_2 = fma(a3, b2, acc3_2); acc3_3 = fma(a3, b3, acc3_3); acc3_4 = fma(a3, b4, acc3_4); acc3_5 = fma(a3, b5, acc3_5); acc3_6 = fma(a3, b6, acc3_6); acc3_7 = fma(a3, b7, acc3_7);
         let a4 = vec4<f32>(a[ra4 + k]);
-        acc4_0 = fma(a4, b0, acc4_0); acc4_1 = fma(a4, b1, acc4_1); acc4_2 = fma(a4, b2, acc4_2); acc4_3 = fma(a4, b3, acc4_3);
+        acc4_0 = fma(a4, b0, acc4_0); acc4_1 = fma(a4, b1, acc4_1); acc4_2 = fma(a4, b2, acc4_2); acc4_3 = fma(a4, b3, acc4_3); acc4_4 = fma(a4, b4, acc4_4); acc4_5 = fma(a4, b5, acc4_5); acc4_6 = fma(a4, b6, acc4_6); acc4_7 = fma(a4, b7, acc4_7);
         let a5 = vec4<f32>(a[ra5 + k]);
-        acc5_0 = fma(a5, b0, acc5_0); acc5_1 = fma(a5, b1, acc5_1); acc5_2 = fma(a5, b2, acc5_2); acc5_3 = fma(a5, b3, acc5_3);
+        acc5_0 = fma(a5, b0, acc5_0); acc5_1 = fma(a5, b1, acc5_1); acc5_2 = fma(a5, b2, acc5_2); acc5_3 = fma(a5, b3, acc5_3); acc5_4 = fma(a5, b4, acc5_4); acc5_5 = fma(a5, b5, acc5_5); acc5_6 = fma(a5, b6, acc5_6); acc5_7 = fma(a5, b7, acc5_7);
         let a6 = vec4<f32>(a[ra6 + k]);
-        acc6_0 = fma(a6, b0, acc6_0); acc6_1 = fma(a6, b1, acc6_1); acc6_2 = fma(a6, b2, acc6_2); acc6_3 = fma(a6, b3, acc6_3);
+        acc6_0 = fma(a6, b0, acc6_0); acc6_1 = fma(a6, b1, acc6_1); acc6_2 = fma(a6, b2, acc6_2); acc6_3 = fma(a6, b3, acc6_3); acc6_4 = fma(a6, b4, acc6_4); acc6_5 = fma(a6, b5, acc6_5); acc6_6 = fma(a6, b6, acc6_6); acc6_7 = fma(a6, b7, acc6_7);
         let a7 = vec4<f32>(a[ra7 + k]);
-        acc7_0 = fma(a7, b0, acc7_0); acc7_1 = fma(a7, b1, acc7_1); acc7_2 = fma(a7, b2, acc7_2); acc7_3 = fma(a7, b3, acc7_3);
+        acc7_0 = fma(a7, b0, acc7_0); acc7_1 = fma(a7, b1, acc7_1); acc7_2 = fma(a7, b2, acc7_2); acc7_3 = fma(a7, b3, acc7_3); acc7_4 = fma(a7, b4, acc7_4); acc7_5 = fma(a7, b5, acc7_5); acc7_6 = fma(a7, b6, acc7_6); acc7_7 = fma(a7, b7, acc7_7);
+        let a8 = vec4<f32>(a[ra8 + k]);
+        acc8_0 = fma(a8, b0, acc8_0); acc8_1 = fma(a8, b1, acc8_1); acc8_2 = fma(a8, b2, acc8_2); acc8_3 = fma(a8, b3, acc8_3); acc8_4 = fma(a8, b4, acc8_4); acc8_5 = fma(a8, b5, acc8_5); acc8_6 = fma(a8, b6, acc8_6); acc8_7 = fma(a8, b7, acc8_7);
+        let a9 = vec4<f32>(a[ra9 + k]);
+        acc9_0 = fma(a9, b0, acc9_0); acc9_1 = fma(a9, b1, acc9_1); acc9_2 = fma(a9, b2, acc9_2); acc9_3 = fma(a9, b3, acc9_3); acc9_4 = fma(a9, b4, acc9_4); acc9_5 = fma(a9, b5, acc9_5); acc9_6 = fma(a9, b6, acc9_6); acc9_7 = fma(a9, b7, acc9_7);
+        let a10 = vec4<f32>(a[ra10 + k]);
+        acc10_0 = fma(a10, b0, acc10_0); acc10_1 = fma(a10, b1, acc10_1); acc10_2 = fma(a10, b2, acc10_2); acc10_3 = fma(a10, b3, acc10_3); acc10_4 = fma(a10, b4, acc10_4); acc10_5 = fma(a10, b5, acc10_5); acc10_6 = fma(a10, b6, acc10_6); acc10_7 = fma(a10, b7, acc10_7);
+        let a11 = vec4<f32>(a[ra11 + k]);
+        acc11_0 = fma(a11, b0, acc11_0); acc11_1 = fma(a11, b1, acc11_1); acc11_2 = fma(a11, b2, acc11_2); acc11_3 = fma(a11, b3, acc11_3); acc11_4 = fma(a11, b4, acc11_4); acc11_5 = fma(a11, b5, acc11_5); acc11_6 = fma(a11, b6, acc11_6); acc11_7 = fma(a11, b7, acc11_7);
+        let a12 = vec4<f32>(a[ra12 + k]);
+        acc12_0 = fma(a12, b0, acc12_0); acc12_1 = fma(a12, b1, acc12_1); acc12_2 = fma(a12, b2, acc12_2); acc12_3 = fma(a12, b3, acc12_3); acc12_4 = fma(a12, b4, acc12_4); acc12_5 = fma(a12, b5, acc12_5); acc12_6 = fma(a12, b6, acc12_6); acc12_7 = fma(a12, b7, acc12_7);
+        let a13 = vec4<f32>(a[ra13 + k]);
+        acc13_0 = fma(a13, b0, acc13_0); acc13_1 = fma(a13, b1, acc13_1); acc13_2 = fma(a13, b2, acc13_2); acc13_3 = fma(a13, b3, acc13_3); acc13_4 = fma(a13, b4, acc13_4); acc13_5 = fma(a13, b5, acc13_5); acc13_6 = fma(a13, b6, acc13_6); acc13_7 = fma(a13, b7, acc13_7);
+        let a14 = vec4<f32>(a[ra14 + k]);
+        acc14_0 = fma(a14, b0, acc14_0); acc14_1 = fma(a14, b1, acc14_1); acc14_2 = fma(a14, b2, acc14_2); acc14_3 = fma(a14, b3, acc14_3); acc14_4 = fma(a14, b4, acc14_4); acc14_5 = fma(a14, b5, acc14_5); acc14_6 = fma(a14, b6, acc14_6); acc14_7 = fma(a14, b7, acc14_7);
+        let a15 = vec4<f32>(a[ra15 + k]);
+        acc15_0 = fma(a15, b0, acc15_0); acc15_1 = fma(a15, b1, acc15_1); acc15_2 = fma(a15, b2, acc15_2); acc15_3 = fma(a15, b3, acc15_3); acc15_4 = fma(a15, b4, acc15_4); acc15_5 = fma(a15, b5, acc15_5); acc15_6 = fma(a15, b6, acc15_6); acc15_7 = fma(a15, b7, acc15_7);
     }
-    store_row(r0 + 0u, c0, array<vec4<f32>, 4>(acc0_0, acc0_1, acc0_2, acc0_3), 4u);
-    store_row(r0 + 1u, c0, array<vec4<f32>, 4>(acc1_0, acc1_1, acc1_2, acc1_3), 4u);
-    store_row(r0 + 2u, c0, array<vec4<f32>, 4>(acc2_0, acc2_1, acc2_2, acc2_3), 4u);
-    store_row(r0 + 3u, c0, array<vec4<f32>, 4>(acc3_0, acc3_1, acc3_2, acc3_3), 4u);
-    store_row(r0 + 4u, c0, array<vec4<f32>, 4>(acc4_0, acc4_1, acc4_2, acc4_3), 4u);
-    store_row(r0 + 5u, c0, array<vec4<f32>, 4>(acc5_0, acc5_1, acc5_2, acc5_3), 4u);
-    store_row(r0 + 6u, c0, array<vec4<f32>, 4>(acc6_0, acc6_1, acc6_2, acc6_3), 4u);
-    store_row(r0 + 7u, c0, array<vec4<f32>, 4>(acc7_0, acc7_1, acc7_2, acc7_3), 4u);
+    store_row(r0 + 0u, c0, array<vec4<f32>, 8>(acc0_0, acc0_1, acc0_2, acc0_3, acc0_4, acc0_5, acc0_6, acc0_7));
+    store_row(r0 + 1u, c0, array<vec4<f32>, 8>(acc1_0, acc1_1, acc1_2, acc1_3, acc1_4, acc1_5, acc1_6, acc1_7));
+    store_row(r0 + 2u, c0, array<vec4<f32>, 8>(acc2_0, acc2_1, acc2_2, acc2_3, acc2_4, acc2_5, acc2_6, acc2_7));
+    store_row(r0 + 3u, c0, array<vec4<f32>, 8>(acc3_0, acc3_1, acc3_2, acc3_3, acc3_4, acc3_5, acc3_6, acc3_7));
+    store_row(r0 + 4u, c0, array<vec4<f32>, 8>(acc4_0, acc4_1, acc4_2, acc4_3, acc4_4, acc4_5, acc4_6, acc4_7));
+    store_row(r0 + 5u, c0, array<vec4<f32>, 8>(acc5_0, acc5_1, acc5_2, acc5_3, acc5_4, acc5_5, acc5_6, acc5_7));
+    store_row(r0 + 6u, c0, array<vec4<f32>, 8>(acc6_0, acc6_1, acc6_2, acc6_3, acc6_4, acc6_5, acc6_6, acc6_7));
+    store_row(r0 + 7u, c0, array<vec4<f32>, 8>(acc7_0, acc7_1, acc7_2, acc7_3, acc7_4, acc7_5, acc7_6, acc7_7));
+    store_row(r0 + 8u, c0, array<vec4<f32>, 8>(acc8_0, acc8_1, acc8_2, acc8_3, acc8_4, acc8_5, acc8_6, acc8_7));
+    store_row(r0 + 9u, c0, array<vec4<f32>, 8>(acc9_0, acc9_1, acc9_2, acc9_3, acc9_4, acc9_5, acc9_6, acc9_7));
+    store_row(r0 + 10u, c0, array<vec4<f32>, 8>(acc10_0, acc10_1, acc10_2, acc10_3, acc10_4, acc10_5, acc10_6, acc10_7));
+    store_row(r0 + 11u, c0, array<vec4<f32>, 8>(acc11_0, acc11_1, acc11_2, acc11_3, acc11_4, acc11_5, acc11_6, acc11_7));
+    store_row(r0 + 12u, c0, array<vec4<f32>, 8>(acc12_0, acc12_1, acc12_2, acc12_3, acc12_4, acc12_5, acc12_6, acc12_7));
+    store_row(r0 + 13u, c0, array<vec4<f32>, 8>(acc13_0, acc13_1, acc13_2, acc13_3, acc13_4, acc13_5, acc13_6, acc13_7));
+    store_row(r0 + 14u, c0, array<vec4<f32>, 8>(acc14_0, acc14_1, acc14_2, acc14_3, acc14_4, acc14_5, acc14_6, acc14_7));
+    store_row(r0 + 15u, c0, array<vec4<f32>, 8>(acc15_0, acc15_1, acc15_2, acc15_3, acc15_4, acc15_5, acc15_6, acc15_7));
 }
+
+fn store_row(r: u32, c0: u32, vs: array<vec4<f32>, 8>) {
+    if (r >= p.m) {
+        return;
+    }
+    for (var j = 0u; j < CPU_VECS; j++) {
+        for (var e = 0u; e < 4u; e++) {
+            let c = c0 + j * 32u + e;
+            if (c < p.n) {
+                epilogue(r, c, vs[j][e]);
+            }
+        }
+    }
+}
+// ---- end generated ----
 
 // Four weights of row k from column c, zero past the last column (ragged last band).
 fn load_w4_guarded(k: u32, c: u32) -> vec4<f32> {
@@ -172,20 +244,6 @@ fn load_w4_guarded(k: u32, c: u32) -> vec4<f32> {
         }
     }
     return v;
-}
-
-fn store_row(r: u32, c0: u32, vs: array<vec4<f32>, 4>, nv: u32) {
-    if (r >= p.m) {
-        return;
-    }
-    for (var j = 0u; j < nv; j++) {
-        for (var e = 0u; e < 4u; e++) {
-            let c = c0 + j * 32u + e;
-            if (c < p.n) {
-                epilogue(r, c, vs[j][e]);
-            }
-        }
-    }
 }
 
 // ---- GPU tuning: 64×64 output tiles, 16×16 threads of 4×4 outputs, K in steps of 16 ----------

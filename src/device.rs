@@ -1,9 +1,11 @@
 //! GPU device: adapter choice, the limits and features we request, the capability report
 //! (`huprior3r info`), and the error plumbing that turns wgpu validation errors into values.
 
+use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
+use crate::shaders::Kernel;
 
 /// Which kernel tuning the hot ops (matmul, attention, conv) use.
 ///
@@ -65,6 +67,8 @@ struct Inner {
     tuning: Tuning,
     binding_limit: u64,
     uncaptured: Arc<Mutex<Vec<String>>>,
+    modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
+    pipelines: Mutex<HashMap<(Kernel, Vec<bool>), (wgpu::ComputePipeline, wgpu::BindGroupLayout)>>,
 }
 
 /// An open GPU device. Cheap to clone (shared handle).
@@ -169,6 +173,8 @@ impl Device {
                 tuning,
                 binding_limit,
                 uncaptured,
+                modules: Mutex::new(HashMap::new()),
+                pipelines: Mutex::new(HashMap::new()),
             }),
         })
     }
@@ -261,6 +267,82 @@ impl Device {
                 msg,
             })
         }
+    }
+
+    /// The compute pipeline of `kernel` for a bind group of the uniform params at binding 0 and
+    /// storage buffers at 1.. (`read_only` per binding), with its layout. Compiled once per device;
+    /// the flag says whether this call compiled it.
+    pub fn pipeline(
+        &self,
+        kernel: &Kernel,
+        read_only: &[bool],
+    ) -> Result<((wgpu::ComputePipeline, wgpu::BindGroupLayout), bool)> {
+        let key = (kernel.clone(), read_only.to_vec());
+        if let Some(p) = self.inner.pipelines.lock().unwrap().get(&key) {
+            return Ok((p.clone(), false));
+        }
+        let dev = &self.inner.device;
+        let module = {
+            let mut modules = self.inner.modules.lock().unwrap();
+            match modules.get(kernel.file) {
+                Some(m) => m.clone(),
+                None => {
+                    let src = kernel.source()?;
+                    let m = self.scoped(&format!("compiling shader `{}`", kernel.file), || {
+                        dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+                            label: Some(kernel.file),
+                            source: wgpu::ShaderSource::Wgsl(src.into()),
+                        })
+                    })?;
+                    modules.insert(kernel.file, m.clone());
+                    m
+                }
+            }
+        };
+        let buffer_entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let mut entries = vec![buffer_entry(0, wgpu::BufferBindingType::Uniform)];
+        for (i, &ro) in read_only.iter().enumerate() {
+            entries.push(buffer_entry(
+                i as u32 + 1,
+                wgpu::BufferBindingType::Storage { read_only: ro },
+            ));
+        }
+        let label = kernel.label();
+        let made = self.scoped(&format!("creating pipeline `{label}`"), || {
+            let bgl = dev.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(&label),
+                entries: &entries,
+            });
+            let layout = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(&label),
+                bind_group_layouts: &[Some(&bgl)],
+                immediate_size: 0,
+            });
+            let constants: Vec<(&str, f64)> = kernel.constants.iter().map(|(n, v)| (*n, *v as f64)).collect();
+            let pipe = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&label),
+                layout: Some(&layout),
+                module: &module,
+                entry_point: Some(kernel.entry),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &constants,
+                    zero_initialize_workgroup_memory: false,
+                },
+                cache: None,
+            });
+            (pipe, bgl)
+        })?;
+        self.inner.pipelines.lock().unwrap().insert(key, made.clone());
+        Ok((made, true))
     }
 
     /// The adapter report printed by `huprior3r info`.

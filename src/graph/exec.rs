@@ -71,7 +71,9 @@ pub struct CompileTimes {
     pub upload_ms: f64,
     pub pipeline_ms: f64,
     pub bind_ms: f64,
+    /// Distinct pipelines the graph uses, and how many of them this compile had to build.
     pub pipelines: usize,
+    pub new_pipelines: usize,
 }
 
 /// Outputs of one run, by name.
@@ -260,76 +262,20 @@ impl Executable {
         });
         device.queue().write_buffer(&uniform, 0, &ubytes);
 
-        // Pipelines, cached per (kernel, read-only signature).
+        // Pipelines: compiled once per device (kernel variant × binding signature), shared by
+        // every graph compiled on it.
         let t2 = Instant::now();
-        let mut modules: HashMap<&'static str, wgpu::ShaderModule> = HashMap::new();
         let mut pipelines: HashMap<(Kernel, Vec<bool>), (wgpu::ComputePipeline, wgpu::BindGroupLayout)> =
             HashMap::new();
+        let mut new_pipelines = 0;
         for p in &pending {
             let sig: Vec<bool> = p.windows.iter().map(|w| w.1).collect();
-            let key = (p.kernel.clone(), sig.clone());
+            let key = (p.kernel.clone(), sig);
             if pipelines.contains_key(&key) {
                 continue;
             }
-            let k = &p.kernel;
-            if !modules.contains_key(k.file) {
-                let src = k.source()?;
-                let m = device.scoped(&format!("compiling shader `{}`", k.file), || {
-                    wdev.create_shader_module(wgpu::ShaderModuleDescriptor {
-                        label: Some(k.file),
-                        source: wgpu::ShaderSource::Wgsl(src.into()),
-                    })
-                })?;
-                modules.insert(k.file, m);
-            }
-            let module = &modules[k.file];
-            let mut entries = vec![wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            }];
-            for (i, &ro) in sig.iter().enumerate() {
-                entries.push(wgpu::BindGroupLayoutEntry {
-                    binding: i as u32 + 1,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Storage { read_only: ro },
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                });
-            }
-            let label = k.label();
-            let made = device.scoped(&format!("creating pipeline `{label}`"), || {
-                let bgl = wdev.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                    label: Some(&label),
-                    entries: &entries,
-                });
-                let layout = wdev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                    label: Some(&label),
-                    bind_group_layouts: &[Some(&bgl)],
-                    immediate_size: 0,
-                });
-                let constants: Vec<(&str, f64)> = k.constants.iter().map(|(n, v)| (*n, *v as f64)).collect();
-                let pipe = wdev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(&label),
-                    layout: Some(&layout),
-                    module,
-                    entry_point: Some(k.entry),
-                    compilation_options: wgpu::PipelineCompilationOptions {
-                        constants: &constants,
-                        zero_initialize_workgroup_memory: false,
-                    },
-                    cache: None,
-                });
-                (pipe, bgl)
-            })?;
+            let (made, fresh) = device.pipeline(&key.0, &key.1)?;
+            new_pipelines += fresh as usize;
             pipelines.insert(key, made);
         }
         let pipeline_ms = ms(t2);
@@ -420,6 +366,7 @@ impl Executable {
                 pipeline_ms,
                 bind_ms,
                 pipelines: pipelines.len(),
+                new_pipelines,
             },
         })
     }

@@ -32,8 +32,8 @@ pub struct MatMul {
     pub tuning: Option<Tuning>,
 }
 
-const CPU_ROWS: usize = 8;
-const CPU_BAND: usize = 128;
+const CPU_ROWS: usize = 16;
+const CPU_BAND: usize = 256;
 const GPU_TILE: usize = 64;
 
 impl MatMul {
