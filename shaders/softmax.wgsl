@@ -7,13 +7,14 @@
 //   1 x        array<f32>  [R, C] row-major, element (r, c) at off_x + r*C + c
 //   2 out      array<f32>  [R, C] at off_o + r*C + c
 //
-// Three passes per row: the maximum, exp(x − max) written to out while summing, then the scale
-// by 1/sum (so exp runs once per element).
+// Two passes per row: an online maximum and sum (one exp per element: when x exceeds the running
+// maximum m the sum is rescaled, s·exp(m − x) + 1, else s + exp(x − m)), then
+// out = exp(x − max) / sum. Partial (max, sum) pairs merge as (M, s_a·e^(m_a−M) + s_b·e^(m_b−M)).
 //
 // Entry points:
 //   softmax_cpu  lavapipe tuning: one row per invocation, 8 invocations per workgroup, no shared
 //                memory or barriers.
-//   softmax_gpu  one row per workgroup of 64 invocations, tree reductions in shared memory.
+//   softmax_gpu  one row per workgroup of 64 invocations, a tree merge in shared memory.
 
 struct Params {
     rows: u32,
@@ -40,37 +41,40 @@ fn softmax_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     let xb = p.off_x + r * c;
     let ob = p.off_o + r * c;
     let c4 = c & ~3u;
+    // Four online (max, sum) accumulators; the first element seeds them with sum 0.
     var m4 = vec4<f32>(x[xb]);
-    for (var k = 0u; k < c4; k += 4u) {
-        m4 = max(m4, vec4<f32>(x[xb + k], x[xb + k + 1u], x[xb + k + 2u], x[xb + k + 3u]));
-    }
-    for (var k = c4; k < c; k++) {
-        m4.x = max(m4.x, x[xb + k]);
-    }
-    let m = max(max(m4.x, m4.y), max(m4.z, m4.w));
     var s4 = vec4<f32>(0.0);
     for (var k = 0u; k < c4; k += 4u) {
-        let e = exp(vec4<f32>(x[xb + k], x[xb + k + 1u], x[xb + k + 2u], x[xb + k + 3u]) - m);
-        out[ob + k] = e.x;
-        out[ob + k + 1u] = e.y;
-        out[ob + k + 2u] = e.z;
-        out[ob + k + 3u] = e.w;
-        s4 += e;
+        let v = vec4<f32>(x[xb + k], x[xb + k + 1u], x[xb + k + 2u], x[xb + k + 3u]);
+        let d = v - m4;
+        let e = exp(-abs(d));
+        s4 = select(s4 + e, fma(s4, e, vec4<f32>(1.0)), d > vec4<f32>(0.0));
+        m4 = max(m4, v);
     }
     for (var k = c4; k < c; k++) {
-        let e = exp(x[xb + k] - m);
-        out[ob + k] = e;
-        s4.x += e;
+        let v = x[xb + k];
+        let d = v - m4.x;
+        let e = exp(-abs(d));
+        s4.x = select(s4.x + e, fma(s4.x, e, 1.0), d > 0.0);
+        m4.x = max(m4.x, v);
     }
-    let inv = 1.0 / ((s4.x + s4.y) + (s4.z + s4.w));
+    let m = max(max(m4.x, m4.y), max(m4.z, m4.w));
+    let ss = s4 * exp(m4 - m);
+    let inv = 1.0 / ((ss.x + ss.y) + (ss.z + ss.w));
     for (var k = 0u; k < c; k++) {
-        out[ob + k] *= inv;
+        out[ob + k] = exp(x[xb + k] - m) * inv;
     }
 }
 
 // ---- GPU tuning: one row per workgroup -----------------------------------------------------------
 const GPU_WG: u32 = 64u;
-var<workgroup> red: array<f32, 64>;
+var<workgroup> red: array<vec2<f32>, 64>;
+
+// Merges two (max, sum) pairs.
+fn merge(a: vec2<f32>, b: vec2<f32>) -> vec2<f32> {
+    let m = max(a.x, b.x);
+    return vec2<f32>(m, a.y * exp(a.x - m) + b.y * exp(b.x - m));
+}
 
 @compute @workgroup_size(64)
 fn softmax_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -83,38 +87,27 @@ fn softmax_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     let c = p.c;
     let xb = p.off_x + r * c;
     let ob = p.off_o + r * c;
+    // Lanes past the row end keep (x[0], 0), which merges as nothing.
     var m = x[xb];
-    for (var k = lane; k < c; k += GPU_WG) {
-        m = max(m, x[xb + k]);
-    }
-    red[lane] = m;
-    workgroupBarrier();
-    for (var h = GPU_WG / 2u; h > 0u; h >>= 1u) {
-        if (lane < h) {
-            red[lane] = max(red[lane], red[lane + h]);
-        }
-        workgroupBarrier();
-    }
-    let mx = red[0];
-    // Everyone has read the maximum before the sums overwrite it.
-    workgroupBarrier();
     var s = 0.0;
     for (var k = lane; k < c; k += GPU_WG) {
-        let e = exp(x[xb + k] - mx);
-        out[ob + k] = e;
-        s += e;
+        let v = x[xb + k];
+        let d = v - m;
+        let e = exp(-abs(d));
+        s = select(s + e, fma(s, e, 1.0), d > 0.0);
+        m = max(m, v);
     }
-    red[lane] = s;
+    red[lane] = vec2<f32>(m, s);
     workgroupBarrier();
     for (var h = GPU_WG / 2u; h > 0u; h >>= 1u) {
         if (lane < h) {
-            red[lane] += red[lane + h];
+            red[lane] = merge(red[lane], red[lane + h]);
         }
         workgroupBarrier();
     }
-    let inv = 1.0 / red[0];
-    // Each invocation rescales the elements it wrote itself.
+    let tot = red[0];
+    let inv = 1.0 / tot.y;
     for (var k = lane; k < c; k += GPU_WG) {
-        out[ob + k] *= inv;
+        out[ob + k] = exp(x[xb + k] - tot.x) * inv;
     }
 }
