@@ -311,7 +311,11 @@ impl Op for Layout {
                 let patch = &inputs[1].data;
                 for py in 0..ph {
                     for px in 0..pw {
-                        if mask && !(inputs[2].data[py * pw + px] > 0.5) {
+                        // Paste only where mask > 0.5 (a NaN mask value keeps the base).
+                        if mask
+                            && inputs[2].data[py * pw + px].partial_cmp(&0.5)
+                                != Some(std::cmp::Ordering::Greater)
+                        {
                             continue;
                         }
                         let o = ((y0 + py) * w + x0 + px) * c;
@@ -355,7 +359,7 @@ impl Graph {
         self.layout_f32("pixel_shuffle", name, &[x])?;
         let s = self.shape(x).to_vec();
         let pp = p * p;
-        if p == 0 || s.len() != 2 || s[0] != h * w || s[1] % pp.max(1) != 0 || s[1] == 0 {
+        if p == 0 || s.len() != 2 || s[0] != h * w || !s[1].is_multiple_of(pp.max(1)) || s[1] == 0 {
             return Err(Error::shape(
                 "pixel_shuffle",
                 name,
