@@ -30,7 +30,16 @@ macro_rules! shader_files {
     };
 }
 
-shader_files!("matmul", "elementwise", "conv2d", "conv_transpose2d",);
+shader_files!(
+    "matmul",
+    "elementwise",
+    "conv2d",
+    "conv_transpose2d",
+    "layer_norm",
+    "softmax",
+    "resize",
+    "layout",
+);
 
 /// A compute pipeline variant: one entry point of one file with its override constants.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
