@@ -157,6 +157,20 @@ mod tests {
         }
     }
 
+    /// Every `.wgsl` file in `shaders/` is registered (an unregistered file would go untested).
+    #[test]
+    fn every_shader_file_on_disk_is_registered() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let name = e.unwrap().file_name().into_string().unwrap();
+            if let Some(stem) = name.strip_suffix(".wgsl") {
+                if stem != "common" {
+                    assert!(FILES.iter().any(|f| f.name == stem), "shaders/{name} is not in shader_files!");
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_broken_override_is_reported() {
         let k = Kernel::new("matmul", "matmul_cpu").with("NO_SUCH_CONSTANT", 1);
