@@ -165,7 +165,10 @@ mod tests {
             let name = e.unwrap().file_name().into_string().unwrap();
             if let Some(stem) = name.strip_suffix(".wgsl") {
                 if stem != "common" {
-                    assert!(FILES.iter().any(|f| f.name == stem), "shaders/{name} is not in shader_files!");
+                    assert!(
+                        FILES.iter().any(|f| f.name == stem),
+                        "shaders/{name} is not in shader_files!"
+                    );
                 }
             }
         }

@@ -241,3 +241,33 @@ fn profile_reports_every_node() {
     let trace: serde_json::Value = serde_json::from_str(&p.chrome_trace()).unwrap();
     assert_eq!(trace["traceEvents"].as_array().unwrap().len(), g.nodes().len());
 }
+
+#[test]
+fn reshapes_are_free_views_and_keep_their_storage_alive() {
+    let (_l, dev) = test_device();
+    let mut rng = Rng::new(11);
+    let mut g = Graph::new();
+    let x = g.input("x", &[6, 8]).unwrap();
+    let a = g.relu("a", x).unwrap();
+    let m = g.reshape("as_map", a, &[2, 3, 8]).unwrap();
+    let up = g.upsample2x_bilinear("up", m, true).unwrap(); // reads the view
+    let s = g.sigmoid("s", a).unwrap(); // a is still live after the view's consumer
+    let t = g.reshape("tokens", up, &[24, 8]).unwrap();
+    g.output("up", t).unwrap();
+    g.output("s", s).unwrap();
+    let exe = Executable::compile(&dev, &g, &ExecOptions::default()).unwrap();
+    assert_eq!(exe.launch_count(), 3, "reshapes must not launch anything");
+    let xv = rng.tensor(&[6, 8], -1.0, 1.0);
+    let got = exe.run(&[("x", &xv)]).unwrap();
+    let want = g.run_reference(&[("x", &xv)]).unwrap();
+    assert_eq!(got.get("up").unwrap().shape, vec![24, 8]);
+    compare("up", got.get("up").unwrap(), &want[0].1)
+        .check(Tol::F32)
+        .unwrap();
+    compare("s", got.get("s").unwrap(), &want[1].1).check(Tol::F32).unwrap();
+    let e = g.reshape("bad", x, &[7, 7]).unwrap_err().to_string();
+    assert!(
+        e.contains("reshape") && e.contains("[6, 8]") && e.contains("[7, 7]"),
+        "{e}"
+    );
+}

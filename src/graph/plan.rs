@@ -68,14 +68,28 @@ impl Plan {
             return Err(Error::Graph("the graph has no outputs".into()));
         }
         let order = topo_order(g);
-        // Liveness: the step of each tensor's last use.
+        // Views (reshapes) share their input's storage: map every tensor to the one that owns it.
+        let mut root: Vec<usize> = (0..g.tensors.len()).collect();
+        for &n in &order {
+            let node = &g.nodes[n];
+            if node.op.is_view() {
+                root[node.output.0] = root[node.inputs[0].0];
+            }
+        }
+        // Liveness: the step of each storage's last use.
         let mut last_use = vec![None::<usize>; g.tensors.len()];
         for (s, &n) in order.iter().enumerate() {
             for &i in &g.nodes[n].inputs {
-                last_use[i.0] = Some(s);
+                last_use[root[i.0]] = Some(s);
             }
         }
-        let is_output = |t: TensorId| g.outputs.iter().any(|(_, o)| *o == t);
+        let output_of = |r: usize| {
+            g.outputs
+                .iter()
+                .find(|(_, o)| root[o.0] == r)
+                .map(|(name, _)| name.clone())
+        };
+        let is_output = |t: TensorId| output_of(root[t.0]).is_some();
 
         let mut buffers: Vec<BufferSpec> = Vec::new();
         let mut locations: Vec<Option<Location>> = vec![None; g.tensors.len()];
@@ -111,35 +125,44 @@ impl Plan {
             let t = node.output;
             let size = round4(g.meta(t).bytes());
             let what = describe(g, t);
-            let b = if let Some((name, _)) = g.outputs.iter().find(|(_, o)| *o == t) {
-                new_buffer(&mut buffers, BufferRole::Output(name.clone()), size, &what)?
+            let b = if node.op.is_view() {
+                None
+            } else if let Some(name) = output_of(t.0) {
+                Some(new_buffer(&mut buffers, BufferRole::Output(name), size, &what)?)
             } else if lim.reuse {
-                // Best fit among free pool buffers; else grow the largest free one; else a new one.
+                // Best fit among free pool buffers, else a new one.
                 let fit = free
                     .iter()
                     .enumerate()
                     .filter(|(_, &b)| buffers[b].size >= size)
                     .min_by_key(|(_, &b)| buffers[b].size)
                     .map(|(k, _)| k);
-                match fit {
+                Some(match fit {
                     Some(k) => free.swap_remove(k),
                     None => new_buffer(&mut buffers, BufferRole::Pool, size, &what)?,
-                }
+                })
             } else {
-                new_buffer(&mut buffers, BufferRole::Pool, size, &what)?
+                Some(new_buffer(&mut buffers, BufferRole::Pool, size, &what)?)
             };
-            locations[t.0] = Some(Location { buffer: b });
-            let mut seen = Vec::new();
+            if let Some(b) = b {
+                locations[t.0] = Some(Location { buffer: b });
+            }
+            // Release each storage whose last use is this step (once, even if read twice).
+            let mut seen: Vec<usize> = Vec::new();
             for &i in &node.inputs {
-                if seen.contains(&i) {
+                let r = root[i.0];
+                if seen.contains(&r) {
                     continue;
                 }
-                seen.push(i);
-                let intermediate = matches!(g.tensors[i.0].source, Source::Node(_)) && !is_output(i);
-                if lim.reuse && intermediate && last_use[i.0] == Some(s) {
-                    free.push(locations[i.0].unwrap().buffer);
+                seen.push(r);
+                let intermediate = matches!(g.tensors[r].source, Source::Node(_)) && !is_output(i);
+                if lim.reuse && intermediate && last_use[r] == Some(s) {
+                    free.push(locations[r].unwrap().buffer);
                 }
             }
+        }
+        for t in 0..g.tensors.len() {
+            locations[t] = locations[root[t]];
         }
         let pool_bytes = buffers
             .iter()
@@ -148,7 +171,7 @@ impl Plan {
             .sum();
 
         let mut steps = Vec::with_capacity(order.len());
-        for &n in &order {
+        for &n in order.iter().filter(|&&n| !g.nodes[n].op.is_view()) {
             let node = &g.nodes[n];
             let in_meta: Vec<TensorMeta> = node.inputs.iter().map(|&i| g.meta(i).clone()).collect();
             let in_loc: Vec<Location> = node.inputs.iter().map(|&i| locations[i.0].unwrap()).collect();

@@ -582,3 +582,50 @@ pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
     }
     v
 }
+
+/// Reshape: the same elements under another shape (a view; the planner gives it its input's
+/// storage, so it costs nothing on the device).
+#[derive(Debug, Clone)]
+pub struct Reshape;
+
+impl Op for Reshape {
+    fn kind(&self) -> &'static str {
+        "reshape"
+    }
+    fn flops(&self, _: &[TensorMeta], _: &TensorMeta) -> u64 {
+        0
+    }
+    fn bytes(&self, _: &[TensorMeta], _: &TensorMeta) -> u64 {
+        0
+    }
+    fn is_view(&self) -> bool {
+        true
+    }
+    fn launches(&self, _ctx: &LaunchCtx) -> Vec<Launch> {
+        Vec::new()
+    }
+    fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
+        HostTensor {
+            shape: output.shape.clone(),
+            data: inputs[0].data.clone(),
+        }
+    }
+}
+
+impl Graph {
+    /// `x` under a new shape with the same number of elements (e.g. tokens `[h·w, C]` ↔ map `[h, w, C]`).
+    pub fn reshape(&mut self, name: &str, x: TensorId, shape: &[usize]) -> Result<TensorId> {
+        let xs = self.shape(x).to_vec();
+        if xs.iter().product::<usize>() != shape.iter().product::<usize>() {
+            return Err(Error::shape(
+                "reshape",
+                name,
+                format!("{xs:?} and {shape:?} hold different numbers of elements"),
+            ));
+        }
+        if self.meta(x).dtype != DType::F32 {
+            return Err(Error::shape("reshape", name, "only f32 tensors can be reshaped"));
+        }
+        self.add_node(name, Arc::new(Reshape), &[x], shape)
+    }
+}

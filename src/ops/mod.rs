@@ -122,6 +122,10 @@ pub trait Op: Debug + Send + Sync {
     fn bytes(&self, inputs: &[TensorMeta], output: &TensorMeta) -> u64 {
         inputs.iter().map(|t| t.bytes()).sum::<u64>() + output.bytes()
     }
+    /// A view (reshape): the output is the input's storage under another shape; no launches.
+    fn is_view(&self) -> bool {
+        false
+    }
     /// Whether the output may be computed in chunks of rows (see [`Op::input_rows`]).
     fn splittable(&self) -> bool {
         false
