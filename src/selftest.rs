@@ -18,35 +18,100 @@ pub struct Report {
     pub failure: Option<String>,
 }
 
-/// Tokens, width and MLP width of the test block (odd token count on purpose).
-const N: usize = 45;
+/// Image size, patch, width, heads and MLP width of the test network (a 3 × 4 token grid).
+const H: usize = 48;
+const W: usize = 64;
+const P: usize = 16;
 const C: usize = 64;
 const HIDDEN: usize = 256;
 
+fn weight(g: &mut Graph, rng: &mut Rng, name: &str, shape: &[usize], fan_in: usize, dt: DType) -> Result<TensorId> {
+    let s = 1.0 / (fan_in as f32).sqrt();
+    g.weight(name, &rng.tensor(shape, -s, s), dt)
+}
+
+fn ln(g: &mut Graph, rng: &mut Rng, name: &str, x: TensorId) -> Result<TensorId> {
+    let w = g.weight(&format!("{name}.weight"), &rng.tensor(&[C], 0.8, 1.2), DType::F32)?;
+    let b = g.weight(&format!("{name}.bias"), &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
+    g.layer_norm(name, x, w, b, 1e-6)
+}
+
+/// A miniature of the network: patch embeddings of an image and a point-map prior, pre-norm MLP
+/// blocks, a gated fusion of the prior, a linear head with pixel shuffle and the DUSt3R
+/// post-processing, and a small DPT-like convolutional head with ×2 upsampling.
 fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
     let mut g = Graph::new();
-    let x = g.input("tokens", &[N, C])?;
-    let mut h: TensorId = x;
+    let img = g.input("img", &[H, W, 3])?;
+    let prior = g.input("prior_pts", &[H, W, 3])?;
+    let (h, w) = (H / P, W / P);
+    let pe_w = weight(
+        &mut g,
+        rng,
+        "patch_embed.proj.weight",
+        &[P * P * 3, C],
+        P * P * 3,
+        DType::F32,
+    )?;
+    let pe_b = g.weight("patch_embed.proj.bias", &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
+    let mut x = g.patch_embed("patch_embed", img, pe_w, pe_b, P)?;
+    let pp_w = weight(
+        &mut g,
+        rng,
+        "patch_embed_prior.proj.weight",
+        &[P * P * 3, C],
+        P * P * 3,
+        DType::F16,
+    )?;
+    let pp_b = g.weight("patch_embed_prior.proj.bias", &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
+    let pr = g.patch_embed("patch_embed_prior", prior, pp_w, pp_b, P)?;
     for l in 0..2 {
         let p = |s: &str| format!("blocks.{l}.{s}");
-        let s = 1.0 / (C as f32).sqrt();
-        let w1 = g.weight(&p("mlp.fc1.weight"), &rng.tensor(&[C, HIDDEN], -s, s), DType::F32)?;
+        let n = ln(&mut g, rng, &p("norm1"), x)?;
+        let w1 = weight(&mut g, rng, &p("mlp.fc1.weight"), &[C, HIDDEN], C, DType::F32)?;
         let b1 = g.weight(&p("mlp.fc1.bias"), &rng.tensor(&[HIDDEN], -0.1, 0.1), DType::F32)?;
-        let s2 = 1.0 / (HIDDEN as f32).sqrt();
-        let w2 = g.weight(&p("mlp.fc2.weight"), &rng.tensor(&[HIDDEN, C], -s2, s2), DType::F16)?;
+        let w2 = weight(&mut g, rng, &p("mlp.fc2.weight"), &[HIDDEN, C], HIDDEN, DType::F16)?;
         let b2 = g.weight(&p("mlp.fc2.bias"), &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
-        let a = g.linear_gelu(&p("mlp.fc1"), h, w1, Some(b1))?;
-        h = g.linear_residual(&p("mlp.fc2"), a, w2, Some(b2), h)?;
-        let gate = g.weight(&p("gate"), &rng.tensor(&[N, C], -2.0, 2.0), DType::F32)?;
-        let proj = g.weight(&p("prior.weight"), &rng.tensor(&[C, C], -s, s), DType::F32)?;
-        let f = g.linear(&p("prior"), h, proj, None)?;
-        h = g.gated_fusion(&p("fuse"), h, gate, f)?;
+        let a = g.linear_gelu(&p("mlp.fc1"), n, w1, Some(b1))?;
+        x = g.linear_residual(&p("mlp.fc2"), a, w2, Some(b2), x)?;
+        let gw = weight(&mut g, rng, &p("gate.weight"), &[C, C], C, DType::F32)?;
+        let gate = g.linear(&p("gate"), pr, gw, None)?;
+        x = g.gated_fusion(&p("fuse"), x, gate, pr)?;
     }
-    let wh = g.weight("head.proj.weight", &rng.tensor(&[C, 4], -0.2, 0.2), DType::F32)?;
-    let raw = g.linear("head.proj", h, wh, None)?;
+    let x = ln(&mut g, rng, "enc_norm", x)?;
+    // Linear head: per-token 4·16² outputs, pixel-shuffled to the image, post-processed.
+    let hw = weight(&mut g, rng, "head.proj.weight", &[C, 4 * P * P], C, DType::F32)?;
+    let hb = g.weight("head.proj.bias", &rng.tensor(&[4 * P * P], -0.2, 0.2), DType::F32)?;
+    let proj = g.linear("head.proj", x, hw, Some(hb))?;
+    let raw = g.pixel_shuffle("head.pixel_shuffle", proj, (h, w), P)?;
     let out = g.dust3r_post("head.post", raw)?;
     g.output("pts_conf", out)?;
-    let inputs = vec![("tokens".to_string(), rng.tensor(&[N, C], -1.0, 1.0))];
+    // DPT-like head: tokens as a map, 3×3 conv, ×2 bilinear (align_corners), ReLU, 1×1 conv.
+    let map = g.reshape("dpt.tokens_to_map", x, &[h, w, C])?;
+    let c1w = g.weight("dpt.conv1.weight", &rng.tensor(&[9 * C, 32], -0.05, 0.05), DType::F32)?;
+    let c1b = g.weight("dpt.conv1.bias", &rng.tensor(&[32], -0.1, 0.1), DType::F32)?;
+    let c1 = g.conv2d(
+        "dpt.conv1",
+        map,
+        c1w,
+        Some(c1b),
+        crate::ops::conv2d::Conv2dParams::new(3, 1, 1),
+    )?;
+    let up = g.upsample2x_bilinear("dpt.up", c1, true)?;
+    let r = g.relu("dpt.relu", up)?;
+    let c2w = g.weight("dpt.conv2.weight", &rng.tensor(&[32, 4], -0.2, 0.2), DType::F32)?;
+    let c2 = g.conv2d(
+        "dpt.conv2",
+        r,
+        c2w,
+        None,
+        crate::ops::conv2d::Conv2dParams::new(1, 1, 0),
+    )?;
+    let full = g.resize_bicubic("dpt.resize", c2, (H, W))?;
+    g.output("dpt_out", full)?;
+    let inputs = vec![
+        ("img".to_string(), rng.tensor(&[H, W, 3], -1.0, 1.0)),
+        ("prior_pts".to_string(), rng.tensor(&[H, W, 3], 0.0, 1.0)),
+    ];
     Ok((g, inputs))
 }
 
