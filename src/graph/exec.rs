@@ -34,9 +34,10 @@ pub struct ExecOptions {
 }
 
 impl Default for ExecOptions {
+    /// Reuse is on unless the debug switch `HUPRIOR3R_NO_REUSE=1` is set in the environment.
     fn default() -> Self {
         ExecOptions {
-            reuse: true,
+            reuse: std::env::var("HUPRIOR3R_NO_REUSE").map_or(true, |v| v != "1"),
             guard_bytes: 0,
             launches_per_submit: 256,
             check_inputs: true,
