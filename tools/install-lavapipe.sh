@@ -3,8 +3,10 @@
 # Debian/Ubuntu only; needs root (or sudo). Does nothing when a Vulkan ICD is already installed.
 set -euo pipefail
 have_icd() {
-    ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json 2>/dev/null | grep -q . &&
-        ldconfig -p 2>/dev/null | grep -q 'libvulkan.so.1'
+    local icds loader
+    icds=$(ls /usr/share/vulkan/icd.d/*.json /etc/vulkan/icd.d/*.json 2>/dev/null || true)
+    loader=$(ldconfig -p 2>/dev/null || true)
+    [ -n "$icds" ] && [[ "$loader" == *libvulkan.so.1* ]]
 }
 if have_icd; then
     echo "install-lavapipe: a Vulkan driver is already installed"
