@@ -106,6 +106,18 @@ fn split_convs_match_reference() {
             cout: 13,
             k: 2,
         },
+        // Cout = 256 (the CPU tuning's wide kernel): output rows of 5 pixels · 1 KiB, chunks of
+        // one row, each a partial 16-pixel block; the weight is exactly 8 KiB.
+        Case::Conv {
+            hwc: [14, 6, 2],
+            cout: 256,
+            ksp: [2, 1, 0],
+        },
+        Case::ConvT {
+            hwc: [3, 4, 2],
+            cout: 256,
+            k: 2,
+        },
         // Patch embedding (P = 4) of a [44, 20, 3] image (10560 bytes): 55 tokens in two chunks,
         // the second starting mid patch row (token 28 = row 5, column 3).
         Case::Patch {

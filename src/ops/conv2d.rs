@@ -116,18 +116,41 @@ pub struct Conv2d {
     pub pix_per_row: usize,
 }
 
-const CPU_PIX: usize = 8;
-const CPU_BAND: usize = 128;
 const GPU_TILE: usize = 64;
 
-fn conv_kernel(file: &'static str, tuning: Tuning, dt: DType) -> Kernel {
-    let entry = match (file, tuning) {
-        ("conv2d", Tuning::Cpu) => "conv2d_cpu",
-        ("conv2d", Tuning::Gpu) => "conv2d_gpu",
-        (_, Tuning::Cpu) => "conv_transpose2d_cpu",
-        (_, Tuning::Gpu) => "conv_transpose2d_gpu",
+/// Output pixels per workgroup of the CPU kernels.
+const CPU_PIX: usize = 16;
+
+/// Channel band of the CPU kernels: 256 (the `_wide` kernels, 8 vec4 per lane) when it divides
+/// Cout, else 128 (4 vec4 per lane), so the network's 128/384-channel maps waste no lanes.
+fn cpu_band(cout: usize) -> usize {
+    if cout % 256 == 0 {
+        256
+    } else {
+        128
+    }
+}
+
+fn cpu_groups(pixels: usize, cout: usize) -> usize {
+    pixels.div_ceil(CPU_PIX) * cout.div_ceil(cpu_band(cout))
+}
+
+fn conv_kernel(file: &'static str, tuning: Tuning, dt: DType, cout: usize) -> Kernel {
+    let wide = cpu_band(cout) == 256;
+    let entry = match (file, tuning, wide) {
+        ("conv2d", Tuning::Cpu, false) => "conv2d_cpu",
+        ("conv2d", Tuning::Cpu, true) => "conv2d_cpu_wide",
+        ("conv2d", Tuning::Gpu, _) => "conv2d_gpu",
+        (_, Tuning::Cpu, false) => "conv_transpose2d_cpu",
+        (_, Tuning::Cpu, true) => "conv_transpose2d_cpu_wide",
+        (_, Tuning::Gpu, _) => "conv_transpose2d_gpu",
     };
-    Kernel::new(file, entry).with("W_F16", (dt == DType::F16) as u32)
+    let k = Kernel::new(file, entry).with("W_F16", (dt == DType::F16) as u32);
+    match tuning {
+        // Cout % 4 == 0: the weights are also read as vectors of 4 (bindings 5 and 6).
+        Tuning::Cpu => k.with("W_VEC", (cout % 4 == 0) as u32),
+        Tuning::Gpu => k,
+    }
 }
 
 pub fn all_kernels() -> Vec<Kernel> {
@@ -135,7 +158,9 @@ pub fn all_kernels() -> Vec<Kernel> {
     for file in ["conv2d", "conv_transpose2d"] {
         for t in [Tuning::Cpu, Tuning::Gpu] {
             for d in [DType::F32, DType::F16] {
-                v.push(conv_kernel(file, t, d));
+                for cout in [3, 4, 256] {
+                    v.push(conv_kernel(file, t, d, cout));
+                }
             }
         }
     }
@@ -194,17 +219,19 @@ impl Conv2d {
             .u32(0)
             .bytes();
         let groups = match tuning {
-            Tuning::Cpu => npix.div_ceil(CPU_PIX) * self.cout.div_ceil(CPU_BAND),
+            Tuning::Cpu => cpu_groups(npix, self.cout),
             Tuning::Gpu => npix.div_ceil(GPU_TILE) * self.cout.div_ceil(GPU_TILE),
         };
         vec![Launch {
-            kernel: conv_kernel("conv2d", tuning, self.w_dtype),
+            kernel: conv_kernel("conv2d", tuning, self.w_dtype, self.cout),
             params,
             bindings: vec![
                 Bind::Input(0),
                 Bind::Input(1),
                 Bind::Input(if self.bias { 2 } else { 0 }),
                 Bind::Output,
+                Bind::Input(1),
+                Bind::Input(1),
             ],
             workgroups: grid_1d(groups),
         }]
@@ -344,17 +371,19 @@ impl Op for ConvTranspose2d {
             .bytes();
         let phases = self.k * self.k;
         let groups = match tuning {
-            Tuning::Cpu => (ny * self.w).div_ceil(CPU_PIX) * phases * self.cout.div_ceil(CPU_BAND),
+            Tuning::Cpu => cpu_groups(ny * self.w, self.cout) * phases,
             Tuning::Gpu => (ny * self.w).div_ceil(GPU_TILE) * phases * self.cout.div_ceil(GPU_TILE),
         };
         vec![Launch {
-            kernel: conv_kernel("conv_transpose2d", tuning, self.w_dtype),
+            kernel: conv_kernel("conv_transpose2d", tuning, self.w_dtype, self.cout),
             params,
             bindings: vec![
                 Bind::Input(0),
                 Bind::Input(1),
                 Bind::Input(if self.bias { 2 } else { 0 }),
                 Bind::Output,
+                Bind::Input(1),
+                Bind::Input(1),
             ],
             workgroups: grid_1d(groups),
         }]
@@ -654,6 +683,10 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                 }
             }
             conv(&mut v, [7, 9, 5, 6], [3, 1, 1], true, DType::F16, Some(Tuning::Cpu));
+            // Cout % 256 == 0: the CPU tuning's wide (256-channel band) kernels, interior and
+            // border blocks, one and two bands.
+            conv(&mut v, [6, 19, 8, 256], [3, 1, 1], true, DType::F32, Some(Tuning::Cpu));
+            conv(&mut v, [7, 9, 5, 512], [3, 2, 1], false, DType::F16, Some(Tuning::Cpu));
             let tshapes: [([usize; 4], usize, bool); 5] = [
                 ([1, 1, 1, 1], 2, true),
                 ([5, 7, 6, 9], 2, true),
@@ -667,6 +700,8 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                     convt(&mut v, hwc, k, bias, dt, Some(t));
                 }
             }
+            convt(&mut v, [3, 5, 6, 256], 2, true, DType::F32, Some(Tuning::Cpu));
+            convt(&mut v, [2, 3, 5, 512], 4, false, DType::F16, Some(Tuning::Cpu));
         }
         Mode::Perf => {
             // refinenet RCU conv, head.2 (full resolution), act_postprocess.3.1, act_postprocess.0.1.

@@ -195,6 +195,9 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                     push(&mut v, hwc, patch, dt, Some(t));
                 }
             }
+            // C % 256 == 0: the CPU tuning's wide (256-channel band) conv kernel, one and two bands.
+            push(&mut v, [16, 40, 256], 8, DType::F32, Some(Tuning::Cpu));
+            push(&mut v, [32, 16, 512], 16, DType::F16, Some(Tuning::Cpu));
         }
         Mode::Perf => {
             push(&mut v, [288, 512, 1024], 16, DType::F32, None);
