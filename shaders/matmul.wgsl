@@ -89,12 +89,14 @@ fn epilogue(row: u32, col: u32, acc: f32) {
 // Why this shape (measured on llvmpipe 22.3, engine.md): an A load whose address is uniform over
 // the workgroup is one scalar load + broadcast, nearly free; a lane-dependent W load is done lane
 // by lane with a bounds check (about 60 FMA-times per vec4 across 8 lanes), so each loaded W
-// vector must feed many rows. 16 rows × 8 vec4 measured ~1.6× faster than 8 rows × 4 vec4;
-// accumulators are named variables, since local arrays live in scratch memory.
-// ---- begin generated: tools/gen_matmul_cpu.py 16 8 (do not edit by hand) ----
+// vector must feed many rows. Accumulators are named variables, since local arrays live in
+// scratch memory. Measured side by side (GFLOP per CPU-second, 576×1024×4096): 8 rows × 4 vec4
+// 5.6, 16 × 4 7.4, 16 × 8 6.6; the driver's JIT time grows steeply with the accumulator count
+// (1.3 s, 4.2 s, 22 s), so 16 × 4 it is.
+// ---- begin generated: tools/gen_matmul_cpu.py 16 4 (do not edit by hand) ----
 const CPU_ROWS: u32 = 16u;
-const CPU_VECS: u32 = 8u;
-const CPU_BAND: u32 = 256u;
+const CPU_VECS: u32 = 4u;
+const CPU_BAND: u32 = 128u;
 
 @compute @workgroup_size(8)
 fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -107,22 +109,22 @@ fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     }
     let r0 = (flat % row_blocks) * CPU_ROWS;
     let c0 = (flat / row_blocks) * CPU_BAND + lane * 4u;
-    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0); var acc0_4 = vec4<f32>(0.0); var acc0_5 = vec4<f32>(0.0); var acc0_6 = vec4<f32>(0.0); var acc0_7 = vec4<f32>(0.0);
-    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0); var acc1_4 = vec4<f32>(0.0); var acc1_5 = vec4<f32>(0.0); var acc1_6 = vec4<f32>(0.0); var acc1_7 = vec4<f32>(0.0);
-    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0); var acc2_4 = vec4<f32>(0.0); var acc2_5 = vec4<f32>(0.0); var acc2_6 = vec4<f32>(0.0); var acc2_7 = vec4<f32>(0.0);
-    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0); var acc3_4 = vec4<f32>(0.0); var acc3_5 = vec4<f32>(0.0); var acc3_6 = vec4<f32>(0.0); var acc3_7 = vec4<f32>(0.0);
-    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0); var acc4_4 = vec4<f32>(0.0); var acc4_5 = vec4<f32>(0.0); var acc4_6 = vec4<f32>(0.0); var acc4_7 = vec4<f32>(0.0);
-    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0); var acc5_4 = vec4<f32>(0.0); var acc5_5 = vec4<f32>(0.0); var acc5_6 = vec4<f32>(0.0); var acc5_7 = vec4<f32>(0.0);
-    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0); var acc6_4 = vec4<f32>(0.0); var acc6_5 = vec4<f32>(0.0); var acc6_6 = vec4<f32>(0.0); var acc6_7 = vec4<f32>(0.0);
-    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0); var acc7_4 = vec4<f32>(0.0); var acc7_5 = vec4<f32>(0.0); var acc7_6 = vec4<f32>(0.0); var acc7_7 = vec4<f32>(0.0);
-    var acc8_0 = vec4<f32>(0.0); var acc8_1 = vec4<f32>(0.0); var acc8_2 = vec4<f32>(0.0); var acc8_3 = vec4<f32>(0.0); var acc8_4 = vec4<f32>(0.0); var acc8_5 = vec4<f32>(0.0); var acc8_6 = vec4<f32>(0.0); var acc8_7 = vec4<f32>(0.0);
-    var acc9_0 = vec4<f32>(0.0); var acc9_1 = vec4<f32>(0.0); var acc9_2 = vec4<f32>(0.0); var acc9_3 = vec4<f32>(0.0); var acc9_4 = vec4<f32>(0.0); var acc9_5 = vec4<f32>(0.0); var acc9_6 = vec4<f32>(0.0); var acc9_7 = vec4<f32>(0.0);
-    var acc10_0 = vec4<f32>(0.0); var acc10_1 = vec4<f32>(0.0); var acc10_2 = vec4<f32>(0.0); var acc10_3 = vec4<f32>(0.0); var acc10_4 = vec4<f32>(0.0); var acc10_5 = vec4<f32>(0.0); var acc10_6 = vec4<f32>(0.0); var acc10_7 = vec4<f32>(0.0);
-    var acc11_0 = vec4<f32>(0.0); var acc11_1 = vec4<f32>(0.0); var acc11_2 = vec4<f32>(0.0); var acc11_3 = vec4<f32>(0.0); var acc11_4 = vec4<f32>(0.0); var acc11_5 = vec4<f32>(0.0); var acc11_6 = vec4<f32>(0.0); var acc11_7 = vec4<f32>(0.0);
-    var acc12_0 = vec4<f32>(0.0); var acc12_1 = vec4<f32>(0.0); var acc12_2 = vec4<f32>(0.0); var acc12_3 = vec4<f32>(0.0); var acc12_4 = vec4<f32>(0.0); var acc12_5 = vec4<f32>(0.0); var acc12_6 = vec4<f32>(0.0); var acc12_7 = vec4<f32>(0.0);
-    var acc13_0 = vec4<f32>(0.0); var acc13_1 = vec4<f32>(0.0); var acc13_2 = vec4<f32>(0.0); var acc13_3 = vec4<f32>(0.0); var acc13_4 = vec4<f32>(0.0); var acc13_5 = vec4<f32>(0.0); var acc13_6 = vec4<f32>(0.0); var acc13_7 = vec4<f32>(0.0);
-    var acc14_0 = vec4<f32>(0.0); var acc14_1 = vec4<f32>(0.0); var acc14_2 = vec4<f32>(0.0); var acc14_3 = vec4<f32>(0.0); var acc14_4 = vec4<f32>(0.0); var acc14_5 = vec4<f32>(0.0); var acc14_6 = vec4<f32>(0.0); var acc14_7 = vec4<f32>(0.0);
-    var acc15_0 = vec4<f32>(0.0); var acc15_1 = vec4<f32>(0.0); var acc15_2 = vec4<f32>(0.0); var acc15_3 = vec4<f32>(0.0); var acc15_4 = vec4<f32>(0.0); var acc15_5 = vec4<f32>(0.0); var acc15_6 = vec4<f32>(0.0); var acc15_7 = vec4<f32>(0.0);
+    var acc0_0 = vec4<f32>(0.0); var acc0_1 = vec4<f32>(0.0); var acc0_2 = vec4<f32>(0.0); var acc0_3 = vec4<f32>(0.0);
+    var acc1_0 = vec4<f32>(0.0); var acc1_1 = vec4<f32>(0.0); var acc1_2 = vec4<f32>(0.0); var acc1_3 = vec4<f32>(0.0);
+    var acc2_0 = vec4<f32>(0.0); var acc2_1 = vec4<f32>(0.0); var acc2_2 = vec4<f32>(0.0); var acc2_3 = vec4<f32>(0.0);
+    var acc3_0 = vec4<f32>(0.0); var acc3_1 = vec4<f32>(0.0); var acc3_2 = vec4<f32>(0.0); var acc3_3 = vec4<f32>(0.0);
+    var acc4_0 = vec4<f32>(0.0); var acc4_1 = vec4<f32>(0.0); var acc4_2 = vec4<f32>(0.0); var acc4_3 = vec4<f32>(0.0);
+    var acc5_0 = vec4<f32>(0.0); var acc5_1 = vec4<f32>(0.0); var acc5_2 = vec4<f32>(0.0); var acc5_3 = vec4<f32>(0.0);
+    var acc6_0 = vec4<f32>(0.0); var acc6_1 = vec4<f32>(0.0); var acc6_2 = vec4<f32>(0.0); var acc6_3 = vec4<f32>(0.0);
+    var acc7_0 = vec4<f32>(0.0); var acc7_1 = vec4<f32>(0.0); var acc7_2 = vec4<f32>(0.0); var acc7_3 = vec4<f32>(0.0);
+    var acc8_0 = vec4<f32>(0.0); var acc8_1 = vec4<f32>(0.0); var acc8_2 = vec4<f32>(0.0); var acc8_3 = vec4<f32>(0.0);
+    var acc9_0 = vec4<f32>(0.0); var acc9_1 = vec4<f32>(0.0); var acc9_2 = vec4<f32>(0.0); var acc9_3 = vec4<f32>(0.0);
+    var acc10_0 = vec4<f32>(0.0); var acc10_1 = vec4<f32>(0.0); var acc10_2 = vec4<f32>(0.0); var acc10_3 = vec4<f32>(0.0);
+    var acc11_0 = vec4<f32>(0.0); var acc11_1 = vec4<f32>(0.0); var acc11_2 = vec4<f32>(0.0); var acc11_3 = vec4<f32>(0.0);
+    var acc12_0 = vec4<f32>(0.0); var acc12_1 = vec4<f32>(0.0); var acc12_2 = vec4<f32>(0.0); var acc12_3 = vec4<f32>(0.0);
+    var acc13_0 = vec4<f32>(0.0); var acc13_1 = vec4<f32>(0.0); var acc13_2 = vec4<f32>(0.0); var acc13_3 = vec4<f32>(0.0);
+    var acc14_0 = vec4<f32>(0.0); var acc14_1 = vec4<f32>(0.0); var acc14_2 = vec4<f32>(0.0); var acc14_3 = vec4<f32>(0.0);
+    var acc15_0 = vec4<f32>(0.0); var acc15_1 = vec4<f32>(0.0); var acc15_2 = vec4<f32>(0.0); var acc15_3 = vec4<f32>(0.0);
     let ra0 = p.off_a + min(r0 + 0u, p.m - 1u) * p.k;
     let ra1 = p.off_a + min(r0 + 1u, p.m - 1u) * p.k;
     let ra2 = p.off_a + min(r0 + 2u, p.m - 1u) * p.k;
@@ -139,112 +141,145 @@ fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     let ra13 = p.off_a + min(r0 + 13u, p.m - 1u) * p.k;
     let ra14 = p.off_a + min(r0 + 14u, p.m - 1u) * p.k;
     let ra15 = p.off_a + min(r0 + 15u, p.m - 1u) * p.k;
-    let full = (c0 + 32u * (CPU_VECS - 1u) + 4u) <= p.n;
+    // Columns of the ragged last band are clamped into the matrix: they compute garbage that
+    // store_row never writes, and the loop stays free of per-lane guards.
+    let cw0 = clamp_col(c0 + 0u);
+    let cw1 = clamp_col(c0 + 32u);
+    let cw2 = clamp_col(c0 + 64u);
+    let cw3 = clamp_col(c0 + 96u);
     for (var k = 0u; k < p.k; k++) {
-        let wrow = k * p.n + c0;
-        var b0: vec4<f32>;
-        var b1: vec4<f32>;
-        var b2: vec4<f32>;
-        var b3: vec4<f32>;
-        var b4: vec4<f32>;
-        var b5: vec4<f32>;
-        var b6: vec4<f32>;
-        var b7: vec4<f32>;
-        if (full) {
-            b0 = load_w4(wrow + 0u);
-            b1 = load_w4(wrow + 32u);
-            b2 = load_w4(wrow + 64u);
-            b3 = load_w4(wrow + 96u);
-            b4 = load_w4(wrow + 128u);
-            b5 = load_w4(wrow + 160u);
-            b6 = load_w4(wrow + 192u);
-            b7 = load_w4(wrow + 224u);
-        } else {
-            b0 = load_w4_guarded(k, c0 + 0u);
-            b1 = load_w4_guarded(k, c0 + 32u);
-            b2 = load_w4_guarded(k, c0 + 64u);
-            b3 = load_w4_guarded(k, c0 + 96u);
-            b4 = load_w4_guarded(k, c0 + 128u);
-            b5 = load_w4_guarded(k, c0 + 160u);
-            b6 = load_w4_guarded(k, c0 + 192u);
-            b7 = load_w4_guarded(k, c0 + 224u);
-        }
+        let wrow = k * p.n;
+        let b0 = load_w_cols(wrow, cw0);
+        let b1 = load_w_cols(wrow, cw1);
+        let b2 = load_w_cols(wrow, cw2);
+        let b3 = load_w_cols(wrow, cw3);
         let a0 = vec4<f32>(a[ra0 + k]);
-        acc0_0 = fma(a0, b0, acc0_0); acc0_1 = fma(a0, b1, acc0_1); acc0_2 = fma(a0, b2, acc0_2); acc0_3 = fma(a0, b3, acc0_3); acc0_4 = fma(a0, b4, acc0_4); acc0_5 = fma(a0, b5, acc0_5); acc0_6 = fma(a0, b6, acc0_6); acc0_7 = fma(a0, b7, acc0_7);
+        acc0_0 = fma(a0, b0, acc0_0); acc0_1 = fma(a0, b1, acc0_1); acc0_2 = fma(a0, b2, acc0_2); acc0_3 = fma(a0, b3, acc0_3);
         let a1 = vec4<f32>(a[ra1 + k]);
-        acc1_0 = fma(a1, b0, acc1_0); acc1_1 = fma(a1, b1, acc1_1); acc1_2 = fma(a1, b2, acc1_2); acc1_3 = fma(a1, b3, acc1_3); acc1_4 = fma(a1, b4, acc1_4); acc1_5 = fma(a1, b5, acc1_5); acc1_6 = fma(a1, b6, acc1_6); acc1_7 = fma(a1, b7, acc1_7);
+        acc1_0 = fma(a1, b0, acc1_0); acc1_1 = fma(a1, b1, acc1_1); acc1_2 = fma(a1, b2, acc1_2); acc1_3 = fma(a1, b3, acc1_3);
         let a2 = vec4<f32>(a[ra2 + k]);
-        acc2_0 = fma(a2, b0, acc2_0); acc2_1 = fma(a2, b1, acc2_1); acc2_2 = fma(a2, b2, acc2_2); acc2_3 = fma(a2, b3, acc2_3); acc2_4 = fma(a2, b4, acc2_4); acc2_5 = fma(a2, b5, acc2_5); acc2_6 = fma(a2, b6, acc2_6); acc2_7 = fma(a2, b7, acc2_7);
+        acc2_0 = fma(a2, b0, acc2_0); acc2_1 = fma(a2, b1, acc2_1); acc2_2 = fma(a2, b2, acc2_2); acc2_3 = fma(a2, b3, acc2_3);
         let a3 = vec4<f32>(a[ra3 + k]);
-        acc3_0 = fma(a3, b0, acc3_0); acc3_1 = fma(a3, b1, acc3_1); acc3_2 = fma(a3, b2, acc3_2); acc3_3 = fma(a3, b3, acc3_3); acc3_4 = fma(a3, b4, acc3_4); acc3_5 = fma(a3, b5, acc3_5); acc3_6 = fma(a3, b6, acc3_6); acc3_7 = fma(a3, b7, acc3_7);
+        acc3_0 = fma(a3, b0, acc3_0); acc3_1 = fma(a3, b1, acc3_1); acc3_2 = fma(a3, b2, acc3_2); acc3_3 = fma(a3, b3, acc3_3);
         let a4 = vec4<f32>(a[ra4 + k]);
-        acc4_0 = fma(a4, b0, acc4_0); acc4_1 = fma(a4, b1, acc4_1); acc4_2 = fma(a4, b2, acc4_2); acc4_3 = fma(a4, b3, acc4_3); acc4_4 = fma(a4, b4, acc4_4); acc4_5 = fma(a4, b5, acc4_5); acc4_6 = fma(a4, b6, acc4_6); acc4_7 = fma(a4, b7, acc4_7);
+        acc4_0 = fma(a4, b0, acc4_0); acc4_1 = fma(a4, b1, acc4_1); acc4_2 = fma(a4, b2, acc4_2); acc4_3 = fma(a4, b3, acc4_3);
         let a5 = vec4<f32>(a[ra5 + k]);
-        acc5_0 = fma(a5, b0, acc5_0); acc5_1 = fma(a5, b1, acc5_1); acc5_2 = fma(a5, b2, acc5_2); acc5_3 = fma(a5, b3, acc5_3); acc5_4 = fma(a5, b4, acc5_4); acc5_5 = fma(a5, b5, acc5_5); acc5_6 = fma(a5, b6, acc5_6); acc5_7 = fma(a5, b7, acc5_7);
+        acc5_0 = fma(a5, b0, acc5_0); acc5_1 = fma(a5, b1, acc5_1); acc5_2 = fma(a5, b2, acc5_2); acc5_3 = fma(a5, b3, acc5_3);
         let a6 = vec4<f32>(a[ra6 + k]);
-        acc6_0 = fma(a6, b0, acc6_0); acc6_1 = fma(a6, b1, acc6_1); acc6_2 = fma(a6, b2, acc6_2); acc6_3 = fma(a6, b3, acc6_3); acc6_4 = fma(a6, b4, acc6_4); acc6_5 = fma(a6, b5, acc6_5); acc6_6 = fma(a6, b6, acc6_6); acc6_7 = fma(a6, b7, acc6_7);
+        acc6_0 = fma(a6, b0, acc6_0); acc6_1 = fma(a6, b1, acc6_1); acc6_2 = fma(a6, b2, acc6_2); acc6_3 = fma(a6, b3, acc6_3);
         let a7 = vec4<f32>(a[ra7 + k]);
-        acc7_0 = fma(a7, b0, acc7_0); acc7_1 = fma(a7, b1, acc7_1); acc7_2 = fma(a7, b2, acc7_2); acc7_3 = fma(a7, b3, acc7_3); acc7_4 = fma(a7, b4, acc7_4); acc7_5 = fma(a7, b5, acc7_5); acc7_6 = fma(a7, b6, acc7_6); acc7_7 = fma(a7, b7, acc7_7);
+        acc7_0 = fma(a7, b0, acc7_0); acc7_1 = fma(a7, b1, acc7_1); acc7_2 = fma(a7, b2, acc7_2); acc7_3 = fma(a7, b3, acc7_3);
         let a8 = vec4<f32>(a[ra8 + k]);
-        acc8_0 = fma(a8, b0, acc8_0); acc8_1 = fma(a8, b1, acc8_1); acc8_2 = fma(a8, b2, acc8_2); acc8_3 = fma(a8, b3, acc8_3); acc8_4 = fma(a8, b4, acc8_4); acc8_5 = fma(a8, b5, acc8_5); acc8_6 = fma(a8, b6, acc8_6); acc8_7 = fma(a8, b7, acc8_7);
+        acc8_0 = fma(a8, b0, acc8_0); acc8_1 = fma(a8, b1, acc8_1); acc8_2 = fma(a8, b2, acc8_2); acc8_3 = fma(a8, b3, acc8_3);
         let a9 = vec4<f32>(a[ra9 + k]);
-        acc9_0 = fma(a9, b0, acc9_0); acc9_1 = fma(a9, b1, acc9_1); acc9_2 = fma(a9, b2, acc9_2); acc9_3 = fma(a9, b3, acc9_3); acc9_4 = fma(a9, b4, acc9_4); acc9_5 = fma(a9, b5, acc9_5); acc9_6 = fma(a9, b6, acc9_6); acc9_7 = fma(a9, b7, acc9_7);
+        acc9_0 = fma(a9, b0, acc9_0); acc9_1 = fma(a9, b1, acc9_1); acc9_2 = fma(a9, b2, acc9_2); acc9_3 = fma(a9, b3, acc9_3);
         let a10 = vec4<f32>(a[ra10 + k]);
-        acc10_0 = fma(a10, b0, acc10_0); acc10_1 = fma(a10, b1, acc10_1); acc10_2 = fma(a10, b2, acc10_2); acc10_3 = fma(a10, b3, acc10_3); acc10_4 = fma(a10, b4, acc10_4); acc10_5 = fma(a10, b5, acc10_5); acc10_6 = fma(a10, b6, acc10_6); acc10_7 = fma(a10, b7, acc10_7);
+        acc10_0 = fma(a10, b0, acc10_0); acc10_1 = fma(a10, b1, acc10_1); acc10_2 = fma(a10, b2, acc10_2); acc10_3 = fma(a10, b3, acc10_3);
         let a11 = vec4<f32>(a[ra11 + k]);
-        acc11_0 = fma(a11, b0, acc11_0); acc11_1 = fma(a11, b1, acc11_1); acc11_2 = fma(a11, b2, acc11_2); acc11_3 = fma(a11, b3, acc11_3); acc11_4 = fma(a11, b4, acc11_4); acc11_5 = fma(a11, b5, acc11_5); acc11_6 = fma(a11, b6, acc11_6); acc11_7 = fma(a11, b7, acc11_7);
+        acc11_0 = fma(a11, b0, acc11_0); acc11_1 = fma(a11, b1, acc11_1); acc11_2 = fma(a11, b2, acc11_2); acc11_3 = fma(a11, b3, acc11_3);
         let a12 = vec4<f32>(a[ra12 + k]);
-        acc12_0 = fma(a12, b0, acc12_0); acc12_1 = fma(a12, b1, acc12_1); acc12_2 = fma(a12, b2, acc12_2); acc12_3 = fma(a12, b3, acc12_3); acc12_4 = fma(a12, b4, acc12_4); acc12_5 = fma(a12, b5, acc12_5); acc12_6 = fma(a12, b6, acc12_6); acc12_7 = fma(a12, b7, acc12_7);
+        acc12_0 = fma(a12, b0, acc12_0); acc12_1 = fma(a12, b1, acc12_1); acc12_2 = fma(a12, b2, acc12_2); acc12_3 = fma(a12, b3, acc12_3);
         let a13 = vec4<f32>(a[ra13 + k]);
-        acc13_0 = fma(a13, b0, acc13_0); acc13_1 = fma(a13, b1, acc13_1); acc13_2 = fma(a13, b2, acc13_2); acc13_3 = fma(a13, b3, acc13_3); acc13_4 = fma(a13, b4, acc13_4); acc13_5 = fma(a13, b5, acc13_5); acc13_6 = fma(a13, b6, acc13_6); acc13_7 = fma(a13, b7, acc13_7);
+        acc13_0 = fma(a13, b0, acc13_0); acc13_1 = fma(a13, b1, acc13_1); acc13_2 = fma(a13, b2, acc13_2); acc13_3 = fma(a13, b3, acc13_3);
         let a14 = vec4<f32>(a[ra14 + k]);
-        acc14_0 = fma(a14, b0, acc14_0); acc14_1 = fma(a14, b1, acc14_1); acc14_2 = fma(a14, b2, acc14_2); acc14_3 = fma(a14, b3, acc14_3); acc14_4 = fma(a14, b4, acc14_4); acc14_5 = fma(a14, b5, acc14_5); acc14_6 = fma(a14, b6, acc14_6); acc14_7 = fma(a14, b7, acc14_7);
+        acc14_0 = fma(a14, b0, acc14_0); acc14_1 = fma(a14, b1, acc14_1); acc14_2 = fma(a14, b2, acc14_2); acc14_3 = fma(a14, b3, acc14_3);
         let a15 = vec4<f32>(a[ra15 + k]);
-        acc15_0 = fma(a15, b0, acc15_0); acc15_1 = fma(a15, b1, acc15_1); acc15_2 = fma(a15, b2, acc15_2); acc15_3 = fma(a15, b3, acc15_3); acc15_4 = fma(a15, b4, acc15_4); acc15_5 = fma(a15, b5, acc15_5); acc15_6 = fma(a15, b6, acc15_6); acc15_7 = fma(a15, b7, acc15_7);
+        acc15_0 = fma(a15, b0, acc15_0); acc15_1 = fma(a15, b1, acc15_1); acc15_2 = fma(a15, b2, acc15_2); acc15_3 = fma(a15, b3, acc15_3);
     }
-    store_row(r0 + 0u, c0, array<vec4<f32>, 8>(acc0_0, acc0_1, acc0_2, acc0_3, acc0_4, acc0_5, acc0_6, acc0_7));
-    store_row(r0 + 1u, c0, array<vec4<f32>, 8>(acc1_0, acc1_1, acc1_2, acc1_3, acc1_4, acc1_5, acc1_6, acc1_7));
-    store_row(r0 + 2u, c0, array<vec4<f32>, 8>(acc2_0, acc2_1, acc2_2, acc2_3, acc2_4, acc2_5, acc2_6, acc2_7));
-    store_row(r0 + 3u, c0, array<vec4<f32>, 8>(acc3_0, acc3_1, acc3_2, acc3_3, acc3_4, acc3_5, acc3_6, acc3_7));
-    store_row(r0 + 4u, c0, array<vec4<f32>, 8>(acc4_0, acc4_1, acc4_2, acc4_3, acc4_4, acc4_5, acc4_6, acc4_7));
-    store_row(r0 + 5u, c0, array<vec4<f32>, 8>(acc5_0, acc5_1, acc5_2, acc5_3, acc5_4, acc5_5, acc5_6, acc5_7));
-    store_row(r0 + 6u, c0, array<vec4<f32>, 8>(acc6_0, acc6_1, acc6_2, acc6_3, acc6_4, acc6_5, acc6_6, acc6_7));
-    store_row(r0 + 7u, c0, array<vec4<f32>, 8>(acc7_0, acc7_1, acc7_2, acc7_3, acc7_4, acc7_5, acc7_6, acc7_7));
-    store_row(r0 + 8u, c0, array<vec4<f32>, 8>(acc8_0, acc8_1, acc8_2, acc8_3, acc8_4, acc8_5, acc8_6, acc8_7));
-    store_row(r0 + 9u, c0, array<vec4<f32>, 8>(acc9_0, acc9_1, acc9_2, acc9_3, acc9_4, acc9_5, acc9_6, acc9_7));
-    store_row(r0 + 10u, c0, array<vec4<f32>, 8>(acc10_0, acc10_1, acc10_2, acc10_3, acc10_4, acc10_5, acc10_6, acc10_7));
-    store_row(r0 + 11u, c0, array<vec4<f32>, 8>(acc11_0, acc11_1, acc11_2, acc11_3, acc11_4, acc11_5, acc11_6, acc11_7));
-    store_row(r0 + 12u, c0, array<vec4<f32>, 8>(acc12_0, acc12_1, acc12_2, acc12_3, acc12_4, acc12_5, acc12_6, acc12_7));
-    store_row(r0 + 13u, c0, array<vec4<f32>, 8>(acc13_0, acc13_1, acc13_2, acc13_3, acc13_4, acc13_5, acc13_6, acc13_7));
-    store_row(r0 + 14u, c0, array<vec4<f32>, 8>(acc14_0, acc14_1, acc14_2, acc14_3, acc14_4, acc14_5, acc14_6, acc14_7));
-    store_row(r0 + 15u, c0, array<vec4<f32>, 8>(acc15_0, acc15_1, acc15_2, acc15_3, acc15_4, acc15_5, acc15_6, acc15_7));
-}
-
-fn store_row(r: u32, c0: u32, vs: array<vec4<f32>, 8>) {
-    if (r >= p.m) {
-        return;
-    }
-    for (var j = 0u; j < CPU_VECS; j++) {
-        for (var e = 0u; e < 4u; e++) {
-            let c = c0 + j * 32u + e;
-            if (c < p.n) {
-                epilogue(r, c, vs[j][e]);
-            }
+    // One epilogue loop with a data-dependent trip count, so the driver emits the epilogue once
+    // instead of unrolling it for every accumulator (which made pipeline creation take seconds).
+    var tile: array<vec4<f32>, 64>;
+    tile[0u] = acc0_0;
+    tile[1u] = acc0_1;
+    tile[2u] = acc0_2;
+    tile[3u] = acc0_3;
+    tile[4u] = acc1_0;
+    tile[5u] = acc1_1;
+    tile[6u] = acc1_2;
+    tile[7u] = acc1_3;
+    tile[8u] = acc2_0;
+    tile[9u] = acc2_1;
+    tile[10u] = acc2_2;
+    tile[11u] = acc2_3;
+    tile[12u] = acc3_0;
+    tile[13u] = acc3_1;
+    tile[14u] = acc3_2;
+    tile[15u] = acc3_3;
+    tile[16u] = acc4_0;
+    tile[17u] = acc4_1;
+    tile[18u] = acc4_2;
+    tile[19u] = acc4_3;
+    tile[20u] = acc5_0;
+    tile[21u] = acc5_1;
+    tile[22u] = acc5_2;
+    tile[23u] = acc5_3;
+    tile[24u] = acc6_0;
+    tile[25u] = acc6_1;
+    tile[26u] = acc6_2;
+    tile[27u] = acc6_3;
+    tile[28u] = acc7_0;
+    tile[29u] = acc7_1;
+    tile[30u] = acc7_2;
+    tile[31u] = acc7_3;
+    tile[32u] = acc8_0;
+    tile[33u] = acc8_1;
+    tile[34u] = acc8_2;
+    tile[35u] = acc8_3;
+    tile[36u] = acc9_0;
+    tile[37u] = acc9_1;
+    tile[38u] = acc9_2;
+    tile[39u] = acc9_3;
+    tile[40u] = acc10_0;
+    tile[41u] = acc10_1;
+    tile[42u] = acc10_2;
+    tile[43u] = acc10_3;
+    tile[44u] = acc11_0;
+    tile[45u] = acc11_1;
+    tile[46u] = acc11_2;
+    tile[47u] = acc11_3;
+    tile[48u] = acc12_0;
+    tile[49u] = acc12_1;
+    tile[50u] = acc12_2;
+    tile[51u] = acc12_3;
+    tile[52u] = acc13_0;
+    tile[53u] = acc13_1;
+    tile[54u] = acc13_2;
+    tile[55u] = acc13_3;
+    tile[56u] = acc14_0;
+    tile[57u] = acc14_1;
+    tile[58u] = acc14_2;
+    tile[59u] = acc14_3;
+    tile[60u] = acc15_0;
+    tile[61u] = acc15_1;
+    tile[62u] = acc15_2;
+    tile[63u] = acc15_3;
+    let rows = min(CPU_ROWS, p.m - r0);
+    for (var t = 0u; t < rows * CPU_VECS * 4u; t++) {
+        let i = t / (CPU_VECS * 4u);
+        let j = (t / 4u) % CPU_VECS;
+        let c = c0 + j * 32u + (t % 4u);
+        if (c < p.n) {
+            epilogue(r0 + i, c, tile[i * CPU_VECS + j][t % 4u]);
         }
     }
 }
+
+// With W_VEC (N % 4 == 0) a lane's 4 columns are all in range or all past the end; the latter
+// are clamped to the row's last 4 columns. Otherwise columns are clamped one by one.
+fn clamp_col(c: u32) -> u32 {
+    return select(c, min(c, p.n - 4u), W_VEC);
+}
+
+fn load_w_cols(row: u32, c: u32) -> vec4<f32> {
+    if (W_VEC) {
+        return load_w4(row + c);
+    }
+    let last = p.n - 1u;
+    return vec4<f32>(load_w(row + min(c, last)), load_w(row + min(c + 1u, last)),
+                     load_w(row + min(c + 2u, last)), load_w(row + min(c + 3u, last)));
+}
+
 // ---- end generated ----
-
-// Four weights of row k from column c, zero past the last column (ragged last band).
-fn load_w4_guarded(k: u32, c: u32) -> vec4<f32> {
-    var v = vec4<f32>(0.0);
-    for (var e = 0u; e < 4u; e++) {
-        if (c + e < p.n) {
-            v[e] = load_w(k * p.n + c + e);
-        }
-    }
-    return v;
-}
 
 // ---- GPU tuning: 64×64 output tiles, 16×16 threads of 4×4 outputs, K in steps of 16 ----------
 const TM: u32 = 64u;

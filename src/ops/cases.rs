@@ -189,8 +189,10 @@ pub fn run_family(device: &Device, family_name: &str) -> Vec<String> {
         failures.push(format!("no cases for family `{family_name}`"));
     }
     for (i, c) in cases.iter().enumerate() {
+        let t = std::time::Instant::now();
         match run_case(device, c, 1000 + i as u64) {
             Ok(r) => {
+                print!("{:>7.2}s  ", t.elapsed().as_secs_f64());
                 println!(
                     "{:<60} nmse {:.2e}  max_rel {:.2e}  launches {}",
                     r.name,

@@ -33,7 +33,7 @@ pub struct MatMul {
 }
 
 const CPU_ROWS: usize = 16;
-const CPU_BAND: usize = 256;
+const CPU_BAND: usize = 128;
 const GPU_TILE: usize = 64;
 
 impl MatMul {
