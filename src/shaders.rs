@@ -30,7 +30,7 @@ macro_rules! shader_files {
     };
 }
 
-shader_files!("matmul", "elementwise",);
+shader_files!("matmul", "elementwise", "attention", "rope",);
 
 /// A compute pipeline variant: one entry point of one file with its override constants.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
