@@ -21,7 +21,8 @@
 // quarters [0,NQ) [NQ,2NQ) [2NQ,3NQ) [3NQ,4NQ); the kernels hold a head as NQ vec4s
 // (e_j, e_{NQ+j}, e_{2NQ+j}, e_{3NQ+j}) so each vec4 is the two rotated pairs of index j.
 // Override: NQ = dh/4 (1…64), so every head-dim loop has a constant trip count.
-// Entry points: attention_cpu (lavapipe tuning), attention_gpu (shared-memory key/value tiles).
+// Entry points: attention_cpu (lavapipe tuning, dh ≤ 64), attention_cpu_loop (lavapipe tuning, any
+// dh), attention_gpu (shared-memory key/value tiles).
 
 struct Params {
     nq: u32,
@@ -51,6 +52,7 @@ struct Params {
 @group(0) @binding(6) var<storage, read_write> out: array<f32>;
 
 override NQ: u32 = 16u;
+override ROPE: bool = false;
 const MAXQ: u32 = 64u;
 const DH_MAX: u32 = 256u;
 
@@ -94,17 +96,343 @@ fn store4(base: u32, j: u32, t: vec4<f32>) {
     out[base + 3u * NQ + j] = t.w;
 }
 
-// ---- CPU-device (lavapipe) tuning ----------------------------------------------------------------
-// A workgroup is 8 lanes = 8·QL queries of one head; lane l owns queries q0 + l + 8i (i < QL),
-// holding their (rotated, pre-scaled) q and the output accumulators in registers. Every lane reads
-// the same key and value (broadcast loads). Keys go in blocks of KB: scores of the block, one
-// running-max rescale per block, then the P·V accumulation.
-const QL: u32 = 2u;
-const KB: u32 = 8u;
+// ---- CPU-device (lavapipe) tuning, dh ≤ 64 (NQ ≤ 16): attention_cpu -------------------------------
+// A workgroup is 8 lanes = 64 queries of one head; lane l owns queries q0 + l + 8i (i < 8), holding
+// their rotated, pre-scaled q (qv) and output accumulators (av) in registers. Every lane reads the
+// same key and value, so each loaded element feeds 8 queries per lane. Keys go in blocks of 8: the
+// block's scores, one running-max rescale, then the P·V accumulation.
+// Two llvmpipe facts shape this kernel: (1) a private array stays in registers only when every
+// index is a constant, and naga's loop bounding keeps the driver from unrolling loops, so the
+// head-dim and query loops are spelled out as calls with literal arguments (constant after
+// inlining; the NQ guards fold away); (2) a storage load costs a per-lane loop unless its address
+// is a compile-time constant, so the loads, not the FMAs, set the speed: the more queries share a
+// loaded key element, the faster.
+const CQ: u32 = 64u;                     // queries per workgroup (8 lanes × 8)
+var<private> qv: array<vec4<f32>, 128>;  // [i*16 + j]: query i's quarter-vec4 j (rotated, scaled)
+var<private> av: array<vec4<f32>, 128>;  // [i*16 + j]: accumulators
+var<private> th: array<f32, 16>;         // θ_j
+var<private> dp: array<vec4<f32>, 8>;    // partial dot products of the 8 queries
+var<private> sa: array<vec4<f32>, 8>;    // block scores, queries 0..3, one vec4 per key
+var<private> sb: array<vec4<f32>, 8>;    // block scores, queries 4..7
+
+fn th_j(j: u32) {
+    if (j < NQ) {
+        th[j] = rope_theta(j);
+    }
+}
+
+// Query i (row base `base`, position (py, px)), quarter-vec4 j.
+fn q_ij(i: u32, j: u32, base: u32, py: f32, px: f32) {
+    if (j >= NQ) {
+        return;
+    }
+    var t = load4(0u, base, j);
+    if (ROPE) {
+        t = rotate4(t, cos_sin(py * th[j]), cos_sin(px * th[j]));
+    }
+    qv[i * 16u + j] = t * p.scale;
+    av[i * 16u + j] = vec4<f32>(0.0);
+}
+
+fn load_query(i: u32, n: u32) {
+    let nc = min(n, p.nq - 1u);
+    let base = p.q_base + nc * p.q_stride;
+    var py = 0.0;
+    var px = 0.0;
+    if (ROPE) {
+        py = qpos[p.qpos_base + 2u * nc];
+        px = qpos[p.qpos_base + 2u * nc + 1u];
+    }
+    q_ij(i, 0u, base + hoff_g, py, px);
+    q_ij(i, 1u, base + hoff_g, py, px);
+    q_ij(i, 2u, base + hoff_g, py, px);
+    q_ij(i, 3u, base + hoff_g, py, px);
+    q_ij(i, 4u, base + hoff_g, py, px);
+    q_ij(i, 5u, base + hoff_g, py, px);
+    q_ij(i, 6u, base + hoff_g, py, px);
+    q_ij(i, 7u, base + hoff_g, py, px);
+    q_ij(i, 8u, base + hoff_g, py, px);
+    q_ij(i, 9u, base + hoff_g, py, px);
+    q_ij(i, 10u, base + hoff_g, py, px);
+    q_ij(i, 11u, base + hoff_g, py, px);
+    q_ij(i, 12u, base + hoff_g, py, px);
+    q_ij(i, 13u, base + hoff_g, py, px);
+    q_ij(i, 14u, base + hoff_g, py, px);
+    q_ij(i, 15u, base + hoff_g, py, px);
+}
+
+var<private> hoff_g: u32;
+
+fn qk_ij(i: u32, j: u32, t: vec4<f32>) {
+    dp[i] = fma(qv[i * 16u + j], t, dp[i]);
+}
+
+fn qk_j(j: u32, base: u32, ky: f32, kx: f32) {
+    if (j >= NQ) {
+        return;
+    }
+    var t = load4(1u, base, j);
+    if (ROPE) {
+        t = rotate4(t, cos_sin(ky * th[j]), cos_sin(kx * th[j]));
+    }
+    qk_ij(0u, j, t);
+    qk_ij(1u, j, t);
+    qk_ij(2u, j, t);
+    qk_ij(3u, j, t);
+    qk_ij(4u, j, t);
+    qk_ij(5u, j, t);
+    qk_ij(6u, j, t);
+    qk_ij(7u, j, t);
+}
+
+fn hsum(v: vec4<f32>) -> f32 {
+    return (v.x + v.y) + (v.z + v.w);
+}
+
+// Scores of key kb + b against the 8 queries into sa[b], sb[b] (NEG_BIG past the last key).
+fn score(b: u32, kb: u32) {
+    let key = min(kb + b, p.nk - 1u);
+    let base = p.k_base + key * p.k_stride + hoff_g;
+    var ky = 0.0;
+    var kx = 0.0;
+    if (ROPE) {
+        ky = kpos[p.kpos_base + 2u * key];
+        kx = kpos[p.kpos_base + 2u * key + 1u];
+    }
+    dp[0] = vec4<f32>(0.0);
+    dp[1] = vec4<f32>(0.0);
+    dp[2] = vec4<f32>(0.0);
+    dp[3] = vec4<f32>(0.0);
+    dp[4] = vec4<f32>(0.0);
+    dp[5] = vec4<f32>(0.0);
+    dp[6] = vec4<f32>(0.0);
+    dp[7] = vec4<f32>(0.0);
+    qk_j(0u, base, ky, kx);
+    qk_j(1u, base, ky, kx);
+    qk_j(2u, base, ky, kx);
+    qk_j(3u, base, ky, kx);
+    qk_j(4u, base, ky, kx);
+    qk_j(5u, base, ky, kx);
+    qk_j(6u, base, ky, kx);
+    qk_j(7u, base, ky, kx);
+    qk_j(8u, base, ky, kx);
+    qk_j(9u, base, ky, kx);
+    qk_j(10u, base, ky, kx);
+    qk_j(11u, base, ky, kx);
+    qk_j(12u, base, ky, kx);
+    qk_j(13u, base, ky, kx);
+    qk_j(14u, base, ky, kx);
+    qk_j(15u, base, ky, kx);
+    let valid = kb + b < p.nk;
+    sa[b] = select(vec4<f32>(NEG_BIG),
+                   vec4<f32>(hsum(dp[0]), hsum(dp[1]), hsum(dp[2]), hsum(dp[3])), valid);
+    sb[b] = select(vec4<f32>(NEG_BIG),
+                   vec4<f32>(hsum(dp[4]), hsum(dp[5]), hsum(dp[6]), hsum(dp[7])), valid);
+}
+
+fn rescale_j(j: u32, ca: vec4<f32>, cb: vec4<f32>) {
+    if (j >= NQ) {
+        return;
+    }
+    av[j] = av[j] * ca.x;
+    av[16u + j] = av[16u + j] * ca.y;
+    av[32u + j] = av[32u + j] * ca.z;
+    av[48u + j] = av[48u + j] * ca.w;
+    av[64u + j] = av[64u + j] * cb.x;
+    av[80u + j] = av[80u + j] * cb.y;
+    av[96u + j] = av[96u + j] * cb.z;
+    av[112u + j] = av[112u + j] * cb.w;
+}
+
+fn pv_j(j: u32, base: u32, ea: vec4<f32>, eb: vec4<f32>) {
+    if (j >= NQ) {
+        return;
+    }
+    let t = load4(2u, base, j);
+    av[j] = fma(vec4<f32>(ea.x), t, av[j]);
+    av[16u + j] = fma(vec4<f32>(ea.y), t, av[16u + j]);
+    av[32u + j] = fma(vec4<f32>(ea.z), t, av[32u + j]);
+    av[48u + j] = fma(vec4<f32>(ea.w), t, av[48u + j]);
+    av[64u + j] = fma(vec4<f32>(eb.x), t, av[64u + j]);
+    av[80u + j] = fma(vec4<f32>(eb.y), t, av[80u + j]);
+    av[96u + j] = fma(vec4<f32>(eb.z), t, av[96u + j]);
+    av[112u + j] = fma(vec4<f32>(eb.w), t, av[112u + j]);
+}
+
+// Accumulates value row kb + b with weights (ea, eb) (one per query).
+fn accum(b: u32, kb: u32, ea: vec4<f32>, eb: vec4<f32>) {
+    let key = min(kb + b, p.nk - 1u);
+    let base = p.v_base + key * p.v_stride + hoff_g;
+    pv_j(0u, base, ea, eb);
+    pv_j(1u, base, ea, eb);
+    pv_j(2u, base, ea, eb);
+    pv_j(3u, base, ea, eb);
+    pv_j(4u, base, ea, eb);
+    pv_j(5u, base, ea, eb);
+    pv_j(6u, base, ea, eb);
+    pv_j(7u, base, ea, eb);
+    pv_j(8u, base, ea, eb);
+    pv_j(9u, base, ea, eb);
+    pv_j(10u, base, ea, eb);
+    pv_j(11u, base, ea, eb);
+    pv_j(12u, base, ea, eb);
+    pv_j(13u, base, ea, eb);
+    pv_j(14u, base, ea, eb);
+    pv_j(15u, base, ea, eb);
+}
+
+fn out_j(j: u32, i: u32, base: u32, inv: f32) {
+    if (j < NQ) {
+        store4(base, j, av[i * 16u + j] * inv);
+    }
+}
+
+fn store_query(i: u32, n: u32, inv: f32) {
+    if (n >= p.nq) {
+        return;
+    }
+    let base = p.o_base + n * p.o_stride + hoff_g;
+    out_j(0u, i, base, inv);
+    out_j(1u, i, base, inv);
+    out_j(2u, i, base, inv);
+    out_j(3u, i, base, inv);
+    out_j(4u, i, base, inv);
+    out_j(5u, i, base, inv);
+    out_j(6u, i, base, inv);
+    out_j(7u, i, base, inv);
+    out_j(8u, i, base, inv);
+    out_j(9u, i, base, inv);
+    out_j(10u, i, base, inv);
+    out_j(11u, i, base, inv);
+    out_j(12u, i, base, inv);
+    out_j(13u, i, base, inv);
+    out_j(14u, i, base, inv);
+    out_j(15u, i, base, inv);
+}
 
 @compute @workgroup_size(8)
 fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lane: u32) {
+    let qblocks = (p.nq + CQ - 1u) / CQ;
+    let flat = flat_workgroup(wid, nwg);
+    if (flat >= qblocks * p.heads) {
+        return;
+    }
+    let h = flat / qblocks;
+    let q0 = (flat % qblocks) * CQ + lane;
+    hoff_g = h * 4u * NQ;
+    if (ROPE) {
+        th_j(0u);
+        th_j(1u);
+        th_j(2u);
+        th_j(3u);
+        th_j(4u);
+        th_j(5u);
+        th_j(6u);
+        th_j(7u);
+        th_j(8u);
+        th_j(9u);
+        th_j(10u);
+        th_j(11u);
+        th_j(12u);
+        th_j(13u);
+        th_j(14u);
+        th_j(15u);
+    }
+    load_query(0u, q0);
+    load_query(1u, q0 + 8u);
+    load_query(2u, q0 + 16u);
+    load_query(3u, q0 + 24u);
+    load_query(4u, q0 + 32u);
+    load_query(5u, q0 + 40u);
+    load_query(6u, q0 + 48u);
+    load_query(7u, q0 + 56u);
+    var ma = vec4<f32>(NEG_BIG);
+    var mb = vec4<f32>(NEG_BIG);
+    var la = vec4<f32>(0.0);
+    var lb = vec4<f32>(0.0);
+    for (var kb = 0u; kb < p.nk; kb += 8u) {
+        score(0u, kb);
+        score(1u, kb);
+        score(2u, kb);
+        score(3u, kb);
+        score(4u, kb);
+        score(5u, kb);
+        score(6u, kb);
+        score(7u, kb);
+        let na = max(ma, max(max(max(sa[0], sa[1]), max(sa[2], sa[3])),
+                             max(max(sa[4], sa[5]), max(sa[6], sa[7]))));
+        let nb = max(mb, max(max(max(sb[0], sb[1]), max(sb[2], sb[3])),
+                             max(max(sb[4], sb[5]), max(sb[6], sb[7]))));
+        let ca = exp2(ma - na);
+        let cb = exp2(mb - nb);
+        ma = na;
+        mb = nb;
+        let ea0 = exp2(sa[0] - na);
+        let eb0 = exp2(sb[0] - nb);
+        let ea1 = exp2(sa[1] - na);
+        let eb1 = exp2(sb[1] - nb);
+        let ea2 = exp2(sa[2] - na);
+        let eb2 = exp2(sb[2] - nb);
+        let ea3 = exp2(sa[3] - na);
+        let eb3 = exp2(sb[3] - nb);
+        let ea4 = exp2(sa[4] - na);
+        let eb4 = exp2(sb[4] - nb);
+        let ea5 = exp2(sa[5] - na);
+        let eb5 = exp2(sb[5] - nb);
+        let ea6 = exp2(sa[6] - na);
+        let eb6 = exp2(sb[6] - nb);
+        let ea7 = exp2(sa[7] - na);
+        let eb7 = exp2(sb[7] - nb);
+        la = la * ca + (((ea0 + ea1) + (ea2 + ea3)) + ((ea4 + ea5) + (ea6 + ea7)));
+        lb = lb * cb + (((eb0 + eb1) + (eb2 + eb3)) + ((eb4 + eb5) + (eb6 + eb7)));
+        rescale_j(0u, ca, cb);
+        rescale_j(1u, ca, cb);
+        rescale_j(2u, ca, cb);
+        rescale_j(3u, ca, cb);
+        rescale_j(4u, ca, cb);
+        rescale_j(5u, ca, cb);
+        rescale_j(6u, ca, cb);
+        rescale_j(7u, ca, cb);
+        rescale_j(8u, ca, cb);
+        rescale_j(9u, ca, cb);
+        rescale_j(10u, ca, cb);
+        rescale_j(11u, ca, cb);
+        rescale_j(12u, ca, cb);
+        rescale_j(13u, ca, cb);
+        rescale_j(14u, ca, cb);
+        rescale_j(15u, ca, cb);
+        accum(0u, kb, ea0, eb0);
+        accum(1u, kb, ea1, eb1);
+        accum(2u, kb, ea2, eb2);
+        accum(3u, kb, ea3, eb3);
+        accum(4u, kb, ea4, eb4);
+        accum(5u, kb, ea5, eb5);
+        accum(6u, kb, ea6, eb6);
+        accum(7u, kb, ea7, eb7);
+    }
+    let ia = 1.0 / la;
+    let ib = 1.0 / lb;
+    store_query(0u, q0, ia.x);
+    store_query(1u, q0 + 8u, ia.y);
+    store_query(2u, q0 + 16u, ia.z);
+    store_query(3u, q0 + 24u, ia.w);
+    store_query(4u, q0 + 32u, ib.x);
+    store_query(5u, q0 + 40u, ib.y);
+    store_query(6u, q0 + 48u, ib.z);
+    store_query(7u, q0 + 56u, ib.w);
+}
+
+// ---- CPU-device tuning, dh > 64: attention_cpu_loop ------------------------------------------------
+// The same scheme with loops (2 queries per lane, 16 per workgroup): correct for every head dim,
+// fast only where the driver unrolls the head-dim loops.
+const QL: u32 = 2u;
+const KB: u32 = 8u;
+
+@compute @workgroup_size(8)
+fn attention_cpu_loop(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                      @builtin(local_invocation_index) lane: u32) {
+
     let qblocks = (p.nq + 8u * QL - 1u) / (8u * QL);
     let flat = flat_workgroup(wid, nwg);
     if (flat >= qblocks * p.heads) {
@@ -113,7 +441,7 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
     let h = flat / qblocks;
     let q0 = (flat % qblocks) * 8u * QL;
     let hoff = h * 4u * NQ;
-    let rope = p.rope != 0u;
+    let rope = ROPE;
 
     var theta: array<f32, MAXQ>;
     for (var j = 0u; j < NQ; j++) {
@@ -240,7 +568,7 @@ fn attention_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
     let qn = (flat % qblocks) * GQ + tid;
     let n = min(qn, p.nq - 1u);
     let hoff = h * 4u * NQ;
-    let rope = p.rope != 0u;
+    let rope = ROPE;
 
     var q: array<vec4<f32>, MAXQ>;
     var acc: array<vec4<f32>, MAXQ>;
@@ -255,8 +583,8 @@ fn attention_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         for (var j = 0u; j < NQ; j++) {
             var t = load4(0u, base, j);
             if (rope) {
-                let th = rope_theta(j);
-                t = rotate4(t, cos_sin(py * th), cos_sin(px * th));
+                let tj = rope_theta(j);
+                t = rotate4(t, cos_sin(py * tj), cos_sin(px * tj));
             }
             q[j] = t * p.scale;
             acc[j] = vec4<f32>(0.0);
@@ -272,9 +600,9 @@ fn attention_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
             let key = min(k0 + kk, p.nk - 1u);
             var t = load4(1u, p.k_base + key * p.k_stride + hoff, j);
             if (rope) {
-                let th = rope_theta(j);
-                t = rotate4(t, cos_sin(kpos[p.kpos_base + 2u * key] * th),
-                            cos_sin(kpos[p.kpos_base + 2u * key + 1u] * th));
+                let tj = rope_theta(j);
+                t = rotate4(t, cos_sin(kpos[p.kpos_base + 2u * key] * tj),
+                            cos_sin(kpos[p.kpos_base + 2u * key + 1u] * tj));
             }
             ktile[e] = t;
             vtile[e] = load4(2u, p.v_base + key * p.v_stride + hoff, j);

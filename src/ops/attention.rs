@@ -24,10 +24,6 @@ use crate::tensor::{DType, HostTensor};
 /// Largest head dim the kernels hold in registers (`NQ = dh/4 ≤ 64`).
 pub const MAX_HEAD_DIM: usize = 256;
 
-/// Queries per workgroup of the two kernels (must match attention.wgsl: 8 lanes × QL, and GQ).
-const CPU_QUERIES: usize = 16;
-const GPU_QUERIES: usize = 64;
-
 #[derive(Debug, Clone)]
 pub struct Attention {
     pub nq: usize,
@@ -43,19 +39,36 @@ pub struct Attention {
     pub tuning: Option<Tuning>,
 }
 
-fn kernel(tuning: Tuning, dh: usize) -> Kernel {
+/// Head dims up to this use the unrolled lavapipe kernel (`attention_cpu`, NQ ≤ 16).
+const CPU_UNROLLED_MAX_DH: usize = 64;
+
+fn kernel(tuning: Tuning, dh: usize, rope: bool) -> Kernel {
     let entry = match tuning {
-        Tuning::Cpu => "attention_cpu",
+        Tuning::Cpu if dh <= CPU_UNROLLED_MAX_DH => "attention_cpu",
+        Tuning::Cpu => "attention_cpu_loop",
         Tuning::Gpu => "attention_gpu",
     };
-    Kernel::new("attention", entry).with("NQ", (dh / 4) as u32)
+    Kernel::new("attention", entry)
+        .with("NQ", (dh / 4) as u32)
+        .with("ROPE", rope as u32)
+}
+
+/// Queries per workgroup of each entry point (attention.wgsl: CQ, 8 lanes × QL, GQ).
+fn queries_per_workgroup(entry: &str) -> usize {
+    match entry {
+        "attention_cpu" => 64,
+        "attention_cpu_loop" => 16,
+        _ => 64,
+    }
 }
 
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     for t in [Tuning::Cpu, Tuning::Gpu] {
         for dh in (4..=MAX_HEAD_DIM).step_by(4) {
-            v.push(kernel(t, dh));
+            for rope in [false, true] {
+                v.push(kernel(t, dh, rope));
+            }
         }
     }
     v
@@ -142,12 +155,10 @@ impl Op for Attention {
                 Bind::Output,
             ]
         };
-        let per = match tuning {
-            Tuning::Cpu => CPU_QUERIES,
-            Tuning::Gpu => GPU_QUERIES,
-        };
+        let kernel = kernel(tuning, self.dh, rope);
+        let per = queries_per_workgroup(kernel.entry);
         vec![Launch {
-            kernel: kernel(tuning, self.dh),
+            kernel,
             params,
             bindings,
             workgroups: grid_1d(rows.div_ceil(per) * self.heads),
