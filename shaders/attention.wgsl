@@ -14,6 +14,8 @@
 //   4 qpos     array<f32>  [Nq, 2] (y, x) at qpos_base + n*2   (read only when p.rope != 0)
 //   5 kpos     array<f32>  [Nk, 2] (y, x) at kpos_base + m*2   (read only when p.rope != 0)
 //   6 out      array<f32>  [Nq, C] at o_base + n*o_stride + h*dh + d
+//   7 ks4      array<vec4<f32>>  the k binding again, as vec4 (attention_cpu; every base, stride
+//   8 vs4      array<vec4<f32>>  and head offset is a multiple of 4 since dh % 4 == 0)
 // `nq` is the chunk's query count (queries are row-split by the planner; keys never are).
 // `scale` arrives premultiplied by log2(e): scores are kept in base 2 and exponentiated with exp2.
 // RoPE2D (§4): D = dh/2 dims per axis, [0, D) rotated by y and [D, 2D) by x, element j of a half
@@ -50,6 +52,8 @@ struct Params {
 @group(0) @binding(4) var<storage, read> qpos: array<f32>;
 @group(0) @binding(5) var<storage, read> kpos: array<f32>;
 @group(0) @binding(6) var<storage, read_write> out: array<f32>;
+@group(0) @binding(7) var<storage, read> ks4: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read> vs4: array<vec4<f32>>;
 
 override NQ: u32 = 16u;
 override ROPE: bool = false;
@@ -101,88 +105,243 @@ fn store4(base: u32, j: u32, t: vec4<f32>) {
 // their rotated, pre-scaled q (qv) and output accumulators (av) in registers. Every lane reads the
 // same key and value, so each loaded element feeds 8 queries per lane. Keys go in blocks of 8: the
 // block's scores, one running-max rescale, then the P·V accumulation.
-// Two llvmpipe facts shape this kernel: (1) a private array stays in registers only when every
+// Three llvmpipe facts shape this kernel: (1) a private array stays in registers only when every
 // index is a constant, and naga's loop bounding keeps the driver from unrolling loops, so the
 // head-dim and query loops are spelled out as calls with literal arguments (constant after
-// inlining; the NQ guards fold away); (2) a storage load costs a per-lane loop unless its address
-// is a compile-time constant, so the loads, not the FMAs, set the speed: the more queries share a
-// loaded key element, the faster.
-const CQ: u32 = 64u;                     // queries per workgroup (8 lanes × 8)
-var<private> qv: array<vec4<f32>, 128>;  // [i*16 + j]: query i's quarter-vec4 j (rotated, scaled)
-var<private> av: array<vec4<f32>, 128>;  // [i*16 + j]: accumulators
-var<private> th: array<f32, 16>;         // θ_j
-var<private> dp: array<vec4<f32>, 8>;    // partial dot products of the 8 queries
-var<private> sa: array<vec4<f32>, 8>;    // block scores, queries 0..3, one vec4 per key
-var<private> sb: array<vec4<f32>, 8>;    // block scores, queries 4..7
+// inlining; the NQ guards fold away); (2) a storage load runs a per-lane loop unless its address is
+// a compile-time constant, so loads, not FMAs, set the speed: keys and values are read as vec4
+// (bindings 7, 8) and each loaded element feeds 8 queries; (3) its sin/cos cost ~40 instructions
+// each, so RoPE angles use sincos4 below.
+// Register layout: "contiguous", vec4 u holds dims 4u..4u+3. With RoPE and NQ % 4 == 0 the pairs
+// (j, j + NQ) are vec4 u and u + G (G = NQ/4), so rotation stays vec4-wide. With RoPE and
+// NQ % 4 != 0, q and k use the quarter layout of the header (vec4 j = dims j, NQ+j, 2NQ+j, 3NQ+j)
+// and scalar loads; values and accumulators are always contiguous.
+const CQ: u32 = 64u;                       // queries per workgroup (8 lanes × 8)
+override G: u32 = NQ / 4u;
+override QUARTER: bool = ROPE && (NQ % 4u != 0u);
+var<private> qv: array<vec4<f32>, 128>;    // [i*16 + u]: query i, vec4 u (rotated, scaled)
+var<private> av: array<vec4<f32>, 128>;    // [i*16 + u]: accumulators, contiguous layout
+var<private> th4: array<vec4<f32>, 4>;     // θ_{4g+e}
+var<private> dp: array<vec4<f32>, 8>;      // partial dot products of the 8 queries
+var<private> sa: array<vec4<f32>, 8>;      // block scores, queries 0..3, one vec4 per key
+var<private> sb: array<vec4<f32>, 8>;      // block scores, queries 4..7
+var<private> hoff: u32;                    // element offset of the head in a row
 
-fn th_j(j: u32) {
-    if (j < NQ) {
-        th[j] = rope_theta(j);
+struct SinCos {
+    s: vec4<f32>,
+    c: vec4<f32>,
+}
+
+const TWO_OVER_PI: f32 = 0.636619772367581343;
+const PIO2_HI: f32 = 1.57079637050628662;      // f32(π/2)
+const PIO2_LO: f32 = -4.37113900018624283e-8;  // π/2 − f32(π/2)
+
+// sin and cos of four angles: a = k·π/2 + t with |t| ≤ π/4, minimax polynomials in t (≈1e-7
+// absolute), then the quadrant k mod 4 swaps and negates.
+fn sincos4(a: vec4<f32>) -> SinCos {
+    let k = round(a * TWO_OVER_PI);
+    let t = fma(-k, vec4<f32>(PIO2_LO), fma(-k, vec4<f32>(PIO2_HI), a));
+    let t2 = t * t;
+    let sp = fma(fma(fma(vec4<f32>(-1.9515295891e-4), t2, vec4<f32>(8.3321608736e-3)), t2,
+                     vec4<f32>(-1.6666654611e-1)), t2 * t, t);
+    let cp = fma(fma(fma(fma(vec4<f32>(2.443315711809948e-5), t2,
+                             vec4<f32>(-1.388731625493765e-3)), t2,
+                         vec4<f32>(4.166664568298827e-2)), t2, vec4<f32>(-0.5)), t2, vec4<f32>(1.0));
+    let q = bitcast<vec4<u32>>(vec4<i32>(k)) & vec4<u32>(3u);
+    let swap = (q & vec4<u32>(1u)) == vec4<u32>(1u);
+    let s0 = select(sp, cp, swap);
+    let c0 = select(cp, sp, swap);
+    var r: SinCos;
+    r.s = select(s0, -s0, (q & vec4<u32>(2u)) == vec4<u32>(2u));
+    r.c = select(c0, -c0, ((q + vec4<u32>(1u)) & vec4<u32>(2u)) == vec4<u32>(2u));
+    return r;
+}
+
+fn th_g(g: u32) {
+    let j = vec4<f32>(f32(4u * g), f32(4u * g + 1u), f32(4u * g + 2u), f32(4u * g + 3u));
+    th4[g] = exp2(-j / f32(NQ) * p.log2_base);
+}
+
+fn theta(j: u32) -> f32 {
+    return th4[j / 4u][j % 4u];
+}
+
+fn ld4(e: u32) -> vec4<f32> {
+    return vec4<f32>(qs[e], qs[e + 1u], qs[e + 2u], qs[e + 3u]);
+}
+
+// Query loads: query i at head-row element `base`, position (py, px).
+fn q_u(i: u32, u: u32, base: u32) {
+    if (u < NQ) {
+        qv[i * 16u + u] = ld4(base + 4u * u) * p.scale;
     }
 }
 
-// Query i (row base `base`, position (py, px)), quarter-vec4 j.
-fn q_ij(i: u32, j: u32, base: u32, py: f32, px: f32) {
+fn q_g(i: u32, g: u32, base: u32, py: f32, px: f32) {
+    if (g >= G) {
+        return;
+    }
+    let y0 = ld4(base + 4u * g);
+    let y1 = ld4(base + 4u * (G + g));
+    let x0 = ld4(base + 4u * (2u * G + g));
+    let x1 = ld4(base + 4u * (3u * G + g));
+    let cy = sincos4(py * th4[g]);
+    let cx = sincos4(px * th4[g]);
+    qv[i * 16u + g] = (y0 * cy.c - y1 * cy.s) * p.scale;
+    qv[i * 16u + G + g] = (y1 * cy.c + y0 * cy.s) * p.scale;
+    qv[i * 16u + 2u * G + g] = (x0 * cx.c - x1 * cx.s) * p.scale;
+    qv[i * 16u + 3u * G + g] = (x1 * cx.c + x0 * cx.s) * p.scale;
+}
+
+fn q_j(i: u32, j: u32, base: u32, py: f32, px: f32) {
     if (j >= NQ) {
         return;
     }
-    var t = load4(0u, base, j);
-    if (ROPE) {
-        t = rotate4(t, cos_sin(py * th[j]), cos_sin(px * th[j]));
+    let a = theta(j);
+    let cs = sincos4(vec4<f32>(py * a, px * a, 0.0, 0.0));
+    let t = load4(0u, base, j);
+    qv[i * 16u + j] = rotate4(t, vec2<f32>(cs.c.x, cs.s.x), vec2<f32>(cs.c.y, cs.s.y)) * p.scale;
+}
+
+fn zero_u(i: u32, u: u32) {
+    if (u < NQ) {
+        av[i * 16u + u] = vec4<f32>(0.0);
     }
-    qv[i * 16u + j] = t * p.scale;
-    av[i * 16u + j] = vec4<f32>(0.0);
 }
 
 fn load_query(i: u32, n: u32) {
     let nc = min(n, p.nq - 1u);
-    let base = p.q_base + nc * p.q_stride;
+    let base = p.q_base + nc * p.q_stride + hoff;
     var py = 0.0;
     var px = 0.0;
     if (ROPE) {
         py = qpos[p.qpos_base + 2u * nc];
         px = qpos[p.qpos_base + 2u * nc + 1u];
     }
-    q_ij(i, 0u, base + hoff_g, py, px);
-    q_ij(i, 1u, base + hoff_g, py, px);
-    q_ij(i, 2u, base + hoff_g, py, px);
-    q_ij(i, 3u, base + hoff_g, py, px);
-    q_ij(i, 4u, base + hoff_g, py, px);
-    q_ij(i, 5u, base + hoff_g, py, px);
-    q_ij(i, 6u, base + hoff_g, py, px);
-    q_ij(i, 7u, base + hoff_g, py, px);
-    q_ij(i, 8u, base + hoff_g, py, px);
-    q_ij(i, 9u, base + hoff_g, py, px);
-    q_ij(i, 10u, base + hoff_g, py, px);
-    q_ij(i, 11u, base + hoff_g, py, px);
-    q_ij(i, 12u, base + hoff_g, py, px);
-    q_ij(i, 13u, base + hoff_g, py, px);
-    q_ij(i, 14u, base + hoff_g, py, px);
-    q_ij(i, 15u, base + hoff_g, py, px);
+    if (!ROPE) {
+        q_u(i, 0u, base);
+        q_u(i, 1u, base);
+        q_u(i, 2u, base);
+        q_u(i, 3u, base);
+        q_u(i, 4u, base);
+        q_u(i, 5u, base);
+        q_u(i, 6u, base);
+        q_u(i, 7u, base);
+        q_u(i, 8u, base);
+        q_u(i, 9u, base);
+        q_u(i, 10u, base);
+        q_u(i, 11u, base);
+        q_u(i, 12u, base);
+        q_u(i, 13u, base);
+        q_u(i, 14u, base);
+        q_u(i, 15u, base);
+    } else if (!QUARTER) {
+        q_g(i, 0u, base, py, px);
+        q_g(i, 1u, base, py, px);
+        q_g(i, 2u, base, py, px);
+        q_g(i, 3u, base, py, px);
+    } else {
+        q_j(i, 0u, base, py, px);
+        q_j(i, 1u, base, py, px);
+        q_j(i, 2u, base, py, px);
+        q_j(i, 3u, base, py, px);
+        q_j(i, 4u, base, py, px);
+        q_j(i, 5u, base, py, px);
+        q_j(i, 6u, base, py, px);
+        q_j(i, 7u, base, py, px);
+        q_j(i, 8u, base, py, px);
+        q_j(i, 9u, base, py, px);
+        q_j(i, 10u, base, py, px);
+        q_j(i, 11u, base, py, px);
+        q_j(i, 12u, base, py, px);
+        q_j(i, 13u, base, py, px);
+        q_j(i, 14u, base, py, px);
+        q_j(i, 15u, base, py, px);
+    }
+    zero_u(i, 0u);
+    zero_u(i, 1u);
+    zero_u(i, 2u);
+    zero_u(i, 3u);
+    zero_u(i, 4u);
+    zero_u(i, 5u);
+    zero_u(i, 6u);
+    zero_u(i, 7u);
+    zero_u(i, 8u);
+    zero_u(i, 9u);
+    zero_u(i, 10u);
+    zero_u(i, 11u);
+    zero_u(i, 12u);
+    zero_u(i, 13u);
+    zero_u(i, 14u);
+    zero_u(i, 15u);
 }
 
-var<private> hoff_g: u32;
+// Key side: one vec4 (or the four vec4 of a RoPE group) of the key, into the 8 dot products.
+fn qk_i(i: u32, u: u32, t: vec4<f32>) {
+    dp[i] = fma(qv[i * 16u + u], t, dp[i]);
+}
 
-fn qk_ij(i: u32, j: u32, t: vec4<f32>) {
-    dp[i] = fma(qv[i * 16u + j], t, dp[i]);
+fn qk_u(u: u32, b4: u32) {
+    if (u >= NQ) {
+        return;
+    }
+    let t = ks4[b4 + u];
+    qk_i(0u, u, t);
+    qk_i(1u, u, t);
+    qk_i(2u, u, t);
+    qk_i(3u, u, t);
+    qk_i(4u, u, t);
+    qk_i(5u, u, t);
+    qk_i(6u, u, t);
+    qk_i(7u, u, t);
+}
+
+fn qk_gi(i: u32, g: u32, y0: vec4<f32>, y1: vec4<f32>, x0: vec4<f32>, x1: vec4<f32>) {
+    var d = fma(qv[i * 16u + g], y0, dp[i]);
+    d = fma(qv[i * 16u + G + g], y1, d);
+    d = fma(qv[i * 16u + 2u * G + g], x0, d);
+    dp[i] = fma(qv[i * 16u + 3u * G + g], x1, d);
+}
+
+fn qk_g(g: u32, b4: u32, ky: f32, kx: f32) {
+    if (g >= G) {
+        return;
+    }
+    let y0 = ks4[b4 + g];
+    let y1 = ks4[b4 + G + g];
+    let x0 = ks4[b4 + 2u * G + g];
+    let x1 = ks4[b4 + 3u * G + g];
+    let cy = sincos4(ky * th4[g]);
+    let cx = sincos4(kx * th4[g]);
+    let ry0 = y0 * cy.c - y1 * cy.s;
+    let ry1 = y1 * cy.c + y0 * cy.s;
+    let rx0 = x0 * cx.c - x1 * cx.s;
+    let rx1 = x1 * cx.c + x0 * cx.s;
+    qk_gi(0u, g, ry0, ry1, rx0, rx1);
+    qk_gi(1u, g, ry0, ry1, rx0, rx1);
+    qk_gi(2u, g, ry0, ry1, rx0, rx1);
+    qk_gi(3u, g, ry0, ry1, rx0, rx1);
+    qk_gi(4u, g, ry0, ry1, rx0, rx1);
+    qk_gi(5u, g, ry0, ry1, rx0, rx1);
+    qk_gi(6u, g, ry0, ry1, rx0, rx1);
+    qk_gi(7u, g, ry0, ry1, rx0, rx1);
 }
 
 fn qk_j(j: u32, base: u32, ky: f32, kx: f32) {
     if (j >= NQ) {
         return;
     }
-    var t = load4(1u, base, j);
-    if (ROPE) {
-        t = rotate4(t, cos_sin(ky * th[j]), cos_sin(kx * th[j]));
-    }
-    qk_ij(0u, j, t);
-    qk_ij(1u, j, t);
-    qk_ij(2u, j, t);
-    qk_ij(3u, j, t);
-    qk_ij(4u, j, t);
-    qk_ij(5u, j, t);
-    qk_ij(6u, j, t);
-    qk_ij(7u, j, t);
+    let a = theta(j);
+    let cs = sincos4(vec4<f32>(ky * a, kx * a, 0.0, 0.0));
+    let t = rotate4(load4(1u, base, j), vec2<f32>(cs.c.x, cs.s.x), vec2<f32>(cs.c.y, cs.s.y));
+    qk_i(0u, j, t);
+    qk_i(1u, j, t);
+    qk_i(2u, j, t);
+    qk_i(3u, j, t);
+    qk_i(4u, j, t);
+    qk_i(5u, j, t);
+    qk_i(6u, j, t);
+    qk_i(7u, j, t);
 }
 
 fn hsum(v: vec4<f32>) -> f32 {
@@ -192,7 +351,8 @@ fn hsum(v: vec4<f32>) -> f32 {
 // Scores of key kb + b against the 8 queries into sa[b], sb[b] (NEG_BIG past the last key).
 fn score(b: u32, kb: u32) {
     let key = min(kb + b, p.nk - 1u);
-    let base = p.k_base + key * p.k_stride + hoff_g;
+    let base = p.k_base + key * p.k_stride + hoff;
+    let b4 = base / 4u;
     var ky = 0.0;
     var kx = 0.0;
     if (ROPE) {
@@ -207,22 +367,46 @@ fn score(b: u32, kb: u32) {
     dp[5] = vec4<f32>(0.0);
     dp[6] = vec4<f32>(0.0);
     dp[7] = vec4<f32>(0.0);
-    qk_j(0u, base, ky, kx);
-    qk_j(1u, base, ky, kx);
-    qk_j(2u, base, ky, kx);
-    qk_j(3u, base, ky, kx);
-    qk_j(4u, base, ky, kx);
-    qk_j(5u, base, ky, kx);
-    qk_j(6u, base, ky, kx);
-    qk_j(7u, base, ky, kx);
-    qk_j(8u, base, ky, kx);
-    qk_j(9u, base, ky, kx);
-    qk_j(10u, base, ky, kx);
-    qk_j(11u, base, ky, kx);
-    qk_j(12u, base, ky, kx);
-    qk_j(13u, base, ky, kx);
-    qk_j(14u, base, ky, kx);
-    qk_j(15u, base, ky, kx);
+    if (!ROPE) {
+        qk_u(0u, b4);
+        qk_u(1u, b4);
+        qk_u(2u, b4);
+        qk_u(3u, b4);
+        qk_u(4u, b4);
+        qk_u(5u, b4);
+        qk_u(6u, b4);
+        qk_u(7u, b4);
+        qk_u(8u, b4);
+        qk_u(9u, b4);
+        qk_u(10u, b4);
+        qk_u(11u, b4);
+        qk_u(12u, b4);
+        qk_u(13u, b4);
+        qk_u(14u, b4);
+        qk_u(15u, b4);
+    } else if (!QUARTER) {
+        qk_g(0u, b4, ky, kx);
+        qk_g(1u, b4, ky, kx);
+        qk_g(2u, b4, ky, kx);
+        qk_g(3u, b4, ky, kx);
+    } else {
+        qk_j(0u, base, ky, kx);
+        qk_j(1u, base, ky, kx);
+        qk_j(2u, base, ky, kx);
+        qk_j(3u, base, ky, kx);
+        qk_j(4u, base, ky, kx);
+        qk_j(5u, base, ky, kx);
+        qk_j(6u, base, ky, kx);
+        qk_j(7u, base, ky, kx);
+        qk_j(8u, base, ky, kx);
+        qk_j(9u, base, ky, kx);
+        qk_j(10u, base, ky, kx);
+        qk_j(11u, base, ky, kx);
+        qk_j(12u, base, ky, kx);
+        qk_j(13u, base, ky, kx);
+        qk_j(14u, base, ky, kx);
+        qk_j(15u, base, ky, kx);
+    }
     let valid = kb + b < p.nk;
     sa[b] = select(vec4<f32>(NEG_BIG),
                    vec4<f32>(hsum(dp[0]), hsum(dp[1]), hsum(dp[2]), hsum(dp[3])), valid);
@@ -230,60 +414,65 @@ fn score(b: u32, kb: u32) {
                    vec4<f32>(hsum(dp[4]), hsum(dp[5]), hsum(dp[6]), hsum(dp[7])), valid);
 }
 
-fn rescale_j(j: u32, ca: vec4<f32>, cb: vec4<f32>) {
-    if (j >= NQ) {
+fn rescale_u(u: u32, ca: vec4<f32>, cb: vec4<f32>) {
+    if (u >= NQ) {
         return;
     }
-    av[j] = av[j] * ca.x;
-    av[16u + j] = av[16u + j] * ca.y;
-    av[32u + j] = av[32u + j] * ca.z;
-    av[48u + j] = av[48u + j] * ca.w;
-    av[64u + j] = av[64u + j] * cb.x;
-    av[80u + j] = av[80u + j] * cb.y;
-    av[96u + j] = av[96u + j] * cb.z;
-    av[112u + j] = av[112u + j] * cb.w;
+    av[u] = av[u] * ca.x;
+    av[16u + u] = av[16u + u] * ca.y;
+    av[32u + u] = av[32u + u] * ca.z;
+    av[48u + u] = av[48u + u] * ca.w;
+    av[64u + u] = av[64u + u] * cb.x;
+    av[80u + u] = av[80u + u] * cb.y;
+    av[96u + u] = av[96u + u] * cb.z;
+    av[112u + u] = av[112u + u] * cb.w;
 }
 
-fn pv_j(j: u32, base: u32, ea: vec4<f32>, eb: vec4<f32>) {
-    if (j >= NQ) {
+fn pv_u(u: u32, b4: u32, ea: vec4<f32>, eb: vec4<f32>) {
+    if (u >= NQ) {
         return;
     }
-    let t = load4(2u, base, j);
-    av[j] = fma(vec4<f32>(ea.x), t, av[j]);
-    av[16u + j] = fma(vec4<f32>(ea.y), t, av[16u + j]);
-    av[32u + j] = fma(vec4<f32>(ea.z), t, av[32u + j]);
-    av[48u + j] = fma(vec4<f32>(ea.w), t, av[48u + j]);
-    av[64u + j] = fma(vec4<f32>(eb.x), t, av[64u + j]);
-    av[80u + j] = fma(vec4<f32>(eb.y), t, av[80u + j]);
-    av[96u + j] = fma(vec4<f32>(eb.z), t, av[96u + j]);
-    av[112u + j] = fma(vec4<f32>(eb.w), t, av[112u + j]);
+    let t = vs4[b4 + u];
+    av[u] = fma(vec4<f32>(ea.x), t, av[u]);
+    av[16u + u] = fma(vec4<f32>(ea.y), t, av[16u + u]);
+    av[32u + u] = fma(vec4<f32>(ea.z), t, av[32u + u]);
+    av[48u + u] = fma(vec4<f32>(ea.w), t, av[48u + u]);
+    av[64u + u] = fma(vec4<f32>(eb.x), t, av[64u + u]);
+    av[80u + u] = fma(vec4<f32>(eb.y), t, av[80u + u]);
+    av[96u + u] = fma(vec4<f32>(eb.z), t, av[96u + u]);
+    av[112u + u] = fma(vec4<f32>(eb.w), t, av[112u + u]);
 }
 
 // Accumulates value row kb + b with weights (ea, eb) (one per query).
 fn accum(b: u32, kb: u32, ea: vec4<f32>, eb: vec4<f32>) {
     let key = min(kb + b, p.nk - 1u);
-    let base = p.v_base + key * p.v_stride + hoff_g;
-    pv_j(0u, base, ea, eb);
-    pv_j(1u, base, ea, eb);
-    pv_j(2u, base, ea, eb);
-    pv_j(3u, base, ea, eb);
-    pv_j(4u, base, ea, eb);
-    pv_j(5u, base, ea, eb);
-    pv_j(6u, base, ea, eb);
-    pv_j(7u, base, ea, eb);
-    pv_j(8u, base, ea, eb);
-    pv_j(9u, base, ea, eb);
-    pv_j(10u, base, ea, eb);
-    pv_j(11u, base, ea, eb);
-    pv_j(12u, base, ea, eb);
-    pv_j(13u, base, ea, eb);
-    pv_j(14u, base, ea, eb);
-    pv_j(15u, base, ea, eb);
+    let b4 = (p.v_base + key * p.v_stride + hoff) / 4u;
+    pv_u(0u, b4, ea, eb);
+    pv_u(1u, b4, ea, eb);
+    pv_u(2u, b4, ea, eb);
+    pv_u(3u, b4, ea, eb);
+    pv_u(4u, b4, ea, eb);
+    pv_u(5u, b4, ea, eb);
+    pv_u(6u, b4, ea, eb);
+    pv_u(7u, b4, ea, eb);
+    pv_u(8u, b4, ea, eb);
+    pv_u(9u, b4, ea, eb);
+    pv_u(10u, b4, ea, eb);
+    pv_u(11u, b4, ea, eb);
+    pv_u(12u, b4, ea, eb);
+    pv_u(13u, b4, ea, eb);
+    pv_u(14u, b4, ea, eb);
+    pv_u(15u, b4, ea, eb);
 }
 
-fn out_j(j: u32, i: u32, base: u32, inv: f32) {
-    if (j < NQ) {
-        store4(base, j, av[i * 16u + j] * inv);
+fn out_u(u: u32, i: u32, base: u32, inv: f32) {
+    if (u < NQ) {
+        let t = av[i * 16u + u] * inv;
+        let e = base + 4u * u;
+        out[e] = t.x;
+        out[e + 1u] = t.y;
+        out[e + 2u] = t.z;
+        out[e + 3u] = t.w;
     }
 }
 
@@ -291,23 +480,23 @@ fn store_query(i: u32, n: u32, inv: f32) {
     if (n >= p.nq) {
         return;
     }
-    let base = p.o_base + n * p.o_stride + hoff_g;
-    out_j(0u, i, base, inv);
-    out_j(1u, i, base, inv);
-    out_j(2u, i, base, inv);
-    out_j(3u, i, base, inv);
-    out_j(4u, i, base, inv);
-    out_j(5u, i, base, inv);
-    out_j(6u, i, base, inv);
-    out_j(7u, i, base, inv);
-    out_j(8u, i, base, inv);
-    out_j(9u, i, base, inv);
-    out_j(10u, i, base, inv);
-    out_j(11u, i, base, inv);
-    out_j(12u, i, base, inv);
-    out_j(13u, i, base, inv);
-    out_j(14u, i, base, inv);
-    out_j(15u, i, base, inv);
+    let base = p.o_base + n * p.o_stride + hoff;
+    out_u(0u, i, base, inv);
+    out_u(1u, i, base, inv);
+    out_u(2u, i, base, inv);
+    out_u(3u, i, base, inv);
+    out_u(4u, i, base, inv);
+    out_u(5u, i, base, inv);
+    out_u(6u, i, base, inv);
+    out_u(7u, i, base, inv);
+    out_u(8u, i, base, inv);
+    out_u(9u, i, base, inv);
+    out_u(10u, i, base, inv);
+    out_u(11u, i, base, inv);
+    out_u(12u, i, base, inv);
+    out_u(13u, i, base, inv);
+    out_u(14u, i, base, inv);
+    out_u(15u, i, base, inv);
 }
 
 @compute @workgroup_size(8)
@@ -320,24 +509,12 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
     }
     let h = flat / qblocks;
     let q0 = (flat % qblocks) * CQ + lane;
-    hoff_g = h * 4u * NQ;
+    hoff = h * 4u * NQ;
     if (ROPE) {
-        th_j(0u);
-        th_j(1u);
-        th_j(2u);
-        th_j(3u);
-        th_j(4u);
-        th_j(5u);
-        th_j(6u);
-        th_j(7u);
-        th_j(8u);
-        th_j(9u);
-        th_j(10u);
-        th_j(11u);
-        th_j(12u);
-        th_j(13u);
-        th_j(14u);
-        th_j(15u);
+        th_g(0u);
+        th_g(1u);
+        th_g(2u);
+        th_g(3u);
     }
     load_query(0u, q0);
     load_query(1u, q0 + 8u);
@@ -369,39 +546,39 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         ma = na;
         mb = nb;
         let ea0 = exp2(sa[0] - na);
-        let eb0 = exp2(sb[0] - nb);
         let ea1 = exp2(sa[1] - na);
-        let eb1 = exp2(sb[1] - nb);
         let ea2 = exp2(sa[2] - na);
-        let eb2 = exp2(sb[2] - nb);
         let ea3 = exp2(sa[3] - na);
-        let eb3 = exp2(sb[3] - nb);
         let ea4 = exp2(sa[4] - na);
-        let eb4 = exp2(sb[4] - nb);
         let ea5 = exp2(sa[5] - na);
-        let eb5 = exp2(sb[5] - nb);
         let ea6 = exp2(sa[6] - na);
-        let eb6 = exp2(sb[6] - nb);
         let ea7 = exp2(sa[7] - na);
+        let eb0 = exp2(sb[0] - nb);
+        let eb1 = exp2(sb[1] - nb);
+        let eb2 = exp2(sb[2] - nb);
+        let eb3 = exp2(sb[3] - nb);
+        let eb4 = exp2(sb[4] - nb);
+        let eb5 = exp2(sb[5] - nb);
+        let eb6 = exp2(sb[6] - nb);
         let eb7 = exp2(sb[7] - nb);
         la = la * ca + (((ea0 + ea1) + (ea2 + ea3)) + ((ea4 + ea5) + (ea6 + ea7)));
         lb = lb * cb + (((eb0 + eb1) + (eb2 + eb3)) + ((eb4 + eb5) + (eb6 + eb7)));
-        rescale_j(0u, ca, cb);
-        rescale_j(1u, ca, cb);
-        rescale_j(2u, ca, cb);
-        rescale_j(3u, ca, cb);
-        rescale_j(4u, ca, cb);
-        rescale_j(5u, ca, cb);
-        rescale_j(6u, ca, cb);
-        rescale_j(7u, ca, cb);
-        rescale_j(8u, ca, cb);
-        rescale_j(9u, ca, cb);
-        rescale_j(10u, ca, cb);
-        rescale_j(11u, ca, cb);
-        rescale_j(12u, ca, cb);
-        rescale_j(13u, ca, cb);
-        rescale_j(14u, ca, cb);
-        rescale_j(15u, ca, cb);
+        rescale_u(0u, ca, cb);
+        rescale_u(1u, ca, cb);
+        rescale_u(2u, ca, cb);
+        rescale_u(3u, ca, cb);
+        rescale_u(4u, ca, cb);
+        rescale_u(5u, ca, cb);
+        rescale_u(6u, ca, cb);
+        rescale_u(7u, ca, cb);
+        rescale_u(8u, ca, cb);
+        rescale_u(9u, ca, cb);
+        rescale_u(10u, ca, cb);
+        rescale_u(11u, ca, cb);
+        rescale_u(12u, ca, cb);
+        rescale_u(13u, ca, cb);
+        rescale_u(14u, ca, cb);
+        rescale_u(15u, ca, cb);
         accum(0u, kb, ea0, eb0);
         accum(1u, kb, ea1, eb1);
         accum(2u, kb, ea2, eb2);

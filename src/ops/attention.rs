@@ -143,6 +143,8 @@ impl Op for Attention {
                 Bind::Input(pos),
                 Bind::Input(pos),
                 Bind::Output,
+                Bind::Input(0),
+                Bind::Input(0),
             ]
         } else {
             let (qp, kp) = if rope { (3, 4) } else { (0, 0) };
@@ -153,6 +155,8 @@ impl Op for Attention {
                 Bind::Input(qp),
                 Bind::Input(kp),
                 Bind::Output,
+                Bind::Input(1),
+                Bind::Input(2),
             ]
         };
         let kernel = kernel(tuning, self.dh, rope);
