@@ -58,7 +58,6 @@ struct Params {
 override NQ: u32 = 16u;
 override ROPE: bool = false;
 const MAXQ: u32 = 64u;
-const DH_MAX: u32 = 256u;
 
 const TWO_PI_HI: f32 = 6.28318548202514648;   // f32(2π)
 const TWO_PI_LO: f32 = -1.74845553e-7;        // 2π − f32(2π)
@@ -101,30 +100,29 @@ fn store4(base: u32, j: u32, t: vec4<f32>) {
 }
 
 // ---- CPU-device (lavapipe) tuning, dh ≤ 64 (NQ ≤ 16): attention_cpu -------------------------------
-// A workgroup is 8 lanes = 64 queries of one head; lane l owns queries q0 + l + 8i (i < 8), holding
+// A workgroup is 8 lanes = 96 queries of one head; lane l owns queries q0 + l + 8i (i < 12), holding
 // their rotated, pre-scaled q (qv) and output accumulators (av) in registers. Every lane reads the
-// same key and value, so each loaded element feeds 8 queries per lane. Keys go in blocks of 8: the
+// same key and value, so each loaded element feeds 12 queries per lane. Keys go in blocks of 8: the
 // block's scores, one running-max rescale, then the P·V accumulation.
 // Three llvmpipe facts shape this kernel: (1) a private array stays in registers only when every
 // index is a constant, and naga's loop bounding keeps the driver from unrolling loops, so the
 // head-dim and query loops are spelled out as calls with literal arguments (constant after
 // inlining; the NQ guards fold away); (2) a storage load runs a per-lane loop unless its address is
 // a compile-time constant, so loads, not FMAs, set the speed: keys and values are read as vec4
-// (bindings 7, 8) and each loaded element feeds 8 queries; (3) its sin/cos cost ~40 instructions
+// (bindings 7, 8) and each loaded element feeds 12 queries; (3) its sin/cos cost ~40 instructions
 // each, so RoPE angles use sincos4 below.
 // Register layout: "contiguous", vec4 u holds dims 4u..4u+3. With RoPE and NQ % 4 == 0 the pairs
 // (j, j + NQ) are vec4 u and u + G (G = NQ/4), so rotation stays vec4-wide. With RoPE and
 // NQ % 4 != 0, q and k use the quarter layout of the header (vec4 j = dims j, NQ+j, 2NQ+j, 3NQ+j)
 // and scalar loads; values and accumulators are always contiguous.
-const CQ: u32 = 64u;                       // queries per workgroup (8 lanes × 8)
+const CQ: u32 = 96u;                      // queries per workgroup (8 lanes × 12)
 override G: u32 = NQ / 4u;
 override QUARTER: bool = ROPE && (NQ % 4u != 0u);
-var<private> qv: array<vec4<f32>, 128>;    // [i*16 + u]: query i, vec4 u (rotated, scaled)
-var<private> av: array<vec4<f32>, 128>;    // [i*16 + u]: accumulators, contiguous layout
+var<private> qv: array<vec4<f32>, 192>;    // [i*16 + u]: query i, vec4 u (rotated, scaled)
+var<private> av: array<vec4<f32>, 192>;    // [i*16 + u]: accumulators, contiguous layout
 var<private> th4: array<vec4<f32>, 4>;     // θ_{4g+e}
-var<private> dp: array<vec4<f32>, 8>;      // partial dot products of the 8 queries
-var<private> sa: array<vec4<f32>, 8>;      // block scores, queries 0..3, one vec4 per key
-var<private> sb: array<vec4<f32>, 8>;      // block scores, queries 4..7
+var<private> dp: array<vec4<f32>, 12>;      // partial dot products of the 12 queries
+var<private> sc: array<array<vec4<f32>, 8>, 3>;  // block scores [query group][key], a vec4 = 4 queries
 var<private> hoff: u32;                    // element offset of the head in a row
 
 struct SinCos {
@@ -276,7 +274,7 @@ fn load_query(i: u32, n: u32) {
     zero_u(i, 15u);
 }
 
-// Key side: one vec4 (or the four vec4 of a RoPE group) of the key, into the 8 dot products.
+// Key side: one vec4 (or the four vec4 of a RoPE group) of the key, into the 12 dot products.
 fn qk_i(i: u32, u: u32, t: vec4<f32>) {
     dp[i] = fma(qv[i * 16u + u], t, dp[i]);
 }
@@ -294,6 +292,10 @@ fn qk_u(u: u32, b4: u32) {
     qk_i(5u, u, t);
     qk_i(6u, u, t);
     qk_i(7u, u, t);
+    qk_i(8u, u, t);
+    qk_i(9u, u, t);
+    qk_i(10u, u, t);
+    qk_i(11u, u, t);
 }
 
 fn qk_gi(i: u32, g: u32, y0: vec4<f32>, y1: vec4<f32>, x0: vec4<f32>, x1: vec4<f32>) {
@@ -325,6 +327,10 @@ fn qk_g(g: u32, b4: u32, ky: f32, kx: f32) {
     qk_gi(5u, g, ry0, ry1, rx0, rx1);
     qk_gi(6u, g, ry0, ry1, rx0, rx1);
     qk_gi(7u, g, ry0, ry1, rx0, rx1);
+    qk_gi(8u, g, ry0, ry1, rx0, rx1);
+    qk_gi(9u, g, ry0, ry1, rx0, rx1);
+    qk_gi(10u, g, ry0, ry1, rx0, rx1);
+    qk_gi(11u, g, ry0, ry1, rx0, rx1);
 }
 
 fn qk_j(j: u32, base: u32, ky: f32, kx: f32) {
@@ -342,13 +348,17 @@ fn qk_j(j: u32, base: u32, ky: f32, kx: f32) {
     qk_i(5u, j, t);
     qk_i(6u, j, t);
     qk_i(7u, j, t);
+    qk_i(8u, j, t);
+    qk_i(9u, j, t);
+    qk_i(10u, j, t);
+    qk_i(11u, j, t);
 }
 
 fn hsum(v: vec4<f32>) -> f32 {
     return (v.x + v.y) + (v.z + v.w);
 }
 
-// Scores of key kb + b against the 8 queries into sa[b], sb[b] (NEG_BIG past the last key).
+// Scores of key kb + b against the 12 queries into sc[..][b] (NEG_BIG past the last key).
 fn score(b: u32, kb: u32) {
     let key = min(kb + b, p.nk - 1u);
     let base = p.k_base + key * p.k_stride + hoff;
@@ -367,6 +377,10 @@ fn score(b: u32, kb: u32) {
     dp[5] = vec4<f32>(0.0);
     dp[6] = vec4<f32>(0.0);
     dp[7] = vec4<f32>(0.0);
+    dp[8] = vec4<f32>(0.0);
+    dp[9] = vec4<f32>(0.0);
+    dp[10] = vec4<f32>(0.0);
+    dp[11] = vec4<f32>(0.0);
     if (!ROPE) {
         qk_u(0u, b4);
         qk_u(1u, b4);
@@ -408,61 +422,71 @@ fn score(b: u32, kb: u32) {
         qk_j(15u, base, ky, kx);
     }
     let valid = kb + b < p.nk;
-    sa[b] = select(vec4<f32>(NEG_BIG),
-                   vec4<f32>(hsum(dp[0]), hsum(dp[1]), hsum(dp[2]), hsum(dp[3])), valid);
-    sb[b] = select(vec4<f32>(NEG_BIG),
-                   vec4<f32>(hsum(dp[4]), hsum(dp[5]), hsum(dp[6]), hsum(dp[7])), valid);
+    sc[0][b] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[0]), hsum(dp[1]), hsum(dp[2]),
+                                                  hsum(dp[3])), valid);
+    sc[1][b] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[4]), hsum(dp[5]), hsum(dp[6]),
+                                                  hsum(dp[7])), valid);
+    sc[2][b] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[8]), hsum(dp[9]), hsum(dp[10]),
+                                                  hsum(dp[11])), valid);
 }
 
-fn rescale_u(u: u32, ca: vec4<f32>, cb: vec4<f32>) {
+fn rescale_u(u: u32, c: array<vec4<f32>, 3>) {
     if (u >= NQ) {
         return;
     }
-    av[u] = av[u] * ca.x;
-    av[16u + u] = av[16u + u] * ca.y;
-    av[32u + u] = av[32u + u] * ca.z;
-    av[48u + u] = av[48u + u] * ca.w;
-    av[64u + u] = av[64u + u] * cb.x;
-    av[80u + u] = av[80u + u] * cb.y;
-    av[96u + u] = av[96u + u] * cb.z;
-    av[112u + u] = av[112u + u] * cb.w;
+    av[0u + u] = av[0u + u] * c[0].x;
+    av[16u + u] = av[16u + u] * c[0].y;
+    av[32u + u] = av[32u + u] * c[0].z;
+    av[48u + u] = av[48u + u] * c[0].w;
+    av[64u + u] = av[64u + u] * c[1].x;
+    av[80u + u] = av[80u + u] * c[1].y;
+    av[96u + u] = av[96u + u] * c[1].z;
+    av[112u + u] = av[112u + u] * c[1].w;
+    av[128u + u] = av[128u + u] * c[2].x;
+    av[144u + u] = av[144u + u] * c[2].y;
+    av[160u + u] = av[160u + u] * c[2].z;
+    av[176u + u] = av[176u + u] * c[2].w;
 }
 
-fn pv_u(u: u32, b4: u32, ea: vec4<f32>, eb: vec4<f32>) {
+fn pv_u(u: u32, b4: u32, e: array<vec4<f32>, 3>) {
     if (u >= NQ) {
         return;
     }
     let t = vs4[b4 + u];
-    av[u] = fma(vec4<f32>(ea.x), t, av[u]);
-    av[16u + u] = fma(vec4<f32>(ea.y), t, av[16u + u]);
-    av[32u + u] = fma(vec4<f32>(ea.z), t, av[32u + u]);
-    av[48u + u] = fma(vec4<f32>(ea.w), t, av[48u + u]);
-    av[64u + u] = fma(vec4<f32>(eb.x), t, av[64u + u]);
-    av[80u + u] = fma(vec4<f32>(eb.y), t, av[80u + u]);
-    av[96u + u] = fma(vec4<f32>(eb.z), t, av[96u + u]);
-    av[112u + u] = fma(vec4<f32>(eb.w), t, av[112u + u]);
+    av[0u + u] = fma(vec4<f32>(e[0].x), t, av[0u + u]);
+    av[16u + u] = fma(vec4<f32>(e[0].y), t, av[16u + u]);
+    av[32u + u] = fma(vec4<f32>(e[0].z), t, av[32u + u]);
+    av[48u + u] = fma(vec4<f32>(e[0].w), t, av[48u + u]);
+    av[64u + u] = fma(vec4<f32>(e[1].x), t, av[64u + u]);
+    av[80u + u] = fma(vec4<f32>(e[1].y), t, av[80u + u]);
+    av[96u + u] = fma(vec4<f32>(e[1].z), t, av[96u + u]);
+    av[112u + u] = fma(vec4<f32>(e[1].w), t, av[112u + u]);
+    av[128u + u] = fma(vec4<f32>(e[2].x), t, av[128u + u]);
+    av[144u + u] = fma(vec4<f32>(e[2].y), t, av[144u + u]);
+    av[160u + u] = fma(vec4<f32>(e[2].z), t, av[160u + u]);
+    av[176u + u] = fma(vec4<f32>(e[2].w), t, av[176u + u]);
 }
 
-// Accumulates value row kb + b with weights (ea, eb) (one per query).
-fn accum(b: u32, kb: u32, ea: vec4<f32>, eb: vec4<f32>) {
+// Accumulates value row kb + b with weights e (one per query).
+fn accum(b: u32, kb: u32, e: array<vec4<f32>, 3>) {
     let key = min(kb + b, p.nk - 1u);
     let b4 = (p.v_base + key * p.v_stride + hoff) / 4u;
-    pv_u(0u, b4, ea, eb);
-    pv_u(1u, b4, ea, eb);
-    pv_u(2u, b4, ea, eb);
-    pv_u(3u, b4, ea, eb);
-    pv_u(4u, b4, ea, eb);
-    pv_u(5u, b4, ea, eb);
-    pv_u(6u, b4, ea, eb);
-    pv_u(7u, b4, ea, eb);
-    pv_u(8u, b4, ea, eb);
-    pv_u(9u, b4, ea, eb);
-    pv_u(10u, b4, ea, eb);
-    pv_u(11u, b4, ea, eb);
-    pv_u(12u, b4, ea, eb);
-    pv_u(13u, b4, ea, eb);
-    pv_u(14u, b4, ea, eb);
-    pv_u(15u, b4, ea, eb);
+    pv_u(0u, b4, e);
+    pv_u(1u, b4, e);
+    pv_u(2u, b4, e);
+    pv_u(3u, b4, e);
+    pv_u(4u, b4, e);
+    pv_u(5u, b4, e);
+    pv_u(6u, b4, e);
+    pv_u(7u, b4, e);
+    pv_u(8u, b4, e);
+    pv_u(9u, b4, e);
+    pv_u(10u, b4, e);
+    pv_u(11u, b4, e);
+    pv_u(12u, b4, e);
+    pv_u(13u, b4, e);
+    pv_u(14u, b4, e);
+    pv_u(15u, b4, e);
 }
 
 fn out_u(u: u32, i: u32, base: u32, inv: f32) {
@@ -524,10 +548,18 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
     load_query(5u, q0 + 40u);
     load_query(6u, q0 + 48u);
     load_query(7u, q0 + 56u);
-    var ma = vec4<f32>(NEG_BIG);
-    var mb = vec4<f32>(NEG_BIG);
-    var la = vec4<f32>(0.0);
-    var lb = vec4<f32>(0.0);
+    load_query(8u, q0 + 64u);
+    load_query(9u, q0 + 72u);
+    load_query(10u, q0 + 80u);
+    load_query(11u, q0 + 88u);
+    var m: array<vec4<f32>, 3>;
+    var l: array<vec4<f32>, 3>;
+    m[0] = vec4<f32>(NEG_BIG);
+    l[0] = vec4<f32>(0.0);
+    m[1] = vec4<f32>(NEG_BIG);
+    l[1] = vec4<f32>(0.0);
+    m[2] = vec4<f32>(NEG_BIG);
+    l[2] = vec4<f32>(0.0);
     for (var kb = 0u; kb < p.nk; kb += 8u) {
         score(0u, kb);
         score(1u, kb);
@@ -537,67 +569,94 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         score(5u, kb);
         score(6u, kb);
         score(7u, kb);
-        let na = max(ma, max(max(max(sa[0], sa[1]), max(sa[2], sa[3])),
-                             max(max(sa[4], sa[5]), max(sa[6], sa[7]))));
-        let nb = max(mb, max(max(max(sb[0], sb[1]), max(sb[2], sb[3])),
-                             max(max(sb[4], sb[5]), max(sb[6], sb[7]))));
-        let ca = exp2(ma - na);
-        let cb = exp2(mb - nb);
-        ma = na;
-        mb = nb;
-        let ea0 = exp2(sa[0] - na);
-        let ea1 = exp2(sa[1] - na);
-        let ea2 = exp2(sa[2] - na);
-        let ea3 = exp2(sa[3] - na);
-        let ea4 = exp2(sa[4] - na);
-        let ea5 = exp2(sa[5] - na);
-        let ea6 = exp2(sa[6] - na);
-        let ea7 = exp2(sa[7] - na);
-        let eb0 = exp2(sb[0] - nb);
-        let eb1 = exp2(sb[1] - nb);
-        let eb2 = exp2(sb[2] - nb);
-        let eb3 = exp2(sb[3] - nb);
-        let eb4 = exp2(sb[4] - nb);
-        let eb5 = exp2(sb[5] - nb);
-        let eb6 = exp2(sb[6] - nb);
-        let eb7 = exp2(sb[7] - nb);
-        la = la * ca + (((ea0 + ea1) + (ea2 + ea3)) + ((ea4 + ea5) + (ea6 + ea7)));
-        lb = lb * cb + (((eb0 + eb1) + (eb2 + eb3)) + ((eb4 + eb5) + (eb6 + eb7)));
-        rescale_u(0u, ca, cb);
-        rescale_u(1u, ca, cb);
-        rescale_u(2u, ca, cb);
-        rescale_u(3u, ca, cb);
-        rescale_u(4u, ca, cb);
-        rescale_u(5u, ca, cb);
-        rescale_u(6u, ca, cb);
-        rescale_u(7u, ca, cb);
-        rescale_u(8u, ca, cb);
-        rescale_u(9u, ca, cb);
-        rescale_u(10u, ca, cb);
-        rescale_u(11u, ca, cb);
-        rescale_u(12u, ca, cb);
-        rescale_u(13u, ca, cb);
-        rescale_u(14u, ca, cb);
-        rescale_u(15u, ca, cb);
-        accum(0u, kb, ea0, eb0);
-        accum(1u, kb, ea1, eb1);
-        accum(2u, kb, ea2, eb2);
-        accum(3u, kb, ea3, eb3);
-        accum(4u, kb, ea4, eb4);
-        accum(5u, kb, ea5, eb5);
-        accum(6u, kb, ea6, eb6);
-        accum(7u, kb, ea7, eb7);
+        var c: array<vec4<f32>, 3>;
+        var e0: array<vec4<f32>, 3>;
+        var e1: array<vec4<f32>, 3>;
+        var e2: array<vec4<f32>, 3>;
+        var e3: array<vec4<f32>, 3>;
+        var e4: array<vec4<f32>, 3>;
+        var e5: array<vec4<f32>, 3>;
+        var e6: array<vec4<f32>, 3>;
+        var e7: array<vec4<f32>, 3>;
+        let n0 = max(m[0], max(max(max(sc[0][0], sc[0][1]), max(sc[0][2], sc[0][3])),
+                                max(max(sc[0][4], sc[0][5]), max(sc[0][6], sc[0][7]))));
+        c[0] = exp2(m[0] - n0);
+        m[0] = n0;
+        e0[0] = exp2(sc[0][0] - n0);
+        e1[0] = exp2(sc[0][1] - n0);
+        e2[0] = exp2(sc[0][2] - n0);
+        e3[0] = exp2(sc[0][3] - n0);
+        e4[0] = exp2(sc[0][4] - n0);
+        e5[0] = exp2(sc[0][5] - n0);
+        e6[0] = exp2(sc[0][6] - n0);
+        e7[0] = exp2(sc[0][7] - n0);
+        l[0] = l[0] * c[0] + (((e0[0] + e1[0]) + (e2[0] + e3[0])) + ((e4[0] + e5[0]) + (e6[0] + e7[0])));
+        let n1 = max(m[1], max(max(max(sc[1][0], sc[1][1]), max(sc[1][2], sc[1][3])),
+                                max(max(sc[1][4], sc[1][5]), max(sc[1][6], sc[1][7]))));
+        c[1] = exp2(m[1] - n1);
+        m[1] = n1;
+        e0[1] = exp2(sc[1][0] - n1);
+        e1[1] = exp2(sc[1][1] - n1);
+        e2[1] = exp2(sc[1][2] - n1);
+        e3[1] = exp2(sc[1][3] - n1);
+        e4[1] = exp2(sc[1][4] - n1);
+        e5[1] = exp2(sc[1][5] - n1);
+        e6[1] = exp2(sc[1][6] - n1);
+        e7[1] = exp2(sc[1][7] - n1);
+        l[1] = l[1] * c[1] + (((e0[1] + e1[1]) + (e2[1] + e3[1])) + ((e4[1] + e5[1]) + (e6[1] + e7[1])));
+        let n2 = max(m[2], max(max(max(sc[2][0], sc[2][1]), max(sc[2][2], sc[2][3])),
+                                max(max(sc[2][4], sc[2][5]), max(sc[2][6], sc[2][7]))));
+        c[2] = exp2(m[2] - n2);
+        m[2] = n2;
+        e0[2] = exp2(sc[2][0] - n2);
+        e1[2] = exp2(sc[2][1] - n2);
+        e2[2] = exp2(sc[2][2] - n2);
+        e3[2] = exp2(sc[2][3] - n2);
+        e4[2] = exp2(sc[2][4] - n2);
+        e5[2] = exp2(sc[2][5] - n2);
+        e6[2] = exp2(sc[2][6] - n2);
+        e7[2] = exp2(sc[2][7] - n2);
+        l[2] = l[2] * c[2] + (((e0[2] + e1[2]) + (e2[2] + e3[2])) + ((e4[2] + e5[2]) + (e6[2] + e7[2])));
+        rescale_u(0u, c);
+        rescale_u(1u, c);
+        rescale_u(2u, c);
+        rescale_u(3u, c);
+        rescale_u(4u, c);
+        rescale_u(5u, c);
+        rescale_u(6u, c);
+        rescale_u(7u, c);
+        rescale_u(8u, c);
+        rescale_u(9u, c);
+        rescale_u(10u, c);
+        rescale_u(11u, c);
+        rescale_u(12u, c);
+        rescale_u(13u, c);
+        rescale_u(14u, c);
+        rescale_u(15u, c);
+        accum(0u, kb, e0);
+        accum(1u, kb, e1);
+        accum(2u, kb, e2);
+        accum(3u, kb, e3);
+        accum(4u, kb, e4);
+        accum(5u, kb, e5);
+        accum(6u, kb, e6);
+        accum(7u, kb, e7);
     }
-    let ia = 1.0 / la;
-    let ib = 1.0 / lb;
-    store_query(0u, q0, ia.x);
-    store_query(1u, q0 + 8u, ia.y);
-    store_query(2u, q0 + 16u, ia.z);
-    store_query(3u, q0 + 24u, ia.w);
-    store_query(4u, q0 + 32u, ib.x);
-    store_query(5u, q0 + 40u, ib.y);
-    store_query(6u, q0 + 48u, ib.z);
-    store_query(7u, q0 + 56u, ib.w);
+    let inv0 = 1.0 / l[0];
+    let inv1 = 1.0 / l[1];
+    let inv2 = 1.0 / l[2];
+    store_query(0u, q0, inv0.x);
+    store_query(1u, q0 + 8u, inv0.y);
+    store_query(2u, q0 + 16u, inv0.z);
+    store_query(3u, q0 + 24u, inv0.w);
+    store_query(4u, q0 + 32u, inv1.x);
+    store_query(5u, q0 + 40u, inv1.y);
+    store_query(6u, q0 + 48u, inv1.z);
+    store_query(7u, q0 + 56u, inv1.w);
+    store_query(8u, q0 + 64u, inv2.x);
+    store_query(9u, q0 + 72u, inv2.y);
+    store_query(10u, q0 + 80u, inv2.z);
+    store_query(11u, q0 + 88u, inv2.w);
 }
 
 // ---- CPU-device tuning, dh > 64: attention_cpu_loop ------------------------------------------------

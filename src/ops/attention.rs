@@ -56,7 +56,7 @@ fn kernel(tuning: Tuning, dh: usize, rope: bool) -> Kernel {
 /// Queries per workgroup of each entry point (attention.wgsl: CQ, 8 lanes × QL, GQ).
 fn queries_per_workgroup(entry: &str) -> usize {
     match entry {
-        "attention_cpu" => 64,
+        "attention_cpu" => 96,
         "attention_cpu_loop" => 16,
         _ => 64,
     }
@@ -445,6 +445,8 @@ struct Case {
     rope: bool,
     /// Input values in [−amp, amp] (larger = peakier softmax).
     amp: f32,
+    /// Width of the key position grid (queries use width 5, or 7 for fused qkv).
+    grid_w: usize,
     scale: f32,
     tuning: Option<Tuning>,
 }
@@ -459,12 +461,13 @@ fn push_case(v: &mut Vec<OpCase>, cs: Case) {
         fused,
         rope,
         amp,
+        grid_w,
         scale,
         tuning,
     } = cs;
     let c = heads * dh;
     let name = format!(
-        "attention/{}/{}/q{nq}k{nk}h{heads}d{dh}{}/amp{amp}/scale{scale}",
+        "attention/{}/{}/q{nq}k{nk}h{heads}d{dh}{}/amp{amp}/scale{scale}/w{grid_w}",
         tuning.map_or("device", |t| t.name()),
         if fused { "qkv" } else { "sep" },
         if rope { "+rope" } else { "" },
@@ -490,7 +493,7 @@ fn push_case(v: &mut Vec<OpCase>, cs: Case) {
                 let qp = g.input("qpos", &[nq, 2])?;
                 let kp = g.input("kpos", &[nk, 2])?;
                 ins.push(("qpos".into(), case_pos(nq, 5)));
-                ins.push(("kpos".into(), case_pos(nk, 9)));
+                ins.push(("kpos".into(), case_pos(nk, grid_w)));
                 Some((qp, kp, base))
             } else {
                 None
@@ -518,6 +521,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             fused,
             rope,
             amp,
+            grid_w: 9,
             scale,
             tuning,
         }
@@ -537,12 +541,20 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                     case(70, 33, 3, 64, false, true, 1.5, t),
                     case(17, 130, 1, 64, false, false, 3.0, t),
                     case(9, 9, 5, 8, false, true, 1.0, t),
+                    case(29, 29, 2, 48, true, true, 1.0, t),
+                    case(13, 22, 2, 24, false, false, 1.0, t),
+                    // dh > 64: the loop kernel on lavapipe.
+                    case(11, 19, 1, 96, false, true, 1.0, t),
                 ] {
                     push_case(&mut v, cs);
                 }
                 // A peaked softmax: large scale.
                 let mut cs = case(23, 41, 2, 16, false, true, 2.0, t);
                 cs.scale = 2.0;
+                push_case(&mut v, cs);
+                // Wide grid: x positions up to 63 (large RoPE angles).
+                let mut cs = case(40, 130, 2, 64, false, true, 1.0, t);
+                cs.grid_w = 64;
                 push_case(&mut v, cs);
             }
             push_case(&mut v, case(21, 29, 2, 32, false, true, 1.0, None));
