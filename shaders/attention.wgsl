@@ -1,30 +1,32 @@
 // attention.wgsl — multi-head attention with in-kernel RoPE2D and online softmax (network.md §4–6):
 //   out[n, h·dh + d] = Σ_m softmax_m(scale · RoPE(q_h[n]) · RoPE(k_h[m])) · v_h[m, d]
-// for every head h; no [Nq, Nk] logits are materialised. The same kernel serves separate q/k/v
+// for every head h; no [Nq, Nk] logits are materialised. The same kernels serve separate q/k/v
 // tensors and the fused qkv tensor of the self-attention, through base offsets and row strides.
 //
-// Bindings (group 0):
+// Bindings (group 0). Offsets and strides are in f32 elements; q/k/v/out are read as vec4s and
+// positions as vec2s, which is exact because every base, stride and head offset is a multiple of 4
+// (dh % 4 == 0, and window offsets are multiples of 16 bytes) and position offsets are even:
 //   0 params   uniform Params
-//   1 q        array<f32>  query rows: element (n, h·dh + d) at q_base + n*q_stride + h*dh + d
-//   2 k        array<f32>  key rows:   element (m, h·dh + d) at k_base + m*k_stride + h*dh + d
-//   3 v        array<f32>  value rows: element (m, h·dh + d) at v_base + m*v_stride + h*dh + d
-//                          (separate tensors: q/k/v [N, C], strides C, bases the chunk offsets;
-//                           fused qkv [N, 3C] = [q | k | v] bound three times: strides 3C, k_base
-//                           C, v_base 2C)
-//   4 qpos     array<f32>  [Nq, 2] (y, x) at qpos_base + n*2   (read only when p.rope != 0)
-//   5 kpos     array<f32>  [Nk, 2] (y, x) at kpos_base + m*2   (read only when p.rope != 0)
-//   6 out      array<f32>  [Nq, C] at o_base + n*o_stride + h*dh + d
-//   7 ks4      array<vec4<f32>>  the k binding again, as vec4 (attention_cpu; every base, stride
-//   8 vs4      array<vec4<f32>>  and head offset is a multiple of 4 since dh % 4 == 0)
+//   1 qs       array<vec4<f32>>  query rows: element (n, h·dh + d) at q_base + n*q_stride + h*dh + d
+//   2 ks       array<vec4<f32>>  key rows:   element (m, h·dh + d) at k_base + m*k_stride + h*dh + d
+//   3 vs       array<vec4<f32>>  value rows: element (m, h·dh + d) at v_base + m*v_stride + h*dh + d
+//                                (separate tensors: q/k/v [N, C], strides C, q_base the chunk's
+//                                offset; fused qkv [N, 3C] = [q | k | v] bound three times: strides
+//                                3C, k_base C, v_base 2C)
+//   4 qpos     array<vec2<f32>>  [Nq, 2] (y, x) of query n at element qpos_base + 2n (with ROPE)
+//   5 kpos     array<vec2<f32>>  [Nk, 2] (y, x) of key m at element kpos_base + 2m (with ROPE)
+//   6 out      array<vec4<f32>>  [Nq, C]: element (n, h·dh + d) at o_base + n*o_stride + h*dh + d
 // `nq` is the chunk's query count (queries are row-split by the planner; keys never are).
 // `scale` arrives premultiplied by log2(e): scores are kept in base 2 and exponentiated with exp2.
 // RoPE2D (§4): D = dh/2 dims per axis, [0, D) rotated by y and [D, 2D) by x, element j of a half
-// pairs with j + D/2, θ_j = base^(−2j/D). With NQ = dh/4 = D/2, a head's dims fall in four
-// quarters [0,NQ) [NQ,2NQ) [2NQ,3NQ) [3NQ,4NQ); the kernels hold a head as NQ vec4s
-// (e_j, e_{NQ+j}, e_{2NQ+j}, e_{3NQ+j}) so each vec4 is the two rotated pairs of index j.
-// Override: NQ = dh/4 (1…64), so every head-dim loop has a constant trip count.
+// pairs with j + D/2, θ_j = base^(−2j/D) (f32). With NQ = dh/4 = D/2 a head's dims fall in four
+// quarters [0,NQ) [NQ,2NQ) [2NQ,3NQ) [3NQ,4NQ), pairs (j, NQ + j) and (2NQ + j, 3NQ + j). The
+// "quarter layout" holds a head as NQ vec4s (e_j, e_{NQ+j}, e_{2NQ+j}, e_{3NQ+j}), each the two
+// rotated pairs of index j (attention_cpu_loop, attention_gpu, and attention_cpu when NQ % 4 != 0);
+// attention_cpu otherwise uses the contiguous layout described at its section.
+// Overrides: NQ = dh/4 (1…64), so every head-dim loop has a constant trip count; ROPE.
 // Entry points: attention_cpu (lavapipe tuning, dh ≤ 64), attention_cpu_loop (lavapipe tuning, any
-// dh), attention_gpu (shared-memory key/value tiles).
+// dh), attention_gpu (shared-memory key/value tiles, any dh).
 
 struct Params {
     nq: u32,
@@ -42,18 +44,16 @@ struct Params {
     o_stride: u32,
     scale: f32,
     log2_base: f32,
-    rope: u32,
+    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> qs: array<f32>;
-@group(0) @binding(2) var<storage, read> ks: array<f32>;
-@group(0) @binding(3) var<storage, read> vs: array<f32>;
-@group(0) @binding(4) var<storage, read> qpos: array<f32>;
-@group(0) @binding(5) var<storage, read> kpos: array<f32>;
-@group(0) @binding(6) var<storage, read_write> out: array<f32>;
-@group(0) @binding(7) var<storage, read> ks4: array<vec4<f32>>;
-@group(0) @binding(8) var<storage, read> vs4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> qs: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> ks: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> vs: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> qpos: array<vec2<f32>>;
+@group(0) @binding(5) var<storage, read> kpos: array<vec2<f32>>;
+@group(0) @binding(6) var<storage, read_write> out: array<vec4<f32>>;
 
 override NQ: u32 = 16u;
 override ROPE: bool = false;
@@ -76,27 +76,40 @@ fn cos_sin(a: f32) -> vec2<f32> {
     return vec2<f32>(cos(r), sin(r));
 }
 
-// Rotates one quarter-vec4 (a_y, b_y, a_x, b_x) by (cos, sin) of the y angle and of the x angle.
-fn rotate4(t: vec4<f32>, cy: vec2<f32>, cx: vec2<f32>) -> vec4<f32> {
-    return vec4<f32>(t.x * cy.x - t.y * cy.y, t.y * cy.x + t.x * cy.y,
-                     t.z * cx.x - t.w * cx.y, t.w * cx.x + t.z * cx.y);
+// Rotates one quarter-vec4 (a_y, b_y, a_x, b_x) by the y angle and the x angle, given as
+// c = (cos y, cos x) and s = (sin y, sin x).
+fn rotate4(t: vec4<f32>, c: vec2<f32>, s: vec2<f32>) -> vec4<f32> {
+    return vec4<f32>(t.x * c.x - t.y * s.x, t.y * c.x + t.x * s.x,
+                     t.z * c.y - t.w * s.y, t.w * c.y + t.z * s.y);
 }
 
-fn load4(buf_sel: u32, base: u32, j: u32) -> vec4<f32> {
-    // base points at element 0 of one head row; quarters are NQ apart.
-    if (buf_sel == 0u) {
-        return vec4<f32>(qs[base + j], qs[base + NQ + j], qs[base + 2u * NQ + j], qs[base + 3u * NQ + j]);
-    } else if (buf_sel == 1u) {
-        return vec4<f32>(ks[base + j], ks[base + NQ + j], ks[base + 2u * NQ + j], ks[base + 3u * NQ + j]);
+// One f32 element of q (sel 0), k (1) or v (2).
+fn elem(sel: u32, e: u32) -> f32 {
+    if (sel == 0u) {
+        return qs[e / 4u][e % 4u];
+    } else if (sel == 1u) {
+        return ks[e / 4u][e % 4u];
     }
-    return vec4<f32>(vs[base + j], vs[base + NQ + j], vs[base + 2u * NQ + j], vs[base + 3u * NQ + j]);
+    return vs[e / 4u][e % 4u];
 }
 
+// Quarter-layout vec4 j of the head row starting at element `base`.
+fn load4(sel: u32, base: u32, j: u32) -> vec4<f32> {
+    return vec4<f32>(elem(sel, base + j), elem(sel, base + NQ + j), elem(sel, base + 2u * NQ + j),
+                     elem(sel, base + 3u * NQ + j));
+}
+
+// Stores quarter-layout vec4 j of the output head row starting at element `base`. Each vec4 of
+// `out` lies inside one row, which one invocation owns, so component writes do not race.
 fn store4(base: u32, j: u32, t: vec4<f32>) {
-    out[base + j] = t.x;
-    out[base + NQ + j] = t.y;
-    out[base + 2u * NQ + j] = t.z;
-    out[base + 3u * NQ + j] = t.w;
+    let e0 = base + j;
+    let e1 = base + NQ + j;
+    let e2 = base + 2u * NQ + j;
+    let e3 = base + 3u * NQ + j;
+    out[e0 / 4u][e0 % 4u] = t.x;
+    out[e1 / 4u][e1 % 4u] = t.y;
+    out[e2 / 4u][e2 % 4u] = t.z;
+    out[e3 / 4u][e3 % 4u] = t.w;
 }
 
 // ---- CPU-device (lavapipe) tuning, dh ≤ 64 (NQ ≤ 16): attention_cpu -------------------------------
@@ -104,25 +117,31 @@ fn store4(base: u32, j: u32, t: vec4<f32>) {
 // their rotated, pre-scaled q (qv) and output accumulators (av) in registers. Every lane reads the
 // same key and value, so each loaded element feeds 12 queries per lane. Keys go in blocks of 8: the
 // block's scores, one running-max rescale, then the P·V accumulation.
-// Three llvmpipe facts shape this kernel: (1) a private array stays in registers only when every
-// index is a constant, and naga's loop bounding keeps the driver from unrolling loops, so the
-// head-dim and query loops are spelled out as calls with literal arguments (constant after
-// inlining; the NQ guards fold away); (2) a storage load runs a per-lane loop unless its address is
-// a compile-time constant, so loads, not FMAs, set the speed: keys and values are read as vec4
-// (bindings 7, 8) and each loaded element feeds 12 queries; (3) its sin/cos cost ~40 instructions
-// each, so RoPE angles use sincos4 below.
+// llvmpipe (Mesa 22.3) facts that shape this kernel:
+// (1) a private array stays in registers only when every index is a constant, and naga's loop
+//     bounding keeps the driver from unrolling loops: the head-dim and query loops are spelled out
+//     as calls with literal arguments (constant after inlining; the NQ guards fold away), and
+//     the rolled loops over queries and keys place their values with literal-index `switch`es;
+// (2) a storage load or store runs a per-lane loop unless its address is a compile-time constant,
+//     so loads, not FMAs, set the speed (each loaded key element feeds 12 queries), and each load
+//     or store *in the code* costs compile time (LLVM's coroutine pass grows with the blocks), so
+//     the code holds one copy of the query load, key block, value block and output store;
+// (3) its sin/cos cost ~40 instructions each: RoPE angles use sincos4 below.
 // Register layout: "contiguous", vec4 u holds dims 4u..4u+3. With RoPE and NQ % 4 == 0 the pairs
 // (j, j + NQ) are vec4 u and u + G (G = NQ/4), so rotation stays vec4-wide. With RoPE and
 // NQ % 4 != 0, q and k use the quarter layout of the header (vec4 j = dims j, NQ+j, 2NQ+j, 3NQ+j)
-// and scalar loads; values and accumulators are always contiguous.
-const CQ: u32 = 96u;                      // queries per workgroup (8 lanes × 12)
+// and element loads; values and accumulators are always contiguous.
+const CQ: u32 = 96u;                       // queries per workgroup (8 lanes × 12)
 override G: u32 = NQ / 4u;
 override QUARTER: bool = ROPE && (NQ % 4u != 0u);
 var<private> qv: array<vec4<f32>, 192>;    // [i*16 + u]: query i, vec4 u (rotated, scaled)
 var<private> av: array<vec4<f32>, 192>;    // [i*16 + u]: accumulators, contiguous layout
+var<private> tq: array<vec4<f32>, 16>;     // one query row on its way in or out
 var<private> th4: array<vec4<f32>, 4>;     // θ_{4g+e}
-var<private> dp: array<vec4<f32>, 12>;      // partial dot products of the 12 queries
-var<private> sc: array<array<vec4<f32>, 8>, 3>;  // block scores [query group][key], a vec4 = 4 queries
+var<private> dp: array<vec4<f32>, 12>;     // partial dot products of the 12 queries
+var<private> sk: array<vec4<f32>, 3>;      // one key's scores, a vec4 = 4 queries
+var<private> sc: array<array<vec4<f32>, 8>, 3>;  // block scores [query group][key]
+var<private> ew: array<array<vec4<f32>, 3>, 8>;  // block softmax weights [key][query group]
 var<private> hoff: u32;                    // element offset of the head in a row
 
 struct SinCos {
@@ -160,121 +179,135 @@ fn th_g(g: u32) {
     th4[g] = exp2(-j / f32(NQ) * p.log2_base);
 }
 
-fn theta(j: u32) -> f32 {
-    return th4[j / 4u][j % 4u];
+// RoPE pair rotation of (a, b) by the angles p·θ (four pairs at once).
+fn rot_a(a: vec4<f32>, b: vec4<f32>, cs: SinCos) -> vec4<f32> {
+    return a * cs.c - b * cs.s;
 }
 
-fn ld4(e: u32) -> vec4<f32> {
-    return vec4<f32>(qs[e], qs[e + 1u], qs[e + 2u], qs[e + 3u]);
+fn rot_b(a: vec4<f32>, b: vec4<f32>, cs: SinCos) -> vec4<f32> {
+    return b * cs.c + a * cs.s;
 }
 
-// Query loads: query i at head-row element `base`, position (py, px).
-fn q_u(i: u32, u: u32, base: u32) {
+// -- query staging: tq = one query's head row (rotated, scaled); b4 = vec4 index of dim 0 --------
+fn tq_u(u: u32, b4: u32) {
     if (u < NQ) {
-        qv[i * 16u + u] = ld4(base + 4u * u) * p.scale;
+        tq[u] = qs[b4 + u] * p.scale;
     }
 }
 
-fn q_g(i: u32, g: u32, base: u32, py: f32, px: f32) {
+fn tq_g(g: u32, b4: u32, pq: vec2<f32>) {
     if (g >= G) {
         return;
     }
-    let y0 = ld4(base + 4u * g);
-    let y1 = ld4(base + 4u * (G + g));
-    let x0 = ld4(base + 4u * (2u * G + g));
-    let x1 = ld4(base + 4u * (3u * G + g));
-    let cy = sincos4(py * th4[g]);
-    let cx = sincos4(px * th4[g]);
-    qv[i * 16u + g] = (y0 * cy.c - y1 * cy.s) * p.scale;
-    qv[i * 16u + G + g] = (y1 * cy.c + y0 * cy.s) * p.scale;
-    qv[i * 16u + 2u * G + g] = (x0 * cx.c - x1 * cx.s) * p.scale;
-    qv[i * 16u + 3u * G + g] = (x1 * cx.c + x0 * cx.s) * p.scale;
+    let y0 = qs[b4 + g];
+    let y1 = qs[b4 + G + g];
+    let x0 = qs[b4 + 2u * G + g];
+    let x1 = qs[b4 + 3u * G + g];
+    let cy = sincos4(pq.x * th4[g]);
+    let cx = sincos4(pq.y * th4[g]);
+    tq[g] = rot_a(y0, y1, cy) * p.scale;
+    tq[G + g] = rot_b(y0, y1, cy) * p.scale;
+    tq[2u * G + g] = rot_a(x0, x1, cx) * p.scale;
+    tq[3u * G + g] = rot_b(x0, x1, cx) * p.scale;
 }
 
-fn q_j(i: u32, j: u32, base: u32, py: f32, px: f32) {
+fn tq_j(j: u32, base: u32, pq: vec2<f32>) {
     if (j >= NQ) {
         return;
     }
-    let a = theta(j);
-    let cs = sincos4(vec4<f32>(py * a, px * a, 0.0, 0.0));
-    let t = load4(0u, base, j);
-    qv[i * 16u + j] = rotate4(t, vec2<f32>(cs.c.x, cs.s.x), vec2<f32>(cs.c.y, cs.s.y)) * p.scale;
+    let a = th4[j / 4u][j % 4u];
+    let cs = sincos4(vec4<f32>(pq.x * a, pq.y * a, 0.0, 0.0));
+    tq[j] = rotate4(load4(0u, base, j), cs.c.xy, cs.s.xy) * p.scale;
 }
 
-fn zero_u(i: u32, u: u32) {
-    if (u < NQ) {
-        av[i * 16u + u] = vec4<f32>(0.0);
-    }
-}
-
-fn load_query(i: u32, n: u32) {
+fn stage_query(n: u32) {
     let nc = min(n, p.nq - 1u);
     let base = p.q_base + nc * p.q_stride + hoff;
-    var py = 0.0;
-    var px = 0.0;
+    var pq = vec2<f32>(0.0);
     if (ROPE) {
-        py = qpos[p.qpos_base + 2u * nc];
-        px = qpos[p.qpos_base + 2u * nc + 1u];
+        pq = qpos[p.qpos_base / 2u + nc];
     }
     if (!ROPE) {
-        q_u(i, 0u, base);
-        q_u(i, 1u, base);
-        q_u(i, 2u, base);
-        q_u(i, 3u, base);
-        q_u(i, 4u, base);
-        q_u(i, 5u, base);
-        q_u(i, 6u, base);
-        q_u(i, 7u, base);
-        q_u(i, 8u, base);
-        q_u(i, 9u, base);
-        q_u(i, 10u, base);
-        q_u(i, 11u, base);
-        q_u(i, 12u, base);
-        q_u(i, 13u, base);
-        q_u(i, 14u, base);
-        q_u(i, 15u, base);
+        tq_u(0u, base / 4u);
+        tq_u(1u, base / 4u);
+        tq_u(2u, base / 4u);
+        tq_u(3u, base / 4u);
+        tq_u(4u, base / 4u);
+        tq_u(5u, base / 4u);
+        tq_u(6u, base / 4u);
+        tq_u(7u, base / 4u);
+        tq_u(8u, base / 4u);
+        tq_u(9u, base / 4u);
+        tq_u(10u, base / 4u);
+        tq_u(11u, base / 4u);
+        tq_u(12u, base / 4u);
+        tq_u(13u, base / 4u);
+        tq_u(14u, base / 4u);
+        tq_u(15u, base / 4u);
     } else if (!QUARTER) {
-        q_g(i, 0u, base, py, px);
-        q_g(i, 1u, base, py, px);
-        q_g(i, 2u, base, py, px);
-        q_g(i, 3u, base, py, px);
+        tq_g(0u, base / 4u, pq);
+        tq_g(1u, base / 4u, pq);
+        tq_g(2u, base / 4u, pq);
+        tq_g(3u, base / 4u, pq);
     } else {
-        q_j(i, 0u, base, py, px);
-        q_j(i, 1u, base, py, px);
-        q_j(i, 2u, base, py, px);
-        q_j(i, 3u, base, py, px);
-        q_j(i, 4u, base, py, px);
-        q_j(i, 5u, base, py, px);
-        q_j(i, 6u, base, py, px);
-        q_j(i, 7u, base, py, px);
-        q_j(i, 8u, base, py, px);
-        q_j(i, 9u, base, py, px);
-        q_j(i, 10u, base, py, px);
-        q_j(i, 11u, base, py, px);
-        q_j(i, 12u, base, py, px);
-        q_j(i, 13u, base, py, px);
-        q_j(i, 14u, base, py, px);
-        q_j(i, 15u, base, py, px);
+        tq_j(0u, base, pq);
+        tq_j(1u, base, pq);
+        tq_j(2u, base, pq);
+        tq_j(3u, base, pq);
+        tq_j(4u, base, pq);
+        tq_j(5u, base, pq);
+        tq_j(6u, base, pq);
+        tq_j(7u, base, pq);
+        tq_j(8u, base, pq);
+        tq_j(9u, base, pq);
+        tq_j(10u, base, pq);
+        tq_j(11u, base, pq);
+        tq_j(12u, base, pq);
+        tq_j(13u, base, pq);
+        tq_j(14u, base, pq);
+        tq_j(15u, base, pq);
     }
-    zero_u(i, 0u);
-    zero_u(i, 1u);
-    zero_u(i, 2u);
-    zero_u(i, 3u);
-    zero_u(i, 4u);
-    zero_u(i, 5u);
-    zero_u(i, 6u);
-    zero_u(i, 7u);
-    zero_u(i, 8u);
-    zero_u(i, 9u);
-    zero_u(i, 10u);
-    zero_u(i, 11u);
-    zero_u(i, 12u);
-    zero_u(i, 13u);
-    zero_u(i, 14u);
-    zero_u(i, 15u);
 }
 
-// Key side: one vec4 (or the four vec4 of a RoPE group) of the key, into the 12 dot products.
+fn put_q(i: u32) {
+    if (0u < NQ) { qv[i * 16u + 0u] = tq[0u]; av[i * 16u + 0u] = vec4<f32>(0.0); }
+    if (1u < NQ) { qv[i * 16u + 1u] = tq[1u]; av[i * 16u + 1u] = vec4<f32>(0.0); }
+    if (2u < NQ) { qv[i * 16u + 2u] = tq[2u]; av[i * 16u + 2u] = vec4<f32>(0.0); }
+    if (3u < NQ) { qv[i * 16u + 3u] = tq[3u]; av[i * 16u + 3u] = vec4<f32>(0.0); }
+    if (4u < NQ) { qv[i * 16u + 4u] = tq[4u]; av[i * 16u + 4u] = vec4<f32>(0.0); }
+    if (5u < NQ) { qv[i * 16u + 5u] = tq[5u]; av[i * 16u + 5u] = vec4<f32>(0.0); }
+    if (6u < NQ) { qv[i * 16u + 6u] = tq[6u]; av[i * 16u + 6u] = vec4<f32>(0.0); }
+    if (7u < NQ) { qv[i * 16u + 7u] = tq[7u]; av[i * 16u + 7u] = vec4<f32>(0.0); }
+    if (8u < NQ) { qv[i * 16u + 8u] = tq[8u]; av[i * 16u + 8u] = vec4<f32>(0.0); }
+    if (9u < NQ) { qv[i * 16u + 9u] = tq[9u]; av[i * 16u + 9u] = vec4<f32>(0.0); }
+    if (10u < NQ) { qv[i * 16u + 10u] = tq[10u]; av[i * 16u + 10u] = vec4<f32>(0.0); }
+    if (11u < NQ) { qv[i * 16u + 11u] = tq[11u]; av[i * 16u + 11u] = vec4<f32>(0.0); }
+    if (12u < NQ) { qv[i * 16u + 12u] = tq[12u]; av[i * 16u + 12u] = vec4<f32>(0.0); }
+    if (13u < NQ) { qv[i * 16u + 13u] = tq[13u]; av[i * 16u + 13u] = vec4<f32>(0.0); }
+    if (14u < NQ) { qv[i * 16u + 14u] = tq[14u]; av[i * 16u + 14u] = vec4<f32>(0.0); }
+    if (15u < NQ) { qv[i * 16u + 15u] = tq[15u]; av[i * 16u + 15u] = vec4<f32>(0.0); }
+}
+
+fn get_a(i: u32) {
+    if (0u < NQ) { tq[0u] = av[i * 16u + 0u]; }
+    if (1u < NQ) { tq[1u] = av[i * 16u + 1u]; }
+    if (2u < NQ) { tq[2u] = av[i * 16u + 2u]; }
+    if (3u < NQ) { tq[3u] = av[i * 16u + 3u]; }
+    if (4u < NQ) { tq[4u] = av[i * 16u + 4u]; }
+    if (5u < NQ) { tq[5u] = av[i * 16u + 5u]; }
+    if (6u < NQ) { tq[6u] = av[i * 16u + 6u]; }
+    if (7u < NQ) { tq[7u] = av[i * 16u + 7u]; }
+    if (8u < NQ) { tq[8u] = av[i * 16u + 8u]; }
+    if (9u < NQ) { tq[9u] = av[i * 16u + 9u]; }
+    if (10u < NQ) { tq[10u] = av[i * 16u + 10u]; }
+    if (11u < NQ) { tq[11u] = av[i * 16u + 11u]; }
+    if (12u < NQ) { tq[12u] = av[i * 16u + 12u]; }
+    if (13u < NQ) { tq[13u] = av[i * 16u + 13u]; }
+    if (14u < NQ) { tq[14u] = av[i * 16u + 14u]; }
+    if (15u < NQ) { tq[15u] = av[i * 16u + 15u]; }
+}
+
+// -- key side: one key's scores against the 12 queries, into sk --------------------------------
 fn qk_i(i: u32, u: u32, t: vec4<f32>) {
     dp[i] = fma(qv[i * 16u + u], t, dp[i]);
 }
@@ -283,7 +316,7 @@ fn qk_u(u: u32, b4: u32) {
     if (u >= NQ) {
         return;
     }
-    let t = ks4[b4 + u];
+    let t = ks[b4 + u];
     qk_i(0u, u, t);
     qk_i(1u, u, t);
     qk_i(2u, u, t);
@@ -305,20 +338,20 @@ fn qk_gi(i: u32, g: u32, y0: vec4<f32>, y1: vec4<f32>, x0: vec4<f32>, x1: vec4<f
     dp[i] = fma(qv[i * 16u + 3u * G + g], x1, d);
 }
 
-fn qk_g(g: u32, b4: u32, ky: f32, kx: f32) {
+fn qk_g(g: u32, b4: u32, pk: vec2<f32>) {
     if (g >= G) {
         return;
     }
-    let y0 = ks4[b4 + g];
-    let y1 = ks4[b4 + G + g];
-    let x0 = ks4[b4 + 2u * G + g];
-    let x1 = ks4[b4 + 3u * G + g];
-    let cy = sincos4(ky * th4[g]);
-    let cx = sincos4(kx * th4[g]);
-    let ry0 = y0 * cy.c - y1 * cy.s;
-    let ry1 = y1 * cy.c + y0 * cy.s;
-    let rx0 = x0 * cx.c - x1 * cx.s;
-    let rx1 = x1 * cx.c + x0 * cx.s;
+    let y0 = ks[b4 + g];
+    let y1 = ks[b4 + G + g];
+    let x0 = ks[b4 + 2u * G + g];
+    let x1 = ks[b4 + 3u * G + g];
+    let cy = sincos4(pk.x * th4[g]);
+    let cx = sincos4(pk.y * th4[g]);
+    let ry0 = rot_a(y0, y1, cy);
+    let ry1 = rot_b(y0, y1, cy);
+    let rx0 = rot_a(x0, x1, cx);
+    let rx1 = rot_b(x0, x1, cx);
     qk_gi(0u, g, ry0, ry1, rx0, rx1);
     qk_gi(1u, g, ry0, ry1, rx0, rx1);
     qk_gi(2u, g, ry0, ry1, rx0, rx1);
@@ -333,13 +366,13 @@ fn qk_g(g: u32, b4: u32, ky: f32, kx: f32) {
     qk_gi(11u, g, ry0, ry1, rx0, rx1);
 }
 
-fn qk_j(j: u32, base: u32, ky: f32, kx: f32) {
+fn qk_j(j: u32, base: u32, pk: vec2<f32>) {
     if (j >= NQ) {
         return;
     }
-    let a = theta(j);
-    let cs = sincos4(vec4<f32>(ky * a, kx * a, 0.0, 0.0));
-    let t = rotate4(load4(1u, base, j), vec2<f32>(cs.c.x, cs.s.x), vec2<f32>(cs.c.y, cs.s.y));
+    let a = th4[j / 4u][j % 4u];
+    let cs = sincos4(vec4<f32>(pk.x * a, pk.y * a, 0.0, 0.0));
+    let t = rotate4(load4(1u, base, j), cs.c.xy, cs.s.xy);
     qk_i(0u, j, t);
     qk_i(1u, j, t);
     qk_i(2u, j, t);
@@ -358,16 +391,12 @@ fn hsum(v: vec4<f32>) -> f32 {
     return (v.x + v.y) + (v.z + v.w);
 }
 
-// Scores of key kb + b against the 12 queries into sc[..][b] (NEG_BIG past the last key).
-fn score(b: u32, kb: u32) {
-    let key = min(kb + b, p.nk - 1u);
-    let base = p.k_base + key * p.k_stride + hoff;
-    let b4 = base / 4u;
-    var ky = 0.0;
-    var kx = 0.0;
+fn score(key: u32) {
+    let kc = min(key, p.nk - 1u);
+    let base = p.k_base + kc * p.k_stride + hoff;
+    var pk = vec2<f32>(0.0);
     if (ROPE) {
-        ky = kpos[p.kpos_base + 2u * key];
-        kx = kpos[p.kpos_base + 2u * key + 1u];
+        pk = kpos[p.kpos_base / 2u + kc];
     }
     dp[0] = vec4<f32>(0.0);
     dp[1] = vec4<f32>(0.0);
@@ -382,95 +411,115 @@ fn score(b: u32, kb: u32) {
     dp[10] = vec4<f32>(0.0);
     dp[11] = vec4<f32>(0.0);
     if (!ROPE) {
-        qk_u(0u, b4);
-        qk_u(1u, b4);
-        qk_u(2u, b4);
-        qk_u(3u, b4);
-        qk_u(4u, b4);
-        qk_u(5u, b4);
-        qk_u(6u, b4);
-        qk_u(7u, b4);
-        qk_u(8u, b4);
-        qk_u(9u, b4);
-        qk_u(10u, b4);
-        qk_u(11u, b4);
-        qk_u(12u, b4);
-        qk_u(13u, b4);
-        qk_u(14u, b4);
-        qk_u(15u, b4);
+        qk_u(0u, base / 4u);
+        qk_u(1u, base / 4u);
+        qk_u(2u, base / 4u);
+        qk_u(3u, base / 4u);
+        qk_u(4u, base / 4u);
+        qk_u(5u, base / 4u);
+        qk_u(6u, base / 4u);
+        qk_u(7u, base / 4u);
+        qk_u(8u, base / 4u);
+        qk_u(9u, base / 4u);
+        qk_u(10u, base / 4u);
+        qk_u(11u, base / 4u);
+        qk_u(12u, base / 4u);
+        qk_u(13u, base / 4u);
+        qk_u(14u, base / 4u);
+        qk_u(15u, base / 4u);
     } else if (!QUARTER) {
-        qk_g(0u, b4, ky, kx);
-        qk_g(1u, b4, ky, kx);
-        qk_g(2u, b4, ky, kx);
-        qk_g(3u, b4, ky, kx);
+        qk_g(0u, base / 4u, pk);
+        qk_g(1u, base / 4u, pk);
+        qk_g(2u, base / 4u, pk);
+        qk_g(3u, base / 4u, pk);
     } else {
-        qk_j(0u, base, ky, kx);
-        qk_j(1u, base, ky, kx);
-        qk_j(2u, base, ky, kx);
-        qk_j(3u, base, ky, kx);
-        qk_j(4u, base, ky, kx);
-        qk_j(5u, base, ky, kx);
-        qk_j(6u, base, ky, kx);
-        qk_j(7u, base, ky, kx);
-        qk_j(8u, base, ky, kx);
-        qk_j(9u, base, ky, kx);
-        qk_j(10u, base, ky, kx);
-        qk_j(11u, base, ky, kx);
-        qk_j(12u, base, ky, kx);
-        qk_j(13u, base, ky, kx);
-        qk_j(14u, base, ky, kx);
-        qk_j(15u, base, ky, kx);
+        qk_j(0u, base, pk);
+        qk_j(1u, base, pk);
+        qk_j(2u, base, pk);
+        qk_j(3u, base, pk);
+        qk_j(4u, base, pk);
+        qk_j(5u, base, pk);
+        qk_j(6u, base, pk);
+        qk_j(7u, base, pk);
+        qk_j(8u, base, pk);
+        qk_j(9u, base, pk);
+        qk_j(10u, base, pk);
+        qk_j(11u, base, pk);
+        qk_j(12u, base, pk);
+        qk_j(13u, base, pk);
+        qk_j(14u, base, pk);
+        qk_j(15u, base, pk);
     }
-    let valid = kb + b < p.nk;
-    sc[0][b] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[0]), hsum(dp[1]), hsum(dp[2]),
-                                                  hsum(dp[3])), valid);
-    sc[1][b] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[4]), hsum(dp[5]), hsum(dp[6]),
-                                                  hsum(dp[7])), valid);
-    sc[2][b] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[8]), hsum(dp[9]), hsum(dp[10]),
-                                                  hsum(dp[11])), valid);
+    let valid = key < p.nk;
+    sk[0] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[4 * 0]), hsum(dp[4 * 0 + 1]), hsum(dp[4 * 0 + 2]), hsum(dp[4 * 0 + 3])), valid);
+    sk[1] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[4 * 1]), hsum(dp[4 * 1 + 1]), hsum(dp[4 * 1 + 2]), hsum(dp[4 * 1 + 3])), valid);
+    sk[2] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[4 * 2]), hsum(dp[4 * 2 + 1]), hsum(dp[4 * 2 + 2]), hsum(dp[4 * 2 + 3])), valid);
+}
+
+fn put_s(b: u32) {
+    sc[0][b] = sk[0];
+    sc[1][b] = sk[1];
+    sc[2][b] = sk[2];
+}
+
+// -- softmax of a block: running max m, sum l (a vec4 per 4 queries), weights into ew ------------
+fn softmax_g(g: u32, m: vec4<f32>) -> vec4<f32> {
+    return max(m, max(max(max(sc[g][0], sc[g][1]), max(sc[g][2], sc[g][3])),
+                      max(max(sc[g][4], sc[g][5]), max(sc[g][6], sc[g][7]))));
+}
+
+fn weights_g(g: u32, mn: vec4<f32>) -> vec4<f32> {
+    ew[0][g] = exp2(sc[g][0] - mn);
+    ew[1][g] = exp2(sc[g][1] - mn);
+    ew[2][g] = exp2(sc[g][2] - mn);
+    ew[3][g] = exp2(sc[g][3] - mn);
+    ew[4][g] = exp2(sc[g][4] - mn);
+    ew[5][g] = exp2(sc[g][5] - mn);
+    ew[6][g] = exp2(sc[g][6] - mn);
+    ew[7][g] = exp2(sc[g][7] - mn);
+    return ((ew[0][g] + ew[1][g]) + (ew[2][g] + ew[3][g])) + ((ew[4][g] + ew[5][g]) + (ew[6][g] + ew[7][g]));
 }
 
 fn rescale_u(u: u32, c: array<vec4<f32>, 3>) {
-    if (u >= NQ) {
-        return;
+    if (u < NQ) {
+        av[0u * 16u + u] = av[0u * 16u + u] * c[0u / 4u][0u % 4u];
+        av[1u * 16u + u] = av[1u * 16u + u] * c[1u / 4u][1u % 4u];
+        av[2u * 16u + u] = av[2u * 16u + u] * c[2u / 4u][2u % 4u];
+        av[3u * 16u + u] = av[3u * 16u + u] * c[3u / 4u][3u % 4u];
+        av[4u * 16u + u] = av[4u * 16u + u] * c[4u / 4u][4u % 4u];
+        av[5u * 16u + u] = av[5u * 16u + u] * c[5u / 4u][5u % 4u];
+        av[6u * 16u + u] = av[6u * 16u + u] * c[6u / 4u][6u % 4u];
+        av[7u * 16u + u] = av[7u * 16u + u] * c[7u / 4u][7u % 4u];
+        av[8u * 16u + u] = av[8u * 16u + u] * c[8u / 4u][8u % 4u];
+        av[9u * 16u + u] = av[9u * 16u + u] * c[9u / 4u][9u % 4u];
+        av[10u * 16u + u] = av[10u * 16u + u] * c[10u / 4u][10u % 4u];
+        av[11u * 16u + u] = av[11u * 16u + u] * c[11u / 4u][11u % 4u];
     }
-    av[0u + u] = av[0u + u] * c[0].x;
-    av[16u + u] = av[16u + u] * c[0].y;
-    av[32u + u] = av[32u + u] * c[0].z;
-    av[48u + u] = av[48u + u] * c[0].w;
-    av[64u + u] = av[64u + u] * c[1].x;
-    av[80u + u] = av[80u + u] * c[1].y;
-    av[96u + u] = av[96u + u] * c[1].z;
-    av[112u + u] = av[112u + u] * c[1].w;
-    av[128u + u] = av[128u + u] * c[2].x;
-    av[144u + u] = av[144u + u] * c[2].y;
-    av[160u + u] = av[160u + u] * c[2].z;
-    av[176u + u] = av[176u + u] * c[2].w;
 }
 
+// -- value side: accumulate one value row with weights e (one per query) ------------------------
 fn pv_u(u: u32, b4: u32, e: array<vec4<f32>, 3>) {
     if (u >= NQ) {
         return;
     }
-    let t = vs4[b4 + u];
-    av[0u + u] = fma(vec4<f32>(e[0].x), t, av[0u + u]);
-    av[16u + u] = fma(vec4<f32>(e[0].y), t, av[16u + u]);
-    av[32u + u] = fma(vec4<f32>(e[0].z), t, av[32u + u]);
-    av[48u + u] = fma(vec4<f32>(e[0].w), t, av[48u + u]);
-    av[64u + u] = fma(vec4<f32>(e[1].x), t, av[64u + u]);
-    av[80u + u] = fma(vec4<f32>(e[1].y), t, av[80u + u]);
-    av[96u + u] = fma(vec4<f32>(e[1].z), t, av[96u + u]);
-    av[112u + u] = fma(vec4<f32>(e[1].w), t, av[112u + u]);
-    av[128u + u] = fma(vec4<f32>(e[2].x), t, av[128u + u]);
-    av[144u + u] = fma(vec4<f32>(e[2].y), t, av[144u + u]);
-    av[160u + u] = fma(vec4<f32>(e[2].z), t, av[160u + u]);
-    av[176u + u] = fma(vec4<f32>(e[2].w), t, av[176u + u]);
+    let t = vs[b4 + u];
+    av[0u * 16u + u] = fma(vec4<f32>(e[0u / 4u][0u % 4u]), t, av[0u * 16u + u]);
+    av[1u * 16u + u] = fma(vec4<f32>(e[1u / 4u][1u % 4u]), t, av[1u * 16u + u]);
+    av[2u * 16u + u] = fma(vec4<f32>(e[2u / 4u][2u % 4u]), t, av[2u * 16u + u]);
+    av[3u * 16u + u] = fma(vec4<f32>(e[3u / 4u][3u % 4u]), t, av[3u * 16u + u]);
+    av[4u * 16u + u] = fma(vec4<f32>(e[4u / 4u][4u % 4u]), t, av[4u * 16u + u]);
+    av[5u * 16u + u] = fma(vec4<f32>(e[5u / 4u][5u % 4u]), t, av[5u * 16u + u]);
+    av[6u * 16u + u] = fma(vec4<f32>(e[6u / 4u][6u % 4u]), t, av[6u * 16u + u]);
+    av[7u * 16u + u] = fma(vec4<f32>(e[7u / 4u][7u % 4u]), t, av[7u * 16u + u]);
+    av[8u * 16u + u] = fma(vec4<f32>(e[8u / 4u][8u % 4u]), t, av[8u * 16u + u]);
+    av[9u * 16u + u] = fma(vec4<f32>(e[9u / 4u][9u % 4u]), t, av[9u * 16u + u]);
+    av[10u * 16u + u] = fma(vec4<f32>(e[10u / 4u][10u % 4u]), t, av[10u * 16u + u]);
+    av[11u * 16u + u] = fma(vec4<f32>(e[11u / 4u][11u % 4u]), t, av[11u * 16u + u]);
 }
 
-// Accumulates value row kb + b with weights e (one per query).
-fn accum(b: u32, kb: u32, e: array<vec4<f32>, 3>) {
-    let key = min(kb + b, p.nk - 1u);
-    let b4 = (p.v_base + key * p.v_stride + hoff) / 4u;
+fn accum(key: u32, e: array<vec4<f32>, 3>) {
+    let kc = min(key, p.nk - 1u);
+    let b4 = (p.v_base + kc * p.v_stride + hoff) / 4u;
     pv_u(0u, b4, e);
     pv_u(1u, b4, e);
     pv_u(2u, b4, e);
@@ -489,38 +538,10 @@ fn accum(b: u32, kb: u32, e: array<vec4<f32>, 3>) {
     pv_u(15u, b4, e);
 }
 
-fn out_u(u: u32, i: u32, base: u32, inv: f32) {
+fn out_u(u: u32, b4: u32, inv: f32) {
     if (u < NQ) {
-        let t = av[i * 16u + u] * inv;
-        let e = base + 4u * u;
-        out[e] = t.x;
-        out[e + 1u] = t.y;
-        out[e + 2u] = t.z;
-        out[e + 3u] = t.w;
+        out[b4 + u] = tq[u] * inv;
     }
-}
-
-fn store_query(i: u32, n: u32, inv: f32) {
-    if (n >= p.nq) {
-        return;
-    }
-    let base = p.o_base + n * p.o_stride + hoff;
-    out_u(0u, i, base, inv);
-    out_u(1u, i, base, inv);
-    out_u(2u, i, base, inv);
-    out_u(3u, i, base, inv);
-    out_u(4u, i, base, inv);
-    out_u(5u, i, base, inv);
-    out_u(6u, i, base, inv);
-    out_u(7u, i, base, inv);
-    out_u(8u, i, base, inv);
-    out_u(9u, i, base, inv);
-    out_u(10u, i, base, inv);
-    out_u(11u, i, base, inv);
-    out_u(12u, i, base, inv);
-    out_u(13u, i, base, inv);
-    out_u(14u, i, base, inv);
-    out_u(15u, i, base, inv);
 }
 
 @compute @workgroup_size(8)
@@ -540,83 +561,57 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         th_g(2u);
         th_g(3u);
     }
-    load_query(0u, q0);
-    load_query(1u, q0 + 8u);
-    load_query(2u, q0 + 16u);
-    load_query(3u, q0 + 24u);
-    load_query(4u, q0 + 32u);
-    load_query(5u, q0 + 40u);
-    load_query(6u, q0 + 48u);
-    load_query(7u, q0 + 56u);
-    load_query(8u, q0 + 64u);
-    load_query(9u, q0 + 72u);
-    load_query(10u, q0 + 80u);
-    load_query(11u, q0 + 88u);
+    for (var i = 0u; i < 12u; i++) {
+        stage_query(q0 + 8u * i);
+        switch (i) {
+            case 0u: { put_q(0u); }
+            case 1u: { put_q(1u); }
+            case 2u: { put_q(2u); }
+            case 3u: { put_q(3u); }
+            case 4u: { put_q(4u); }
+            case 5u: { put_q(5u); }
+            case 6u: { put_q(6u); }
+            case 7u: { put_q(7u); }
+            case 8u: { put_q(8u); }
+            case 9u: { put_q(9u); }
+            case 10u: { put_q(10u); }
+            case 11u: { put_q(11u); }
+            default: {}
+        }
+    }
     var m: array<vec4<f32>, 3>;
     var l: array<vec4<f32>, 3>;
     m[0] = vec4<f32>(NEG_BIG);
-    l[0] = vec4<f32>(0.0);
     m[1] = vec4<f32>(NEG_BIG);
-    l[1] = vec4<f32>(0.0);
     m[2] = vec4<f32>(NEG_BIG);
-    l[2] = vec4<f32>(0.0);
     for (var kb = 0u; kb < p.nk; kb += 8u) {
-        score(0u, kb);
-        score(1u, kb);
-        score(2u, kb);
-        score(3u, kb);
-        score(4u, kb);
-        score(5u, kb);
-        score(6u, kb);
-        score(7u, kb);
+        for (var b = 0u; b < 8u; b++) {
+            score(kb + b);
+            switch (b) {
+                case 0u: { put_s(0u); }
+                case 1u: { put_s(1u); }
+                case 2u: { put_s(2u); }
+                case 3u: { put_s(3u); }
+                case 4u: { put_s(4u); }
+                case 5u: { put_s(5u); }
+                case 6u: { put_s(6u); }
+                case 7u: { put_s(7u); }
+                default: {}
+            }
+        }
         var c: array<vec4<f32>, 3>;
-        var e0: array<vec4<f32>, 3>;
-        var e1: array<vec4<f32>, 3>;
-        var e2: array<vec4<f32>, 3>;
-        var e3: array<vec4<f32>, 3>;
-        var e4: array<vec4<f32>, 3>;
-        var e5: array<vec4<f32>, 3>;
-        var e6: array<vec4<f32>, 3>;
-        var e7: array<vec4<f32>, 3>;
-        let n0 = max(m[0], max(max(max(sc[0][0], sc[0][1]), max(sc[0][2], sc[0][3])),
-                                max(max(sc[0][4], sc[0][5]), max(sc[0][6], sc[0][7]))));
+        let n0 = softmax_g(0u, m[0]);
+        let n1 = softmax_g(1u, m[1]);
+        let n2 = softmax_g(2u, m[2]);
         c[0] = exp2(m[0] - n0);
-        m[0] = n0;
-        e0[0] = exp2(sc[0][0] - n0);
-        e1[0] = exp2(sc[0][1] - n0);
-        e2[0] = exp2(sc[0][2] - n0);
-        e3[0] = exp2(sc[0][3] - n0);
-        e4[0] = exp2(sc[0][4] - n0);
-        e5[0] = exp2(sc[0][5] - n0);
-        e6[0] = exp2(sc[0][6] - n0);
-        e7[0] = exp2(sc[0][7] - n0);
-        l[0] = l[0] * c[0] + (((e0[0] + e1[0]) + (e2[0] + e3[0])) + ((e4[0] + e5[0]) + (e6[0] + e7[0])));
-        let n1 = max(m[1], max(max(max(sc[1][0], sc[1][1]), max(sc[1][2], sc[1][3])),
-                                max(max(sc[1][4], sc[1][5]), max(sc[1][6], sc[1][7]))));
         c[1] = exp2(m[1] - n1);
-        m[1] = n1;
-        e0[1] = exp2(sc[1][0] - n1);
-        e1[1] = exp2(sc[1][1] - n1);
-        e2[1] = exp2(sc[1][2] - n1);
-        e3[1] = exp2(sc[1][3] - n1);
-        e4[1] = exp2(sc[1][4] - n1);
-        e5[1] = exp2(sc[1][5] - n1);
-        e6[1] = exp2(sc[1][6] - n1);
-        e7[1] = exp2(sc[1][7] - n1);
-        l[1] = l[1] * c[1] + (((e0[1] + e1[1]) + (e2[1] + e3[1])) + ((e4[1] + e5[1]) + (e6[1] + e7[1])));
-        let n2 = max(m[2], max(max(max(sc[2][0], sc[2][1]), max(sc[2][2], sc[2][3])),
-                                max(max(sc[2][4], sc[2][5]), max(sc[2][6], sc[2][7]))));
         c[2] = exp2(m[2] - n2);
+        m[0] = n0;
+        m[1] = n1;
         m[2] = n2;
-        e0[2] = exp2(sc[2][0] - n2);
-        e1[2] = exp2(sc[2][1] - n2);
-        e2[2] = exp2(sc[2][2] - n2);
-        e3[2] = exp2(sc[2][3] - n2);
-        e4[2] = exp2(sc[2][4] - n2);
-        e5[2] = exp2(sc[2][5] - n2);
-        e6[2] = exp2(sc[2][6] - n2);
-        e7[2] = exp2(sc[2][7] - n2);
-        l[2] = l[2] * c[2] + (((e0[2] + e1[2]) + (e2[2] + e3[2])) + ((e4[2] + e5[2]) + (e6[2] + e7[2])));
+        l[0] = l[0] * c[0] + weights_g(0u, n0);
+        l[1] = l[1] * c[1] + weights_g(1u, n1);
+        l[2] = l[2] * c[2] + weights_g(2u, n2);
         rescale_u(0u, c);
         rescale_u(1u, c);
         rescale_u(2u, c);
@@ -633,30 +628,60 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         rescale_u(13u, c);
         rescale_u(14u, c);
         rescale_u(15u, c);
-        accum(0u, kb, e0);
-        accum(1u, kb, e1);
-        accum(2u, kb, e2);
-        accum(3u, kb, e3);
-        accum(4u, kb, e4);
-        accum(5u, kb, e5);
-        accum(6u, kb, e6);
-        accum(7u, kb, e7);
+        for (var b = 0u; b < 8u; b++) {
+            var e: array<vec4<f32>, 3>;
+            switch (b) {
+                case 0u: { e = ew[0u]; }
+                case 1u: { e = ew[1u]; }
+                case 2u: { e = ew[2u]; }
+                case 3u: { e = ew[3u]; }
+                case 4u: { e = ew[4u]; }
+                case 5u: { e = ew[5u]; }
+                case 6u: { e = ew[6u]; }
+                case 7u: { e = ew[7u]; }
+                default: {}
+            }
+            accum(kb + b, e);
+        }
     }
-    let inv0 = 1.0 / l[0];
-    let inv1 = 1.0 / l[1];
-    let inv2 = 1.0 / l[2];
-    store_query(0u, q0, inv0.x);
-    store_query(1u, q0 + 8u, inv0.y);
-    store_query(2u, q0 + 16u, inv0.z);
-    store_query(3u, q0 + 24u, inv0.w);
-    store_query(4u, q0 + 32u, inv1.x);
-    store_query(5u, q0 + 40u, inv1.y);
-    store_query(6u, q0 + 48u, inv1.z);
-    store_query(7u, q0 + 56u, inv1.w);
-    store_query(8u, q0 + 64u, inv2.x);
-    store_query(9u, q0 + 72u, inv2.y);
-    store_query(10u, q0 + 80u, inv2.z);
-    store_query(11u, q0 + 88u, inv2.w);
+    for (var i = 0u; i < 12u; i++) {
+        var inv = 0.0;
+        switch (i) {
+            case 0u: { get_a(0u); inv = 1.0 / l[0u / 4u][0u % 4u]; }
+            case 1u: { get_a(1u); inv = 1.0 / l[1u / 4u][1u % 4u]; }
+            case 2u: { get_a(2u); inv = 1.0 / l[2u / 4u][2u % 4u]; }
+            case 3u: { get_a(3u); inv = 1.0 / l[3u / 4u][3u % 4u]; }
+            case 4u: { get_a(4u); inv = 1.0 / l[4u / 4u][4u % 4u]; }
+            case 5u: { get_a(5u); inv = 1.0 / l[5u / 4u][5u % 4u]; }
+            case 6u: { get_a(6u); inv = 1.0 / l[6u / 4u][6u % 4u]; }
+            case 7u: { get_a(7u); inv = 1.0 / l[7u / 4u][7u % 4u]; }
+            case 8u: { get_a(8u); inv = 1.0 / l[8u / 4u][8u % 4u]; }
+            case 9u: { get_a(9u); inv = 1.0 / l[9u / 4u][9u % 4u]; }
+            case 10u: { get_a(10u); inv = 1.0 / l[10u / 4u][10u % 4u]; }
+            case 11u: { get_a(11u); inv = 1.0 / l[11u / 4u][11u % 4u]; }
+            default: {}
+        }
+        let n = q0 + 8u * i;
+        if (n < p.nq) {
+            let b4 = (p.o_base + n * p.o_stride + hoff) / 4u;
+            out_u(0u, b4, inv);
+            out_u(1u, b4, inv);
+            out_u(2u, b4, inv);
+            out_u(3u, b4, inv);
+            out_u(4u, b4, inv);
+            out_u(5u, b4, inv);
+            out_u(6u, b4, inv);
+            out_u(7u, b4, inv);
+            out_u(8u, b4, inv);
+            out_u(9u, b4, inv);
+            out_u(10u, b4, inv);
+            out_u(11u, b4, inv);
+            out_u(12u, b4, inv);
+            out_u(13u, b4, inv);
+            out_u(14u, b4, inv);
+            out_u(15u, b4, inv);
+        }
+    }
 }
 
 // ---- CPU-device tuning, dh > 64: attention_cpu_loop ------------------------------------------------
@@ -668,7 +693,6 @@ const KB: u32 = 8u;
 @compute @workgroup_size(8)
 fn attention_cpu_loop(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lane: u32) {
-
     let qblocks = (p.nq + 8u * QL - 1u) / (8u * QL);
     let flat = flat_workgroup(wid, nwg);
     if (flat >= qblocks * p.heads) {
@@ -693,13 +717,16 @@ fn attention_cpu_loop(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
         var py = 0.0;
         var px = 0.0;
         if (rope) {
-            py = qpos[p.qpos_base + 2u * n];
-            px = qpos[p.qpos_base + 2u * n + 1u];
+            let pq = qpos[p.qpos_base / 2u + n];
+            py = pq.x;
+            px = pq.y;
         }
         for (var j = 0u; j < NQ; j++) {
             var t = load4(0u, base, j);
             if (rope) {
-                t = rotate4(t, cos_sin(py * theta[j]), cos_sin(px * theta[j]));
+                let cy = cos_sin(py * theta[j]);
+                let cx = cos_sin(px * theta[j]);
+                t = rotate4(t, vec2<f32>(cy.x, cx.x), vec2<f32>(cy.y, cx.y));
             }
             q[i][j] = t * p.scale;
             acc[i][j] = vec4<f32>(0.0);
@@ -716,8 +743,9 @@ fn attention_cpu_loop(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
             var ky = 0.0;
             var kx = 0.0;
             if (rope) {
-                ky = kpos[p.kpos_base + 2u * key];
-                kx = kpos[p.kpos_base + 2u * key + 1u];
+                let pk = kpos[p.kpos_base / 2u + key];
+                ky = pk.x;
+                kx = pk.y;
             }
             var d: array<vec4<f32>, QL>;
             for (var i = 0u; i < QL; i++) {
@@ -726,7 +754,9 @@ fn attention_cpu_loop(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
             for (var j = 0u; j < NQ; j++) {
                 var t = load4(1u, base, j);
                 if (rope) {
-                    t = rotate4(t, cos_sin(ky * theta[j]), cos_sin(kx * theta[j]));
+                    let cy = cos_sin(ky * theta[j]);
+                    let cx = cos_sin(kx * theta[j]);
+                    t = rotate4(t, vec2<f32>(cy.x, cx.x), vec2<f32>(cy.y, cx.y));
                 }
                 for (var i = 0u; i < QL; i++) {
                     d[i] = fma(q[i][j], t, d[i]);
@@ -813,14 +843,17 @@ fn attention_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
         var py = 0.0;
         var px = 0.0;
         if (rope) {
-            py = qpos[p.qpos_base + 2u * n];
-            px = qpos[p.qpos_base + 2u * n + 1u];
+            let pq = qpos[p.qpos_base / 2u + n];
+            py = pq.x;
+            px = pq.y;
         }
         for (var j = 0u; j < NQ; j++) {
             var t = load4(0u, base, j);
             if (rope) {
                 let tj = rope_theta(j);
-                t = rotate4(t, cos_sin(py * tj), cos_sin(px * tj));
+                let cy = cos_sin(py * tj);
+                let cx = cos_sin(px * tj);
+                t = rotate4(t, vec2<f32>(cy.x, cx.x), vec2<f32>(cy.y, cx.y));
             }
             q[j] = t * p.scale;
             acc[j] = vec4<f32>(0.0);
@@ -837,8 +870,10 @@ fn attention_gpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
             var t = load4(1u, p.k_base + key * p.k_stride + hoff, j);
             if (rope) {
                 let tj = rope_theta(j);
-                t = rotate4(t, cos_sin(kpos[p.kpos_base + 2u * key] * tj),
-                            cos_sin(kpos[p.kpos_base + 2u * key + 1u] * tj));
+                let pk = kpos[p.kpos_base / 2u + key];
+                let cy = cos_sin(pk.x * tj);
+                let cx = cos_sin(pk.y * tj);
+                t = rotate4(t, vec2<f32>(cy.x, cx.x), vec2<f32>(cy.y, cx.y));
             }
             ktile[e] = t;
             vtile[e] = load4(2u, p.v_base + key * p.v_stride + hoff, j);

@@ -7,7 +7,24 @@
 //!   each head-major `h·dh + d` (network.md §5), read in place (no split copy).
 //!
 //! Channels are head-major (`h·dh + d`) in and out, so the output feeds `attn.proj` directly.
-//! Shader: `shaders/attention.wgsl`.
+//! Shader: `shaders/attention.wgsl`, three entry points:
+//! - `attention_cpu` (`Tuning::Cpu`, dh ≤ 64): 8 lanes × 12 queries of one head per workgroup,
+//!   q and accumulators in registers, keys/values read once per workgroup as vec4 broadcasts, keys
+//!   in blocks of 8 with one rescale per block, RoPE of q at load and of each key once per
+//!   workgroup (polynomial sin/cos). On lavapipe (Mesa 22.3) a storage load is a per-lane loop
+//!   unless its address is a compile-time constant, so the speed is set by how many queries share
+//!   each loaded key element; and registers stay registers only with literal indices (the kernel
+//!   spells its loops out, see the shader).
+//! - `attention_cpu_loop` (`Tuning::Cpu`, 64 < dh ≤ 256): the same scheme with loops; correct,
+//!   slow on lavapipe.
+//! - `attention_gpu` (`Tuning::Gpu`): one query per thread, 64 per workgroup, key/value tiles in
+//!   shared memory, keys rotated while the tile loads.
+//!
+//! Row splitting: output rows are query rows. Separate form: q and qpos are windowed, k, v and
+//! kpos bound whole. Fused form: qkv (which holds every key and value) and pos are bound whole and
+//! only the output is windowed, so a fused attention whose output exceeds the binding limit cannot
+//! be split (qkv is 3× the output) and the planner reports it; build such graphs with the separate
+//! form.
 
 use std::ops::Range;
 use std::sync::Arc;
@@ -132,7 +149,7 @@ impl Op for Attention {
             .usize(c)
             .f32((self.scale as f64 * std::f64::consts::LOG2_E) as f32)
             .f32(log2_base)
-            .u32(rope as u32)
+            .u32(0)
             .bytes();
         let bindings = if self.fused {
             let pos = if rope { 1 } else { 0 };
@@ -143,8 +160,6 @@ impl Op for Attention {
                 Bind::Input(pos),
                 Bind::Input(pos),
                 Bind::Output,
-                Bind::Input(0),
-                Bind::Input(0),
             ]
         } else {
             let (qp, kp) = if rope { (3, 4) } else { (0, 0) };
@@ -155,8 +170,6 @@ impl Op for Attention {
                 Bind::Input(qp),
                 Bind::Input(kp),
                 Bind::Output,
-                Bind::Input(1),
-                Bind::Input(2),
             ]
         };
         let kernel = kernel(tuning, self.dh, rope);
