@@ -39,6 +39,8 @@ shader_files!(
     "softmax",
     "resize",
     "layout",
+    "attention",
+    "rope",
 );
 
 /// A compute pipeline variant: one entry point of one file with its override constants.
