@@ -132,6 +132,15 @@ impl Op for Attention {
             let pb = if rope { ch.inputs[3].1 as usize } else { 0 };
             (ch.inputs[0].1 as usize, c, 0, c, 0, c, pb)
         };
+        // The kernels read q/k/v/out as vec4 and positions as vec2, so every element offset must
+        // be a multiple of 4 (positions: 2). It is: C and dh are multiples of 4, and a window
+        // offset is a row start (a multiple of 16 bytes; 8 for positions) modulo the storage
+        // alignment, a power of two.
+        debug_assert!(
+            qb % 4 == 0 && ch.out_off % 4 == 0 && c % 4 == 0 && pb % 2 == 0,
+            "attention: misaligned chunk offsets q {qb}, out {}, qpos {pb}",
+            ch.out_off
+        );
         let log2_base = self.rope.map_or(0.0, |b| (b as f64).log2() as f32);
         let params = Params::new()
             .usize(rows)
