@@ -27,13 +27,7 @@ fn positions(n: usize, w: usize) -> HostTensor {
 }
 
 /// Runs `g` on both devices, checks the small-limit run splits and matches the reference.
-fn check_split(
-    name: &str,
-    g: &Graph,
-    ins: &[(String, HostTensor)],
-    small: &Device,
-    normal: &Device,
-) {
+fn check_split(name: &str, g: &Graph, ins: &[(String, HostTensor)], small: &Device, normal: &Device) {
     let ins: Vec<(&str, &HostTensor)> = ins.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let want = g.run_reference(&ins).unwrap();
     let opts = ExecOptions::default();
@@ -86,9 +80,7 @@ fn attention_query_rows_split() {
             } else {
                 None
             };
-            let y = g
-                .attention_ext("attn", q, k, v, heads, 0.25, r, Some(tuning))
-                .unwrap();
+            let y = g.attention_ext("attn", q, k, v, heads, 0.25, r, Some(tuning)).unwrap();
             g.output("out", y).unwrap();
             let name = format!("attention/{}/rope={rope}", tuning.name());
             check_split(&name, &g, &ins, &small, &normal);
@@ -121,10 +113,7 @@ fn fused_qkv_attention_over_the_limit_is_refused() {
     g.output("out", y).unwrap();
     match Executable::compile(&small, &g, &ExecOptions::default()) {
         Err(Error::DeviceLimit(msg)) => {
-            assert!(
-                msg.contains("qkv") && msg.contains(&LIMIT.to_string()),
-                "{msg}"
-            )
+            assert!(msg.contains("qkv") && msg.contains(&LIMIT.to_string()), "{msg}")
         }
         Err(e) => panic!("expected a device-limit error, got {e}"),
         Ok(_) => panic!("expected a device-limit error, the graph compiled"),

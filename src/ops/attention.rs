@@ -255,12 +255,7 @@ pub fn attention_ref(a: &AttentionRef) -> Vec<f32> {
     };
     let rotate = |mut t: Vec<f64>, pos: Option<&[f32]>, row: usize| -> Vec<f64> {
         if let (Some(p), Some((_, _, base))) = (pos, a.rope) {
-            rope_head_ref(
-                &mut t,
-                p[2 * row] as f64,
-                p[2 * row + 1] as f64,
-                base as f64,
-            );
+            rope_head_ref(&mut t, p[2 * row] as f64, p[2 * row + 1] as f64, base as f64);
         }
         t
     };
@@ -425,8 +420,7 @@ impl Graph {
             )));
         }
         let c = c3 / 3;
-        let dh =
-            check_common(c, heads, scale).map_err(|m| err(format!("qkv {:?}: {m}", [n, c3])))?;
+        let dh = check_common(c, heads, scale).map_err(|m| err(format!("qkv {:?}: {m}", [n, c3])))?;
         let mut inputs = vec![qkv];
         if let Some((p, base)) = rope {
             check_base(base).map_err(err)?;

@@ -64,14 +64,7 @@ pub fn rope_head_ref(t: &mut [f64], py: f64, px: f64, base: f64) {
 }
 
 /// CPU reference: `x[N, heads·dh]` rotated per head at `pos[N, 2]`, in f64.
-pub fn rope2d_ref(
-    x: &[f32],
-    pos: &[f32],
-    n: usize,
-    heads: usize,
-    dh: usize,
-    base: f32,
-) -> Vec<f32> {
+pub fn rope2d_ref(x: &[f32], pos: &[f32], n: usize, heads: usize, dh: usize, base: f32) -> Vec<f32> {
     let c = heads * dh;
     let mut out = vec![0f32; n * c];
     let mut t = vec![0f64; dh];
@@ -80,12 +73,7 @@ pub fn rope2d_ref(
             for (d, v) in t.iter_mut().enumerate() {
                 *v = x[i * c + h * dh + d] as f64;
             }
-            rope_head_ref(
-                &mut t,
-                pos[2 * i] as f64,
-                pos[2 * i + 1] as f64,
-                base as f64,
-            );
+            rope_head_ref(&mut t, pos[2 * i] as f64, pos[2 * i + 1] as f64, base as f64);
             for (d, v) in t.iter().enumerate() {
                 out[i * c + h * dh + d] = *v as f32;
             }
@@ -131,14 +119,7 @@ impl Op for Rope2d {
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         HostTensor {
             shape: output.shape.clone(),
-            data: rope2d_ref(
-                &inputs[0].data,
-                &inputs[1].data,
-                self.n,
-                self.heads,
-                self.dh,
-                self.base,
-            ),
+            data: rope2d_ref(&inputs[0].data, &inputs[1].data, self.n, self.heads, self.dh, self.base),
         }
     }
 }
@@ -172,14 +153,7 @@ pub(crate) fn check_heads(c: usize, heads: usize) -> std::result::Result<usize, 
 
 impl Graph {
     /// RoPE2D of `x[N, heads·dh]` at positions `pos[N, 2]` = (y, x), base `base` (100 in DUSt3R).
-    pub fn rope2d(
-        &mut self,
-        name: &str,
-        x: TensorId,
-        pos: TensorId,
-        heads: usize,
-        base: f32,
-    ) -> Result<TensorId> {
+    pub fn rope2d(&mut self, name: &str, x: TensorId, pos: TensorId, heads: usize, base: f32) -> Result<TensorId> {
         self.metas(&[x, pos])?;
         let err = |m: String| Error::shape("rope2d", name, m);
         let xm = self.meta(x).clone();
