@@ -23,6 +23,7 @@ const H: usize = 48;
 const W: usize = 64;
 const P: usize = 16;
 const C: usize = 64;
+const HEADS: usize = 4;
 const HIDDEN: usize = 256;
 
 fn weight(g: &mut Graph, rng: &mut Rng, name: &str, shape: &[usize], fan_in: usize, dt: DType) -> Result<TensorId> {
@@ -36,8 +37,8 @@ fn ln(g: &mut Graph, rng: &mut Rng, name: &str, x: TensorId) -> Result<TensorId>
     g.layer_norm(name, x, w, b, 1e-6)
 }
 
-/// A miniature of the network: patch embeddings of an image and a point-map prior, pre-norm MLP
-/// blocks, a gated fusion of the prior, a linear head with pixel shuffle and the DUSt3R
+/// A miniature of the network: patch embeddings of an image and a point-map prior, pre-norm
+/// transformer blocks (fused-qkv self-attention with RoPE2D, exact-GELU MLP), a gated fusion of the prior, a linear head with pixel shuffle and the DUSt3R
 /// post-processing, and a small DPT-like convolutional head with ×2 upsampling.
 fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
     let mut g = Graph::new();
@@ -64,9 +65,19 @@ fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
     )?;
     let pp_b = g.weight("patch_embed_prior.proj.bias", &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
     let pr = g.patch_embed("patch_embed_prior", prior, pp_w, pp_b, P)?;
+    let pos = g.weight("pos", &crate::ops::rope::grid_positions(h, w), DType::F32)?;
     for l in 0..2 {
         let p = |s: &str| format!("blocks.{l}.{s}");
         let n = ln(&mut g, rng, &p("norm1"), x)?;
+        let qkv_w = weight(&mut g, rng, &p("attn.qkv.weight"), &[C, 3 * C], C, DType::F32)?;
+        let qkv_b = g.weight(&p("attn.qkv.bias"), &rng.tensor(&[3 * C], -0.1, 0.1), DType::F32)?;
+        let qkv = g.linear(&p("attn.qkv"), n, qkv_w, Some(qkv_b))?;
+        let scale = 1.0 / ((C / HEADS) as f32).sqrt();
+        let att = g.attention_qkv(&p("attn"), qkv, HEADS, scale, Some((pos, crate::ops::rope::ROPE_BASE)))?;
+        let pw = weight(&mut g, rng, &p("attn.proj.weight"), &[C, C], C, DType::F16)?;
+        let pb = g.weight(&p("attn.proj.bias"), &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
+        x = g.linear_residual(&p("attn.proj"), att, pw, Some(pb), x)?;
+        let n = ln(&mut g, rng, &p("norm2"), x)?;
         let w1 = weight(&mut g, rng, &p("mlp.fc1.weight"), &[C, HIDDEN], C, DType::F32)?;
         let b1 = g.weight(&p("mlp.fc1.bias"), &rng.tensor(&[HIDDEN], -0.1, 0.1), DType::F32)?;
         let w2 = weight(&mut g, rng, &p("mlp.fc2.weight"), &[HIDDEN, C], HIDDEN, DType::F16)?;
