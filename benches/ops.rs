@@ -2,8 +2,7 @@
 //! the same numbers as `huprior3r bench-ops` (wall, GPU and CPU time; GFLOP/s, GFLOP per
 //! CPU-second, GB/s). A plain harness: the cases are long-running GPU jobs, not micro-benchmarks.
 
-use huprior3r::bench::{bench_case, BenchResult};
-use huprior3r::ops::cases::{self, Mode};
+use huprior3r::bench::{bench_table, BenchResult};
 use huprior3r::Device;
 
 fn main() {
@@ -22,16 +21,8 @@ fn main() {
         dev.tuning().name()
     );
     println!("{}", BenchResult::header());
-    for case in cases::all(Mode::Perf) {
-        if filter.as_deref().is_some_and(|f| !case.name.contains(f)) {
-            continue;
-        }
-        match bench_case(&dev, &case, 3) {
-            Ok(r) => println!("{}", r.row()),
-            Err(e) => {
-                eprintln!("{}: {e}", case.name);
-                std::process::exit(1);
-            }
-        }
+    if let Err(e) = bench_table(&dev, filter.as_deref(), 3, |r| println!("{}", r.row())) {
+        eprintln!("{e}");
+        std::process::exit(1);
     }
 }

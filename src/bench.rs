@@ -6,10 +6,10 @@
 use std::time::Instant;
 
 use crate::device::Device;
-use crate::error::Result;
-use crate::graph::{ExecOptions, Executable, Graph};
-use crate::ops::cases::OpCase;
-use crate::tensor::{HostTensor, Rng};
+use crate::error::{Error, Result};
+use crate::graph::{ExecOptions, Executable};
+use crate::ops::cases::{self, Mode, OpCase};
+use crate::tensor::HostTensor;
 
 /// User + system CPU seconds of this process so far.
 pub fn process_cpu_seconds() -> f64 {
@@ -73,12 +73,28 @@ impl BenchResult {
     }
 }
 
+/// Benchmarks every perf case whose name contains `filter`, calling `on_result` after each.
+pub fn bench_table(
+    device: &Device,
+    filter: Option<&str>,
+    iters: usize,
+    mut on_result: impl FnMut(&BenchResult),
+) -> Result<Vec<BenchResult>> {
+    let mut results = Vec::new();
+    for case in cases::all(Mode::Perf) {
+        if filter.is_some_and(|f| !case.name.contains(f)) {
+            continue;
+        }
+        let r = bench_case(device, &case, iters).map_err(|e| Error::Other(format!("{}: {e}", case.name)))?;
+        on_result(&r);
+        results.push(r);
+    }
+    Ok(results)
+}
+
 /// Benchmarks one case: compile, one warm-up run, `iters` timed dispatches, one profiled run.
 pub fn bench_case(device: &Device, case: &OpCase, iters: usize) -> Result<BenchResult> {
-    let mut g = Graph::new();
-    let mut rng = Rng::new(1);
-    let (inputs, out) = (case.build)(&mut g, &mut rng)?;
-    g.output("out", out)?;
+    let (g, inputs) = case.instantiate(1)?;
     let t = Instant::now();
     let exe = Executable::compile(device, &g, &ExecOptions::default())?;
     let compile_ms = t.elapsed().as_secs_f64() * 1e3;

@@ -45,6 +45,12 @@ pub enum Error {
 
 pub type Result<T> = std::result::Result<T, Error>;
 
+impl From<String> for Error {
+    fn from(s: String) -> Error {
+        Error::Other(s)
+    }
+}
+
 impl Error {
     pub fn shape(op: &'static str, node: &str, msg: impl Into<String>) -> Self {
         Error::Shape {

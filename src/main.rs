@@ -4,9 +4,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use huprior3r::bench::{bench_case, BenchResult};
+use huprior3r::bench::{bench_table, BenchResult};
 use huprior3r::device::{list_adapters, Device, DeviceOptions, Tuning};
-use huprior3r::ops::cases::{self, Mode};
 use huprior3r::{Error, Result};
 
 #[derive(Parser)]
@@ -99,15 +98,7 @@ fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBu
         dev.tuning().name()
     );
     println!("{}", BenchResult::header());
-    let mut results = Vec::new();
-    for case in cases::all(Mode::Perf) {
-        if filter.is_some_and(|f| !case.name.contains(f)) {
-            continue;
-        }
-        let r = bench_case(&dev, &case, iters)?;
-        println!("{}", r.row());
-        results.push(r);
-    }
+    let results = bench_table(&dev, filter, iters, |r| println!("{}", r.row()))?;
     if let Some(p) = json {
         let s = serde_json::to_string_pretty(&results).map_err(|e| Error::Other(e.to_string()))?;
         write_atomic(p, s.as_bytes())?;

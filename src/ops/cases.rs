@@ -8,7 +8,7 @@
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
 use crate::device::{Device, DeviceOptions, Tuning};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::graph::{ExecOptions, Executable, Graph, TensorId};
 use crate::tensor::{HostTensor, Rng};
 
@@ -65,6 +65,15 @@ impl OpCase {
             tol,
             build: Box::new(build),
         }
+    }
+
+    /// The case's graph (its checked tensor marked as output `out`) and input values, from `seed`.
+    pub fn instantiate(&self, seed: u64) -> Result<(Graph, Vec<(String, HostTensor)>)> {
+        let mut g = Graph::new();
+        let mut rng = Rng::new(seed);
+        let (inputs, out) = (self.build)(&mut g, &mut rng)?;
+        g.output("out", out)?;
+        Ok((g, inputs))
     }
 }
 
@@ -161,10 +170,7 @@ pub const CASE_GUARD_BYTES: u64 = 1024;
 
 /// Runs one case on `device` and against its CPU reference.
 pub fn run_case(device: &Device, case: &OpCase, seed: u64) -> Result<CaseResult> {
-    let mut g = Graph::new();
-    let mut rng = Rng::new(seed);
-    let (inputs, out) = (case.build)(&mut g, &mut rng)?;
-    g.output("out", out)?;
+    let (g, inputs) = case.instantiate(seed)?;
     let guard = CASE_GUARD_BYTES.div_ceil(device.storage_alignment()) * device.storage_alignment();
     let opts = ExecOptions {
         guard_bytes: guard,
@@ -242,9 +248,3 @@ pub fn rand_input(
 
 /// Helper for case builders: both tunings, for the families that have two.
 pub const TUNINGS: [Tuning; 2] = [Tuning::Cpu, Tuning::Gpu];
-
-impl From<String> for Error {
-    fn from(s: String) -> Error {
-        Error::Other(s)
-    }
-}
