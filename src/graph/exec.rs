@@ -156,13 +156,6 @@ impl Executable {
                 })
                 .collect()
         })?;
-        let payload_offset = |b: usize| -> u64 {
-            if matches!(plan.buffers[b].role, BufferRole::Constant(_)) {
-                0
-            } else {
-                guard
-            }
-        };
         for (i, b) in plan.buffers.iter().enumerate() {
             if let BufferRole::Constant(t) = b.role {
                 if let Source::Constant(c) = &g.tensors[t].source {
@@ -303,7 +296,7 @@ impl Executable {
                             binding: i as u32 + 1,
                             resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                                 buffer: &buffers[w.buffer],
-                                offset: payload_offset(w.buffer) + w.offset,
+                                offset: payload_offset(&plan, guard, w.buffer) + w.offset,
                                 size: wgpu::BufferSize::new(w.size.max(4)),
                             }),
                         });
@@ -386,11 +379,7 @@ impl Executable {
     }
 
     fn payload_offset(&self, b: usize) -> u64 {
-        if matches!(self.plan.buffers[b].role, BufferRole::Constant(_)) {
-            0
-        } else {
-            self.guard
-        }
+        payload_offset(&self.plan, self.guard, b)
     }
 
     fn write_inputs(&self, given: &[(&str, &HostTensor)]) -> Result<()> {
@@ -442,15 +431,42 @@ impl Executable {
         Ok(())
     }
 
-    fn record(&self, range: std::ops::Range<usize>, enc: &mut wgpu::CommandEncoder) {
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-            label: None,
-            timestamp_writes: None,
-        });
-        for l in &self.launches[range] {
+    /// Records launches `range`: all in one compute pass, or with `timestamps` one pass per launch
+    /// writing queries 2j and 2j + 1 (j counted from the range's start) around it.
+    fn record(
+        &self,
+        range: std::ops::Range<usize>,
+        enc: &mut wgpu::CommandEncoder,
+        timestamps: Option<&wgpu::QuerySet>,
+    ) {
+        let encode = |pass: &mut wgpu::ComputePass, l: &CompiledLaunch| {
             pass.set_pipeline(&l.pipeline);
             pass.set_bind_group(0, &l.bind_group, &[]);
             pass.dispatch_workgroups(l.workgroups[0], l.workgroups[1], l.workgroups[2]);
+        };
+        match timestamps {
+            None => {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: None,
+                    timestamp_writes: None,
+                });
+                for l in &self.launches[range] {
+                    encode(&mut pass, l);
+                }
+            }
+            Some(qs) => {
+                for (j, l) in self.launches[range].iter().enumerate() {
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: None,
+                        timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
+                            query_set: qs,
+                            beginning_of_pass_write_index: Some(2 * j as u32),
+                            end_of_pass_write_index: Some(2 * j as u32 + 1),
+                        }),
+                    });
+                    encode(&mut pass, l);
+                }
+            }
         }
     }
 
@@ -470,7 +486,7 @@ impl Executable {
             while start < self.launches.len() {
                 let end = (start + per).min(self.launches.len());
                 let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-                self.record(start..end, &mut enc);
+                self.record(start..end, &mut enc, None);
                 self.device.queue().submit([enc.finish()]);
                 start = end;
             }
@@ -597,19 +613,7 @@ impl Executable {
                 });
                 self.device.scoped("profiling dispatch", || {
                     let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-                    for (j, l) in self.launches[start..end].iter().enumerate() {
-                        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                            label: None,
-                            timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
-                                query_set: &qs,
-                                beginning_of_pass_write_index: Some(2 * j as u32),
-                                end_of_pass_write_index: Some(2 * j as u32 + 1),
-                            }),
-                        });
-                        pass.set_pipeline(&l.pipeline);
-                        pass.set_bind_group(0, &l.bind_group, &[]);
-                        pass.dispatch_workgroups(l.workgroups[0], l.workgroups[1], l.workgroups[2]);
-                    }
+                    self.record(start..end, &mut enc, Some(&qs));
                     enc.resolve_query_set(&qs, 0..2 * n, &resolve, 0);
                     enc.copy_buffer_to_buffer(&resolve, 0, &staging, 0, 16 * n as u64);
                     self.device.queue().submit([enc.finish()]);
@@ -631,19 +635,11 @@ impl Executable {
         } else {
             source = "wall clock (no timestamp queries)";
             let t_all = Instant::now();
-            for (i, l) in self.launches.iter().enumerate() {
+            for i in 0..self.launches.len() {
                 let t = Instant::now();
                 self.device.scoped("profiling dispatch", || {
                     let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-                    {
-                        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                            label: None,
-                            timestamp_writes: None,
-                        });
-                        pass.set_pipeline(&l.pipeline);
-                        pass.set_bind_group(0, &l.bind_group, &[]);
-                        pass.dispatch_workgroups(l.workgroups[0], l.workgroups[1], l.workgroups[2]);
-                    }
+                    self.record(i..i + 1, &mut enc, None);
                     self.device.queue().submit([enc.finish()]);
                 })?;
                 self.device.wait()?;
@@ -670,6 +666,15 @@ impl Executable {
             n.start_ns = n.start_ns.min(launch_start[i]);
         }
         Ok(Profile { source, nodes })
+    }
+}
+
+/// Where a buffer's payload starts: after the leading guard band (constants have none).
+fn payload_offset(plan: &Plan, guard: u64, b: usize) -> u64 {
+    if matches!(plan.buffers[b].role, BufferRole::Constant(_)) {
+        0
+    } else {
+        guard
     }
 }
 
