@@ -52,35 +52,33 @@ impl Conv2dParams {
 /// PyTorch Conv2d weight `[Cout, Cin, k, k]` → the GPU layout `[k·k·Cin, Cout]`, element
 /// `((ky·k + kx)·Cin + ci, co)`. Also the patch-embedding weight (`[C, 3, P, P]`).
 pub fn conv_weight_from_torch(w: &HostTensor) -> Result<HostTensor> {
-    let [cout, cin, kh, kw] = dims4(w, "conv_weight_from_torch", "[Cout, Cin, k, k]")?;
-    let k = kh;
-    let mut out = vec![0f32; w.numel()];
-    for co in 0..cout {
-        for ci in 0..cin {
-            for ky in 0..k {
-                for kx in 0..kw {
-                    let src = ((co * cin + ci) * k + ky) * k + kx;
-                    let dst = ((ky * k + kx) * cin + ci) * cout + co;
-                    out[dst] = w.data[src];
-                }
-            }
-        }
-    }
-    HostTensor::new(&[k * k * cin, cout], out)
+    let [cout, cin, k, _] = dims4(w, "conv_weight_from_torch", "[Cout, Cin, k, k]")?;
+    taps_major(w, cin, cout, k, |ci, co, ky, kx| ((co * cin + ci) * k + ky) * k + kx)
 }
 
 /// PyTorch ConvTranspose2d weight `[Cin, Cout, k, k]` → the GPU layout `[k·k·Cin, Cout]`,
 /// element `((i·k + j)·Cin + ci, co)`.
 pub fn conv_transpose_weight_from_torch(w: &HostTensor) -> Result<HostTensor> {
     let [cin, cout, k, _] = dims4(w, "conv_transpose_weight_from_torch", "[Cin, Cout, k, k]")?;
+    taps_major(w, cin, cout, k, |ci, co, i, j| ((ci * cout + co) * k + i) * k + j)
+}
+
+/// Gathers `w` into `[k·k·Cin, Cout]` (row `(ky·k + kx)·Cin + ci`), reading element
+/// (ci, co, ky, kx) at `src(ci, co, ky, kx)`.
+fn taps_major(
+    w: &HostTensor,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    src: impl Fn(usize, usize, usize, usize) -> usize,
+) -> Result<HostTensor> {
     let mut out = vec![0f32; w.numel()];
-    for ci in 0..cin {
-        for co in 0..cout {
-            for i in 0..k {
-                for j in 0..k {
-                    let src = ((ci * cout + co) * k + i) * k + j;
-                    let dst = ((i * k + j) * cin + ci) * cout + co;
-                    out[dst] = w.data[src];
+    for ky in 0..k {
+        for kx in 0..k {
+            for ci in 0..cin {
+                let row = ((ky * k + kx) * cin + ci) * cout;
+                for co in 0..cout {
+                    out[row + co] = w.data[src(ci, co, ky, kx)];
                 }
             }
         }
