@@ -13,10 +13,10 @@
 //   3 bias     array<f32>  [Cout]  (read only when flags & 1; input 0 bound as a dummy otherwise)
 //   4 out      array<f32>  output pixels [pix0, pix0 + npix) of the flat pixel index q = oy·Wo + ox,
 //                          channels-last: element (q, co) at off_o + (q − pix0)·Cout + co
-//   5 w4       array<vec4<f32>>  the weight buffer again (f32; read when W_VEC: Cout % 4 == 0)
-//   6 wh4      array<vec2<u32>>  the weight buffer again (f16; read when W_VEC)
+//   5 (unused) input 0 again, so the weight views sit at 6 and 7 as in matmul
+//   6, 7       the weight buffer's vector views (weights.wgsl; W_VEC when Cout % 4 == 0)
 // Entry points: conv2d_cpu and conv2d_cpu_wide (lavapipe tuning, broadcast; _wide when
-// Cout % 256 == 0), conv2d_gpu (shared-memory tiles; ignores bindings 5 and 6).
+// Cout % 256 == 0), conv2d_gpu (shared-memory tiles; ignores bindings 5 to 7).
 
 struct Params {
     h: u32,
@@ -39,33 +39,8 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(2) var<storage, read> w: array<u32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> out: array<f32>;
-// The weight buffer again, as 16-byte (f32) or 8-byte (f16) vectors of 4 weights, used when
-// Cout % 4 == 0 (W_VEC): one vector load per lane instead of four scalar ones.
-@group(0) @binding(5) var<storage, read> w4: array<vec4<f32>>;
-@group(0) @binding(6) var<storage, read> wh4: array<vec2<u32>>;
-
-override W_F16: bool = false;
-override W_VEC: bool = false;
-
-fn load_w(i: u32) -> f32 {
-    if (W_F16) {
-        let pair = unpack2x16float(w[i >> 1u]);
-        return select(pair.x, pair.y, (i & 1u) == 1u);
-    }
-    return bitcast<f32>(w[i]);
-}
-
-// Four consecutive weights from element i as one vector load (W_VEC only, so i % 4 == 0).
-fn load_w4(i: u32) -> vec4<f32> {
-    if (W_F16) {
-        let q = wh4[i >> 2u];
-        return vec4<f32>(unpack2x16float(q.x), unpack2x16float(q.y));
-    }
-    return w4[i >> 2u];
-}
 
 fn store(q_local: u32, co: u32, acc: f32) {
     var v = acc;
@@ -94,16 +69,7 @@ fn store(q_local: u32, co: u32, acc: f32) {
 
 const CPU_PIX: u32 = 16u;
 
-// Four weights from element i (a lane's 4 channels of one tap row). Indices are clamped into the
-// matrix of `wend` weights: channels past Cout (a ragged last band) read other weights, whose
-// products are never stored, so no lane needs a branch.
-fn load_wc(i: u32, wend: u32) -> vec4<f32> {
-    if (W_VEC) {
-        return load_w4(min(i, wend - 4u));
-    }
-    let l = wend - 1u;
-    return vec4<f32>(load_w(min(i, l)), load_w(min(i + 1u, l)), load_w(min(i + 2u, l)), load_w(min(i + 3u, l)));
-}
+// Weights are read with weights.wgsl's load_wc (clamped indices for a ragged last band).
 
 fn store4(q: u32, c: u32, v: vec4<f32>) {
     for (var e = 0u; e < 4u; e++) {

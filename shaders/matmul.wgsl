@@ -3,12 +3,11 @@
 // Bindings (group 0):
 //   0 params   uniform Params
 //   1 a        array<f32>  A, row-major [M, K], element (m, k) at off_a + m*K + k
-//   2 w        array<u32>  W, row-major [K, N]: f32 bits, or (W_F16) two f16 per word, element 2i low
+//   2 w        W, row-major [K, N], with its vector views at 6 and 7: see weights.wgsl
 //   3 bias     array<f32>  [N]            (read only when flags & 1)
 //   4 res      array<f32>  residual [M,N] at off_r + m*N + n (read only when flags & 4)
 //   5 out      array<f32>  [M, N] at off_o + m*N + n
-//   6 w4       array<vec4<f32>>   the weight buffer again (f32, W_VEC: N % 4 == 0)
-//   7 wh4      array<vec2<u32>>   the weight buffer again (f16, W_VEC: N % 4 == 0)
+//   6, 7       the weight buffer's vector views (weights.wgsl; W_VEC when N % 4 == 0)
 // Epilogue: v = acc (+ bias) ; v = gelu(v) if flags & 2 ; v += res if flags & 4.
 //   Linear+residual is also the ZeroConv add of Align3R/HuPrior3R (a per-token linear accumulated
 //   into an existing tensor).
@@ -27,45 +26,9 @@ struct Params {
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
-@group(0) @binding(2) var<storage, read> w: array<u32>;
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
-// The same weight buffer again, as 16-byte (f32) or 8-byte (f16) vectors of 4 weights, used when
-// N % 4 == 0 (W_VEC): one vector load per lane instead of four scalar ones.
-@group(0) @binding(6) var<storage, read> w4: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read> wh4: array<vec2<u32>>;
-
-override W_F16: bool = false;
-override W_VEC: bool = false;
-
-fn load_w(i: u32) -> f32 {
-    if (W_F16) {
-        let pair = unpack2x16float(w[i >> 1u]);
-        return select(pair.x, pair.y, (i & 1u) == 1u);
-    }
-    return bitcast<f32>(w[i]);
-}
-
-// Four consecutive weights starting at element i (all in range; i % 4 == 0 when W_VEC).
-fn load_w4(i: u32) -> vec4<f32> {
-    if (W_VEC) {
-        if (W_F16) {
-            let q = wh4[i >> 2u];
-            return vec4<f32>(unpack2x16float(q.x), unpack2x16float(q.y));
-        }
-        return w4[i >> 2u];
-    }
-    if (W_F16) {
-        if ((i & 1u) == 0u) {
-            let j = i >> 1u;
-            return vec4<f32>(unpack2x16float(w[j]), unpack2x16float(w[j + 1u]));
-        }
-        return vec4<f32>(load_w(i), load_w(i + 1u), load_w(i + 2u), load_w(i + 3u));
-    }
-    return bitcast<vec4<f32>>(vec4<u32>(w[i], w[i + 1u], w[i + 2u], w[i + 3u]));
-}
-
 fn epilogue(row: u32, col: u32, acc: f32) {
     var v = acc;
     if ((p.flags & 1u) != 0u) {

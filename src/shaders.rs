@@ -8,15 +8,16 @@
 
 use crate::error::{Error, Result};
 
-/// One `.wgsl` file of `shaders/`, with `shaders/common.wgsl` (erf, GELU, expm1, grid helpers)
-/// prepended, since WGSL has no includes.
+/// One `.wgsl` file of `shaders/`, with its preludes prepended, since WGSL has no includes:
+/// `shaders/common.wgsl` (erf, GELU, expm1, grid helpers) always, and `shaders/weights.wgsl`
+/// (the f32/f16 weight bindings and loaders) for the files with weights.
 pub struct ShaderFile {
     pub name: &'static str,
     pub source: &'static str,
 }
 
 macro_rules! shader_files {
-    ($($name:literal),* $(,)?) => {
+    (plain: [$($name:literal),* $(,)?], with_weights: [$($wname:literal),* $(,)?] $(,)?) => {
         pub const FILES: &[ShaderFile] = &[
             $(ShaderFile {
                 name: $name,
@@ -26,22 +27,24 @@ macro_rules! shader_files {
                     include_str!(concat!("../shaders/", $name, ".wgsl"))
                 ),
             },)*
+            $(ShaderFile {
+                name: $wname,
+                source: concat!(
+                    include_str!("../shaders/common.wgsl"),
+                    "\n",
+                    include_str!("../shaders/weights.wgsl"),
+                    "\n",
+                    include_str!(concat!("../shaders/", $wname, ".wgsl"))
+                ),
+            },)*
         ];
     };
 }
 
-shader_files!(
-    "matmul",
-    "elementwise",
-    "conv2d",
-    "conv_transpose2d",
-    "layer_norm",
-    "softmax",
-    "resize",
-    "layout",
-    "attention",
-    "rope",
-);
+shader_files! {
+    plain: ["elementwise", "layer_norm", "softmax", "resize", "layout", "attention", "rope"],
+    with_weights: ["matmul", "conv2d", "conv_transpose2d"],
+}
 
 /// A compute pipeline variant: one entry point of one file with its override constants.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -166,7 +169,7 @@ mod tests {
         for e in std::fs::read_dir(&dir).unwrap() {
             let name = e.unwrap().file_name().into_string().unwrap();
             if let Some(stem) = name.strip_suffix(".wgsl") {
-                if stem != "common" {
+                if stem != "common" && stem != "weights" {
                     assert!(
                         FILES.iter().any(|f| f.name == stem),
                         "shaders/{name} is not in shader_files!"
