@@ -132,38 +132,35 @@ impl Executable {
         let t1 = Instant::now();
         let wdev = device.wgpu();
         let guard = opts.guard_bytes;
-        let buffers: Vec<wgpu::Buffer> = device.scoped("buffer allocation", || {
-            plan.buffers
-                .iter()
-                .enumerate()
-                .map(|(i, b)| {
-                    let with_guard = !matches!(b.role, BufferRole::Constant(_)) && guard > 0;
-                    let total = b.size.max(4) + if with_guard { 2 * guard } else { 0 };
-                    let buf = wdev.create_buffer(&wgpu::BufferDescriptor {
-                        label: Some(&format!("buf{i}")),
-                        size: total.div_ceil(4) * 4,
-                        usage: storage_usage(),
-                        mapped_at_creation: with_guard,
-                    });
-                    if with_guard {
-                        let pattern: Vec<u32> = vec![GUARD_WORD; (buf.size() / 4) as usize];
-                        if let Ok(mut view) = buf.slice(..).get_mapped_range_mut() {
-                            view.copy_from_slice(bytemuck::cast_slice(&pattern));
-                        }
-                        buf.unmap();
-                    }
-                    buf
-                })
-                .collect()
-        })?;
+        let mut buffers: Vec<wgpu::Buffer> = Vec::with_capacity(plan.buffers.len());
         for (i, b) in plan.buffers.iter().enumerate() {
             if let BufferRole::Constant(t) = b.role {
-                if let Source::Constant(c) = &g.tensors[t].source {
-                    let mut bytes = c.bytes.clone();
-                    bytes.resize(bytes.len().div_ceil(4) * 4, 0);
-                    device.queue().write_buffer(&buffers[i], 0, &bytes);
-                }
+                let Source::Constant(c) = &g.tensors[t].source else {
+                    return Err(Error::Graph(format!(
+                        "buffer {i} is planned as a constant but is not one"
+                    )));
+                };
+                buffers.push(c.upload(device)?);
+                continue;
             }
+            let with_guard = guard > 0;
+            let total = b.size.max(4) + if with_guard { 2 * guard } else { 0 };
+            let buf = device.scoped("buffer allocation", || {
+                wdev.create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("buf{i}")),
+                    size: total.div_ceil(4) * 4,
+                    usage: storage_usage(),
+                    mapped_at_creation: with_guard,
+                })
+            })?;
+            if with_guard {
+                let pattern: Vec<u32> = vec![GUARD_WORD; (buf.size() / 4) as usize];
+                if let Ok(mut view) = buf.slice(..).get_mapped_range_mut() {
+                    view.copy_from_slice(bytemuck::cast_slice(&pattern));
+                }
+                buf.unmap();
+            }
+            buffers.push(buf);
         }
         device.wait()?;
         let upload_ms = ms(t1);

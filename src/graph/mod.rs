@@ -4,7 +4,7 @@
 //! appends a node. [`Executable::compile`] then plans and compiles the graph in explicit phases
 //! (see `exec.rs`), and the result is replayed for every input of the same shapes.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
 use crate::ops::{Op, TensorMeta};
@@ -21,18 +21,22 @@ pub use plan::Plan;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct TensorId(pub(crate) usize);
 
-/// A constant tensor (a weight) held on the host until compile uploads it. Shared by `Arc`, so
-/// several graphs of one model can use the same weights.
+/// A constant tensor (a weight). Shared by `Arc`, so every graph of one model (one per input
+/// shape) uses the same weights, and uploaded once per device: the first [`Constant::upload`]
+/// creates the GPU buffer, later graphs bind the same buffer. A model may then
+/// [`release_host`](Constant::release_host) the host bytes so no second copy of the weights
+/// stays in host memory.
 #[derive(Debug)]
 pub struct Constant {
     pub name: String,
     pub meta: TensorMeta,
-    pub bytes: Vec<u8>,
-    /// The values the GPU sees (after f16 rounding), kept for CPU references.
-    pub values: HostTensor,
+    /// The storage bytes (f32, or f16 packed two per u32) until released.
+    host: Mutex<Option<Arc<Vec<u8>>>>,
+    gpu: Mutex<Option<(wgpu::Device, wgpu::Buffer)>>,
 }
 
 impl Constant {
+    /// A constant from host values, stored as `dtype`.
     pub fn new(name: &str, t: &HostTensor, dtype: DType) -> Arc<Constant> {
         Arc::new(Constant {
             name: name.to_string(),
@@ -40,10 +44,85 @@ impl Constant {
                 shape: t.shape.clone(),
                 dtype,
             },
-            bytes: t.to_bytes(dtype),
-            values: t.rounded(dtype),
+            host: Mutex::new(Some(Arc::new(t.to_bytes(dtype)))),
+            gpu: Mutex::new(None),
         })
     }
+
+    /// The values the GPU sees (after f16 rounding), for CPU references. Fails once the host
+    /// bytes were released.
+    pub fn values(&self) -> Result<HostTensor> {
+        let bytes = self.host_bytes()?;
+        let n = self.meta.numel();
+        let data = match self.meta.dtype {
+            DType::F32 => bytemuck::pod_collect_to_vec::<u8, f32>(&bytes[..4 * n]),
+            DType::F16 => bytemuck::pod_collect_to_vec::<u8, u16>(&bytes[..2 * n])
+                .into_iter()
+                .map(|b| half::f16::from_bits(b).to_f32())
+                .collect(),
+        };
+        HostTensor::new(&self.meta.shape, data)
+    }
+
+    fn host_bytes(&self) -> Result<Arc<Vec<u8>>> {
+        lock(&self.host).clone().ok_or_else(|| {
+            Error::Graph(format!(
+                "constant `{}`: its host copy was released after upload (load the model with host weights kept to run CPU references)",
+                self.name
+            ))
+        })
+    }
+
+    /// The device buffer of this constant (16-byte padded), uploading it on first use. A constant
+    /// used on a second device gets an uncached buffer there.
+    pub fn upload(&self, device: &crate::device::Device) -> Result<wgpu::Buffer> {
+        let mut gpu = lock(&self.gpu);
+        if let Some((d, b)) = gpu.as_ref() {
+            if d == device.wgpu() {
+                return Ok(b.clone());
+            }
+            let buf = self.create_buffer(device)?;
+            return Ok(buf);
+        }
+        let buf = self.create_buffer(device)?;
+        *gpu = Some((device.wgpu().clone(), buf.clone()));
+        Ok(buf)
+    }
+
+    fn create_buffer(&self, device: &crate::device::Device) -> Result<wgpu::Buffer> {
+        let bytes = self.host_bytes()?;
+        let size = (self.meta.bytes().max(4)).div_ceil(16) * 16;
+        let buf = device.scoped(&format!("upload of constant `{}`", self.name), || {
+            device.wgpu().create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&self.name),
+                size,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            })
+        })?;
+        let mut padded = bytes.as_slice().to_vec();
+        padded.resize(padded.len().div_ceil(4) * 4, 0);
+        device.queue().write_buffer(&buf, 0, &padded);
+        Ok(buf)
+    }
+
+    /// Drops the host bytes once the constant is on a device (no-op before upload).
+    pub fn release_host(&self) {
+        if lock(&self.gpu).is_some() {
+            *lock(&self.host) = None;
+        }
+    }
+
+    /// Whether the host bytes are still held.
+    pub fn has_host(&self) -> bool {
+        lock(&self.host).is_some()
+    }
+}
+
+/// Locks a mutex, ignoring poisoning (the guarded data stays consistent: every write is a single
+/// assignment).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 #[derive(Debug, Clone)]
@@ -186,7 +265,7 @@ impl Graph {
                     }
                     vals[i] = Some(v.clone());
                 }
-                Source::Constant(c) => vals[i] = Some(c.values.clone()),
+                Source::Constant(c) => vals[i] = Some(c.values()?),
                 Source::Node(_) => {}
             }
         }
