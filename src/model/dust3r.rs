@@ -1,0 +1,872 @@
+//! The DUSt3R / MonST3R network (`AsymmetricCroCo3DStereo`, network.md §3–9) on the engine.
+//!
+//! The module tree mirrors the checkpoint key tree: `patch_embed`, `enc_blocks.E`, `enc_norm`,
+//! `decoder_embed`, `dec_blocks.L` / `dec_blocks2.L`, `dec_norm`, `downstream_head{1,2}`.
+//! Loading converts every tensor to the engine layout (linear weights `[K, N]`, conv weights
+//! `[k·k·Cin, Cout]`), uploads it once and (unless asked to keep it) drops the host copy.
+//! [`Dust3r::build_pair`] emits the static graph of one image pair; [`Dust3r::pair`] compiles it
+//! once per pair of shapes and replays it.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::graph::{Constant, ExecOptions, Executable, Graph, TensorId};
+use crate::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams};
+use crate::ops::rope::grid_positions;
+use crate::tensor::{DType, HostTensor};
+
+use super::config::{Config, HeadType};
+use super::weights::{RandomWeights, SafetensorsFile, Vb, WeightSource};
+
+/// How weights are stored on the device, and whether the host copy is kept.
+#[derive(Clone, Copy, Debug)]
+pub struct LoadOptions {
+    /// Storage type of the matrix and conv weights (biases and norms stay f32).
+    pub dtype: DType,
+    /// Keep each weight's host bytes after upload (needed for CPU reference forwards; doubles
+    /// host memory for real models).
+    pub keep_host: bool,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        LoadOptions {
+            dtype: DType::F32,
+            keep_host: false,
+        }
+    }
+}
+
+/// Turns checkpoint tensors into uploaded constants.
+struct Loader<'a> {
+    device: &'a Device,
+    opts: LoadOptions,
+    weight_bytes: u64,
+}
+
+impl Loader<'_> {
+    fn constant(&mut self, name: String, t: &HostTensor, dtype: DType) -> Result<Arc<Constant>> {
+        let c = Constant::new(&name, t, dtype);
+        c.upload(self.device)?;
+        if !self.opts.keep_host {
+            c.release_host();
+        }
+        self.weight_bytes += c.meta.bytes();
+        Ok(c)
+    }
+
+    /// A bias or norm parameter: always f32.
+    fn vector(&mut self, vb: &Vb, key: &str, n: usize) -> Result<Arc<Constant>> {
+        let t = vb.get(key, &[n])?;
+        self.constant(vb.name(key), &t, DType::F32)
+    }
+
+    fn linear(&mut self, vb: &Vb, k: usize, n: usize) -> Result<Linear> {
+        let w = vb.get("weight", &[n, k])?;
+        let mut wt = vec![0f32; k * n];
+        for o in 0..n {
+            for i in 0..k {
+                wt[i * n + o] = w.data[o * k + i];
+            }
+        }
+        let w = self.constant(vb.name("weight"), &HostTensor::new(&[k, n], wt)?, self.opts.dtype)?;
+        let b = Some(self.vector(vb, "bias", n)?);
+        Ok(Linear { w, b })
+    }
+
+    fn norm(&mut self, vb: &Vb, c: usize) -> Result<Norm> {
+        Ok(Norm {
+            w: self.vector(vb, "weight", c)?,
+            b: self.vector(vb, "bias", c)?,
+        })
+    }
+
+    /// A Conv2d `[cout, cin, k, k]` (+ bias), read under any of the aliased `weight_keys`.
+    fn conv(&mut self, vb: &Vb, weight_keys: &[&str], cin: usize, cout: usize, k: usize, bias: bool) -> Result<Conv> {
+        let w = vb.get_alias(weight_keys, &[cout, cin, k, k])?;
+        let name = vb.name(
+            weight_keys
+                .iter()
+                .find(|key| vb.contains(key))
+                .unwrap_or(&weight_keys[0]),
+        );
+        let w = self.constant(name, &conv_weight_from_torch(&w)?, self.opts.dtype)?;
+        let b = if bias {
+            Some(self.vector(vb, "bias", cout)?)
+        } else {
+            None
+        };
+        Ok(Conv { w, b, k })
+    }
+
+    /// A ConvTranspose2d `[cin, cout, k, k]` + bias with stride = kernel.
+    fn conv_transpose(&mut self, vb: &Vb, cin: usize, cout: usize, k: usize) -> Result<Conv> {
+        let w = vb.get("weight", &[cin, cout, k, k])?;
+        let w = self.constant(
+            vb.name("weight"),
+            &conv_transpose_weight_from_torch(&w)?,
+            self.opts.dtype,
+        )?;
+        Ok(Conv {
+            w,
+            b: Some(self.vector(vb, "bias", cout)?),
+            k,
+        })
+    }
+}
+
+/// `y = x · W + b` with `W [K, N]`.
+pub struct Linear {
+    w: Arc<Constant>,
+    b: Option<Arc<Constant>>,
+}
+
+fn bias(g: &mut Graph, b: &Option<Arc<Constant>>) -> Result<Option<TensorId>> {
+    b.as_ref().map(|b| g.constant(b.clone())).transpose()
+}
+
+impl Linear {
+    fn forward(&self, g: &mut Graph, name: &str, x: TensorId) -> Result<TensorId> {
+        let w = g.constant(self.w.clone())?;
+        let b = bias(g, &self.b)?;
+        g.linear(name, x, w, b)
+    }
+    fn forward_gelu(&self, g: &mut Graph, name: &str, x: TensorId) -> Result<TensorId> {
+        let w = g.constant(self.w.clone())?;
+        let b = bias(g, &self.b)?;
+        g.linear_gelu(name, x, w, b)
+    }
+    fn forward_residual(&self, g: &mut Graph, name: &str, x: TensorId, residual: TensorId) -> Result<TensorId> {
+        let w = g.constant(self.w.clone())?;
+        let b = bias(g, &self.b)?;
+        g.linear_residual(name, x, w, b, residual)
+    }
+}
+
+/// LayerNorm, eps 1e-6 (network.md §14.3).
+pub struct Norm {
+    w: Arc<Constant>,
+    b: Arc<Constant>,
+}
+
+pub const LN_EPS: f32 = 1e-6;
+
+impl Norm {
+    fn forward(&self, g: &mut Graph, name: &str, x: TensorId) -> Result<TensorId> {
+        let w = g.constant(self.w.clone())?;
+        let b = g.constant(self.b.clone())?;
+        g.layer_norm(name, x, w, b, LN_EPS)
+    }
+}
+
+/// A k×k convolution (weight `[k·k·Cin, Cout]`).
+pub struct Conv {
+    w: Arc<Constant>,
+    b: Option<Arc<Constant>>,
+    k: usize,
+}
+
+impl Conv {
+    /// Stride `stride`, padding `k/2` (the "same" convs of the DPT head; 1×1 convs have none).
+    fn forward(&self, g: &mut Graph, name: &str, x: TensorId, stride: usize) -> Result<TensorId> {
+        let w = g.constant(self.w.clone())?;
+        let b = bias(g, &self.b)?;
+        g.conv2d(name, x, w, b, Conv2dParams::new(self.k, stride, self.k / 2))
+    }
+    fn forward_transposed(&self, g: &mut Graph, name: &str, x: TensorId) -> Result<TensorId> {
+        let w = g.constant(self.w.clone())?;
+        let b = bias(g, &self.b)?;
+        g.conv_transpose2d(name, x, w, b, self.k, None)
+    }
+}
+
+/// Token positions and grid of one view.
+#[derive(Clone, Copy)]
+pub struct View {
+    pub pos: TensorId,
+    pub grid: (usize, usize),
+}
+
+/// The attention block parameters shared by encoder and decoder self-attention.
+pub struct SelfAttention {
+    qkv: Linear,
+    proj: Linear,
+}
+
+/// Encoder `Block` (network.md §5): pre-norm self-attention with RoPE2D, then the MLP.
+pub struct Block {
+    norm1: Norm,
+    attn: SelfAttention,
+    norm2: Norm,
+    fc1: Linear,
+    fc2: Linear,
+    heads: usize,
+}
+
+fn self_attention(loader: &mut Loader, vb: &Vb, c: usize) -> Result<SelfAttention> {
+    Ok(SelfAttention {
+        qkv: loader.linear(&vb.pp("qkv"), c, 3 * c)?,
+        proj: loader.linear(&vb.pp("proj"), c, c)?,
+    })
+}
+
+impl Block {
+    fn load(loader: &mut Loader, vb: &Vb, c: usize, heads: usize, mlp_ratio: usize) -> Result<Block> {
+        Ok(Block {
+            norm1: loader.norm(&vb.pp("norm1"), c)?,
+            attn: self_attention(loader, &vb.pp("attn"), c)?,
+            norm2: loader.norm(&vb.pp("norm2"), c)?,
+            fc1: loader.linear(&vb.pp("mlp.fc1"), c, mlp_ratio * c)?,
+            fc2: loader.linear(&vb.pp("mlp.fc2"), mlp_ratio * c, c)?,
+            heads,
+        })
+    }
+
+    fn forward(&self, g: &mut Graph, name: &str, x: TensorId, view: View, base: f32) -> Result<TensorId> {
+        let x = self_attention_forward(g, name, &self.norm1, &self.attn, self.heads, x, view, base)?;
+        mlp_forward(g, name, "norm2", &self.norm2, &self.fc1, &self.fc2, x)
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn self_attention_forward(
+    g: &mut Graph,
+    name: &str,
+    norm: &Norm,
+    attn: &SelfAttention,
+    heads: usize,
+    x: TensorId,
+    view: View,
+    base: f32,
+) -> Result<TensorId> {
+    let c = g.shape(x)[1];
+    let n = norm.forward(g, &format!("{name}.norm1"), x)?;
+    let qkv = attn.qkv.forward(g, &format!("{name}.attn.qkv"), n)?;
+    let scale = 1.0 / ((c / heads) as f32).sqrt();
+    let a = g.attention_qkv(&format!("{name}.attn"), qkv, heads, scale, Some((view.pos, base)))?;
+    attn.proj.forward_residual(g, &format!("{name}.attn.proj"), a, x)
+}
+
+fn mlp_forward(
+    g: &mut Graph,
+    name: &str,
+    norm_name: &str,
+    norm: &Norm,
+    fc1: &Linear,
+    fc2: &Linear,
+    x: TensorId,
+) -> Result<TensorId> {
+    let n = norm.forward(g, &format!("{name}.{norm_name}"), x)?;
+    let h = fc1.forward_gelu(g, &format!("{name}.mlp.fc1"), n)?;
+    fc2.forward_residual(g, &format!("{name}.mlp.fc2"), h, x)
+}
+
+/// `DecoderBlock` (network.md §6): self-attention, cross-attention to the other view's
+/// `norm_y`-ed tokens, MLP.
+pub struct DecoderBlock {
+    norm1: Norm,
+    attn: SelfAttention,
+    norm2: Norm,
+    norm_y: Norm,
+    projq: Linear,
+    projk: Linear,
+    projv: Linear,
+    proj: Linear,
+    norm3: Norm,
+    fc1: Linear,
+    fc2: Linear,
+    heads: usize,
+}
+
+impl DecoderBlock {
+    fn load(loader: &mut Loader, vb: &Vb, c: usize, heads: usize, mlp_ratio: usize) -> Result<DecoderBlock> {
+        let ca = vb.pp("cross_attn");
+        Ok(DecoderBlock {
+            norm1: loader.norm(&vb.pp("norm1"), c)?,
+            attn: self_attention(loader, &vb.pp("attn"), c)?,
+            norm2: loader.norm(&vb.pp("norm2"), c)?,
+            norm_y: loader.norm(&vb.pp("norm_y"), c)?,
+            projq: loader.linear(&ca.pp("projq"), c, c)?,
+            projk: loader.linear(&ca.pp("projk"), c, c)?,
+            projv: loader.linear(&ca.pp("projv"), c, c)?,
+            proj: loader.linear(&ca.pp("proj"), c, c)?,
+            norm3: loader.norm(&vb.pp("norm3"), c)?,
+            fc1: loader.linear(&vb.pp("mlp.fc1"), c, mlp_ratio * c)?,
+            fc2: loader.linear(&vb.pp("mlp.fc2"), mlp_ratio * c, c)?,
+            heads,
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn forward(
+        &self,
+        g: &mut Graph,
+        name: &str,
+        x: TensorId,
+        y: TensorId,
+        xv: View,
+        yv: View,
+        base: f32,
+    ) -> Result<TensorId> {
+        let x = self_attention_forward(g, name, &self.norm1, &self.attn, self.heads, x, xv, base)?;
+        let c = g.shape(x)[1];
+        let y_ = self.norm_y.forward(g, &format!("{name}.norm_y"), y)?;
+        let n = self.norm2.forward(g, &format!("{name}.norm2"), x)?;
+        let q = self.projq.forward(g, &format!("{name}.cross_attn.projq"), n)?;
+        let k = self.projk.forward(g, &format!("{name}.cross_attn.projk"), y_)?;
+        let v = self.projv.forward(g, &format!("{name}.cross_attn.projv"), y_)?;
+        let scale = 1.0 / ((c / self.heads) as f32).sqrt();
+        let a = g.attention(
+            &format!("{name}.cross_attn"),
+            q,
+            k,
+            v,
+            self.heads,
+            scale,
+            Some((xv.pos, yv.pos, base)),
+        )?;
+        let x = self
+            .proj
+            .forward_residual(g, &format!("{name}.cross_attn.proj"), a, x)?;
+        mlp_forward(g, name, "norm3", &self.norm3, &self.fc1, &self.fc2, x)
+    }
+}
+
+/// `LinearPts3d` (network.md §7.1).
+pub struct LinearHead {
+    proj: Linear,
+    patch: usize,
+}
+
+/// `FeatureFusionBlock_custom` of the DPT head: two residual conv units and a 1×1 out conv.
+pub struct RefineNet {
+    /// `resConfUnit1`: absent for refinenet4, whose single-input call never runs it.
+    rcu1: Option<[Conv; 2]>,
+    rcu2: [Conv; 2],
+    out_conv: Conv,
+}
+
+/// `DPTOutputAdapter_fix` (network.md §7.2).
+pub struct DptHead {
+    act: Vec<Vec<Conv>>,
+    layer_rn: Vec<Conv>,
+    refinenets: Vec<RefineNet>,
+    head0: Conv,
+    head2: Conv,
+    head4: Conv,
+    hooks: [usize; 4],
+}
+
+pub enum Head {
+    Linear(LinearHead),
+    Dpt(DptHead),
+}
+
+/// The fixed DPT widths (network.md §7.2): whatever the trunk, these do not change.
+const DPT_LAYER_DIMS: [usize; 4] = [96, 192, 384, 768];
+const DPT_FEATURES: usize = 256;
+const DPT_LAST: usize = 128;
+
+impl DptHead {
+    fn load(loader: &mut Loader, vb: &Vb, cfg: &Config) -> Result<DptHead> {
+        let dpt = vb.pp("dpt");
+        let ap = dpt.pp("act_postprocess");
+        let dims_in = [
+            cfg.enc_embed_dim,
+            cfg.dec_embed_dim,
+            cfg.dec_embed_dim,
+            cfg.dec_embed_dim,
+        ];
+        let d = DPT_LAYER_DIMS;
+        let act = vec![
+            vec![
+                loader.conv(&ap.pp("0.0"), &["weight"], dims_in[0], d[0], 1, true)?,
+                loader.conv_transpose(&ap.pp("0.1"), d[0], d[0], 4)?,
+            ],
+            vec![
+                loader.conv(&ap.pp("1.0"), &["weight"], dims_in[1], d[1], 1, true)?,
+                loader.conv_transpose(&ap.pp("1.1"), d[1], d[1], 2)?,
+            ],
+            vec![loader.conv(&ap.pp("2.0"), &["weight"], dims_in[2], d[2], 1, true)?],
+            vec![
+                loader.conv(&ap.pp("3.0"), &["weight"], dims_in[3], d[3], 1, true)?,
+                loader.conv(&ap.pp("3.1"), &["weight"], d[3], d[3], 3, true)?,
+            ],
+        ];
+        let scratch = dpt.pp("scratch");
+        let mut layer_rn = Vec::new();
+        for (k, &cin) in d.iter().enumerate() {
+            // HF safetensors keep `layer{k}_rn`; a .pth also has the alias `layer_rn.{k-1}`.
+            let a = format!("layer{}_rn.weight", k + 1);
+            let b = format!("layer_rn.{k}.weight");
+            layer_rn.push(loader.conv(&scratch, &[&a, &b], cin, DPT_FEATURES, 3, false)?);
+        }
+        let f = DPT_FEATURES;
+        let mut rcu = |vb: &Vb| -> Result<[Conv; 2]> {
+            Ok([
+                loader.conv(&vb.pp("conv1"), &["weight"], f, f, 3, true)?,
+                loader.conv(&vb.pp("conv2"), &["weight"], f, f, 3, true)?,
+            ])
+        };
+        let mut refine = Vec::new();
+        for k in 1..=4 {
+            let r = scratch.pp(format!("refinenet{k}"));
+            let rcu1 = if k == 4 {
+                None
+            } else {
+                Some(rcu(&r.pp("resConfUnit1"))?)
+            };
+            let rcu2 = rcu(&r.pp("resConfUnit2"))?;
+            refine.push((rcu1, rcu2, r));
+        }
+        let mut refinenets = Vec::new();
+        for (rcu1, rcu2, r) in refine {
+            refinenets.push(RefineNet {
+                rcu1,
+                rcu2,
+                out_conv: loader.conv(&r.pp("out_conv"), &["weight"], f, f, 1, true)?,
+            });
+        }
+        let h = dpt.pp("head");
+        Ok(DptHead {
+            act,
+            layer_rn,
+            refinenets,
+            head0: loader.conv(&h.pp(0), &["weight"], f, DPT_LAST, 3, true)?,
+            head2: loader.conv(&h.pp(2), &["weight"], DPT_LAST, DPT_LAST, 3, true)?,
+            head4: loader.conv(&h.pp(4), &["weight"], DPT_LAST, 4, 1, true)?,
+            hooks: cfg.dpt_hooks(),
+        })
+    }
+
+    /// `RCU(x) = conv2(relu(conv1(relu(x)))) + x`.
+    fn rcu(g: &mut Graph, name: &str, convs: &[Conv; 2], x: TensorId) -> Result<TensorId> {
+        let r = g.relu(&format!("{name}.relu1"), x)?;
+        let c = convs[0].forward(g, &format!("{name}.conv1"), r, 1)?;
+        let r = g.relu(&format!("{name}.relu2"), c)?;
+        let c = convs[1].forward(g, &format!("{name}.conv2"), r, 1)?;
+        g.add(&format!("{name}.skip"), c, x)
+    }
+
+    /// `out_conv(up2(RCU2(a + RCU1(b))))`, the 1×1 out_conv run before the align_corners ×2
+    /// upsample (they commute exactly: the bilinear weights sum to 1), at a quarter of the cost.
+    fn refine(g: &mut Graph, name: &str, r: &RefineNet, a: TensorId, b: Option<TensorId>) -> Result<TensorId> {
+        let mut x = a;
+        if let (Some(b), Some(rcu1)) = (b, &r.rcu1) {
+            let res = Self::rcu(g, &format!("{name}.resConfUnit1"), rcu1, b)?;
+            x = g.add(&format!("{name}.add"), x, res)?;
+        }
+        let x = Self::rcu(g, &format!("{name}.resConfUnit2"), &r.rcu2, x)?;
+        let x = r.out_conv.forward(g, &format!("{name}.out_conv"), x, 1)?;
+        g.upsample2x_bilinear(&format!("{name}.up"), x, true)
+    }
+
+    /// Decoder entries (`dec[0]` = enc_norm output, …, `dec[L]` = dec_norm output) → `[H, W, 4]`.
+    fn forward(&self, g: &mut Graph, name: &str, dec: &[TensorId], (h, w): (usize, usize)) -> Result<TensorId> {
+        let mut layers = Vec::new();
+        for (k, &hook) in self.hooks.iter().enumerate() {
+            let tok = dec[hook];
+            let c = g.shape(tok)[1];
+            let p = format!("{name}.dpt.act_postprocess.{k}");
+            let mut x = g.reshape(&format!("{p}.tokens_to_map"), tok, &[h, w, c])?;
+            for (j, conv) in self.act[k].iter().enumerate() {
+                let nm = format!("{p}.{j}");
+                x = match (k, j) {
+                    (0, 1) | (1, 1) => conv.forward_transposed(g, &nm, x)?,
+                    (3, 1) => conv.forward(g, &nm, x, 2)?,
+                    _ => conv.forward(g, &nm, x, 1)?,
+                };
+            }
+            let rn = self.layer_rn[k].forward(g, &format!("{name}.dpt.scratch.layer{}_rn", k + 1), x, 1)?;
+            layers.push(rn);
+        }
+        let s = format!("{name}.dpt.scratch");
+        let p4 = Self::refine(g, &format!("{s}.refinenet4"), &self.refinenets[3], layers[3], None)?;
+        // Upsample first, then crop to L3's grid (odd h or w): network.md §7.2.
+        let p4 = if g.shape(p4)[..2] == [h, w] {
+            p4
+        } else {
+            g.crop2d(&format!("{s}.refinenet4.crop"), p4, 0..h, 0..w)?
+        };
+        let p3 = Self::refine(g, &format!("{s}.refinenet3"), &self.refinenets[2], p4, Some(layers[2]))?;
+        let p2 = Self::refine(g, &format!("{s}.refinenet2"), &self.refinenets[1], p3, Some(layers[1]))?;
+        let p1 = Self::refine(g, &format!("{s}.refinenet1"), &self.refinenets[0], p2, Some(layers[0]))?;
+        let x = self.head0.forward(g, &format!("{name}.dpt.head.0"), p1, 1)?;
+        let x = g.upsample2x_bilinear(&format!("{name}.dpt.head.1"), x, true)?;
+        let x = self.head2.forward(g, &format!("{name}.dpt.head.2"), x, 1)?;
+        let x = g.relu(&format!("{name}.dpt.head.3"), x)?;
+        self.head4.forward(g, &format!("{name}.dpt.head.4"), x, 1)
+    }
+}
+
+/// A loaded DUSt3R-family model.
+pub struct Dust3r {
+    pub cfg: Config,
+    device: Device,
+    patch_embed: Conv,
+    enc_blocks: Vec<Block>,
+    enc_norm: Norm,
+    decoder_embed: Linear,
+    dec_blocks: [Vec<DecoderBlock>; 2],
+    dec_norm: Norm,
+    heads: [Head; 2],
+    /// Bytes of all weights as stored on the device.
+    pub weight_bytes: u64,
+    cache: Mutex<HashMap<PairKey, Arc<Executable>>>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+struct PairKey {
+    shape1: (usize, usize),
+    shape2: (usize, usize),
+    dump: bool,
+}
+
+/// Keys a checkpoint may hold that the inference forward never reads (network.md §16.11).
+fn expected_unused(key: &str) -> bool {
+    key == "mask_token"
+        || key.contains(".dpt.scratch.refinenet4.resConfUnit1.")
+        || key.contains(".dpt.scratch.layer_rn.")
+}
+
+/// One pair's results (network.md §8), channels-last.
+#[derive(Clone, Debug)]
+pub struct PairOutput {
+    /// View 1's points in view 1's frame, `[H1, W1, 3]`.
+    pub pts3d: HostTensor,
+    /// View 1's confidence `[H1, W1]` (≥ 1).
+    pub conf: HostTensor,
+    /// View 2's points in view 1's frame, `[H2, W2, 3]`.
+    pub pts3d_in_other_view: HostTensor,
+    /// View 2's confidence `[H2, W2]`.
+    pub conf2: HostTensor,
+    /// With `dump`: the encoder output and every decoder layer's output of both views, named as in
+    /// the golden data (`view1.enc.out`, `view2.dec.block0`, …; `viewV.head.raw` is `[4, H, W]`).
+    pub intermediates: Vec<(String, HostTensor)>,
+}
+
+impl Dust3r {
+    /// Loads a model: a folder with `config.json` and `model.safetensors` (the Hugging Face
+    /// layout), or a single `.safetensors` whose metadata holds the config JSON under `config`.
+    pub fn load(device: &Device, path: &Path, opts: LoadOptions) -> Result<Dust3r> {
+        let (cfg, file) = open_model(path)?;
+        let file = Arc::new(file);
+        let model = Dust3r::from_source(device, cfg, file.clone(), opts)?;
+        let unexpected: Vec<String> = file.unused().into_iter().filter(|k| !expected_unused(k)).collect();
+        if !unexpected.is_empty() {
+            return Err(Error::Input {
+                name: path.display().to_string(),
+                msg: format!(
+                    "holds {} tensors this {} architecture does not use (a checkpoint of another architecture?): {}{}",
+                    unexpected.len(),
+                    model.cfg.head_type.name(),
+                    unexpected.iter().take(5).cloned().collect::<Vec<_>>().join(", "),
+                    if unexpected.len() > 5 { ", …" } else { "" }
+                ),
+            });
+        }
+        Ok(model)
+    }
+
+    /// A model of `cfg` with seeded random weights (benchmarks, tests).
+    pub fn random(device: &Device, cfg: Config, seed: u64, opts: LoadOptions) -> Result<Dust3r> {
+        Dust3r::from_source(device, cfg, Arc::new(RandomWeights { seed }), opts)
+    }
+
+    /// Builds the module tree from any weight source.
+    pub fn from_source(device: &Device, cfg: Config, src: Arc<dyn WeightSource>, opts: LoadOptions) -> Result<Dust3r> {
+        cfg.validate("model config")?;
+        let vb = Vb::new(src);
+        let mut l = Loader {
+            device,
+            opts,
+            weight_bytes: 0,
+        };
+        let (ce, cd, p) = (cfg.enc_embed_dim, cfg.dec_embed_dim, cfg.patch_size);
+        let patch_embed = l.conv(&vb.pp("patch_embed.proj"), &["weight"], 3, ce, p, true)?;
+        let enc_blocks = (0..cfg.enc_depth)
+            .map(|i| Block::load(&mut l, &vb.pp("enc_blocks").pp(i), ce, cfg.enc_num_heads, cfg.mlp_ratio))
+            .collect::<Result<Vec<_>>>()?;
+        let enc_norm = l.norm(&vb.pp("enc_norm"), ce)?;
+        let decoder_embed = l.linear(&vb.pp("decoder_embed"), ce, cd)?;
+        let dec = |key: &str, l: &mut Loader| {
+            (0..cfg.dec_depth)
+                .map(|i| DecoderBlock::load(l, &vb.pp(key).pp(i), cd, cfg.dec_num_heads, cfg.mlp_ratio))
+                .collect::<Result<Vec<_>>>()
+        };
+        let dec_blocks = [dec("dec_blocks", &mut l)?, dec("dec_blocks2", &mut l)?];
+        let dec_norm = l.norm(&vb.pp("dec_norm"), cd)?;
+        let head = |v: usize, l: &mut Loader| -> Result<Head> {
+            let hv = vb.pp(format!("downstream_head{v}"));
+            Ok(match cfg.head_type {
+                HeadType::Linear => Head::Linear(LinearHead {
+                    proj: l.linear(&hv.pp("proj"), cd, 4 * p * p)?,
+                    patch: p,
+                }),
+                HeadType::Dpt => Head::Dpt(DptHead::load(l, &hv, &cfg)?),
+            })
+        };
+        let heads = [head(1, &mut l)?, head(2, &mut l)?];
+        // Weight uploads were queued; finish them so upload errors surface at load.
+        device.wait()?;
+        Ok(Dust3r {
+            weight_bytes: l.weight_bytes,
+            cfg,
+            device: device.clone(),
+            patch_embed,
+            enc_blocks,
+            enc_norm,
+            decoder_embed,
+            dec_blocks,
+            dec_norm,
+            heads,
+            cache: Mutex::new(HashMap::new()),
+        })
+    }
+
+    /// Checks an image shape `(H, W)` for this model.
+    fn check_shape(&self, what: &str, (h, w): (usize, usize)) -> Result<()> {
+        let p = self.cfg.patch_size;
+        if h < p || w < p || h % p != 0 || w % p != 0 {
+            return Err(Error::Input {
+                name: what.to_string(),
+                msg: format!("image of {w}×{h} (W×H): both sides must be positive multiples of the patch size {p}"),
+            });
+        }
+        Ok(())
+    }
+
+    /// The static graph of one pair: inputs `view1.img [H1, W1, 3]` and `view2.img [H2, W2, 3]`
+    /// (normalised RGB, channels-last); outputs `view1.out` / `view2.out` `[H, W, 4]` = (x, y, z,
+    /// conf) after post-processing, and with `dump` the intermediates of [`PairOutput`].
+    pub fn build_pair(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Graph> {
+        self.check_shape("view1.img", s1)?;
+        self.check_shape("view2.img", s2)?;
+        let cfg = &self.cfg;
+        let p = cfg.patch_size;
+        let base = cfg.rope_base;
+        let mut g = Graph::new();
+        let mut views = Vec::new();
+        let mut enc = Vec::new();
+        for (v, (h, w)) in [(1, s1), (2, s2)] {
+            let img = g.input(&format!("view{v}.img"), &[h, w, 3])?;
+            let grid = (h / p, w / p);
+            let pos = g.weight(&format!("view{v}.pos"), &grid_positions(grid.0, grid.1), DType::F32)?;
+            let view = View { pos, grid };
+            let pw = g.constant(self.patch_embed.w.clone())?;
+            let pb = bias(&mut g, &self.patch_embed.b)?;
+            let mut x = g.patch_embed(&format!("view{v}.patch_embed"), img, pw, pb.unwrap(), p)?;
+            if dump {
+                g.output(&format!("view{v}.patch_embed"), x)?;
+            }
+            for (i, b) in self.enc_blocks.iter().enumerate() {
+                x = b.forward(&mut g, &format!("view{v}.enc_blocks.{i}"), x, view, base)?;
+                if dump {
+                    g.output(&format!("view{v}.enc.block{i}"), x)?;
+                }
+            }
+            let e = self.enc_norm.forward(&mut g, &format!("view{v}.enc_norm"), x)?;
+            if dump {
+                g.output(&format!("view{v}.enc.out"), e)?;
+            }
+            views.push(view);
+            enc.push(e);
+        }
+        // Decoders in lock-step: both read the other's previous layer (network.md §6).
+        let mut f = Vec::new();
+        for v in 0..2 {
+            let d = self
+                .decoder_embed
+                .forward(&mut g, &format!("view{}.decoder_embed", v + 1), enc[v])?;
+            if dump {
+                g.output(&format!("view{}.dec.embed", v + 1), d)?;
+            }
+            f.push(d);
+        }
+        let mut dec: [Vec<TensorId>; 2] = [vec![enc[0]], vec![enc[1]]];
+        for l in 0..cfg.dec_depth {
+            let key = ["dec_blocks", "dec_blocks2"];
+            let mut next = Vec::new();
+            for v in 0..2 {
+                let o = 1 - v;
+                let x = self.dec_blocks[v][l].forward(
+                    &mut g,
+                    &format!("view{}.{}.{l}", v + 1, key[v]),
+                    f[v],
+                    f[o],
+                    views[v],
+                    views[o],
+                    base,
+                )?;
+                if dump {
+                    g.output(&format!("view{}.dec.block{l}", v + 1), x)?;
+                }
+                next.push(x);
+            }
+            for v in 0..2 {
+                dec[v].push(next[v]);
+            }
+            f = next;
+        }
+        for (v, d) in dec.iter_mut().enumerate() {
+            let last = *d.last().unwrap();
+            let n = self
+                .dec_norm
+                .forward(&mut g, &format!("view{}.dec_norm", v + 1), last)?;
+            if dump {
+                g.output(&format!("view{}.dec.out", v + 1), n)?;
+            }
+            *d.last_mut().unwrap() = n;
+        }
+        for v in 0..2 {
+            let name = format!("view{}.downstream_head{}", v + 1, v + 1);
+            let (gh, gw) = views[v].grid;
+            let raw = match &self.heads[v] {
+                Head::Linear(hd) => {
+                    let proj = hd
+                        .proj
+                        .forward(&mut g, &format!("{name}.proj"), *dec[v].last().unwrap())?;
+                    if dump {
+                        g.output(&format!("view{}.head.proj", v + 1), proj)?;
+                    }
+                    g.pixel_shuffle(&format!("{name}.pixel_shuffle"), proj, (gh, gw), hd.patch)?
+                }
+                Head::Dpt(hd) => hd.forward(&mut g, &name, &dec[v], (gh, gw))?,
+            };
+            if dump {
+                g.output(&format!("view{}.head.raw", v + 1), raw)?;
+            }
+            let out = g.dust3r_post(&format!("view{}.postprocess", v + 1), raw)?;
+            g.output(&format!("view{}.out", v + 1), out)?;
+        }
+        Ok(g)
+    }
+
+    /// The compiled graph for a pair of shapes, compiled on first use and cached.
+    pub fn executable(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Arc<Executable>> {
+        let key = PairKey {
+            shape1: s1,
+            shape2: s2,
+            dump,
+        };
+        if let Some(e) = self.cache.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+            return Ok(e.clone());
+        }
+        let g = self.build_pair(s1, s2, dump)?;
+        let exe = Arc::new(Executable::compile(&self.device, &g, &ExecOptions::default())?);
+        self.cache
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(key, exe.clone());
+        Ok(exe)
+    }
+
+    /// Runs one pair of normalised images `[H, W, 3]` (see `preprocess`).
+    pub fn pair(&self, img1: &HostTensor, img2: &HostTensor, dump: bool) -> Result<PairOutput> {
+        let s1 = image_shape("view1.img", img1)?;
+        let s2 = image_shape("view2.img", img2)?;
+        let exe = self.executable(s1, s2, dump)?;
+        let outs = exe.run(&[("view1.img", img1), ("view2.img", img2)])?;
+        split_outputs(outs.0)
+    }
+
+    /// The same pair through the ops' CPU references (needs `keep_host`): the oracle of the
+    /// network tests where no golden data exists.
+    pub fn pair_reference(&self, img1: &HostTensor, img2: &HostTensor, dump: bool) -> Result<PairOutput> {
+        let s1 = image_shape("view1.img", img1)?;
+        let s2 = image_shape("view2.img", img2)?;
+        let g = self.build_pair(s1, s2, dump)?;
+        split_outputs(g.run_reference(&[("view1.img", img1), ("view2.img", img2)])?)
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+}
+
+fn image_shape(what: &str, t: &HostTensor) -> Result<(usize, usize)> {
+    match t.shape.as_slice() {
+        &[h, w, 3] => Ok((h, w)),
+        s => Err(Error::Input {
+            name: what.to_string(),
+            msg: format!("expected a normalised RGB image [H, W, 3], got shape {s:?}"),
+        }),
+    }
+}
+
+/// Splits the `[H, W, 4]` post-processed maps into points and confidence; converts the dumped
+/// `head.raw` maps to the golden layout `[4, H, W]`.
+fn split_outputs(outs: Vec<(String, HostTensor)>) -> Result<PairOutput> {
+    let mut pts = [None, None];
+    let mut conf = [None, None];
+    let mut intermediates = Vec::new();
+    for (name, t) in outs {
+        let v = if name.starts_with("view1.") { 0 } else { 1 };
+        if name.ends_with(".out") && (name == "view1.out" || name == "view2.out") {
+            let (h, w) = (t.shape[0], t.shape[1]);
+            let mut p = Vec::with_capacity(h * w * 3);
+            let mut c = Vec::with_capacity(h * w);
+            for px in t.data.chunks_exact(4) {
+                p.extend_from_slice(&px[..3]);
+                c.push(px[3]);
+            }
+            pts[v] = Some(HostTensor::new(&[h, w, 3], p)?);
+            conf[v] = Some(HostTensor::new(&[h, w], c)?);
+        } else if name.ends_with(".head.raw") {
+            let (h, w, c) = (t.shape[0], t.shape[1], t.shape[2]);
+            let mut d = vec![0f32; t.numel()];
+            for y in 0..h {
+                for x in 0..w {
+                    for k in 0..c {
+                        d[(k * h + y) * w + x] = t.data[(y * w + x) * c + k];
+                    }
+                }
+            }
+            intermediates.push((name, HostTensor::new(&[c, h, w], d)?));
+        } else {
+            intermediates.push((name, t));
+        }
+    }
+    let missing = || Error::Graph("pair graph lacks its view outputs".into());
+    let [p1, p2] = pts;
+    let [c1, c2] = conf;
+    Ok(PairOutput {
+        pts3d: p1.ok_or_else(missing)?,
+        conf: c1.ok_or_else(missing)?,
+        pts3d_in_other_view: p2.ok_or_else(missing)?,
+        conf2: c2.ok_or_else(missing)?,
+        intermediates,
+    })
+}
+
+/// Resolves a model path to its config and weights file.
+pub fn open_model(path: &Path) -> Result<(Config, SafetensorsFile)> {
+    let io = |p: &Path, e| Error::Io {
+        path: p.display().to_string(),
+        source: e,
+    };
+    if path.is_dir() {
+        let cfg_path = path.join("config.json");
+        let text = std::fs::read_to_string(&cfg_path).map_err(|e| io(&cfg_path, e))?;
+        let cfg = Config::from_json(&text, &cfg_path.display().to_string())?;
+        let st = path.join("model.safetensors");
+        if !st.exists() {
+            return Err(Error::Input {
+                name: path.display().to_string(),
+                msg: "model folder has no model.safetensors".into(),
+            });
+        }
+        Ok((cfg, SafetensorsFile::open(&st)?))
+    } else {
+        let file = SafetensorsFile::open(path)?;
+        let text = file.metadata().get("config").ok_or_else(|| Error::Input {
+            name: path.display().to_string(),
+            msg: "a single-file model needs its config JSON under the safetensors metadata key `config` (or pass a folder with config.json)".into(),
+        })?;
+        let cfg = Config::from_json(text, &format!("{} (metadata `config`)", path.display()))?;
+        Ok((cfg, file))
+    }
+}

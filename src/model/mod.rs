@@ -1,0 +1,8 @@
+//! Networks built on the engine: configuration, weight sources and the DUSt3R-family forward.
+
+pub mod config;
+pub mod dust3r;
+pub mod weights;
+
+pub use config::{Config, HeadType};
+pub use dust3r::{Dust3r, LoadOptions, PairOutput};

@@ -1,0 +1,225 @@
+//! The DUSt3R network against the official PyTorch forward (golden `dust3r_tiny_linear`, copied
+//! from shared/golden into tests/fixtures) and, where no golden data exists (other sizes, the DPT
+//! head, portrait and odd grids), against the same graph run through the ops' CPU references.
+
+use std::path::{Path, PathBuf};
+
+use huprior3r::model::weights::{SafetensorsFile, WeightSource};
+use huprior3r::model::{Config, Dust3r, HeadType, LoadOptions, PairOutput};
+use huprior3r::ops::cases::{compare, test_device, Tol};
+use huprior3r::tensor::{HostTensor, Rng};
+use huprior3r::DType;
+
+fn fixture() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
+}
+
+/// `[1, 3, H, W]` NCHW → `[H, W, 3]`.
+fn nchw_to_hwc(t: &HostTensor) -> HostTensor {
+    let (h, w) = (t.shape[2], t.shape[3]);
+    let mut d = vec![0f32; h * w * 3];
+    for c in 0..3 {
+        for i in 0..h * w {
+            d[i * 3 + c] = t.data[c * h * w + i];
+        }
+    }
+    HostTensor::new(&[h, w, 3], d).unwrap()
+}
+
+fn golden_inputs() -> (HostTensor, HostTensor) {
+    let f = SafetensorsFile::open(&fixture().join("inputs.safetensors")).unwrap();
+    let a = f.get("view1.img", &[1, 3, 48, 64]).unwrap();
+    let b = f.get("view2.img", &[1, 3, 48, 64]).unwrap();
+    (nchw_to_hwc(&a), nchw_to_hwc(&b))
+}
+
+/// Every golden tensor this engine produces, with the engine's name for it.
+fn golden_pairs(out: &PairOutput) -> Vec<(String, String, HostTensor)> {
+    let mut v = vec![
+        ("view1.pts3d".to_string(), "view1.pts3d".to_string(), out.pts3d.clone()),
+        ("view1.conf".into(), "view1.conf".into(), out.conf.clone()),
+        (
+            "view2.pts3d_in_other_view".into(),
+            "view2.pts3d_in_other_view".into(),
+            out.pts3d_in_other_view.clone(),
+        ),
+        ("view2.conf".into(), "view2.conf".into(), out.conf2.clone()),
+    ];
+    for (name, t) in &out.intermediates {
+        v.push((name.clone(), name.clone(), t.clone()));
+    }
+    // The head's input list: enc.out, dec.block0 (raw), dec.out (dec_norm of the last block).
+    for view in ["view1", "view2"] {
+        for (i, src) in ["enc.out", "dec.block0", "dec.out"].iter().enumerate() {
+            let t = out
+                .intermediates
+                .iter()
+                .find(|(n, _)| *n == format!("{view}.{src}"))
+                .unwrap()
+                .1
+                .clone();
+            v.push((format!("{view}.head_in.{i}"), format!("{view}.{src}"), t));
+        }
+    }
+    v
+}
+
+/// Runs the golden pair with weights stored as `dtype`; returns (golden name, max-abs / max|ref|).
+fn golden_errors(dtype: DType) -> Vec<(String, f64)> {
+    let (_guard, device) = test_device();
+    let model = Dust3r::load(
+        &device,
+        &fixture(),
+        LoadOptions {
+            dtype,
+            keep_host: false,
+        },
+    )
+    .unwrap();
+    let (a, b) = golden_inputs();
+    let out = model.pair(&a, &b, true).unwrap();
+    let gold = SafetensorsFile::open(&fixture().join("outputs.safetensors")).unwrap();
+    let pairs = golden_pairs(&out);
+    // 4 outputs + 2 views × (patch_embed, 2 enc blocks, enc.out, dec.embed, 2 dec blocks, dec.out,
+    // head.proj, head.raw, 3 head inputs).
+    assert_eq!(
+        pairs.len(),
+        4 + 2 * 13,
+        "{:?}",
+        pairs.iter().map(|p| &p.0).collect::<Vec<_>>()
+    );
+    let mut errs = Vec::new();
+    for (gname, _, t) in pairs {
+        let want = gold.get(&gname, &t.shape).unwrap_or_else(|e| panic!("{gname}: {e}"));
+        let r = compare(&gname, &t, &want);
+        assert!(r.nonfinite == 0, "{gname}: {} non-finite values", r.nonfinite);
+        errs.push((gname, r.max_rel()));
+    }
+    errs
+}
+
+#[test]
+fn golden_tiny_linear_f32_matches_the_official_forward() {
+    let errs = golden_errors(DType::F32);
+    let worst = errs.iter().map(|e| e.1).fold(0.0, f64::max);
+    for (n, e) in &errs {
+        println!("f32 weights  {n:32} max|Δ|/max|ref| = {e:.2e}");
+    }
+    println!("f32 weights: worst {worst:.2e} over {} tensors", errs.len());
+    for (n, e) in &errs {
+        assert!(*e <= 1e-4, "{n}: max|Δ|/max|ref| = {e:.3e} > 1e-4");
+    }
+}
+
+#[test]
+fn golden_tiny_linear_f16_weights_stay_close() {
+    let errs = golden_errors(DType::F16);
+    let worst = errs.iter().map(|e| e.1).fold(0.0, f64::max);
+    for (n, e) in &errs {
+        println!("f16 weights  {n:32} max|Δ|/max|ref| = {e:.2e}");
+    }
+    println!("f16 weights: worst {worst:.2e} over {} tensors", errs.len());
+    // f16 storage rounds every weight by up to 2^-11 relative; through 4 blocks that is ~1e-3.
+    for (n, e) in &errs {
+        assert!(*e <= 1e-2, "{n}: max|Δ|/max|ref| = {e:.3e} > 1e-2 with f16 weights");
+    }
+}
+
+fn tiny(head_type: HeadType) -> Config {
+    Config {
+        enc_embed_dim: 48,
+        enc_depth: 2,
+        enc_num_heads: 2,
+        dec_embed_dim: 32,
+        dec_depth: 4,
+        dec_num_heads: 2,
+        mlp_ratio: 2,
+        patch_size: 16,
+        head_type,
+        img_size: (64, 64),
+        rope_base: 100.0,
+    }
+}
+
+fn image(rng: &mut Rng, h: usize, w: usize) -> HostTensor {
+    rng.tensor(&[h, w, 3], -1.0, 1.0)
+}
+
+/// GPU pair vs the CPU-reference pair of the same random-weight model.
+fn check_against_reference(cfg: Config, s1: (usize, usize), s2: (usize, usize), seed: u64) {
+    let (_guard, device) = test_device();
+    let model = Dust3r::random(
+        &device,
+        cfg,
+        seed,
+        LoadOptions {
+            dtype: DType::F32,
+            keep_host: true,
+        },
+    )
+    .unwrap();
+    let mut rng = Rng::new(seed);
+    let (a, b) = (image(&mut rng, s1.0, s1.1), image(&mut rng, s2.0, s2.1));
+    let got = model.pair(&a, &b, true).unwrap();
+    let want = model.pair_reference(&a, &b, true).unwrap();
+    assert_eq!(got.pts3d.shape, [s1.0, s1.1, 3]);
+    assert_eq!(got.pts3d_in_other_view.shape, [s2.0, s2.1, 3]);
+    assert_eq!(got.conf2.shape, [s2.0, s2.1]);
+    let mut all = vec![
+        ("pts3d", &got.pts3d, &want.pts3d),
+        ("conf", &got.conf, &want.conf),
+        (
+            "pts3d_in_other_view",
+            &got.pts3d_in_other_view,
+            &want.pts3d_in_other_view,
+        ),
+        ("conf2", &got.conf2, &want.conf2),
+    ];
+    assert_eq!(got.intermediates.len(), want.intermediates.len());
+    for ((n, g), (_, w)) in got.intermediates.iter().zip(&want.intermediates) {
+        all.push((n.as_str(), g, w));
+    }
+    for (n, g, w) in all {
+        let r = compare(n, g, w);
+        println!("{n:28} max|Δ|/max|ref| = {:.2e}", r.max_rel());
+        r.check(Tol::F32).unwrap_or_else(|e| panic!("{n}: {e}"));
+    }
+    // Conf is 1 + exp(·) ≥ 1 and points are finite: the post-processing ran.
+    assert!(got.conf.data.iter().all(|&c| c >= 1.0));
+}
+
+#[test]
+fn dpt_head_landscape_and_portrait_with_odd_grids_matches_the_cpu_reference() {
+    // 80×48 (W×H) gives a 3×5 grid and 48×80 a 5×3 grid: Nq ≠ Nk in cross-attention, odd h and
+    // w in the DPT (refinenet4's crop).
+    check_against_reference(tiny(HeadType::Dpt), (48, 80), (80, 48), 7);
+}
+
+#[test]
+fn dpt_head_even_grid_matches_the_cpu_reference() {
+    check_against_reference(tiny(HeadType::Dpt), (64, 64), (64, 64), 11);
+}
+
+#[test]
+fn linear_head_other_sizes_match_the_cpu_reference() {
+    let mut cfg = tiny(HeadType::Linear);
+    cfg.dec_depth = 3;
+    check_against_reference(cfg, (32, 80), (64, 48), 3);
+}
+
+#[test]
+fn the_plan_is_reused_for_pairs_of_the_same_shape() {
+    let (_guard, device) = test_device();
+    let model = Dust3r::random(&device, tiny(HeadType::Linear), 5, LoadOptions::default()).unwrap();
+    let e1 = model.executable((48, 64), (48, 64), false).unwrap();
+    let e2 = model.executable((48, 64), (48, 64), false).unwrap();
+    assert!(std::sync::Arc::ptr_eq(&e1, &e2));
+    let mut rng = Rng::new(1);
+    let (a, b) = (image(&mut rng, 48, 64), image(&mut rng, 48, 64));
+    let r1 = model.pair(&a, &b, false).unwrap();
+    let r2 = model.pair(&a, &b, false).unwrap();
+    assert_eq!(r1.pts3d.data, r2.pts3d.data, "same input, same bits");
+    let (c, d) = (image(&mut rng, 48, 64), image(&mut rng, 48, 64));
+    let r3 = model.pair(&c, &d, false).unwrap();
+    assert_ne!(r1.pts3d.data, r3.pts3d.data);
+}
