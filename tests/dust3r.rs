@@ -119,9 +119,11 @@ fn golden_tiny_linear_f16_weights_stay_close() {
         println!("f16 weights  {n:32} max|Δ|/max|ref| = {e:.2e}");
     }
     println!("f16 weights: worst {worst:.2e} over {} tensors", errs.len());
-    // f16 storage rounds every weight by up to 2^-11 relative; through 4 blocks that is ~1e-3.
+    // The golden weights are multiples of 2^-7 and so exact in f16: the f16 path must land at the
+    // same f32 noise floor. (f16 rounding of arbitrary weights is tested against the CPU reference
+    // with the same rounded weights below.)
     for (n, e) in &errs {
-        assert!(*e <= 1e-2, "{n}: max|Δ|/max|ref| = {e:.3e} > 1e-2 with f16 weights");
+        assert!(*e <= 1e-4, "{n}: max|Δ|/max|ref| = {e:.3e} > 1e-4 with f16 weights");
     }
 }
 
@@ -146,18 +148,9 @@ fn image(rng: &mut Rng, h: usize, w: usize) -> HostTensor {
 }
 
 /// GPU pair vs the CPU-reference pair of the same random-weight model.
-fn check_against_reference(cfg: Config, s1: (usize, usize), s2: (usize, usize), seed: u64) {
+fn check_against_reference(cfg: Config, s1: (usize, usize), s2: (usize, usize), seed: u64, dtype: DType) {
     let (_guard, device) = test_device();
-    let model = Dust3r::random(
-        &device,
-        cfg,
-        seed,
-        LoadOptions {
-            dtype: DType::F32,
-            keep_host: true,
-        },
-    )
-    .unwrap();
+    let model = Dust3r::random(&device, cfg, seed, LoadOptions { dtype, keep_host: true }).unwrap();
     let mut rng = Rng::new(seed);
     let (a, b) = (image(&mut rng, s1.0, s1.1), image(&mut rng, s2.0, s2.1));
     let got = model.pair(&a, &b, true).unwrap();
@@ -192,19 +185,24 @@ fn check_against_reference(cfg: Config, s1: (usize, usize), s2: (usize, usize), 
 fn dpt_head_landscape_and_portrait_with_odd_grids_matches_the_cpu_reference() {
     // 80×48 (W×H) gives a 3×5 grid and 48×80 a 5×3 grid: Nq ≠ Nk in cross-attention, odd h and
     // w in the DPT (refinenet4's crop).
-    check_against_reference(tiny(HeadType::Dpt), (48, 80), (80, 48), 7);
+    check_against_reference(tiny(HeadType::Dpt), (48, 80), (80, 48), 7, DType::F32);
 }
 
 #[test]
 fn dpt_head_even_grid_matches_the_cpu_reference() {
-    check_against_reference(tiny(HeadType::Dpt), (64, 64), (64, 64), 11);
+    check_against_reference(tiny(HeadType::Dpt), (64, 64), (64, 64), 11, DType::F32);
+}
+
+#[test]
+fn dpt_head_with_f16_weights_matches_the_cpu_reference_of_the_rounded_weights() {
+    check_against_reference(tiny(HeadType::Dpt), (48, 64), (64, 48), 13, DType::F16);
 }
 
 #[test]
 fn linear_head_other_sizes_match_the_cpu_reference() {
     let mut cfg = tiny(HeadType::Linear);
     cfg.dec_depth = 3;
-    check_against_reference(cfg, (32, 80), (64, 48), 3);
+    check_against_reference(cfg, (32, 80), (64, 48), 3, DType::F32);
 }
 
 #[test]

@@ -170,12 +170,6 @@ impl Config {
                 )));
             }
         }
-        if self.head_type == HeadType::Dpt && self.dec_depth < 4 {
-            return Err(Error::Other(format!(
-                "{what}: a DPT head needs dec_depth ≥ 4 (hooks [0, 2L/4, 3L/4, L]), got {}",
-                self.dec_depth
-            )));
-        }
         if self.head_type == HeadType::Dpt && self.patch_size != 16 {
             return Err(Error::Other(format!(
                 "{what}: the DPT head is built for patch_size 16, got {}",
