@@ -11,6 +11,8 @@ pub mod device;
 pub mod error;
 pub mod graph;
 pub mod ops;
+pub mod outputs;
+pub mod preprocess;
 pub mod selftest;
 pub mod shaders;
 pub mod tensor;

@@ -1,0 +1,292 @@
+//! Writers for pair results: NPY, safetensors, preview PNGs, and an all-or-nothing directory writer.
+//!
+//! No partial output: every single-file writer writes `.<name>.tmp-<pid>` next to the target and
+//! renames it into place only when the write succeeded (the temp file is removed on failure), so a
+//! reader never sees a half-written file. [`write_all_atomically`] extends that to a set of files.
+
+use std::collections::HashMap;
+use std::fs;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::tensor::{numel, HostTensor};
+
+fn io_err(path: &Path, source: std::io::Error) -> Error {
+    Error::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn check_tensor(what: &str, t: &HostTensor) -> Result<()> {
+    if numel(&t.shape) != t.data.len() {
+        return Err(Error::Other(format!(
+            "{what}: tensor of shape {:?} holds {} values, expected {}",
+            t.shape,
+            t.data.len(),
+            numel(&t.shape)
+        )));
+    }
+    Ok(())
+}
+
+/// Run `write` on a temp path beside `path`, then rename it onto `path`. On any error the temp
+/// file is removed and `path` is untouched.
+fn write_via_temp(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let file_name = path
+        .file_name()
+        .ok_or_else(|| Error::Other(format!("output path {} has no file name", path.display())))?;
+    let tmp = path.with_file_name(format!(".{}.tmp-{}", file_name.to_string_lossy(), std::process::id()));
+    let result = write(&tmp).and_then(|()| fs::rename(&tmp, path).map_err(|e| io_err(path, e)));
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// The NPY v1.0 header for a C-order `<f4` array of `shape` (magic, version, length, dict padded
+/// with spaces and a final newline so that the data starts at a multiple of 64 bytes).
+pub fn npy_header(shape: &[usize]) -> Vec<u8> {
+    let shape_str = match shape.len() {
+        0 => "()".to_string(),
+        1 => format!("({},)", shape[0]),
+        _ => format!(
+            "({})",
+            shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
+        ),
+    };
+    let mut dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_str}, }}");
+    let unpadded = 10 + dict.len() + 1;
+    dict.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    dict.push('\n');
+    let mut out = Vec::with_capacity(10 + dict.len());
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+    out.extend_from_slice(dict.as_bytes());
+    out
+}
+
+/// Write `t` as an NPY v1.0 file (`<f4`, C order, shape = `t.shape`), atomically.
+pub fn write_npy(path: &Path, t: &HostTensor) -> Result<()> {
+    check_tensor(&path.display().to_string(), t)?;
+    let header = npy_header(&t.shape);
+    if header.len() - 10 > u16::MAX as usize {
+        return Err(Error::Other(format!(
+            "{}: shape {:?} too long for NPY v1.0",
+            path.display(),
+            t.shape
+        )));
+    }
+    write_via_temp(path, |tmp| {
+        let f = fs::File::create(tmp).map_err(|e| io_err(tmp, e))?;
+        let mut w = BufWriter::new(f);
+        w.write_all(&header).map_err(|e| io_err(tmp, e))?;
+        for x in &t.data {
+            w.write_all(&x.to_le_bytes()).map_err(|e| io_err(tmp, e))?;
+        }
+        w.flush().map_err(|e| io_err(tmp, e))
+    })
+}
+
+/// Write named f32 tensors to a safetensors file, with optional `__metadata__`, atomically.
+pub fn write_safetensors(
+    path: &Path,
+    tensors: &[(&str, &HostTensor)],
+    metadata: Option<HashMap<String, String>>,
+) -> Result<()> {
+    let mut bytes = Vec::with_capacity(tensors.len());
+    for (name, t) in tensors {
+        check_tensor(&format!("{}: tensor `{name}`", path.display()), t)?;
+        bytes.push(t.data.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>());
+    }
+    let mut views = Vec::with_capacity(tensors.len());
+    for ((name, t), b) in tensors.iter().zip(&bytes) {
+        let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, t.shape.clone(), b)
+            .map_err(|e| Error::Other(format!("{}: tensor `{name}`: {e}", path.display())))?;
+        views.push((name.to_string(), view));
+    }
+    write_via_temp(path, |tmp| {
+        safetensors::serialize_to_file(views, metadata, tmp)
+            .map_err(|e| Error::Other(format!("writing {}: {e}", tmp.display())))
+    })
+}
+
+/// The `q`-quantile (0..=1) of sorted values, nearest rank.
+fn quantile(sorted: &[f32], q: f64) -> f32 {
+    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// Map finite values to 1..=255 between their 2nd and 98th percentiles (clamped); non-finite → 0.
+/// `invert` makes the low end bright. A constant map becomes mid-grey.
+fn to_grey(values: &[f32], invert: bool) -> Vec<u8> {
+    let mut finite: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    if finite.is_empty() {
+        return vec![0; values.len()];
+    }
+    finite.sort_by(f32::total_cmp);
+    let (lo, hi) = (quantile(&finite, 0.02) as f64, quantile(&finite, 0.98) as f64);
+    values
+        .iter()
+        .map(|&v| {
+            if !v.is_finite() {
+                return 0;
+            }
+            let u = if hi > lo {
+                ((v as f64 - lo) / (hi - lo)).clamp(0.0, 1.0)
+            } else {
+                0.5
+            };
+            let u = if invert { 1.0 - u } else { u };
+            (1.0 + u * 254.0).round() as u8
+        })
+        .collect()
+}
+
+fn map_hw(what: &str, path: &Path, t: &HostTensor) -> Result<(u32, u32)> {
+    check_tensor(&path.display().to_string(), t)?;
+    match t.shape[..] {
+        [h, w] if h > 0 && w > 0 => match (u32::try_from(w), u32::try_from(h)) {
+            (Ok(w), Ok(h)) => Ok((w, h)),
+            _ => Err(Error::Other(format!(
+                "{}: {what} map {h}×{w} too large",
+                path.display()
+            ))),
+        },
+        _ => Err(Error::Other(format!(
+            "{}: {what} preview needs a non-empty [H, W] map, got shape {:?}",
+            path.display(),
+            t.shape
+        ))),
+    }
+}
+
+fn write_grey_png(path: &Path, w: u32, h: u32, grey: Vec<u8>) -> Result<()> {
+    let img = image::GrayImage::from_raw(w, h, grey)
+        .ok_or_else(|| Error::Other(format!("{}: preview buffer size mismatch", path.display())))?;
+    write_via_temp(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| Error::Other(format!("writing {}: {e}", tmp.display())))
+    })
+}
+
+/// 8-bit grey PNG of a depth map `[H, W]`: near (small depth) is bright, far is dark, scaled
+/// between the 2nd and 98th percentiles of the finite values; NaN/±Inf pixels are black (0).
+pub fn depth_preview_png(path: &Path, depth: &HostTensor) -> Result<()> {
+    let (w, h) = map_hw("depth", path, depth)?;
+    write_grey_png(path, w, h, to_grey(&depth.data, true))
+}
+
+/// 8-bit grey PNG of a confidence map `[H, W]` on a log scale (`ln conf`; DUSt3R confidences are
+/// ≥ 1): confident is bright, scaled between the 2nd and 98th percentiles; values ≤ 0 or
+/// non-finite are black (0).
+pub fn conf_preview_png(path: &Path, conf: &HostTensor) -> Result<()> {
+    let (w, h) = map_hw("confidence", path, conf)?;
+    let logc: Vec<f32> = conf
+        .data
+        .iter()
+        .map(|&c| if c > 0.0 && c.is_finite() { c.ln() } else { f32::NAN })
+        .collect();
+    write_grey_png(path, w, h, to_grey(&logc, false))
+}
+
+/// A deferred file writer: called with the path it must create.
+pub type FileWriter<'a> = Box<dyn FnOnce(&Path) -> Result<()> + 'a>;
+
+/// Removes the staging directory when dropped (on error or panic), unless disarmed.
+struct Staging {
+    dir: PathBuf,
+    armed: bool,
+}
+
+impl Drop for Staging {
+    fn drop(&mut self) {
+        if self.armed {
+            let _ = fs::remove_dir_all(&self.dir);
+        }
+    }
+}
+
+/// Write a set of files into `out_dir`, all or nothing.
+///
+/// `out_dir` is created if missing. Each writer is called with `out_dir/.partial-<pid>/<name>`;
+/// only when every writer has succeeded are the files renamed into `out_dir` (same file system,
+/// so each rename is atomic; existing files of the same name are replaced). If any writer fails
+/// (or panics), the staging directory is removed, no file appears in `out_dir`, and an `out_dir`
+/// this call created is removed again. If a rename itself fails, the files this call had already
+/// moved in that did not exist before are removed, so again nothing new is left behind (replaced
+/// files cannot be restored). Names must be plain, unique file names (no separators, `.` or `..`).
+pub fn write_all_atomically(out_dir: &Path, files: Vec<(String, FileWriter<'_>)>) -> Result<()> {
+    let mut seen = std::collections::HashSet::new();
+    for (name, _) in &files {
+        let plain = !name.is_empty()
+            && name != "."
+            && name != ".."
+            && !name.contains('/')
+            && !name.contains('\\')
+            && Path::new(name).file_name().map(|f| f == name.as_str()) == Some(true);
+        if !plain {
+            return Err(Error::Other(format!(
+                "output file name `{name}` must be a plain file name"
+            )));
+        }
+        if !seen.insert(name.as_str()) {
+            return Err(Error::Other(format!("output file name `{name}` given twice")));
+        }
+    }
+    let created_dir = !out_dir.exists();
+    fs::create_dir_all(out_dir).map_err(|e| io_err(out_dir, e))?;
+    let remove_created_dir = || {
+        if created_dir {
+            let _ = fs::remove_dir(out_dir); // only succeeds when empty
+        }
+    };
+    let staging = Staging {
+        dir: out_dir.join(format!(".partial-{}", std::process::id())),
+        armed: true,
+    };
+    let _ = fs::remove_dir_all(&staging.dir); // left over from a crashed run with the same pid
+    if let Err(e) = fs::create_dir(&staging.dir) {
+        remove_created_dir();
+        return Err(io_err(&staging.dir, e));
+    }
+    let mut names = Vec::with_capacity(files.len());
+    for (name, write) in files {
+        let target = staging.dir.join(&name);
+        let res = write(&target).and_then(|()| {
+            if target.is_file() {
+                Ok(())
+            } else {
+                Err(Error::Other(format!(
+                    "writer for `{name}` did not create {}",
+                    target.display()
+                )))
+            }
+        });
+        if let Err(e) = res {
+            drop(staging);
+            remove_created_dir();
+            return Err(e);
+        }
+        names.push(name);
+    }
+    let mut moved: Vec<PathBuf> = Vec::new();
+    for name in &names {
+        let dest = out_dir.join(name);
+        let existed = dest.exists();
+        if let Err(e) = fs::rename(staging.dir.join(name), &dest) {
+            for p in &moved {
+                let _ = fs::remove_file(p);
+            }
+            drop(staging);
+            remove_created_dir();
+            return Err(io_err(&dest, e));
+        }
+        if !existed {
+            moved.push(dest);
+        }
+    }
+    drop(staging); // now empty: removed
+    Ok(())
+}

@@ -1,0 +1,263 @@
+//! Image → network input, exactly as DUSt3R's `load_images` does it (network.md §2.1).
+//!
+//! Steps: decode (PNG/JPEG) → apply the EXIF orientation (PIL `exif_transpose`) → RGB8
+//! (PIL `convert('RGB')`: alpha is dropped, grey is replicated) → resize → centre crop →
+//! `x = (p/255 − 0.5)/0.5` per channel, channels-last `[H, W, 3]` f32 in RGB order.
+//!
+//! Resize rule (`_resize_pil_image`): with `L` the target long edge and `S = max(W, H)`,
+//! `new = (round(W·L/S), round(H·L/S))` (Python `round`, ties to even); Lanczos3 when `S > L`,
+//! bicubic (Catmull-Rom, PIL's `a = −0.5`) otherwise, and no resampling at all when the size is
+//! unchanged (PIL returns a copy, so the tensor is bit-exact). `size == 224` sets
+//! `L = round(224·max(W/H, H/W))` and crops a centred square of side `2·min(W//2, H//2)`; any
+//! other `size` sets `L = size` and crops `halfw = ((2·cx)//16)·8`, `halfh = ((2·cy)//16)·8`
+//! about `(cx, cy) = (W//2, H//2)`, with `halfh = 3·halfw/4` when the resized image is square.
+//!
+//! Resampling uses the `image` crate's separable filters, which are close to but not bit-identical
+//! with PIL's fixed-point resampler; only the no-resize path is bit-exact with the reference.
+//!
+//! Errors: every failure is one [`Error::Input`] naming the file (or [`Error::Io`] when the file
+//! cannot be read): unrecognised format, undecodable or truncated data, and images whose crop is
+//! empty, under 16 px, or not a multiple of 16 px in either dimension (the patch embed needs
+//! multiples of 16). Nothing here panics on bad input.
+
+use std::io::Cursor;
+use std::path::Path;
+
+use image::imageops::FilterType;
+use image::{DynamicImage, ImageDecoder, ImageReader, RgbImage};
+
+use crate::error::{Error, Result};
+use crate::tensor::HostTensor;
+
+/// Refuse resizes above this many pixels (64 Mpx, 192 MiB of RGB8) rather than allocate them.
+const MAX_RESIZED_PIXELS: usize = 1 << 26;
+
+/// The network input of one image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Preprocessed {
+    /// `[H, W, 3]` channels-last f32, `x = (p/255 − 0.5)/0.5`, RGB.
+    pub tensor: HostTensor,
+    /// `(H, W)` of the cropped image (DUSt3R's `true_shape`).
+    pub true_shape: (usize, usize),
+    /// `(W, H)` of the decoded image after EXIF orientation, before resizing.
+    pub original: (usize, usize),
+}
+
+/// Python's `round(x)` for the non-negative values used here (ties to even).
+fn py_round(x: f64) -> usize {
+    x.round_ties_even().max(0.0) as usize
+}
+
+/// The long edge `_resize_pil_image` is asked for.
+fn long_edge(w: usize, h: usize, size: usize) -> usize {
+    if size == 224 {
+        let (w, h) = (w as f64, h as f64);
+        py_round(224.0 * (w / h).max(h / w))
+    } else {
+        size
+    }
+}
+
+/// Resized `(W, H)` and crop box `(left, top, right, bottom)` (in resized pixels) for an image of
+/// `w × h` pixels and target `size`, per network.md §2.1. Pure arithmetic; it does not check that
+/// the result is usable (see [`preprocess_rgb`] for that). `w`, `h` must be non-zero.
+pub fn target_size(w: usize, h: usize, size: usize) -> ((usize, usize), (usize, usize, usize, usize)) {
+    let l = long_edge(w, h, size);
+    let s = w.max(h).max(1);
+    // Python: int(round(x * long_edge_size / S)) — exact integer product, correctly rounded division.
+    let rw = py_round((w * l) as f64 / s as f64);
+    let rh = py_round((h * l) as f64 / s as f64);
+    let (cx, cy) = (rw / 2, rh / 2);
+    let crop = if size == 224 {
+        let half = cx.min(cy);
+        (cx - half, cy - half, cx + half, cy + half)
+    } else {
+        let halfw = ((2 * cx) / 16) * 8;
+        let mut halfh = ((2 * cy) / 16) * 8;
+        if rw == rh {
+            // 3·halfw/4 with halfw a multiple of 8: always an integer, so PIL's box rounding is moot.
+            halfh = 3 * halfw / 4;
+        }
+        (cx - halfw, cy - halfh, cx + halfw, cy + halfh)
+    };
+    ((rw, rh), crop)
+}
+
+fn input_err(name: &str, msg: impl Into<String>) -> Error {
+    Error::Input {
+        name: name.to_string(),
+        msg: msg.into(),
+    }
+}
+
+/// Preprocess a decoded RGB image (errors name it `image`). See the module docs for the rule.
+pub fn preprocess_rgb(img: &RgbImage, size: usize) -> Result<Preprocessed> {
+    preprocess_named(img, size, "image")
+}
+
+fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preprocessed> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    if size < 16 {
+        return Err(input_err(
+            name,
+            format!("image size {size} is below the 16 px patch size"),
+        ));
+    }
+    if w == 0 || h == 0 {
+        return Err(input_err(name, format!("image is empty ({w}×{h} px)")));
+    }
+    let ((rw, rh), (l, t, r, b)) = target_size(w, h, size);
+    let (cw, ch) = (r - l, b - t);
+    if rw == 0 || rh == 0 || cw < 16 || ch < 16 {
+        return Err(input_err(
+            name,
+            format!(
+                "image too small: {w}×{h} px resizes to {rw}×{rh} and crops to {cw}×{ch}, \
+                 below the 16 px minimum in at least one dimension (size {size})"
+            ),
+        ));
+    }
+    if rw.saturating_mul(rh) > MAX_RESIZED_PIXELS {
+        // The 224 rule scales the short side to ~224, so a sliver would become enormous.
+        return Err(input_err(
+            name,
+            format!("{w}×{h} px would resize to {rw}×{rh} (size {size}); the aspect ratio is too extreme"),
+        ));
+    }
+    if cw % 16 != 0 || ch % 16 != 0 {
+        return Err(input_err(
+            name,
+            format!(
+                "{w}×{h} px resizes to {rw}×{rh} and crops to {cw}×{ch}, which is not a multiple \
+                 of the 16 px patch size (size {size}); try another image size"
+            ),
+        ));
+    }
+    let resized;
+    let src: &RgbImage = if (rw, rh) == (w, h) {
+        img
+    } else {
+        let filter = if w.max(h) > long_edge(w, h, size) {
+            FilterType::Lanczos3
+        } else {
+            FilterType::CatmullRom
+        };
+        let (rw32, rh32) = match (u32::try_from(rw), u32::try_from(rh)) {
+            (Ok(a), Ok(b)) => (a, b),
+            _ => return Err(input_err(name, format!("resized size {rw}×{rh} is too large"))),
+        };
+        resized = image::imageops::resize(img, rw32, rh32, filter);
+        &resized
+    };
+    let raw = src.as_raw();
+    let mut data = Vec::with_capacity(cw * ch * 3);
+    for y in t..b {
+        let row = &raw[(y * rw + l) * 3..(y * rw + r) * 3];
+        data.extend(row.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5));
+    }
+    Ok(Preprocessed {
+        tensor: HostTensor::new(&[ch, cw, 3], data)?,
+        true_shape: (ch, cw),
+        original: (w, h),
+    })
+}
+
+/// Decode a PNG or JPEG file and preprocess it for a network of image size `size`.
+/// The EXIF orientation (JPEG APP1 or PNG eXIf) is applied before anything else.
+pub fn load_image(path: &Path, size: usize) -> Result<Preprocessed> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        path: name.clone(),
+        source,
+    })?;
+    let img = decode(&bytes, &name)?;
+    preprocess_named(&img, size, &name)
+}
+
+/// Decode by content (not by extension), apply the EXIF orientation, convert to RGB8.
+fn decode(bytes: &[u8], name: &str) -> Result<RgbImage> {
+    if bytes.is_empty() {
+        return Err(input_err(name, "file is empty, not an image"));
+    }
+    let reader = ImageReader::new(Cursor::new(bytes))
+        .with_guessed_format()
+        .map_err(|e| input_err(name, format!("cannot read: {e}")))?;
+    let fmt = match reader.format() {
+        Some(f @ (image::ImageFormat::Png | image::ImageFormat::Jpeg)) => f,
+        Some(f) => {
+            return Err(input_err(
+                name,
+                format!("{f:?} images are not supported (PNG or JPEG expected)"),
+            ))
+        }
+        None => return Err(input_err(name, "not a PNG or JPEG image (unrecognised file contents)")),
+    };
+    if fmt == image::ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
+        // The JPEG decoder fills a cut-off scan with grey; PIL refuses such files ("image file is truncated").
+        return Err(input_err(
+            name,
+            "JPEG file is truncated (no end-of-image marker after the last scan)",
+        ));
+    }
+    let mut decoder = reader
+        .into_decoder()
+        .map_err(|e| input_err(name, format!("cannot decode {fmt:?} image: {e}")))?;
+    // A damaged EXIF block only loses the orientation; the pixels decide success below.
+    let orientation = decoder
+        .orientation()
+        .unwrap_or(image::metadata::Orientation::NoTransforms);
+    let mut img = DynamicImage::from_decoder(decoder).map_err(|e| {
+        input_err(
+            name,
+            format!("cannot decode {fmt:?} image (damaged or truncated?): {e}"),
+        )
+    })?;
+    img.apply_orientation(orientation);
+    Ok(img.into_rgb8())
+}
+
+/// Walk the JPEG marker segments from SOI and report whether an EOI marker is reached, skipping
+/// entropy-coded data after each SOS (where `FF 00` is a stuffed byte and `FF D0..D7` are restart
+/// markers). Thumbnails inside APP segments are skipped with their segment, so their EOI does not count.
+fn jpeg_is_complete(b: &[u8]) -> bool {
+    if b.len() < 4 || b[0] != 0xFF || b[1] != 0xD8 {
+        return false;
+    }
+    let mut i = 2;
+    loop {
+        // Find the next marker (allowing fill bytes FF FF ...).
+        if i >= b.len() || b[i] != 0xFF {
+            return false;
+        }
+        while i < b.len() && b[i] == 0xFF {
+            i += 1;
+        }
+        let Some(&m) = b.get(i) else { return false };
+        i += 1;
+        match m {
+            0xD9 => return true,
+            0x01 | 0xD0..=0xD7 => continue,
+            _ => {}
+        }
+        let (Some(&hi), Some(&lo)) = (b.get(i), b.get(i + 1)) else {
+            return false;
+        };
+        let len = u16::from_be_bytes([hi, lo]) as usize;
+        if len < 2 {
+            return false;
+        }
+        i += len;
+        if m == 0xDA {
+            // Entropy-coded data runs until a marker that is neither stuffing nor a restart.
+            loop {
+                if i + 1 >= b.len() {
+                    return false;
+                }
+                if b[i] == 0xFF && b[i + 1] != 0x00 && !(0xD0..=0xD7).contains(&b[i + 1]) && b[i + 1] != 0xFF {
+                    break;
+                }
+                i += 1;
+            }
+        }
+    }
+}
