@@ -32,7 +32,7 @@ fn pattern(w: u32, h: u32) -> RgbImage {
     RgbImage::from_fn(w, h, |x, y| {
         Rgb([
             (x * 7 + y * 3) as u8,
-            (x * 13 ^ y * 5) as u8,
+            ((x * 13) ^ (y * 5)) as u8,
             255u32.wrapping_sub(x + y) as u8,
         ])
     })
