@@ -12,6 +12,8 @@ pub mod error;
 pub mod graph;
 pub mod model;
 pub mod ops;
+pub mod outputs;
+pub mod preprocess;
 pub mod selftest;
 pub mod shaders;
 pub mod tensor;
