@@ -8,6 +8,8 @@
 //   4 res      array<f32>  residual [M,N] at off_r + m*N + n (read only when flags & 4)
 //   5 out      array<f32>  [M, N] at off_o + m*N + n
 //   6, 7       the weight buffer's vector views (weights.wgsl; W_VEC when N % 4 == 0)
+//   8 a4       array<vec4<f32>>  A again, as vectors (read only when A_VEC: K % 4 == 0 and
+//              off_a % 4 == 0, so every row starts on a vector and the binding is whole vectors)
 // Epilogue: v = acc (+ bias) ; v = gelu(v) if flags & 2 ; v += res if flags & 4.
 //   Linear+residual is also the ZeroConv add of Align3R/HuPrior3R (a per-token linear accumulated
 //   into an existing tensor).
@@ -29,6 +31,18 @@ struct Params {
 @group(0) @binding(3) var<storage, read> bias: array<f32>;
 @group(0) @binding(4) var<storage, read> res: array<f32>;
 @group(0) @binding(5) var<storage, read_write> out: array<f32>;
+@group(0) @binding(8) var<storage, read> a4: array<vec4<f32>>;
+
+override A_VEC: bool = false;
+
+// A[i .. i+4] (i % 4 == 0 when A_VEC): one vector load instead of four scalar ones.
+fn load_a4(i: u32) -> vec4<f32> {
+    if (A_VEC) {
+        return a4[i >> 2u];
+    }
+    return vec4<f32>(a[i], a[i + 1u], a[i + 2u], a[i + 3u]);
+}
+
 fn epilogue(row: u32, col: u32, acc: f32) {
     var v = acc;
     if ((p.flags & 1u) != 0u) {
@@ -56,7 +70,7 @@ fn epilogue(row: u32, col: u32, acc: f32) {
 // scratch memory. Measured side by side (GFLOP per CPU-second, 576×1024×4096): 8 rows × 4 vec4
 // 5.6, 16 × 4 7.4, 16 × 8 6.6; the driver's JIT time grows steeply with the accumulator count
 // (1.3 s, 4.2 s, 22 s), so 16 × 4 it is.
-// ---- begin generated: tools/gen_matmul_cpu.py 16 4 (do not edit by hand) ----
+// ---- begin generated: tools/gen_matmul_cpu.py 16 4 4 --inter (do not edit by hand) ----
 const CPU_ROWS: u32 = 16u;
 const CPU_VECS: u32 = 4u;
 const CPU_BAND: u32 = 128u;
@@ -105,49 +119,139 @@ fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
     let ra14 = p.off_a + min(r0 + 14u, p.m - 1u) * p.k;
     let ra15 = p.off_a + min(r0 + 15u, p.m - 1u) * p.k;
     // Columns of the ragged last band are clamped into the matrix: they compute garbage that
-    // store_row never writes, and the loop stays free of per-lane guards.
+    // the epilogue never writes, and the loop stays free of per-lane guards.
     let cw0 = clamp_col(c0 + 0u);
     let cw1 = clamp_col(c0 + 32u);
     let cw2 = clamp_col(c0 + 64u);
     let cw3 = clamp_col(c0 + 96u);
-    for (var k = 0u; k < p.k; k++) {
-        let wrow = k * p.n;
-        let b0 = load_w_cols(wrow, cw0);
-        let b1 = load_w_cols(wrow, cw1);
-        let b2 = load_w_cols(wrow, cw2);
-        let b3 = load_w_cols(wrow, cw3);
-        let a0 = vec4<f32>(a[ra0 + k]);
-        acc0_0 = fma(a0, b0, acc0_0); acc0_1 = fma(a0, b1, acc0_1); acc0_2 = fma(a0, b2, acc0_2); acc0_3 = fma(a0, b3, acc0_3);
-        let a1 = vec4<f32>(a[ra1 + k]);
-        acc1_0 = fma(a1, b0, acc1_0); acc1_1 = fma(a1, b1, acc1_1); acc1_2 = fma(a1, b2, acc1_2); acc1_3 = fma(a1, b3, acc1_3);
-        let a2 = vec4<f32>(a[ra2 + k]);
-        acc2_0 = fma(a2, b0, acc2_0); acc2_1 = fma(a2, b1, acc2_1); acc2_2 = fma(a2, b2, acc2_2); acc2_3 = fma(a2, b3, acc2_3);
-        let a3 = vec4<f32>(a[ra3 + k]);
-        acc3_0 = fma(a3, b0, acc3_0); acc3_1 = fma(a3, b1, acc3_1); acc3_2 = fma(a3, b2, acc3_2); acc3_3 = fma(a3, b3, acc3_3);
-        let a4 = vec4<f32>(a[ra4 + k]);
-        acc4_0 = fma(a4, b0, acc4_0); acc4_1 = fma(a4, b1, acc4_1); acc4_2 = fma(a4, b2, acc4_2); acc4_3 = fma(a4, b3, acc4_3);
-        let a5 = vec4<f32>(a[ra5 + k]);
-        acc5_0 = fma(a5, b0, acc5_0); acc5_1 = fma(a5, b1, acc5_1); acc5_2 = fma(a5, b2, acc5_2); acc5_3 = fma(a5, b3, acc5_3);
-        let a6 = vec4<f32>(a[ra6 + k]);
-        acc6_0 = fma(a6, b0, acc6_0); acc6_1 = fma(a6, b1, acc6_1); acc6_2 = fma(a6, b2, acc6_2); acc6_3 = fma(a6, b3, acc6_3);
-        let a7 = vec4<f32>(a[ra7 + k]);
-        acc7_0 = fma(a7, b0, acc7_0); acc7_1 = fma(a7, b1, acc7_1); acc7_2 = fma(a7, b2, acc7_2); acc7_3 = fma(a7, b3, acc7_3);
-        let a8 = vec4<f32>(a[ra8 + k]);
-        acc8_0 = fma(a8, b0, acc8_0); acc8_1 = fma(a8, b1, acc8_1); acc8_2 = fma(a8, b2, acc8_2); acc8_3 = fma(a8, b3, acc8_3);
-        let a9 = vec4<f32>(a[ra9 + k]);
-        acc9_0 = fma(a9, b0, acc9_0); acc9_1 = fma(a9, b1, acc9_1); acc9_2 = fma(a9, b2, acc9_2); acc9_3 = fma(a9, b3, acc9_3);
-        let a10 = vec4<f32>(a[ra10 + k]);
-        acc10_0 = fma(a10, b0, acc10_0); acc10_1 = fma(a10, b1, acc10_1); acc10_2 = fma(a10, b2, acc10_2); acc10_3 = fma(a10, b3, acc10_3);
-        let a11 = vec4<f32>(a[ra11 + k]);
-        acc11_0 = fma(a11, b0, acc11_0); acc11_1 = fma(a11, b1, acc11_1); acc11_2 = fma(a11, b2, acc11_2); acc11_3 = fma(a11, b3, acc11_3);
-        let a12 = vec4<f32>(a[ra12 + k]);
-        acc12_0 = fma(a12, b0, acc12_0); acc12_1 = fma(a12, b1, acc12_1); acc12_2 = fma(a12, b2, acc12_2); acc12_3 = fma(a12, b3, acc12_3);
-        let a13 = vec4<f32>(a[ra13 + k]);
-        acc13_0 = fma(a13, b0, acc13_0); acc13_1 = fma(a13, b1, acc13_1); acc13_2 = fma(a13, b2, acc13_2); acc13_3 = fma(a13, b3, acc13_3);
-        let a14 = vec4<f32>(a[ra14 + k]);
-        acc14_0 = fma(a14, b0, acc14_0); acc14_1 = fma(a14, b1, acc14_1); acc14_2 = fma(a14, b2, acc14_2); acc14_3 = fma(a14, b3, acc14_3);
-        let a15 = vec4<f32>(a[ra15 + k]);
-        acc15_0 = fma(a15, b0, acc15_0); acc15_1 = fma(a15, b1, acc15_1); acc15_2 = fma(a15, b2, acc15_2); acc15_3 = fma(a15, b3, acc15_3);
+    // The k loop is unrolled 4x: llvmpipe writes a loop-carried variable back through the
+    // execution mask once per iteration, so each accumulator takes 4 FMAs per write-back.
+    let k_main = p.k - p.k % 4u;
+    var k = 0u;
+    for (; k < k_main; k += 4u) {
+        let wrow0 = (k) * p.n;
+        let b0_0 = load_w_cols(wrow0, cw0);
+        let b0_1 = load_w_cols(wrow0, cw1);
+        let b0_2 = load_w_cols(wrow0, cw2);
+        let b0_3 = load_w_cols(wrow0, cw3);
+        let wrow1 = (k + 1u) * p.n;
+        let b1_0 = load_w_cols(wrow1, cw0);
+        let b1_1 = load_w_cols(wrow1, cw1);
+        let b1_2 = load_w_cols(wrow1, cw2);
+        let b1_3 = load_w_cols(wrow1, cw3);
+        let wrow2 = (k + 2u) * p.n;
+        let b2_0 = load_w_cols(wrow2, cw0);
+        let b2_1 = load_w_cols(wrow2, cw1);
+        let b2_2 = load_w_cols(wrow2, cw2);
+        let b2_3 = load_w_cols(wrow2, cw3);
+        let wrow3 = (k + 3u) * p.n;
+        let b3_0 = load_w_cols(wrow3, cw0);
+        let b3_1 = load_w_cols(wrow3, cw1);
+        let b3_2 = load_w_cols(wrow3, cw2);
+        let b3_3 = load_w_cols(wrow3, cw3);
+        let av0 = load_a4(ra0 + k);
+        let a0_0 = vec4<f32>(av0.x); acc0_0 = fma(a0_0, b0_0, acc0_0); acc0_1 = fma(a0_0, b0_1, acc0_1); acc0_2 = fma(a0_0, b0_2, acc0_2); acc0_3 = fma(a0_0, b0_3, acc0_3);
+        let a0_1 = vec4<f32>(av0.y); acc0_0 = fma(a0_1, b1_0, acc0_0); acc0_1 = fma(a0_1, b1_1, acc0_1); acc0_2 = fma(a0_1, b1_2, acc0_2); acc0_3 = fma(a0_1, b1_3, acc0_3);
+        let a0_2 = vec4<f32>(av0.z); acc0_0 = fma(a0_2, b2_0, acc0_0); acc0_1 = fma(a0_2, b2_1, acc0_1); acc0_2 = fma(a0_2, b2_2, acc0_2); acc0_3 = fma(a0_2, b2_3, acc0_3);
+        let a0_3 = vec4<f32>(av0.w); acc0_0 = fma(a0_3, b3_0, acc0_0); acc0_1 = fma(a0_3, b3_1, acc0_1); acc0_2 = fma(a0_3, b3_2, acc0_2); acc0_3 = fma(a0_3, b3_3, acc0_3);
+        let av1 = load_a4(ra1 + k);
+        let a1_0 = vec4<f32>(av1.x); acc1_0 = fma(a1_0, b0_0, acc1_0); acc1_1 = fma(a1_0, b0_1, acc1_1); acc1_2 = fma(a1_0, b0_2, acc1_2); acc1_3 = fma(a1_0, b0_3, acc1_3);
+        let a1_1 = vec4<f32>(av1.y); acc1_0 = fma(a1_1, b1_0, acc1_0); acc1_1 = fma(a1_1, b1_1, acc1_1); acc1_2 = fma(a1_1, b1_2, acc1_2); acc1_3 = fma(a1_1, b1_3, acc1_3);
+        let a1_2 = vec4<f32>(av1.z); acc1_0 = fma(a1_2, b2_0, acc1_0); acc1_1 = fma(a1_2, b2_1, acc1_1); acc1_2 = fma(a1_2, b2_2, acc1_2); acc1_3 = fma(a1_2, b2_3, acc1_3);
+        let a1_3 = vec4<f32>(av1.w); acc1_0 = fma(a1_3, b3_0, acc1_0); acc1_1 = fma(a1_3, b3_1, acc1_1); acc1_2 = fma(a1_3, b3_2, acc1_2); acc1_3 = fma(a1_3, b3_3, acc1_3);
+        let av2 = load_a4(ra2 + k);
+        let a2_0 = vec4<f32>(av2.x); acc2_0 = fma(a2_0, b0_0, acc2_0); acc2_1 = fma(a2_0, b0_1, acc2_1); acc2_2 = fma(a2_0, b0_2, acc2_2); acc2_3 = fma(a2_0, b0_3, acc2_3);
+        let a2_1 = vec4<f32>(av2.y); acc2_0 = fma(a2_1, b1_0, acc2_0); acc2_1 = fma(a2_1, b1_1, acc2_1); acc2_2 = fma(a2_1, b1_2, acc2_2); acc2_3 = fma(a2_1, b1_3, acc2_3);
+        let a2_2 = vec4<f32>(av2.z); acc2_0 = fma(a2_2, b2_0, acc2_0); acc2_1 = fma(a2_2, b2_1, acc2_1); acc2_2 = fma(a2_2, b2_2, acc2_2); acc2_3 = fma(a2_2, b2_3, acc2_3);
+        let a2_3 = vec4<f32>(av2.w); acc2_0 = fma(a2_3, b3_0, acc2_0); acc2_1 = fma(a2_3, b3_1, acc2_1); acc2_2 = fma(a2_3, b3_2, acc2_2); acc2_3 = fma(a2_3, b3_3, acc2_3);
+        let av3 = load_a4(ra3 + k);
+        let a3_0 = vec4<f32>(av3.x); acc3_0 = fma(a3_0, b0_0, acc3_0); acc3_1 = fma(a3_0, b0_1, acc3_1); acc3_2 = fma(a3_0, b0_2, acc3_2); acc3_3 = fma(a3_0, b0_3, acc3_3);
+        let a3_1 = vec4<f32>(av3.y); acc3_0 = fma(a3_1, b1_0, acc3_0); acc3_1 = fma(a3_1, b1_1, acc3_1); acc3_2 = fma(a3_1, b1_2, acc3_2); acc3_3 = fma(a3_1, b1_3, acc3_3);
+        let a3_2 = vec4<f32>(av3.z); acc3_0 = fma(a3_2, b2_0, acc3_0); acc3_1 = fma(a3_2, b2_1, acc3_1); acc3_2 = fma(a3_2, b2_2, acc3_2); acc3_3 = fma(a3_2, b2_3, acc3_3);
+        let a3_3 = vec4<f32>(av3.w); acc3_0 = fma(a3_3, b3_0, acc3_0); acc3_1 = fma(a3_3, b3_1, acc3_1); acc3_2 = fma(a3_3, b3_2, acc3_2); acc3_3 = fma(a3_3, b3_3, acc3_3);
+        let av4 = load_a4(ra4 + k);
+        let a4_0 = vec4<f32>(av4.x); acc4_0 = fma(a4_0, b0_0, acc4_0); acc4_1 = fma(a4_0, b0_1, acc4_1); acc4_2 = fma(a4_0, b0_2, acc4_2); acc4_3 = fma(a4_0, b0_3, acc4_3);
+        let a4_1 = vec4<f32>(av4.y); acc4_0 = fma(a4_1, b1_0, acc4_0); acc4_1 = fma(a4_1, b1_1, acc4_1); acc4_2 = fma(a4_1, b1_2, acc4_2); acc4_3 = fma(a4_1, b1_3, acc4_3);
+        let a4_2 = vec4<f32>(av4.z); acc4_0 = fma(a4_2, b2_0, acc4_0); acc4_1 = fma(a4_2, b2_1, acc4_1); acc4_2 = fma(a4_2, b2_2, acc4_2); acc4_3 = fma(a4_2, b2_3, acc4_3);
+        let a4_3 = vec4<f32>(av4.w); acc4_0 = fma(a4_3, b3_0, acc4_0); acc4_1 = fma(a4_3, b3_1, acc4_1); acc4_2 = fma(a4_3, b3_2, acc4_2); acc4_3 = fma(a4_3, b3_3, acc4_3);
+        let av5 = load_a4(ra5 + k);
+        let a5_0 = vec4<f32>(av5.x); acc5_0 = fma(a5_0, b0_0, acc5_0); acc5_1 = fma(a5_0, b0_1, acc5_1); acc5_2 = fma(a5_0, b0_2, acc5_2); acc5_3 = fma(a5_0, b0_3, acc5_3);
+        let a5_1 = vec4<f32>(av5.y); acc5_0 = fma(a5_1, b1_0, acc5_0); acc5_1 = fma(a5_1, b1_1, acc5_1); acc5_2 = fma(a5_1, b1_2, acc5_2); acc5_3 = fma(a5_1, b1_3, acc5_3);
+        let a5_2 = vec4<f32>(av5.z); acc5_0 = fma(a5_2, b2_0, acc5_0); acc5_1 = fma(a5_2, b2_1, acc5_1); acc5_2 = fma(a5_2, b2_2, acc5_2); acc5_3 = fma(a5_2, b2_3, acc5_3);
+        let a5_3 = vec4<f32>(av5.w); acc5_0 = fma(a5_3, b3_0, acc5_0); acc5_1 = fma(a5_3, b3_1, acc5_1); acc5_2 = fma(a5_3, b3_2, acc5_2); acc5_3 = fma(a5_3, b3_3, acc5_3);
+        let av6 = load_a4(ra6 + k);
+        let a6_0 = vec4<f32>(av6.x); acc6_0 = fma(a6_0, b0_0, acc6_0); acc6_1 = fma(a6_0, b0_1, acc6_1); acc6_2 = fma(a6_0, b0_2, acc6_2); acc6_3 = fma(a6_0, b0_3, acc6_3);
+        let a6_1 = vec4<f32>(av6.y); acc6_0 = fma(a6_1, b1_0, acc6_0); acc6_1 = fma(a6_1, b1_1, acc6_1); acc6_2 = fma(a6_1, b1_2, acc6_2); acc6_3 = fma(a6_1, b1_3, acc6_3);
+        let a6_2 = vec4<f32>(av6.z); acc6_0 = fma(a6_2, b2_0, acc6_0); acc6_1 = fma(a6_2, b2_1, acc6_1); acc6_2 = fma(a6_2, b2_2, acc6_2); acc6_3 = fma(a6_2, b2_3, acc6_3);
+        let a6_3 = vec4<f32>(av6.w); acc6_0 = fma(a6_3, b3_0, acc6_0); acc6_1 = fma(a6_3, b3_1, acc6_1); acc6_2 = fma(a6_3, b3_2, acc6_2); acc6_3 = fma(a6_3, b3_3, acc6_3);
+        let av7 = load_a4(ra7 + k);
+        let a7_0 = vec4<f32>(av7.x); acc7_0 = fma(a7_0, b0_0, acc7_0); acc7_1 = fma(a7_0, b0_1, acc7_1); acc7_2 = fma(a7_0, b0_2, acc7_2); acc7_3 = fma(a7_0, b0_3, acc7_3);
+        let a7_1 = vec4<f32>(av7.y); acc7_0 = fma(a7_1, b1_0, acc7_0); acc7_1 = fma(a7_1, b1_1, acc7_1); acc7_2 = fma(a7_1, b1_2, acc7_2); acc7_3 = fma(a7_1, b1_3, acc7_3);
+        let a7_2 = vec4<f32>(av7.z); acc7_0 = fma(a7_2, b2_0, acc7_0); acc7_1 = fma(a7_2, b2_1, acc7_1); acc7_2 = fma(a7_2, b2_2, acc7_2); acc7_3 = fma(a7_2, b2_3, acc7_3);
+        let a7_3 = vec4<f32>(av7.w); acc7_0 = fma(a7_3, b3_0, acc7_0); acc7_1 = fma(a7_3, b3_1, acc7_1); acc7_2 = fma(a7_3, b3_2, acc7_2); acc7_3 = fma(a7_3, b3_3, acc7_3);
+        let av8 = load_a4(ra8 + k);
+        let a8_0 = vec4<f32>(av8.x); acc8_0 = fma(a8_0, b0_0, acc8_0); acc8_1 = fma(a8_0, b0_1, acc8_1); acc8_2 = fma(a8_0, b0_2, acc8_2); acc8_3 = fma(a8_0, b0_3, acc8_3);
+        let a8_1 = vec4<f32>(av8.y); acc8_0 = fma(a8_1, b1_0, acc8_0); acc8_1 = fma(a8_1, b1_1, acc8_1); acc8_2 = fma(a8_1, b1_2, acc8_2); acc8_3 = fma(a8_1, b1_3, acc8_3);
+        let a8_2 = vec4<f32>(av8.z); acc8_0 = fma(a8_2, b2_0, acc8_0); acc8_1 = fma(a8_2, b2_1, acc8_1); acc8_2 = fma(a8_2, b2_2, acc8_2); acc8_3 = fma(a8_2, b2_3, acc8_3);
+        let a8_3 = vec4<f32>(av8.w); acc8_0 = fma(a8_3, b3_0, acc8_0); acc8_1 = fma(a8_3, b3_1, acc8_1); acc8_2 = fma(a8_3, b3_2, acc8_2); acc8_3 = fma(a8_3, b3_3, acc8_3);
+        let av9 = load_a4(ra9 + k);
+        let a9_0 = vec4<f32>(av9.x); acc9_0 = fma(a9_0, b0_0, acc9_0); acc9_1 = fma(a9_0, b0_1, acc9_1); acc9_2 = fma(a9_0, b0_2, acc9_2); acc9_3 = fma(a9_0, b0_3, acc9_3);
+        let a9_1 = vec4<f32>(av9.y); acc9_0 = fma(a9_1, b1_0, acc9_0); acc9_1 = fma(a9_1, b1_1, acc9_1); acc9_2 = fma(a9_1, b1_2, acc9_2); acc9_3 = fma(a9_1, b1_3, acc9_3);
+        let a9_2 = vec4<f32>(av9.z); acc9_0 = fma(a9_2, b2_0, acc9_0); acc9_1 = fma(a9_2, b2_1, acc9_1); acc9_2 = fma(a9_2, b2_2, acc9_2); acc9_3 = fma(a9_2, b2_3, acc9_3);
+        let a9_3 = vec4<f32>(av9.w); acc9_0 = fma(a9_3, b3_0, acc9_0); acc9_1 = fma(a9_3, b3_1, acc9_1); acc9_2 = fma(a9_3, b3_2, acc9_2); acc9_3 = fma(a9_3, b3_3, acc9_3);
+        let av10 = load_a4(ra10 + k);
+        let a10_0 = vec4<f32>(av10.x); acc10_0 = fma(a10_0, b0_0, acc10_0); acc10_1 = fma(a10_0, b0_1, acc10_1); acc10_2 = fma(a10_0, b0_2, acc10_2); acc10_3 = fma(a10_0, b0_3, acc10_3);
+        let a10_1 = vec4<f32>(av10.y); acc10_0 = fma(a10_1, b1_0, acc10_0); acc10_1 = fma(a10_1, b1_1, acc10_1); acc10_2 = fma(a10_1, b1_2, acc10_2); acc10_3 = fma(a10_1, b1_3, acc10_3);
+        let a10_2 = vec4<f32>(av10.z); acc10_0 = fma(a10_2, b2_0, acc10_0); acc10_1 = fma(a10_2, b2_1, acc10_1); acc10_2 = fma(a10_2, b2_2, acc10_2); acc10_3 = fma(a10_2, b2_3, acc10_3);
+        let a10_3 = vec4<f32>(av10.w); acc10_0 = fma(a10_3, b3_0, acc10_0); acc10_1 = fma(a10_3, b3_1, acc10_1); acc10_2 = fma(a10_3, b3_2, acc10_2); acc10_3 = fma(a10_3, b3_3, acc10_3);
+        let av11 = load_a4(ra11 + k);
+        let a11_0 = vec4<f32>(av11.x); acc11_0 = fma(a11_0, b0_0, acc11_0); acc11_1 = fma(a11_0, b0_1, acc11_1); acc11_2 = fma(a11_0, b0_2, acc11_2); acc11_3 = fma(a11_0, b0_3, acc11_3);
+        let a11_1 = vec4<f32>(av11.y); acc11_0 = fma(a11_1, b1_0, acc11_0); acc11_1 = fma(a11_1, b1_1, acc11_1); acc11_2 = fma(a11_1, b1_2, acc11_2); acc11_3 = fma(a11_1, b1_3, acc11_3);
+        let a11_2 = vec4<f32>(av11.z); acc11_0 = fma(a11_2, b2_0, acc11_0); acc11_1 = fma(a11_2, b2_1, acc11_1); acc11_2 = fma(a11_2, b2_2, acc11_2); acc11_3 = fma(a11_2, b2_3, acc11_3);
+        let a11_3 = vec4<f32>(av11.w); acc11_0 = fma(a11_3, b3_0, acc11_0); acc11_1 = fma(a11_3, b3_1, acc11_1); acc11_2 = fma(a11_3, b3_2, acc11_2); acc11_3 = fma(a11_3, b3_3, acc11_3);
+        let av12 = load_a4(ra12 + k);
+        let a12_0 = vec4<f32>(av12.x); acc12_0 = fma(a12_0, b0_0, acc12_0); acc12_1 = fma(a12_0, b0_1, acc12_1); acc12_2 = fma(a12_0, b0_2, acc12_2); acc12_3 = fma(a12_0, b0_3, acc12_3);
+        let a12_1 = vec4<f32>(av12.y); acc12_0 = fma(a12_1, b1_0, acc12_0); acc12_1 = fma(a12_1, b1_1, acc12_1); acc12_2 = fma(a12_1, b1_2, acc12_2); acc12_3 = fma(a12_1, b1_3, acc12_3);
+        let a12_2 = vec4<f32>(av12.z); acc12_0 = fma(a12_2, b2_0, acc12_0); acc12_1 = fma(a12_2, b2_1, acc12_1); acc12_2 = fma(a12_2, b2_2, acc12_2); acc12_3 = fma(a12_2, b2_3, acc12_3);
+        let a12_3 = vec4<f32>(av12.w); acc12_0 = fma(a12_3, b3_0, acc12_0); acc12_1 = fma(a12_3, b3_1, acc12_1); acc12_2 = fma(a12_3, b3_2, acc12_2); acc12_3 = fma(a12_3, b3_3, acc12_3);
+        let av13 = load_a4(ra13 + k);
+        let a13_0 = vec4<f32>(av13.x); acc13_0 = fma(a13_0, b0_0, acc13_0); acc13_1 = fma(a13_0, b0_1, acc13_1); acc13_2 = fma(a13_0, b0_2, acc13_2); acc13_3 = fma(a13_0, b0_3, acc13_3);
+        let a13_1 = vec4<f32>(av13.y); acc13_0 = fma(a13_1, b1_0, acc13_0); acc13_1 = fma(a13_1, b1_1, acc13_1); acc13_2 = fma(a13_1, b1_2, acc13_2); acc13_3 = fma(a13_1, b1_3, acc13_3);
+        let a13_2 = vec4<f32>(av13.z); acc13_0 = fma(a13_2, b2_0, acc13_0); acc13_1 = fma(a13_2, b2_1, acc13_1); acc13_2 = fma(a13_2, b2_2, acc13_2); acc13_3 = fma(a13_2, b2_3, acc13_3);
+        let a13_3 = vec4<f32>(av13.w); acc13_0 = fma(a13_3, b3_0, acc13_0); acc13_1 = fma(a13_3, b3_1, acc13_1); acc13_2 = fma(a13_3, b3_2, acc13_2); acc13_3 = fma(a13_3, b3_3, acc13_3);
+        let av14 = load_a4(ra14 + k);
+        let a14_0 = vec4<f32>(av14.x); acc14_0 = fma(a14_0, b0_0, acc14_0); acc14_1 = fma(a14_0, b0_1, acc14_1); acc14_2 = fma(a14_0, b0_2, acc14_2); acc14_3 = fma(a14_0, b0_3, acc14_3);
+        let a14_1 = vec4<f32>(av14.y); acc14_0 = fma(a14_1, b1_0, acc14_0); acc14_1 = fma(a14_1, b1_1, acc14_1); acc14_2 = fma(a14_1, b1_2, acc14_2); acc14_3 = fma(a14_1, b1_3, acc14_3);
+        let a14_2 = vec4<f32>(av14.z); acc14_0 = fma(a14_2, b2_0, acc14_0); acc14_1 = fma(a14_2, b2_1, acc14_1); acc14_2 = fma(a14_2, b2_2, acc14_2); acc14_3 = fma(a14_2, b2_3, acc14_3);
+        let a14_3 = vec4<f32>(av14.w); acc14_0 = fma(a14_3, b3_0, acc14_0); acc14_1 = fma(a14_3, b3_1, acc14_1); acc14_2 = fma(a14_3, b3_2, acc14_2); acc14_3 = fma(a14_3, b3_3, acc14_3);
+        let av15 = load_a4(ra15 + k);
+        let a15_0 = vec4<f32>(av15.x); acc15_0 = fma(a15_0, b0_0, acc15_0); acc15_1 = fma(a15_0, b0_1, acc15_1); acc15_2 = fma(a15_0, b0_2, acc15_2); acc15_3 = fma(a15_0, b0_3, acc15_3);
+        let a15_1 = vec4<f32>(av15.y); acc15_0 = fma(a15_1, b1_0, acc15_0); acc15_1 = fma(a15_1, b1_1, acc15_1); acc15_2 = fma(a15_1, b1_2, acc15_2); acc15_3 = fma(a15_1, b1_3, acc15_3);
+        let a15_2 = vec4<f32>(av15.z); acc15_0 = fma(a15_2, b2_0, acc15_0); acc15_1 = fma(a15_2, b2_1, acc15_1); acc15_2 = fma(a15_2, b2_2, acc15_2); acc15_3 = fma(a15_2, b2_3, acc15_3);
+        let a15_3 = vec4<f32>(av15.w); acc15_0 = fma(a15_3, b3_0, acc15_0); acc15_1 = fma(a15_3, b3_1, acc15_1); acc15_2 = fma(a15_3, b3_2, acc15_2); acc15_3 = fma(a15_3, b3_3, acc15_3);
+    }
+    for (; k < p.k; k++) {
+        let wrow0 = (k) * p.n;
+        let b0_0 = load_w_cols(wrow0, cw0);
+        let b0_1 = load_w_cols(wrow0, cw1);
+        let b0_2 = load_w_cols(wrow0, cw2);
+        let b0_3 = load_w_cols(wrow0, cw3);
+        let a0_0 = vec4<f32>(a[ra0 + k]); acc0_0 = fma(a0_0, b0_0, acc0_0); acc0_1 = fma(a0_0, b0_1, acc0_1); acc0_2 = fma(a0_0, b0_2, acc0_2); acc0_3 = fma(a0_0, b0_3, acc0_3);
+        let a1_0 = vec4<f32>(a[ra1 + k]); acc1_0 = fma(a1_0, b0_0, acc1_0); acc1_1 = fma(a1_0, b0_1, acc1_1); acc1_2 = fma(a1_0, b0_2, acc1_2); acc1_3 = fma(a1_0, b0_3, acc1_3);
+        let a2_0 = vec4<f32>(a[ra2 + k]); acc2_0 = fma(a2_0, b0_0, acc2_0); acc2_1 = fma(a2_0, b0_1, acc2_1); acc2_2 = fma(a2_0, b0_2, acc2_2); acc2_3 = fma(a2_0, b0_3, acc2_3);
+        let a3_0 = vec4<f32>(a[ra3 + k]); acc3_0 = fma(a3_0, b0_0, acc3_0); acc3_1 = fma(a3_0, b0_1, acc3_1); acc3_2 = fma(a3_0, b0_2, acc3_2); acc3_3 = fma(a3_0, b0_3, acc3_3);
+        let a4_0 = vec4<f32>(a[ra4 + k]); acc4_0 = fma(a4_0, b0_0, acc4_0); acc4_1 = fma(a4_0, b0_1, acc4_1); acc4_2 = fma(a4_0, b0_2, acc4_2); acc4_3 = fma(a4_0, b0_3, acc4_3);
+        let a5_0 = vec4<f32>(a[ra5 + k]); acc5_0 = fma(a5_0, b0_0, acc5_0); acc5_1 = fma(a5_0, b0_1, acc5_1); acc5_2 = fma(a5_0, b0_2, acc5_2); acc5_3 = fma(a5_0, b0_3, acc5_3);
+        let a6_0 = vec4<f32>(a[ra6 + k]); acc6_0 = fma(a6_0, b0_0, acc6_0); acc6_1 = fma(a6_0, b0_1, acc6_1); acc6_2 = fma(a6_0, b0_2, acc6_2); acc6_3 = fma(a6_0, b0_3, acc6_3);
+        let a7_0 = vec4<f32>(a[ra7 + k]); acc7_0 = fma(a7_0, b0_0, acc7_0); acc7_1 = fma(a7_0, b0_1, acc7_1); acc7_2 = fma(a7_0, b0_2, acc7_2); acc7_3 = fma(a7_0, b0_3, acc7_3);
+        let a8_0 = vec4<f32>(a[ra8 + k]); acc8_0 = fma(a8_0, b0_0, acc8_0); acc8_1 = fma(a8_0, b0_1, acc8_1); acc8_2 = fma(a8_0, b0_2, acc8_2); acc8_3 = fma(a8_0, b0_3, acc8_3);
+        let a9_0 = vec4<f32>(a[ra9 + k]); acc9_0 = fma(a9_0, b0_0, acc9_0); acc9_1 = fma(a9_0, b0_1, acc9_1); acc9_2 = fma(a9_0, b0_2, acc9_2); acc9_3 = fma(a9_0, b0_3, acc9_3);
+        let a10_0 = vec4<f32>(a[ra10 + k]); acc10_0 = fma(a10_0, b0_0, acc10_0); acc10_1 = fma(a10_0, b0_1, acc10_1); acc10_2 = fma(a10_0, b0_2, acc10_2); acc10_3 = fma(a10_0, b0_3, acc10_3);
+        let a11_0 = vec4<f32>(a[ra11 + k]); acc11_0 = fma(a11_0, b0_0, acc11_0); acc11_1 = fma(a11_0, b0_1, acc11_1); acc11_2 = fma(a11_0, b0_2, acc11_2); acc11_3 = fma(a11_0, b0_3, acc11_3);
+        let a12_0 = vec4<f32>(a[ra12 + k]); acc12_0 = fma(a12_0, b0_0, acc12_0); acc12_1 = fma(a12_0, b0_1, acc12_1); acc12_2 = fma(a12_0, b0_2, acc12_2); acc12_3 = fma(a12_0, b0_3, acc12_3);
+        let a13_0 = vec4<f32>(a[ra13 + k]); acc13_0 = fma(a13_0, b0_0, acc13_0); acc13_1 = fma(a13_0, b0_1, acc13_1); acc13_2 = fma(a13_0, b0_2, acc13_2); acc13_3 = fma(a13_0, b0_3, acc13_3);
+        let a14_0 = vec4<f32>(a[ra14 + k]); acc14_0 = fma(a14_0, b0_0, acc14_0); acc14_1 = fma(a14_0, b0_1, acc14_1); acc14_2 = fma(a14_0, b0_2, acc14_2); acc14_3 = fma(a14_0, b0_3, acc14_3);
+        let a15_0 = vec4<f32>(a[ra15 + k]); acc15_0 = fma(a15_0, b0_0, acc15_0); acc15_1 = fma(a15_0, b0_1, acc15_1); acc15_2 = fma(a15_0, b0_2, acc15_2); acc15_3 = fma(a15_0, b0_3, acc15_3);
     }
     // One epilogue loop with a data-dependent trip count, so the driver emits the epilogue once
     // instead of unrolling it for every accumulator (which made pipeline creation take seconds).

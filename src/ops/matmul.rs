@@ -37,13 +37,14 @@ const CPU_BAND: usize = 128;
 const GPU_TILE: usize = 64;
 
 impl MatMul {
-    fn kernel(&self, tuning: Tuning) -> Kernel {
-        let entry = match tuning {
-            Tuning::Cpu => "matmul_cpu",
-            Tuning::Gpu => "matmul_gpu",
+    /// `a_vec`: A may be read as vec4 (K % 4 == 0 and the chunk's A offset is a multiple of 4);
+    /// only the CPU kernel reads A that way.
+    fn kernel(&self, tuning: Tuning, a_vec: bool) -> Kernel {
+        let k = match tuning {
+            Tuning::Cpu => Kernel::new("matmul", "matmul_cpu").with("A_VEC", a_vec as u32),
+            Tuning::Gpu => Kernel::new("matmul", "matmul_gpu"),
         };
-        Kernel::new("matmul", entry)
-            .with("W_F16", (self.w_dtype == DType::F16) as u32)
+        k.with("W_F16", (self.w_dtype == DType::F16) as u32)
             .with("W_VEC", (self.n % 4 == 0) as u32)
     }
     fn input_index(&self) -> (Option<usize>, Option<usize>) {
@@ -55,7 +56,7 @@ impl MatMul {
 
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
-    for t in [Tuning::Cpu, Tuning::Gpu] {
+    for (t, a_vec) in [(Tuning::Cpu, false), (Tuning::Cpu, true), (Tuning::Gpu, false)] {
         for d in [DType::F32, DType::F16] {
             let op = MatMul {
                 m: 1,
@@ -67,7 +68,7 @@ pub fn all_kernels() -> Vec<Kernel> {
                 residual: false,
                 tuning: None,
             };
-            v.push(op.kernel(t));
+            v.push(op.kernel(t, a_vec));
         }
     }
     v
@@ -123,8 +124,9 @@ impl Op for MatMul {
             Tuning::Cpu => m.div_ceil(CPU_ROWS) * self.n.div_ceil(CPU_BAND),
             Tuning::Gpu => m.div_ceil(GPU_TILE) * self.n.div_ceil(GPU_TILE),
         };
+        let a_vec = self.k % 4 == 0 && off_a % 4 == 0;
         vec![Launch {
-            kernel: self.kernel(tuning),
+            kernel: self.kernel(tuning, a_vec),
             params,
             bindings: vec![
                 Bind::Input(0),
@@ -134,6 +136,9 @@ impl Op for MatMul {
                 Bind::Output,
                 Bind::Input(1),
                 Bind::Input(1),
+                // A as vectors; without A_VEC the (16-byte padded) weight stands in, since
+                // a vec4 view needs at least 16 bytes.
+                Bind::Input(if a_vec { 0 } else { 1 }),
             ],
             workgroups: grid_1d(groups),
         }]
