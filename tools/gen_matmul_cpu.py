@@ -14,6 +14,8 @@ import pathlib
 import re
 import sys
 
+SUBGROUP = "--subgroup" in sys.argv
+
 
 def gen(rows: int, vecs: int, unroll: int, inter: bool) -> str:
     band = 32 * vecs
@@ -22,6 +24,8 @@ def gen(rows: int, vecs: int, unroll: int, inter: bool) -> str:
     lstride = "4u" if inter else "(4u * CPU_VECS)"
     decl = "\n".join("    " + " ".join(f"var acc{i}_{j} = vec4<f32>(0.0);" for j in range(vecs)) for i in range(rows))
     rowoff = "\n".join(f"    let ra{i} = p.off_a + min(r0 + {i}u, p.m - 1u) * p.k;" for i in range(rows))
+    if SUBGROUP:
+        rowoff += "\n" + "\n".join(f"    let ral{g} = p.off_a + min(r0 + {8 * g}u + lane, p.m - 1u) * p.k;" for g in range(rows // 8))
     cols = "\n".join(f"    let cw{j} = clamp_col(c0 + {vstride * j}u);" for j in range(vecs))
 
     def body(u_count: int, indent: str) -> str:
@@ -31,8 +35,13 @@ def gen(rows: int, vecs: int, unroll: int, inter: bool) -> str:
             lines.append(f"let wrow{u} = ({ku}) * p.n;")
             for j in range(vecs):
                 lines.append(f"let b{u}_{j} = load_w_cols(wrow{u}, cw{j});")
+        if u_count == 4 and SUBGROUP:
+            for g in range(rows // 8):
+                lines.append(f"let avl{g} = load_a4(ral{g} + k);")
         for i in range(rows):
-            if u_count == 4:
+            if u_count == 4 and SUBGROUP:
+                lines.append(f"let av{i} = subgroupBroadcast(avl{i // 8}, {i % 8}u);")
+            elif u_count == 4:
                 lines.append(f"let av{i} = load_a4(ra{i} + k);")
             for u in range(u_count):
                 ku = "k" if u == 0 else f"k + {u}u"
