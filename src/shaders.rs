@@ -10,14 +10,16 @@ use crate::error::{Error, Result};
 
 /// One `.wgsl` file of `shaders/`, with its preludes prepended, since WGSL has no includes:
 /// `shaders/common.wgsl` (erf, GELU, expm1, grid helpers) always, and `shaders/weights.wgsl`
-/// (the f32/f16 weight bindings and loaders) for the files with weights.
+/// (the f32/f16 weight bindings and loaders) for the files with weights; a `with_base` file also
+/// gets its base file (e.g. `matmul_cpu` = the subgroup kernel on top of `matmul`'s bindings).
 pub struct ShaderFile {
     pub name: &'static str,
     pub source: &'static str,
 }
 
 macro_rules! shader_files {
-    (plain: [$($name:literal),* $(,)?], with_weights: [$($wname:literal),* $(,)?] $(,)?) => {
+    (plain: [$($name:literal),* $(,)?], with_weights: [$($wname:literal),* $(,)?],
+     with_base: [$(($xname:literal, $xbase:literal)),* $(,)?] $(,)?) => {
         pub const FILES: &[ShaderFile] = &[
             $(ShaderFile {
                 name: $name,
@@ -37,6 +39,18 @@ macro_rules! shader_files {
                     include_str!(concat!("../shaders/", $wname, ".wgsl"))
                 ),
             },)*
+            $(ShaderFile {
+                name: $xname,
+                source: concat!(
+                    include_str!("../shaders/common.wgsl"),
+                    "\n",
+                    include_str!("../shaders/weights.wgsl"),
+                    "\n",
+                    include_str!(concat!("../shaders/", $xbase, ".wgsl")),
+                    "\n",
+                    include_str!(concat!("../shaders/", $xname, ".wgsl"))
+                ),
+            },)*
         ];
     };
 }
@@ -44,6 +58,7 @@ macro_rules! shader_files {
 shader_files! {
     plain: ["elementwise", "layer_norm", "softmax", "resize", "layout", "attention", "rope"],
     with_weights: ["matmul", "conv2d", "conv_transpose2d"],
+    with_base: [("matmul_cpu", "matmul")],
 }
 
 /// A compute pipeline variant: one entry point of one file with its override constants.
@@ -181,7 +196,7 @@ mod tests {
 
     #[test]
     fn a_broken_override_is_reported() {
-        let k = Kernel::new("matmul", "matmul_cpu").with("NO_SUCH_CONSTANT", 1);
+        let k = Kernel::new("matmul_cpu", "matmul_cpu").with("NO_SUCH_CONSTANT", 1);
         let e = validate(&k).unwrap_err().to_string();
         assert!(e.contains("NO_SUCH_CONSTANT"), "{e}");
         let k = Kernel::new("matmul", "no_such_entry");

@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
-"""Generates the `matmul_cpu` entry point of shaders/matmul.wgsl (the lavapipe tuning).
+"""Generates the `matmul_cpu` entry point of shaders/matmul_cpu.wgsl (the lavapipe tuning).
 
 The kernel is written out with named accumulators because llvmpipe keeps function-local arrays
 in scratch memory; generating it keeps the accumulator lines consistent. Usage:
-    tools/gen_matmul_cpu.py ROWS VECS UNROLL [--write]
-ROWS rows per workgroup (uniform A loads), VECS vec4 per lane (lane-dependent W loads; lane l
-holds the 4*VECS consecutive columns band + l*4*VECS .. , band = 32 * VECS columns), UNROLL
-k-steps per loop iteration. --write replaces the block between the markers in
-shaders/matmul.wgsl and the CPU_ROWS / CPU_BAND constants of src/ops/matmul.rs; without it the
+    tools/gen_matmul_cpu.py ROWS VECS UNROLL [--inter] [--subgroup] [--write]
+ROWS rows per workgroup, VECS vec4 per lane (lane-dependent W loads; band = 32 * VECS columns;
+lane l holds the 4*VECS consecutive columns band + l*4*VECS.., or with --inter the columns
+band + j*32 + l*4), UNROLL (1 or 4) k-steps per loop iteration (4: one vec4 load of A per row).
+--subgroup (UNROLL 4, ROWS % 8 == 0): lane l loads the vec4 of row 8g + l and subgroupBroadcast
+hands it to the others, so each per-lane load fetches 8 different rows instead of 8 copies of one. --write replaces the block between the markers in
+shaders/matmul_cpu.wgsl and the CPU_ROWS / CPU_BAND constants of src/ops/matmul.rs; without it the
 snippet goes to stdout.
 """
 import pathlib
@@ -19,7 +21,7 @@ SUBGROUP = "--subgroup" in sys.argv
 
 def gen(rows: int, vecs: int, unroll: int, inter: bool) -> str:
     band = 32 * vecs
-    args = f"{rows} {vecs} {unroll}" + (" --inter" if inter else "")
+    args = f"{rows} {vecs} {unroll}" + (" --inter" if inter else "") + (" --subgroup" if SUBGROUP else "")
     vstride = 32 if inter else 4
     lstride = "4u" if inter else "(4u * CPU_VECS)"
     decl = "\n".join("    " + " ".join(f"var acc{i}_{j} = vec4<f32>(0.0);" for j in range(vecs)) for i in range(rows))
@@ -126,7 +128,7 @@ fn load_w_cols(row: u32, c: u32) -> vec4<f32> {{
 
 def write(snippet: str, rows: int, vecs: int) -> None:
     root = pathlib.Path(__file__).resolve().parent.parent
-    wgsl = root / "shaders" / "matmul.wgsl"
+    wgsl = root / "shaders" / "matmul_cpu.wgsl"
     text = wgsl.read_text()
     text = re.sub(r"// ---- begin generated.*?// ---- end generated ----\n", lambda _: snippet, text, flags=re.S)
     wgsl.write_text(text)
@@ -140,6 +142,7 @@ def write(snippet: str, rows: int, vecs: int) -> None:
 if __name__ == "__main__":
     r, v, u = (int(x) for x in sys.argv[1:4])
     assert u in (1, 4), "UNROLL is 1 or 4 (4: one vec4 load of A per row)"
+    assert not SUBGROUP or (u == 4 and r % 8 == 0), "--subgroup needs UNROLL 4 and ROWS % 8 == 0"
     s = gen(r, v, u, "--inter" in sys.argv[4:])
     if "--write" in sys.argv[4:]:
         write(s, r, v)

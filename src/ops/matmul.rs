@@ -1,5 +1,6 @@
 //! Matmul / linear: `out = epilogue(A · W + bias)` with optional GELU and residual-add epilogues,
-//! f32 or f16 weight storage. Shader: `shaders/matmul.wgsl`. The ZeroConv add of Align3R and
+//! f32 or f16 weight storage. Shaders: `shaders/matmul.wgsl` (and `matmul_cpu.wgsl`, the lavapipe
+//! tuning, which needs `Features::SUBGROUP`). The ZeroConv add of Align3R and
 //! HuPrior3R (a per-token linear accumulated into an existing tensor) is the residual epilogue:
 //! [`Graph::zero_conv_add`].
 
@@ -41,7 +42,7 @@ impl MatMul {
     /// only the CPU kernel reads A that way.
     fn kernel(&self, tuning: Tuning, a_vec: bool) -> Kernel {
         let k = match tuning {
-            Tuning::Cpu => Kernel::new("matmul", "matmul_cpu").with("A_VEC", a_vec as u32),
+            Tuning::Cpu => Kernel::new("matmul_cpu", "matmul_cpu").with("A_VEC", a_vec as u32),
             Tuning::Gpu => Kernel::new("matmul", "matmul_gpu"),
         };
         k.with("W_F16", (self.w_dtype == DType::F16) as u32)
