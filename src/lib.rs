@@ -13,6 +13,7 @@ pub mod graph;
 pub mod model;
 pub mod ops;
 pub mod outputs;
+pub mod pair;
 pub mod preprocess;
 pub mod selftest;
 pub mod shaders;

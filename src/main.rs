@@ -6,7 +6,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use huprior3r::bench::{bench_table, BenchResult};
 use huprior3r::device::{list_adapters, Device, DeviceOptions, Tuning};
-use huprior3r::{Error, Result};
+use huprior3r::model::{Config, Dust3r, LoadOptions};
+use huprior3r::{DType, Error, Result};
 
 #[derive(Parser)]
 #[command(
@@ -40,6 +41,44 @@ enum Cmd {
         /// Also write the results as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+    /// Reconstruct one image pair: `OUT/pair.safetensors` (view1.pts3d, view1.conf,
+    /// view2.pts3d_in_other_view, view2.conf), the same as .npy files, and depth/confidence PNGs.
+    Pair {
+        /// A model folder (config.json + model.safetensors) or a .safetensors with a `config`
+        /// metadata entry.
+        #[arg(long)]
+        model: PathBuf,
+        img1: PathBuf,
+        img2: PathBuf,
+        #[arg(short = 'o', long = "out")]
+        out: PathBuf,
+        /// Also write the encoder output and every decoder layer's output of both views.
+        #[arg(long)]
+        dump_intermediates: bool,
+        /// Weight storage on the device: f32 or f16.
+        #[arg(long, default_value = "f32")]
+        dtype: String,
+        /// Preprocessing size (default: the model's img_size; 224 selects the square-crop rule).
+        #[arg(long)]
+        image_size: Option<usize>,
+    },
+    /// Benchmark one pair with random weights: seconds per pair, slowest nodes, memory.
+    BenchPair {
+        /// Architecture preset (dust3r_224_linear, dust3r_512_linear, dust3r_512_dpt, monst3r_512_dpt).
+        #[arg(long, default_value = "dust3r_224_linear")]
+        preset: String,
+        /// Image size as WxH.
+        #[arg(long, default_value = "224x224")]
+        size: String,
+        #[arg(long, default_value = "f32")]
+        dtype: String,
+        /// Timed steady-state pairs.
+        #[arg(long, default_value_t = 1)]
+        iters: usize,
+        /// Nodes in the profile table.
+        #[arg(long, default_value_t = 10)]
+        top: usize,
     },
     /// Run a small end-to-end graph on the device, check it against the CPU reference, and
     /// print its profile (by op and by node) and a Chrome trace.
@@ -122,12 +161,93 @@ fn selftest(cli: &Cli, out: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
+#[allow(clippy::too_many_arguments)]
+fn pair(
+    cli: &Cli,
+    model: &std::path::Path,
+    img1: &std::path::Path,
+    img2: &std::path::Path,
+    out: &std::path::Path,
+    dump: bool,
+    dtype: &str,
+    image_size: Option<usize>,
+) -> Result<()> {
+    let dtype = DType::parse(dtype)?;
+    let dev = device(cli)?;
+    let t = std::time::Instant::now();
+    let m = Dust3r::load(
+        &dev,
+        model,
+        LoadOptions {
+            dtype,
+            keep_host: false,
+        },
+    )?;
+    println!(
+        "model {} ({} head, {:.1} MB of {} weights) loaded in {:.2} s on {}",
+        model.display(),
+        m.cfg.head_type.name(),
+        m.weight_bytes as f64 / 1e6,
+        dtype.name(),
+        t.elapsed().as_secs_f64(),
+        dev.info().name
+    );
+    let r = huprior3r::pair::run_pair(&m, img1, img2, out, dump, image_size)?;
+    print!("{}", r.text);
+    Ok(())
+}
+
+fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, top: usize) -> Result<()> {
+    let cfg = Config::preset(preset)?;
+    let dtype = DType::parse(dtype)?;
+    let (w, h) = size
+        .split_once('x')
+        .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
+        .ok_or_else(|| Error::Other(format!("--size `{size}`: expected WxH, e.g. 512x288")))?;
+    let dev = device(cli)?;
+    println!(
+        "adapter: {} ({:?}), tuning {}; preset {preset}",
+        dev.info().name,
+        dev.info().device_type,
+        dev.tuning().name()
+    );
+    let r = huprior3r::pair::bench_pair(
+        &dev,
+        cfg,
+        (h, w),
+        LoadOptions {
+            dtype,
+            keep_host: false,
+        },
+        iters,
+        top,
+    )?;
+    print!("{r}");
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.cmd {
         Cmd::Info => info(&cli),
         Cmd::BenchOps { filter, iters, json } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref()),
         Cmd::Selftest { out } => selftest(&cli, out),
+        Cmd::Pair {
+            model,
+            img1,
+            img2,
+            out,
+            dump_intermediates,
+            dtype,
+            image_size,
+        } => pair(&cli, model, img1, img2, out, *dump_intermediates, dtype, *image_size),
+        Cmd::BenchPair {
+            preset,
+            size,
+            dtype,
+            iters,
+            top,
+        } => bench_pair(&cli, preset, size, dtype, *iters, *top),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -186,6 +186,7 @@ impl Executable {
             for (chunk, windows) in &step.chunks {
                 let ctx = LaunchCtx {
                     tuning: device.tuning(),
+                    subgroups: device.features().contains(wgpu::Features::SUBGROUP),
                     inputs: in_meta.clone(),
                     output: out_meta.clone(),
                     chunk: chunk.clone(),

@@ -63,6 +63,16 @@ pub struct PlanLimits {
 }
 
 impl Plan {
+    /// Device bytes of the buffers this plan allocates for inputs, outputs and intermediates
+    /// (constants excluded: they belong to the model and are shared between plans).
+    pub fn activation_bytes(&self) -> u64 {
+        self.buffers
+            .iter()
+            .filter(|b| !matches!(b.role, BufferRole::Constant(_)))
+            .map(|b| b.size)
+            .sum()
+    }
+
     pub fn new(g: &Graph, lim: &PlanLimits) -> Result<Plan> {
         if g.outputs.is_empty() {
             return Err(Error::Graph("the graph has no outputs".into()));

@@ -78,6 +78,17 @@ impl Profile {
 
     /// Table of every node in execution order.
     pub fn table_by_node(&self) -> String {
+        self.node_table(self.nodes.iter())
+    }
+
+    /// The `n` slowest nodes, slowest first.
+    pub fn table_top_nodes(&self, n: usize) -> String {
+        let mut v: Vec<&NodeTime> = self.nodes.iter().collect();
+        v.sort_by(|a, b| b.ns.total_cmp(&a.ns));
+        self.node_table(v.into_iter().take(n))
+    }
+
+    fn node_table<'a>(&self, nodes: impl Iterator<Item = &'a NodeTime>) -> String {
         let total = self.total_ns();
         let mut s = String::new();
         let _ = writeln!(
@@ -85,7 +96,7 @@ impl Profile {
             "{:<40} {:<16} {:>8} {:>12} {:>7} {:>9} {:>8}",
             "node", "op", "launches", "µs", "%", "GFLOP/s", "GB/s"
         );
-        for n in &self.nodes {
+        for n in nodes {
             let _ = writeln!(
                 s,
                 "{:<40} {:<16} {:>8} {:>12.1} {:>6.1}% {:>9.2} {:>8.2}",

@@ -515,6 +515,7 @@ pub struct Dust3r {
     heads: [Head; 2],
     /// Bytes of all weights as stored on the device.
     pub weight_bytes: u64,
+    pub opts: LoadOptions,
     cache: Mutex<HashMap<PairKey, Arc<Executable>>>,
 }
 
@@ -614,6 +615,7 @@ impl Dust3r {
         device.wait()?;
         Ok(Dust3r {
             weight_bytes: l.weight_bytes,
+            opts,
             cfg,
             device: device.clone(),
             patch_embed,
@@ -784,6 +786,11 @@ impl Dust3r {
 
     pub fn device(&self) -> &Device {
         &self.device
+    }
+
+    /// Storage type of the matrix weights.
+    pub fn dtype(&self) -> DType {
+        self.opts.dtype
     }
 }
 

@@ -95,7 +95,10 @@ impl Op for MatMul {
         }
     }
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
-        let tuning = self.tuning.unwrap_or(ctx.tuning);
+        let tuning = match self.tuning.unwrap_or(ctx.tuning) {
+            Tuning::Cpu if !ctx.subgroups => Tuning::Gpu,
+            t => t,
+        };
         let out_rows_total = ctx.output.rows();
         let m = self.m / out_rows_total * ctx.chunk.out_rows;
         let (b, r) = self.input_index();

@@ -108,6 +108,9 @@ pub struct Launch {
 #[derive(Clone, Debug)]
 pub struct LaunchCtx {
     pub tuning: Tuning,
+    /// The device has `Features::SUBGROUP` (the lavapipe matmul needs it; without it the op
+    /// falls back to its GPU tuning).
+    pub subgroups: bool,
     pub inputs: Vec<TensorMeta>,
     pub output: TensorMeta,
     pub chunk: Chunk,

@@ -1,0 +1,239 @@
+//! The `huprior3r pair` job: two image files → one DUSt3R forward → `OUT/pair.safetensors`, the
+//! same tensors as `.npy` files, and depth / confidence previews, written all-or-nothing.
+//! Also the pair benchmark (`huprior3r bench-pair`): seconds per pair with random weights,
+//! the profiler's slowest nodes, device and host memory.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::time::Instant;
+
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::model::{Config, Dust3r, LoadOptions, PairOutput};
+use crate::outputs::{
+    conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
+};
+use crate::preprocess::load_image;
+use crate::tensor::{HostTensor, Rng};
+
+/// The z channel of a `[H, W, 3]` point map as a `[H, W]` depth map.
+pub fn depth_of(pts: &HostTensor) -> HostTensor {
+    let (h, w) = (pts.shape[0], pts.shape[1]);
+    HostTensor {
+        shape: vec![h, w],
+        data: pts.data.chunks_exact(3).map(|p| p[2]).collect(),
+    }
+}
+
+/// The named result tensors of a pair, in the order they are written.
+pub fn result_tensors(out: &PairOutput) -> Vec<(String, HostTensor)> {
+    let mut v = vec![
+        ("view1.pts3d".to_string(), out.pts3d.clone()),
+        ("view1.conf".to_string(), out.conf.clone()),
+        ("view2.pts3d_in_other_view".to_string(), out.pts3d_in_other_view.clone()),
+        ("view2.conf".to_string(), out.conf2.clone()),
+    ];
+    v.extend(out.intermediates.iter().cloned());
+    v
+}
+
+/// Writes `pair.safetensors`, one `.npy` per tensor, `view{1,2}_depth.png` and
+/// `view{1,2}_conf.png` into `out_dir`; nothing is written unless everything is.
+pub fn write_pair(out_dir: &Path, out: &PairOutput, metadata: std::collections::HashMap<String, String>) -> Result<()> {
+    let tensors = result_tensors(out);
+    let refs: Vec<(&str, &HostTensor)> = tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    let depth1 = depth_of(&out.pts3d);
+    let depth2 = depth_of(&out.pts3d_in_other_view);
+    let mut files: Vec<(String, FileWriter)> = Vec::new();
+    files.push((
+        "pair.safetensors".into(),
+        Box::new(move |p: &Path| write_safetensors(p, &refs, Some(metadata))),
+    ));
+    for (name, t) in &tensors {
+        files.push((format!("{name}.npy"), Box::new(move |p: &Path| write_npy(p, t))));
+    }
+    files.push((
+        "view1_depth.png".into(),
+        Box::new(|p: &Path| depth_preview_png(p, &depth1)),
+    ));
+    files.push((
+        "view2_depth.png".into(),
+        Box::new(|p: &Path| depth_preview_png(p, &depth2)),
+    ));
+    files.push((
+        "view1_conf.png".into(),
+        Box::new(|p: &Path| conf_preview_png(p, &out.conf)),
+    ));
+    files.push((
+        "view2_conf.png".into(),
+        Box::new(|p: &Path| conf_preview_png(p, &out.conf2)),
+    ));
+    write_all_atomically(out_dir, files)
+}
+
+/// What `run_pair` did, for the console.
+pub struct PairReport {
+    pub text: String,
+}
+
+/// Loads the images at the model's resolution (or `size`), runs the pair, writes the results.
+pub fn run_pair(
+    model: &Dust3r,
+    img1: &Path,
+    img2: &Path,
+    out_dir: &Path,
+    dump: bool,
+    size: Option<usize>,
+) -> Result<PairReport> {
+    let size = size.unwrap_or(model.cfg.img_size.0);
+    let t = Instant::now();
+    let a = load_image(img1, size)?;
+    let b = load_image(img2, size)?;
+    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t = Instant::now();
+    let exe = model.executable(a.true_shape, b.true_shape, dump)?;
+    let compile_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t = Instant::now();
+    let out = model.pair(&a.tensor, &b.tensor, dump)?;
+    let run_ms = t.elapsed().as_secs_f64() * 1e3;
+    let meta = std::collections::HashMap::from([
+        ("view1.image".to_string(), img1.display().to_string()),
+        ("view2.image".to_string(), img2.display().to_string()),
+        ("view1.true_shape".to_string(), format!("{:?}", a.true_shape)),
+        ("view2.true_shape".to_string(), format!("{:?}", b.true_shape)),
+        ("weights_dtype".to_string(), model.dtype().name().to_string()),
+    ]);
+    write_pair(out_dir, &out, meta)?;
+    let mut text = String::new();
+    let _ = writeln!(
+        text,
+        "view1 {} {}×{} → {}×{}; view2 {} {}×{} → {}×{} (W×H)",
+        img1.display(),
+        a.original.0,
+        a.original.1,
+        a.true_shape.1,
+        a.true_shape.0,
+        img2.display(),
+        b.original.0,
+        b.original.1,
+        b.true_shape.1,
+        b.true_shape.0
+    );
+    let _ = writeln!(
+        text,
+        "images {load_ms:.0} ms, compile {compile_ms:.0} ms ({} launches), forward {run_ms:.0} ms",
+        exe.launch_count()
+    );
+    let _ = writeln!(text, "wrote {}", out_dir.display());
+    Ok(PairReport { text })
+}
+
+/// Peak resident set of this process (VmHWM), bytes; 0 where /proc is unavailable.
+pub fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<u64>().ok()))
+        })
+        .map_or(0, |kb| kb * 1024)
+}
+
+/// Current resident set (VmRSS), bytes.
+pub fn rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<u64>().ok()))
+        })
+        .map_or(0, |kb| kb * 1024)
+}
+
+/// Benchmarks one pair of `(H, W)` images through `cfg` with random weights: load, compile, first
+/// and steady-state forward, the profile's `top` slowest nodes, and memory.
+pub fn bench_pair(
+    device: &Device,
+    cfg: Config,
+    hw: (usize, usize),
+    opts: LoadOptions,
+    iters: usize,
+    top: usize,
+) -> Result<String> {
+    let mut s = String::new();
+    let cpu0 = crate::bench::process_cpu_seconds();
+    let t = Instant::now();
+    let model = Dust3r::random(device, cfg, 1, opts)?;
+    let load_s = t.elapsed().as_secs_f64();
+    let rss_after_load = rss_bytes();
+    let t = Instant::now();
+    let exe = model.executable(hw, hw, false)?;
+    let compile_s = t.elapsed().as_secs_f64();
+    let mut rng = Rng::new(2);
+    let a = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
+    let b = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
+    let t = Instant::now();
+    let first = model.pair(&a, &b, false)?;
+    let first_s = t.elapsed().as_secs_f64();
+    if first.pts3d.data.iter().chain(&first.conf.data).any(|x| !x.is_finite()) {
+        return Err(Error::Other(
+            "bench-pair: the forward produced non-finite values".into(),
+        ));
+    }
+    let flops: u64 = exe.nodes().iter().map(|n| n.flops).sum();
+    let cpu1 = crate::bench::process_cpu_seconds();
+    let t = Instant::now();
+    for _ in 0..iters {
+        model.pair(&a, &b, false)?;
+    }
+    let steady_s = t.elapsed().as_secs_f64() / iters.max(1) as f64;
+    let cpu_per_pair = (crate::bench::process_cpu_seconds() - cpu1) / iters.max(1) as f64;
+    let profile = exe.profile(&[("view1.img", &a), ("view2.img", &b)])?;
+    let _ = writeln!(
+        s,
+        "model {} {}×{} (W×H), weights {} ({:.1} MB on device), {} launches",
+        model.cfg.head_type.name(),
+        hw.1,
+        hw.0,
+        opts.dtype.name(),
+        model.weight_bytes as f64 / 1e6,
+        exe.launch_count()
+    );
+    let _ = writeln!(
+        s,
+        "load {load_s:.2} s, compile {compile_s:.2} s ({} pipelines, {} new), first pair {first_s:.2} s",
+        exe.compile_times.pipelines, exe.compile_times.new_pipelines
+    );
+    let _ = writeln!(
+        s,
+        "steady state: {steady_s:.3} s per pair ({iters} runs), {:.1} GFLOP per pair, {:.2} GFLOP/s, {:.2} GFLOP per CPU-second ({cpu_per_pair:.2} CPU-s per pair)",
+        flops as f64 / 1e9,
+        flops as f64 / 1e9 / steady_s,
+        flops as f64 / 1e9 / cpu_per_pair.max(1e-9)
+    );
+    let _ = writeln!(
+        s,
+        "device memory: weights {:.1} MB + activations/inputs/outputs {:.1} MB (pool {:.1} MB) = {:.1} MB",
+        model.weight_bytes as f64 / 1e6,
+        exe.plan().activation_bytes() as f64 / 1e6,
+        exe.plan().pool_bytes as f64 / 1e6,
+        (model.weight_bytes + exe.plan().activation_bytes()) as f64 / 1e6
+    );
+    let _ = writeln!(
+        s,
+        "host: RSS after load {:.1} MB, peak RSS {:.1} MB; process CPU {:.1} s",
+        rss_after_load as f64 / 1e6,
+        peak_rss_bytes() as f64 / 1e6,
+        crate::bench::process_cpu_seconds() - cpu0
+    );
+    let _ = writeln!(
+        s,
+        "\nslowest {top} nodes ({}):\n{}",
+        profile.source,
+        profile.table_top_nodes(top)
+    );
+    let _ = writeln!(s, "by op:\n{}", profile.table_by_op());
+    Ok(s)
+}
