@@ -221,3 +221,70 @@ fn the_plan_is_reused_for_pairs_of_the_same_shape() {
     let r3 = model.pair(&c, &d, false).unwrap();
     assert_ne!(r1.pts3d.data, r3.pts3d.data);
 }
+
+#[test]
+fn dpt_maps_over_a_small_binding_limit_are_split_and_give_the_same_answer() {
+    use huprior3r::{Device, DeviceOptions};
+    let cfg = tiny(HeadType::Dpt);
+    let mut rng = Rng::new(21);
+    let (a, b) = (image(&mut rng, 48, 64), image(&mut rng, 48, 64));
+    let (guard, device) = test_device();
+    let model = Dust3r::random(&device, cfg.clone(), 21, LoadOptions::default()).unwrap();
+    let whole = model.pair(&a, &b, false).unwrap();
+    let launches = model.executable((48, 64), (48, 64), false).unwrap().launch_count();
+    drop((model, device, guard));
+    // 256 KiB: the 128-channel full-resolution map (48·64·128·4 B = 1.5 MiB) and the 256-channel
+    // refinenet maps exceed it, so the planner must split those ops into row chunks.
+    let small = Device::new(&DeviceOptions {
+        binding_limit: Some(256 << 10),
+        ..DeviceOptions::from_env()
+    })
+    .unwrap();
+    let model = Dust3r::random(&small, cfg, 21, LoadOptions::default()).unwrap();
+    let split = model.pair(&a, &b, false).unwrap();
+    let split_launches = model.executable((48, 64), (48, 64), false).unwrap().launch_count();
+    assert!(
+        split_launches > launches,
+        "{split_launches} launches split vs {launches} whole"
+    );
+    for (n, g, w) in [
+        ("pts3d", &split.pts3d, &whole.pts3d),
+        ("conf", &split.conf, &whole.conf),
+        (
+            "pts3d_in_other_view",
+            &split.pts3d_in_other_view,
+            &whole.pts3d_in_other_view,
+        ),
+    ] {
+        compare(n, g, w).check(Tol::F32).unwrap_or_else(|e| panic!("{n}: {e}"));
+    }
+}
+
+/// The released ViT-L/ViT-B 512 DPT shapes at 512×288 with random weights (slow on lavapipe:
+/// minutes; `cargo test --release --test dust3r -- --ignored`). The benchmark `bench-pair
+/// --preset dust3r_512_dpt --size 512x288` runs the same forward with timings.
+#[test]
+#[ignore]
+fn vit_large_512_dpt_runs_at_512x288() {
+    let (_guard, device) = test_device();
+    let model = Dust3r::random(
+        &device,
+        Config::preset("dust3r_512_dpt").unwrap(),
+        1,
+        LoadOptions::default(),
+    )
+    .unwrap();
+    let exe = model.executable((288, 512), (288, 512), false).unwrap();
+    let limit = device.binding_limit();
+    for b in &exe.plan().buffers {
+        // Buffers may exceed a binding; every binding window is checked by the planner.
+        assert!(b.size <= device.max_buffer_size());
+    }
+    let mut rng = Rng::new(4);
+    let (a, b) = (image(&mut rng, 288, 512), image(&mut rng, 288, 512));
+    let out = model.pair(&a, &b, false).unwrap();
+    assert_eq!(out.pts3d.shape, [288, 512, 3]);
+    assert!(out.pts3d.data.iter().chain(&out.conf.data).all(|x| x.is_finite()));
+    assert!(out.conf.data.iter().all(|&c| c >= 1.0));
+    println!("binding limit {limit} B, {} launches", exe.launch_count());
+}

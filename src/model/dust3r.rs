@@ -45,7 +45,13 @@ struct Loader<'a> {
     device: &'a Device,
     opts: LoadOptions,
     weight_bytes: u64,
+    /// Bytes queued for upload since the last wait: wgpu keeps a staging copy of each
+    /// `write_buffer` until the queue runs, so waiting every so often bounds the host peak.
+    pending_upload: u64,
 }
+
+/// Upload bytes after which the loader waits for the queue.
+const UPLOAD_FLUSH_BYTES: u64 = 64 << 20;
 
 impl Loader<'_> {
     fn constant(&mut self, name: String, t: &HostTensor, dtype: DType) -> Result<Arc<Constant>> {
@@ -55,6 +61,13 @@ impl Loader<'_> {
             c.release_host();
         }
         self.weight_bytes += c.meta.bytes();
+        self.pending_upload += c.meta.bytes();
+        if self.pending_upload >= UPLOAD_FLUSH_BYTES {
+            // An empty submit flushes the queued writes; the wait retires their staging memory.
+            self.device.queue().submit([]);
+            self.device.wait()?;
+            self.pending_upload = 0;
+        }
         Ok(c)
     }
 
@@ -585,6 +598,7 @@ impl Dust3r {
             device,
             opts,
             weight_bytes: 0,
+            pending_upload: 0,
         };
         let (ce, cd, p) = (cfg.enc_embed_dim, cfg.dec_embed_dim, cfg.patch_size);
         let patch_embed = l.conv(&vb.pp("patch_embed.proj"), &["weight"], 3, ce, p, true)?;
