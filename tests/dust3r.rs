@@ -140,6 +140,7 @@ fn tiny(head_type: HeadType) -> Config {
         head_type,
         img_size: (64, 64),
         rope_base: 100.0,
+        prior: None,
     }
 }
 
@@ -154,7 +155,7 @@ fn check_against_reference(cfg: Config, s1: (usize, usize), s2: (usize, usize), 
     let mut rng = Rng::new(seed);
     let (a, b) = (image(&mut rng, s1.0, s1.1), image(&mut rng, s2.0, s2.1));
     let got = model.pair(&a, &b, true).unwrap();
-    let want = model.pair_reference(&a, &b, true).unwrap();
+    let want = model.pair_reference(&a, &b, None, true).unwrap();
     assert_eq!(got.pts3d.shape, [s1.0, s1.1, 3]);
     assert_eq!(got.pts3d_in_other_view.shape, [s2.0, s2.1, 3]);
     assert_eq!(got.conf2.shape, [s2.0, s2.1]);

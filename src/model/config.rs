@@ -27,6 +27,46 @@ impl HeadType {
     }
 }
 
+/// How the human (SMPL) prior is fused (huprior3r.md §3 "Fusion variants").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Fusion {
+    /// Mono point map only (`pm_mono`); Align3R exactly when `pm_depth = 0`.
+    None,
+    /// A second point-map chain for SMPL whose injections are added ("w/o FFM").
+    Add,
+    /// The Feature Fusion Module (HuPrior3R).
+    Ffm,
+}
+
+impl Fusion {
+    pub fn name(self) -> &'static str {
+        match self {
+            Fusion::None => "none",
+            Fusion::Add => "add",
+            Fusion::Ffm => "ffm",
+        }
+    }
+    pub fn parse(s: &str) -> Option<Fusion> {
+        match s {
+            "none" => Some(Fusion::None),
+            "add" => Some(Fusion::Add),
+            "ffm" => Some(Fusion::Ffm),
+            _ => None,
+        }
+    }
+}
+
+/// The depth-prior branch of Align3R / HuPrior3R (network.md §10, huprior3r.md §3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PriorConfig {
+    pub fusion: Fusion,
+    /// Blocks of the point-map encoders `pm_mono` / `pm_smpl` (0 = Align3R's bare patch embed).
+    pub pm_depth: usize,
+}
+
+/// Heads of the FFM cross-attention (huprior3r.md §3 `MHA_8`).
+pub const FFM_HEADS: usize = 8;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
     pub enc_embed_dim: usize,
@@ -43,6 +83,10 @@ pub struct Config {
     pub img_size: (usize, usize),
     /// RoPE2D base, from `pos_embed = "RoPE{base}"`.
     pub rope_base: f32,
+    /// The depth / human prior branch; `None` = plain DUSt3R. From a checkpoint it is detected
+    /// from the tensors (huprior3r.md §5); `config.json` may state `fusion` / `pm_depth`, which
+    /// must then agree.
+    pub prior: Option<PriorConfig>,
 }
 
 /// The presets, by name.
@@ -69,11 +113,26 @@ impl Config {
             head_type,
             img_size: (img, img),
             rope_base: 100.0,
+            prior: None,
         };
         match name {
             "dust3r_224_linear" => Ok(vit_l_b(HeadType::Linear, 224)),
             "dust3r_512_linear" => Ok(vit_l_b(HeadType::Linear, 512)),
             "dust3r_512_dpt" | "monst3r_512_dpt" => Ok(vit_l_b(HeadType::Dpt, 512)),
+            "align3r_512_dpt" => Ok(Config {
+                prior: Some(PriorConfig {
+                    fusion: Fusion::None,
+                    pm_depth: 0,
+                }),
+                ..vit_l_b(HeadType::Dpt, 512)
+            }),
+            "huprior3r_512_dpt" => Ok(Config {
+                prior: Some(PriorConfig {
+                    fusion: Fusion::Ffm,
+                    pm_depth: 2,
+                }),
+                ..vit_l_b(HeadType::Dpt, 512)
+            }),
             other => Err(Error::Other(format!(
                 "unknown model preset `{other}` (known: {})",
                 PRESETS.join(", ")
@@ -141,6 +200,28 @@ impl Config {
             }
             Some(x) => return Err(bad("img_size", format!("must be [H, W] or an integer, got {x}"))),
         };
+        let fusion = match obj.get("fusion") {
+            None => None,
+            Some(Value::String(f)) => {
+                Some(Fusion::parse(f).ok_or_else(|| bad("fusion", format!("`{f}` is not one of none, add, ffm")))?)
+            }
+            Some(x) => return Err(bad("fusion", format!("must be a string, got {x}"))),
+        };
+        let pm_depth = match obj.get("pm_depth") {
+            None => None,
+            Some(x) => Some(
+                x.as_u64()
+                    .ok_or_else(|| bad("pm_depth", format!("must be a non-negative integer, got {x}")))?
+                    as usize,
+            ),
+        };
+        let prior = match (fusion, pm_depth) {
+            (None, None) => None,
+            (f, d) => Some(PriorConfig {
+                fusion: f.unwrap_or(Fusion::Ffm),
+                pm_depth: d.unwrap_or(0),
+            }),
+        };
         let cfg = Config {
             enc_embed_dim: uint("enc_embed_dim", Some(1024))?,
             enc_depth: uint("enc_depth", Some(24))?,
@@ -153,6 +234,7 @@ impl Config {
             head_type,
             img_size,
             rope_base,
+            prior,
         };
         cfg.validate(what)?;
         Ok(cfg)
@@ -170,6 +252,21 @@ impl Config {
                 )));
             }
         }
+        if let Some(p) = self.prior {
+            if self.n_pc() == 0 {
+                return Err(Error::Other(format!(
+                    "{what}: a depth-prior branch needs dec_depth ≥ 6 (dec_blocks_pc has dec_depth/2 − 2 blocks), got {}",
+                    self.dec_depth
+                )));
+            }
+            if p.fusion == Fusion::Ffm && self.dec_embed_dim % (4 * FFM_HEADS) != 0 {
+                return Err(Error::Other(format!(
+                    "{what}: the FFM's {FFM_HEADS}-head attention needs dec_embed_dim divisible by {}, got {}",
+                    4 * FFM_HEADS,
+                    self.dec_embed_dim
+                )));
+            }
+        }
         if self.head_type == HeadType::Dpt && self.patch_size != 16 {
             return Err(Error::Other(format!(
                 "{what}: the DPT head is built for patch_size 16, got {}",
@@ -177,6 +274,11 @@ impl Config {
             )));
         }
         Ok(())
+    }
+
+    /// Blocks of the point-map branch `dec_blocks_pc`: `dec_depth/2 − 2` (network.md §10.2).
+    pub fn n_pc(&self) -> usize {
+        (self.dec_depth / 2).saturating_sub(2)
     }
 
     /// DPT hooks `[0, 2L/4, 3L/4, L]` into the 1 + L decoder entries (network.md §7.2).
@@ -188,7 +290,7 @@ impl Config {
     /// The constructor arguments as published `config.json` text (with `Infinity` tokens).
     pub fn to_json(&self) -> String {
         format!(
-            "{{\n  \"conf_mode\": [\"exp\", 1, Infinity],\n  \"dec_depth\": {},\n  \"dec_embed_dim\": {},\n  \"dec_num_heads\": {},\n  \"depth_mode\": [\"exp\", -Infinity, Infinity],\n  \"enc_depth\": {},\n  \"enc_embed_dim\": {},\n  \"enc_num_heads\": {},\n  \"head_type\": \"{}\",\n  \"img_size\": [{}, {}],\n  \"landscape_only\": false,\n  \"mlp_ratio\": {},\n  \"output_mode\": \"pts3d\",\n  \"patch_embed_cls\": \"PatchEmbedDust3R\",\n  \"patch_size\": {},\n  \"pos_embed\": \"RoPE{}\"\n}}\n",
+            "{{\n  \"conf_mode\": [\"exp\", 1, Infinity],\n  \"dec_depth\": {},\n  \"dec_embed_dim\": {},\n  \"dec_num_heads\": {},\n  \"depth_mode\": [\"exp\", -Infinity, Infinity],\n  \"enc_depth\": {},\n  \"enc_embed_dim\": {},\n  \"enc_num_heads\": {},\n  \"head_type\": \"{}\",\n  \"img_size\": [{}, {}],\n  \"landscape_only\": false,\n  \"mlp_ratio\": {},\n  \"output_mode\": \"pts3d\",\n  \"patch_embed_cls\": \"PatchEmbedDust3R\",\n  \"patch_size\": {},\n  \"pos_embed\": \"RoPE{}\"{}\n}}\n",
             self.dec_depth,
             self.dec_embed_dim,
             self.dec_num_heads,
@@ -200,7 +302,12 @@ impl Config {
             self.img_size.1,
             self.mlp_ratio,
             self.patch_size,
-            self.rope_base
+            self.rope_base,
+            self.prior.map_or(String::new(), |p| format!(
+                ",\n  \"fusion\": \"{}\",\n  \"pm_depth\": {}",
+                p.fusion.name(),
+                p.pm_depth
+            ))
         )
     }
 }

@@ -18,7 +18,7 @@ use crate::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torc
 use crate::ops::rope::grid_positions;
 use crate::tensor::{DType, HostTensor};
 
-use super::config::{Config, HeadType};
+use super::config::{Config, Fusion, HeadType, PriorConfig, FFM_HEADS};
 use super::weights::{RandomWeights, SafetensorsFile, Vb, WeightSource};
 
 /// How weights are stored on the device, and whether the host copy is kept.
@@ -79,15 +79,20 @@ impl Loader<'_> {
 
     fn linear(&mut self, vb: &Vb, k: usize, n: usize) -> Result<Linear> {
         let w = vb.get("weight", &[n, k])?;
-        let mut wt = vec![0f32; k * n];
-        for o in 0..n {
-            for i in 0..k {
-                wt[i * n + o] = w.data[o * k + i];
-            }
-        }
-        let w = self.constant(vb.name("weight"), &HostTensor::new(&[k, n], wt)?, self.opts.dtype)?;
+        let w = self.constant(vb.name("weight"), &transpose(&w.data, n, k)?, self.opts.dtype)?;
         let b = Some(self.vector(vb, "bias", n)?);
         Ok(Linear { w, b })
+    }
+
+    /// A `Conv1d(k, n, 1)` applied per token (a ZeroConv): weight `[n, k, 1]`, run as a linear.
+    fn conv1d_linear(&mut self, vb: &Vb, k: usize, n: usize) -> Result<Linear> {
+        let w = vb.get("weight", &[n, k, 1])?;
+        let w = transpose(&w.data, n, k)?;
+        let w = self.constant(vb.name("weight"), &w, self.opts.dtype)?;
+        Ok(Linear {
+            w,
+            b: Some(self.vector(vb, "bias", n)?),
+        })
     }
 
     fn norm(&mut self, vb: &Vb, c: usize) -> Result<Norm> {
@@ -129,6 +134,17 @@ impl Loader<'_> {
             k,
         })
     }
+}
+
+/// PyTorch `[n, k]` (row-major) → `[k, n]`.
+fn transpose(w: &[f32], n: usize, k: usize) -> Result<HostTensor> {
+    let mut wt = vec![0f32; k * n];
+    for o in 0..n {
+        for i in 0..k {
+            wt[i * n + o] = w[o * k + i];
+        }
+    }
+    HostTensor::new(&[k, n], wt)
 }
 
 /// `y = x · W + b` with `W [K, N]`.
@@ -348,6 +364,218 @@ impl DecoderBlock {
     }
 }
 
+/// `pm_mono` / `pm_smpl` (huprior3r.md §3): a 16×16 patch embedding of a point map and
+/// `pm_depth` encoder-style blocks, no norm after. With no blocks it is Align3R's
+/// `patch_embed_point_cloud`.
+pub struct PointEncoder {
+    proj: Conv,
+    blocks: Vec<Block>,
+}
+
+impl PointEncoder {
+    fn forward(&self, g: &mut Graph, name: &str, pts: TensorId, view: View, base: f32) -> Result<TensorId> {
+        let w = g.constant(self.proj.w.clone())?;
+        let b = bias(g, &self.proj.b)?;
+        let p = self.proj.k;
+        let mut x = g.patch_embed(&format!("{name}.proj"), pts, w, b.unwrap(), p)?;
+        for (i, blk) in self.blocks.iter().enumerate() {
+            x = blk.forward(g, &format!("{name}.blocks.{i}"), x, view, base)?;
+        }
+        Ok(x)
+    }
+}
+
+/// The Feature Fusion Module of one view (huprior3r.md §3): 8-head cross-attention from
+/// `[E | F_mono]` to `F_smpl`, a gate MLP, `F_fused = F_mono + sigmoid(gate) ⊙ F_cross`.
+pub struct Ffm {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    proj: Linear,
+    gate0: Linear,
+    gate2: Linear,
+}
+
+/// What the FFM computed, for dumps.
+struct FfmOut {
+    cross: TensorId,
+    gate_logits: TensorId,
+    fused: TensorId,
+}
+
+impl Ffm {
+    fn load(l: &mut Loader, vb: &Vb, ce: usize, cp: usize) -> Result<Ffm> {
+        Ok(Ffm {
+            q: l.linear(&vb.pp("q"), ce + cp, cp)?,
+            k: l.linear(&vb.pp("k"), cp, cp)?,
+            v: l.linear(&vb.pp("v"), cp, cp)?,
+            proj: l.linear(&vb.pp("proj"), cp, cp)?,
+            gate0: l.linear(&vb.pp("gate.0"), 3 * cp, cp)?,
+            gate2: l.linear(&vb.pp("gate.2"), cp, cp)?,
+        })
+    }
+
+    fn forward(&self, g: &mut Graph, name: &str, e: TensorId, f_mono: TensorId, f_smpl: TensorId) -> Result<FfmOut> {
+        let cp = g.shape(f_mono)[1];
+        let qin = g.concat_channels(&format!("{name}.q_in"), e, f_mono)?;
+        let q = self.q.forward(g, &format!("{name}.q"), qin)?;
+        let k = self.k.forward(g, &format!("{name}.k"), f_smpl)?;
+        let v = self.v.forward(g, &format!("{name}.v"), f_smpl)?;
+        let scale = 1.0 / ((cp / FFM_HEADS) as f32).sqrt();
+        let a = g.attention(&format!("{name}.mha"), q, k, v, FFM_HEADS, scale, None)?;
+        let cross = self.proj.forward(g, &format!("{name}.proj"), a)?;
+        let c1 = g.concat_channels(&format!("{name}.gate_in.0"), cross, f_mono)?;
+        let gin = g.concat_channels(&format!("{name}.gate_in"), c1, f_smpl)?;
+        let h = self.gate0.forward_gelu(g, &format!("{name}.gate.0"), gin)?;
+        let gate_logits = self.gate2.forward(g, &format!("{name}.gate.2"), h)?;
+        let fused = g.gated_fusion(&format!("{name}.fuse"), f_mono, gate_logits, cross)?;
+        Ok(FfmOut {
+            cross,
+            gate_logits,
+            fused,
+        })
+    }
+}
+
+/// A point-token chain: `dec_blocks_pc` and its ZeroConvs `Z_0 … Z_{n_pc}`.
+pub struct PointChain {
+    blocks: Vec<Block>,
+    zero_convs: Vec<Linear>,
+}
+
+impl PointChain {
+    fn load(l: &mut Loader, vb: &Vb, blocks_key: &str, zc_key: &str, cfg: &Config) -> Result<PointChain> {
+        let cd = cfg.dec_embed_dim;
+        Ok(PointChain {
+            blocks: (0..cfg.n_pc())
+                .map(|i| Block::load(l, &vb.pp(blocks_key).pp(i), cd, cfg.dec_num_heads, cfg.mlp_ratio))
+                .collect::<Result<_>>()?,
+            zero_convs: (0..=cfg.n_pc())
+                .map(|i| l.conv1d_linear(&vb.pp(zc_key).pp(i).pp(0), cd, cd))
+                .collect::<Result<_>>()?,
+        })
+    }
+}
+
+/// The depth / human prior branch (network.md §10, huprior3r.md §3).
+pub struct PriorBranch {
+    pub cfg: PriorConfig,
+    pm_mono: PointEncoder,
+    pm_smpl: Option<PointEncoder>,
+    ffm: Option<[Ffm; 2]>,
+    chain: PointChain,
+    /// `fusion = add`: `dec_blocks_pc_smpl` / `zero_convs_smpl`.
+    smpl_chain: Option<PointChain>,
+}
+
+/// The prior point maps of one pair at network resolution, channels-last `[H, W, 3]`
+/// (normalised as huprior3r.md §2; SMPL zero outside the body).
+#[derive(Clone, Debug)]
+pub struct PairPriors {
+    pub pts_mono: [HostTensor; 2],
+    /// Unused by `fusion = none` (Align3R).
+    pub pts_smpl: [HostTensor; 2],
+}
+
+/// A view's point tokens entering the decoder: `P0` (fused or mono) and, for `add`, the SMPL
+/// chain's `Ps0`.
+#[derive(Clone, Copy)]
+struct PriorTokens {
+    p0: TensorId,
+    ps0: Option<TensorId>,
+}
+
+/// The prior configuration a checkpoint's tensors imply (huprior3r.md §5 "Detection").
+pub fn detect_prior(names: &std::collections::BTreeSet<String>) -> Option<PriorConfig> {
+    let any = |p: &str| names.iter().any(|n| n.starts_with(p));
+    let fusion = if any("ffm1.") {
+        Fusion::Ffm
+    } else if any("dec_blocks_pc_smpl.") {
+        Fusion::Add
+    } else if any("pm_mono.") || any("patch_embed_point_cloud.") {
+        Fusion::None
+    } else {
+        return None;
+    };
+    let pm_depth = names
+        .iter()
+        .filter_map(|n| {
+            n.strip_prefix("pm_mono.blocks.")?
+                .split('.')
+                .next()?
+                .parse::<usize>()
+                .ok()
+        })
+        .max()
+        .map_or(0, |m| m + 1);
+    Some(PriorConfig { fusion, pm_depth })
+}
+
+impl PriorBranch {
+    fn load(l: &mut Loader, vb: &Vb, cfg: &Config, pc: PriorConfig) -> Result<PriorBranch> {
+        let (ce, cd, p) = (cfg.enc_embed_dim, cfg.dec_embed_dim, cfg.patch_size);
+        let encoder = |l: &mut Loader, key: &str, proj: Conv| -> Result<PointEncoder> {
+            Ok(PointEncoder {
+                proj,
+                blocks: (0..pc.pm_depth)
+                    .map(|i| Block::load(l, &vb.pp(key).pp("blocks").pp(i), cd, cfg.dec_num_heads, cfg.mlp_ratio))
+                    .collect::<Result<_>>()?,
+            })
+        };
+        // `pm_mono.proj` or its Align3R name; both present must agree (huprior3r.md §5).
+        let (a, b) = ("pm_mono.proj", "patch_embed_point_cloud.proj");
+        if vb.contains(&format!("{a}.weight")) && vb.contains(&format!("{b}.weight")) {
+            for key in ["weight", "bias"] {
+                let shape: &[usize] = if key == "weight" { &[cd, 3, p, p] } else { &[cd] };
+                let x = vb.pp(a).get(key, shape)?;
+                let y = vb.pp(b).get(key, shape)?;
+                if x.data != y.data {
+                    return Err(Error::Input {
+                        name: format!("{a}.{key}"),
+                        msg: format!(
+                            "differs from its alias {b}.{key}; a checkpoint may hold either, not two different tensors"
+                        ),
+                    });
+                }
+            }
+        }
+        let mono_key = if vb.contains(&format!("{a}.weight")) || !vb.contains(&format!("{b}.weight")) {
+            a
+        } else {
+            b
+        };
+        let proj = l.conv(&vb.pp(mono_key), &["weight"], 3, cd, p, true)?;
+        let pm_mono = encoder(l, "pm_mono", proj)?;
+        let pm_smpl = match pc.fusion {
+            Fusion::None => None,
+            _ => {
+                let proj = l.conv(&vb.pp("pm_smpl.proj"), &["weight"], 3, cd, p, true)?;
+                Some(encoder(l, "pm_smpl", proj)?)
+            }
+        };
+        let ffm = match pc.fusion {
+            Fusion::Ffm => Some([
+                Ffm::load(l, &vb.pp("ffm1"), ce, cd)?,
+                Ffm::load(l, &vb.pp("ffm2"), ce, cd)?,
+            ]),
+            _ => None,
+        };
+        let chain = PointChain::load(l, vb, "dec_blocks_pc", "zero_convs", cfg)?;
+        let smpl_chain = match pc.fusion {
+            Fusion::Add => Some(PointChain::load(l, vb, "dec_blocks_pc_smpl", "zero_convs_smpl", cfg)?),
+            _ => None,
+        };
+        Ok(PriorBranch {
+            cfg: pc,
+            pm_mono,
+            pm_smpl,
+            ffm,
+            chain,
+            smpl_chain,
+        })
+    }
+}
+
 /// `LinearPts3d` (network.md §7.1).
 pub struct LinearHead {
     proj: Linear,
@@ -526,6 +754,7 @@ pub struct Dust3r {
     dec_blocks: [Vec<DecoderBlock>; 2],
     dec_norm: Norm,
     heads: [Head; 2],
+    prior: Option<PriorBranch>,
     /// Bytes of all weights as stored on the device.
     pub weight_bytes: u64,
     pub opts: LoadOptions,
@@ -566,7 +795,29 @@ impl Dust3r {
     /// Loads a model: a folder with `config.json` and `model.safetensors` (the Hugging Face
     /// layout), or a single `.safetensors` whose metadata holds the config JSON under `config`.
     pub fn load(device: &Device, path: &Path, opts: LoadOptions) -> Result<Dust3r> {
-        let (cfg, file) = open_model(path)?;
+        let (mut cfg, file) = open_model(path)?;
+        let detected = detect_prior(&file.names());
+        match (cfg.prior, detected) {
+            (Some(stated), Some(found)) if stated != found => {
+                return Err(Error::Input {
+                    name: path.display().to_string(),
+                    msg: format!(
+                        "config states fusion `{}` with pm_depth {}, but the tensors are those of fusion `{}` with pm_depth {}",
+                        stated.fusion.name(),
+                        stated.pm_depth,
+                        found.fusion.name(),
+                        found.pm_depth
+                    ),
+                })
+            }
+            (Some(_), None) => {
+                return Err(Error::Input {
+                    name: path.display().to_string(),
+                    msg: "config states a prior branch (fusion / pm_depth) but the checkpoint has no pm_mono / patch_embed_point_cloud tensors".into(),
+                })
+            }
+            _ => cfg.prior = detected,
+        }
         let file = Arc::new(file);
         let model = Dust3r::from_source(device, cfg, file.clone(), opts)?;
         let unexpected: Vec<String> = file.unused().into_iter().filter(|k| !expected_unused(k)).collect();
@@ -625,6 +876,10 @@ impl Dust3r {
             })
         };
         let heads = [head(1, &mut l)?, head(2, &mut l)?];
+        let prior = match cfg.prior {
+            Some(pc) => Some(PriorBranch::load(&mut l, &vb, &cfg, pc)?),
+            None => None,
+        };
         // Weight uploads were queued; finish them so upload errors surface at load.
         device.wait()?;
         Ok(Dust3r {
@@ -639,6 +894,7 @@ impl Dust3r {
             dec_blocks,
             dec_norm,
             heads,
+            prior,
             cache: Mutex::new(HashMap::new()),
         })
     }
@@ -691,6 +947,45 @@ impl Dust3r {
             views.push(view);
             enc.push(e);
         }
+        // The prior branch: point-map tokens of both views (and the FFM), huprior3r.md §3.
+        let mut pts: Option<[PriorTokens; 2]> = None;
+        if let Some(pb) = &self.prior {
+            let mut per_view = Vec::new();
+            for (v, (h, w)) in [(1, s1), (2, s2)] {
+                let view = views[v - 1];
+                let mono = g.input(&format!("view{v}.pts_mono"), &[h, w, 3])?;
+                let f_mono = pb
+                    .pm_mono
+                    .forward(&mut g, &format!("view{v}.pm_mono"), mono, view, base)?;
+                if dump {
+                    g.output(&format!("view{v}.pm_mono"), f_mono)?;
+                }
+                let mut t = PriorTokens { p0: f_mono, ps0: None };
+                if let Some(pm_smpl) = &pb.pm_smpl {
+                    let smpl = g.input(&format!("view{v}.pts_smpl"), &[h, w, 3])?;
+                    let f_smpl = pm_smpl.forward(&mut g, &format!("view{v}.pm_smpl"), smpl, view, base)?;
+                    if dump {
+                        g.output(&format!("view{v}.pm_smpl"), f_smpl)?;
+                    }
+                    match &pb.ffm {
+                        Some(ffm) => {
+                            let o =
+                                ffm[v - 1].forward(&mut g, &format!("view{v}.ffm{v}"), enc[v - 1], f_mono, f_smpl)?;
+                            if dump {
+                                g.output(&format!("view{v}.ffm.cross"), o.cross)?;
+                                let gate = g.sigmoid(&format!("view{v}.ffm{v}.gate"), o.gate_logits)?;
+                                g.output(&format!("view{v}.ffm.gate"), gate)?;
+                                g.output(&format!("view{v}.ffm.fused"), o.fused)?;
+                            }
+                            t.p0 = o.fused;
+                        }
+                        None => t.ps0 = Some(f_smpl),
+                    }
+                }
+                per_view.push(t);
+            }
+            pts = Some([per_view[0], per_view[1]]);
+        }
         // Decoders in lock-step: both read the other's previous layer (network.md §6).
         let mut f = Vec::new();
         for v in 0..2 {
@@ -702,13 +997,24 @@ impl Dust3r {
             }
             f.push(d);
         }
+        // Point-token streams of each view: (mono or fused chain, SMPL chain for `add`).
+        let mut streams: Vec<(TensorId, Option<TensorId>)> = Vec::new();
+        if let (Some(pb), Some(pt)) = (&self.prior, &pts) {
+            for v in 0..2 {
+                streams.push((pt[v].p0, pt[v].ps0));
+                f[v] = self.inject(&mut g, pb, v, 0, f[v], streams[v])?;
+                if dump {
+                    g.output(&format!("view{}.dec.inject0", v + 1), f[v])?;
+                }
+            }
+        }
         let mut dec: [Vec<TensorId>; 2] = [vec![enc[0]], vec![enc[1]]];
         for l in 0..cfg.dec_depth {
             let key = ["dec_blocks", "dec_blocks2"];
             let mut next = Vec::new();
             for v in 0..2 {
                 let o = 1 - v;
-                let x = self.dec_blocks[v][l].forward(
+                let mut x = self.dec_blocks[v][l].forward(
                     &mut g,
                     &format!("view{}.{}.{l}", v + 1, key[v]),
                     f[v],
@@ -717,6 +1023,38 @@ impl Dust3r {
                     views[o],
                     base,
                 )?;
+                if let Some(pb) = self.prior.as_ref().filter(|_| l < cfg.n_pc()) {
+                    let vn = v + 1;
+                    let (p, ps) = streams[v];
+                    let p = pb.chain.blocks[l].forward(
+                        &mut g,
+                        &format!("view{vn}.dec_blocks_pc.{l}"),
+                        p,
+                        views[v],
+                        base,
+                    )?;
+                    if dump {
+                        g.output(&format!("view{vn}.pc.block{l}"), p)?;
+                    }
+                    let ps = match (ps, &pb.smpl_chain) {
+                        (Some(ps), Some(sc)) => {
+                            let ps = sc.blocks[l].forward(
+                                &mut g,
+                                &format!("view{vn}.dec_blocks_pc_smpl.{l}"),
+                                ps,
+                                views[v],
+                                base,
+                            )?;
+                            if dump {
+                                g.output(&format!("view{vn}.pcs.block{l}"), ps)?;
+                            }
+                            Some(ps)
+                        }
+                        _ => None,
+                    };
+                    streams[v] = (p, ps);
+                    x = self.inject(&mut g, pb, v, l + 1, x, streams[v])?;
+                }
                 if dump {
                     g.output(&format!("view{}.dec.block{l}", v + 1), x)?;
                 }
@@ -761,6 +1099,29 @@ impl Dust3r {
         Ok(g)
     }
 
+    /// Injection point `i` into view `v`'s decoder stream: `x + Z_i(P)` (`+ Zs_i(Ps)` for
+    /// `fusion = add`, in that order).
+    fn inject(
+        &self,
+        g: &mut Graph,
+        pb: &PriorBranch,
+        v: usize,
+        i: usize,
+        x: TensorId,
+        (p, ps): (TensorId, Option<TensorId>),
+    ) -> Result<TensorId> {
+        let vn = v + 1;
+        let z = &pb.chain.zero_convs[i];
+        let (w, b) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
+        let mut x = g.zero_conv_add(&format!("view{vn}.zero_convs.{i}"), x, p, w, b)?;
+        if let (Some(ps), Some(sc)) = (ps, &pb.smpl_chain) {
+            let z = &sc.zero_convs[i];
+            let (w, b) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
+            x = g.zero_conv_add(&format!("view{vn}.zero_convs_smpl.{i}"), x, ps, w, b)?;
+        }
+        Ok(x)
+    }
+
     /// The compiled graph for a pair of shapes, compiled on first use and cached.
     pub fn executable(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Arc<Executable>> {
         let key = PairKey {
@@ -780,22 +1141,107 @@ impl Dust3r {
         Ok(exe)
     }
 
-    /// Runs one pair of normalised images `[H, W, 3]` (see `preprocess`).
+    /// Runs one pair of normalised images `[H, W, 3]` (see `preprocess`) through a model
+    /// without a prior branch (DUSt3R / MonST3R).
     pub fn pair(&self, img1: &HostTensor, img2: &HostTensor, dump: bool) -> Result<PairOutput> {
-        let s1 = image_shape("view1.img", img1)?;
-        let s2 = image_shape("view2.img", img2)?;
+        self.pair_with_priors(img1, img2, None, dump)
+    }
+
+    /// Runs one pair; `priors` are required exactly when the model has a prior branch
+    /// (Align3R / HuPrior3R).
+    pub fn pair_with_priors(
+        &self,
+        img1: &HostTensor,
+        img2: &HostTensor,
+        priors: Option<&PairPriors>,
+        dump: bool,
+    ) -> Result<PairOutput> {
+        let (s1, s2, inputs) = self.pair_inputs(img1, img2, priors)?;
         let exe = self.executable(s1, s2, dump)?;
-        let outs = exe.run(&[("view1.img", img1), ("view2.img", img2)])?;
+        let outs = exe.run(&inputs)?;
         split_outputs(outs.0)
     }
 
     /// The same pair through the ops' CPU references (needs `keep_host`): the oracle of the
     /// network tests where no golden data exists.
-    pub fn pair_reference(&self, img1: &HostTensor, img2: &HostTensor, dump: bool) -> Result<PairOutput> {
+    pub fn pair_reference(
+        &self,
+        img1: &HostTensor,
+        img2: &HostTensor,
+        priors: Option<&PairPriors>,
+        dump: bool,
+    ) -> Result<PairOutput> {
+        let (s1, s2, inputs) = self.pair_inputs(img1, img2, priors)?;
+        let g = self.build_pair(s1, s2, dump)?;
+        split_outputs(g.run_reference(&inputs)?)
+    }
+
+    /// Checks images and priors against the model; the named graph inputs.
+    #[allow(clippy::type_complexity)]
+    fn pair_inputs<'a>(
+        &self,
+        img1: &'a HostTensor,
+        img2: &'a HostTensor,
+        priors: Option<&'a PairPriors>,
+    ) -> Result<((usize, usize), (usize, usize), Vec<(&'static str, &'a HostTensor)>)> {
         let s1 = image_shape("view1.img", img1)?;
         let s2 = image_shape("view2.img", img2)?;
-        let g = self.build_pair(s1, s2, dump)?;
-        split_outputs(g.run_reference(&[("view1.img", img1), ("view2.img", img2)])?)
+        let mut inputs = vec![("view1.img", img1), ("view2.img", img2)];
+        match (&self.prior, priors) {
+            (None, None) => {}
+            (None, Some(_)) => {
+                return Err(Error::Input {
+                    name: "priors".into(),
+                    msg: "this model has no depth-prior branch (a DUSt3R / MonST3R checkpoint); run it without priors"
+                        .into(),
+                })
+            }
+            (Some(pb), None) => {
+                return Err(Error::Input {
+                    name: "priors".into(),
+                    msg: format!(
+                        "this {} model (fusion `{}`) needs its priors: a mono-depth point map{} per view",
+                        if pb.cfg.fusion == Fusion::None && pb.cfg.pm_depth == 0 {
+                            "Align3R"
+                        } else {
+                            "HuPrior3R"
+                        },
+                        pb.cfg.fusion.name(),
+                        if pb.cfg.fusion == Fusion::None {
+                            ""
+                        } else {
+                            " and an SMPL point map"
+                        }
+                    ),
+                })
+            }
+            (Some(pb), Some(pr)) => {
+                let names = [
+                    ["view1.pts_mono", "view2.pts_mono"],
+                    ["view1.pts_smpl", "view2.pts_smpl"],
+                ];
+                let maps: [&[HostTensor; 2]; 2] = [&pr.pts_mono, &pr.pts_smpl];
+                let used = if pb.pm_smpl.is_some() { 2 } else { 1 };
+                for k in 0..used {
+                    for (v, s) in [s1, s2].into_iter().enumerate() {
+                        let t = &maps[k][v];
+                        if t.shape != [s.0, s.1, 3] {
+                            return Err(Error::Input {
+                                name: names[k][v].into(),
+                                msg: format!("shape {:?}, the view's image needs [{}, {}, 3]", t.shape, s.0, s.1),
+                            });
+                        }
+                        inputs.push((names[k][v], t));
+                    }
+                }
+            }
+        }
+        Ok((s1, s2, inputs))
+    }
+
+    /// The prior branch's configuration, if the model has one.
+    pub fn prior_config(&self) -> Option<PriorConfig> {
+        self.prior.as_ref().map(|p| p.cfg)
     }
 
     pub fn device(&self) -> &Device {

@@ -4,5 +4,5 @@ pub mod config;
 pub mod dust3r;
 pub mod weights;
 
-pub use config::{Config, HeadType};
-pub use dust3r::{Dust3r, LoadOptions, PairOutput};
+pub use config::{Config, Fusion, HeadType, PriorConfig};
+pub use dust3r::{Dust3r, LoadOptions, PairOutput, PairPriors};

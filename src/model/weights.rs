@@ -182,8 +182,10 @@ impl WeightSource for RandomWeights {
         Ok(rng.tensor(shape, -s, s))
     }
 
-    fn contains(&self, _name: &str) -> bool {
-        true
+    /// Every tensor under its canonical name; the aliases a checkpoint may use instead
+    /// (`patch_embed_point_cloud.*`, `scratch.layer_rn.*`) are absent.
+    fn contains(&self, name: &str) -> bool {
+        !name.starts_with("patch_embed_point_cloud.") && !name.contains(".scratch.layer_rn.")
     }
 
     fn describe(&self) -> String {

@@ -385,3 +385,38 @@ def model_from_config(cfg: dict, variant: str | None = None) -> Model:
     assert cfg.get("head_type", "linear") == "linear", "only the linear head is implemented"
     return Model(cfg["enc_embed_dim"], cfg["enc_depth"], cfg["enc_num_heads"], cfg["dec_embed_dim"],
                  cfg["dec_depth"], cfg["dec_num_heads"], variant=variant, pm_depth=cfg.get("pm_depth", 0))
+
+
+def detect_variant(keys) -> tuple[str, int]:
+    """huprior3r.md §5 detection: (variant, pm_depth) from checkpoint key names."""
+    keys = list(keys)
+    if any(k.startswith("ffm1.") for k in keys):
+        v = "ffm"
+    elif any(k.startswith("dec_blocks_pc_smpl.") for k in keys):
+        v = "add"
+    elif any(k.startswith("pm_mono.") for k in keys):
+        v = "none"
+    elif any(k.startswith("patch_embed_point_cloud.") for k in keys):
+        v = "align3r"
+    else:
+        v = "dust3r"
+    idx = {int(k.split(".")[2]) for k in keys if k.startswith("pm_mono.blocks.")}
+    return v, len(idx)
+
+
+def load_case(case_dir: str, dtype=torch.float64) -> Model:
+    """Build + load a model from an HF-style folder (config.json + model.safetensors)."""
+    import json
+    import os
+
+    from safetensors.torch import load_file
+
+    cfg = json.load(open(os.path.join(case_dir, "config.json")))
+    sd = load_file(os.path.join(case_dir, "model.safetensors"))
+    variant, pm_depth = detect_variant(sd)
+    if variant == "none" and pm_depth == 0 and "patch_embed_point_cloud.proj.weight" in sd:
+        variant = "align3r"
+    cfg = dict(cfg, pm_depth=pm_depth)
+    m = model_from_config(cfg, variant)
+    m.load_state_dict(sd, strict=True)
+    return m.to(dtype).eval()
