@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use crate::device::Device;
 use crate::error::{Error, Result};
-use crate::model::{Config, Dust3r, LoadOptions, PairOutput};
+use crate::model::{Config, Dust3r, LoadOptions, PairOutput, PairPriors};
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
@@ -152,6 +152,14 @@ pub fn rss_bytes() -> u64 {
         .map_or(0, |kb| kb * 1024)
 }
 
+/// Whether a graph node belongs to the depth / human prior branch (by its checkpoint-mirroring
+/// name).
+pub fn is_prior_node(name: &str) -> bool {
+    [".pm_mono", ".pm_smpl", ".ffm", ".dec_blocks_pc", ".zero_convs"]
+        .iter()
+        .any(|k| name.contains(k))
+}
+
 /// Benchmarks one pair of `(H, W)` images through `cfg` with random weights: load, compile, first
 /// and steady-state forward, the profile's `top` slowest nodes, and memory.
 pub fn bench_pair(
@@ -174,8 +182,28 @@ pub fn bench_pair(
     let mut rng = Rng::new(2);
     let a = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
     let b = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
+    let map = |rng: &mut Rng| rng.tensor(&[hw.0, hw.1, 3], 0.0, 1.0);
+    let priors = model.prior_config().map(|_| PairPriors {
+        pts_mono: [map(&mut rng), map(&mut rng)],
+        pts_smpl: [map(&mut rng), map(&mut rng)],
+    });
+    let mut inputs: Vec<(&str, &HostTensor)> = vec![("view1.img", &a), ("view2.img", &b)];
+    if let Some(p) = &priors {
+        inputs.extend([
+            ("view1.pts_mono", &p.pts_mono[0]),
+            ("view2.pts_mono", &p.pts_mono[1]),
+            ("view1.pts_smpl", &p.pts_smpl[0]),
+            ("view2.pts_smpl", &p.pts_smpl[1]),
+        ]);
+        if model
+            .prior_config()
+            .is_some_and(|c| c.fusion == crate::model::Fusion::None)
+        {
+            inputs.truncate(4);
+        }
+    }
     let t = Instant::now();
-    let first = model.pair(&a, &b, false)?;
+    let first = model.pair_with_priors(&a, &b, priors.as_ref(), false)?;
     let first_s = t.elapsed().as_secs_f64();
     if first.pts3d.data.iter().chain(&first.conf.data).any(|x| !x.is_finite()) {
         return Err(Error::Other(
@@ -186,11 +214,11 @@ pub fn bench_pair(
     let cpu1 = crate::bench::process_cpu_seconds();
     let t = Instant::now();
     for _ in 0..iters {
-        model.pair(&a, &b, false)?;
+        model.pair_with_priors(&a, &b, priors.as_ref(), false)?;
     }
     let steady_s = t.elapsed().as_secs_f64() / iters.max(1) as f64;
     let cpu_per_pair = (crate::bench::process_cpu_seconds() - cpu1) / iters.max(1) as f64;
-    let profile = exe.profile(&[("view1.img", &a), ("view2.img", &b)])?;
+    let profile = exe.profile(&inputs)?;
     let _ = writeln!(
         s,
         "model {} {}×{} (W×H), weights {} ({:.1} MB on device), {} launches",
@@ -228,6 +256,23 @@ pub fn bench_pair(
         peak_rss_bytes() as f64 / 1e6,
         crate::bench::process_cpu_seconds() - cpu0
     );
+    if model.prior_config().is_some() {
+        let prior_ns: f64 = profile
+            .nodes
+            .iter()
+            .filter(|n| is_prior_node(&n.name))
+            .map(|n| n.ns)
+            .sum();
+        let total = profile.total_ns();
+        let _ = writeln!(
+            s,
+            "prior branch (pm_mono, pm_smpl, ffm, dec_blocks_pc*, zero_convs*): {:.2} s of {:.2} s profiled = {:.1}%; whole / trunk-only = {:.3}",
+            prior_ns / 1e9,
+            total / 1e9,
+            100.0 * prior_ns / total.max(1.0),
+            total / (total - prior_ns).max(1.0)
+        );
+    }
     let _ = writeln!(
         s,
         "\nslowest {top} nodes ({}):\n{}",
