@@ -7,6 +7,7 @@
 //! Shaders live in `shaders/`, one file per op family; [`shaders`] registers every variant.
 
 pub mod bench;
+pub mod depth_io;
 pub mod device;
 pub mod error;
 pub mod graph;
@@ -15,6 +16,7 @@ pub mod ops;
 pub mod outputs;
 pub mod pair;
 pub mod preprocess;
+pub mod prior;
 pub mod selftest;
 pub mod shaders;
 pub mod tensor;

@@ -1,0 +1,844 @@
+//! The HuPrior3R hybrid depth prior on the CPU (huprior3r.md §2, network.md §10.1).
+//!
+//! Per frame: a RANSAC fit of `d_smpl ≈ S·d_mono + B` ([`fit_scale_shift`]), the aligned depth
+//! `D_aligned = S·D_mono + B`, the unprojection of `D_aligned` and `D_smpl` with the SMPL focal
+//! (`cx = W0/2`, `cy = H0/2`), the shared per-channel min-max normalisation ([`hybrid_prior`],
+//! steps 1–4), and the resize + centre crop to the network size ([`resize_points_to_network`],
+//! step 5, OpenCV `cv2.resize` maths). [`resize_bilinear_map`] brings a depth map of another size
+//! to `H0 × W0` first (PyTorch `align_corners=False` bilinear).
+//!
+//! # Choices where the spec is silent (documented behaviour)
+//! - The mask is `d_smpl > 0` (`+inf` is in it, NaN is not). A mask pixel whose mono or SMPL depth is
+//!   NaN, ±inf or ≤ 0 is left out of the fit and counted in [`Fit::n_invalid`].
+//! - Two-point model: `S = (y_j − y_i)/(x_j − x_i)`, `B = y_i − S·x_i`. A sample whose `S` or `B` is not
+//!   finite (possible only for pathological inputs) has no inliers. If no sample has an inlier (or every
+//!   sample is degenerate), the median fallback is used.
+//! - Tie rule: most inliers, then the smaller summed inlier residual (a sequential f64 sum in row-major
+//!   pixel order), then the earlier iteration.
+//! - Refit: the centred OLS formula over the winner's inliers in row-major order.
+//! - `inlier_ratio` is measured under the final model, fallbacks included; 0 when `n_valid = 0`.
+//! - No valid pixel (empty mask, or every mask pixel invalid): `S = 1`, `B = 0`, [`Fallback::NoPrior`],
+//!   and the SMPL point map is all zeros.
+//! - `D_aligned` is `S·d + B` computed in f64 at every pixel and stored as f32, so a NaN mono depth
+//!   stays NaN and ±inf stays ±inf there (a finite value that overflows f32 becomes ±inf).
+//! - Normalisation: the per-channel min/max are taken over the finite values of the mono point map
+//!   only (min 0 and max 1 if none is finite). Any point that is not finite (in either map) is written
+//!   as `(0, 0, 0)` in the normalised maps, so no NaN/inf reaches the network.
+
+use crate::error::{Error, Result};
+use crate::preprocess::target_size;
+use crate::tensor::{HostTensor, Rng};
+
+/// RANSAC parameters (huprior3r.md §2 step 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RansacParams {
+    /// Number of sampled iterations (degenerate samples count). Default 1000.
+    pub iters: usize,
+    /// Inlier threshold on `|y − S·x − B|`, in SMPL depth units (metres). Default 0.001.
+    pub tau: f64,
+    /// SplitMix64 seed of the sampler. Default 0.
+    pub seed: u64,
+}
+
+impl Default for RansacParams {
+    fn default() -> Self {
+        RansacParams {
+            iters: 1000,
+            tau: 0.001,
+            seed: 0,
+        }
+    }
+}
+
+/// Which fallback produced the final `(S, B)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Fallback {
+    /// The RANSAC winner, refit by least squares.
+    None,
+    /// No valid pixel: `S = 1`, `B = 0`.
+    NoPrior,
+    /// Fewer than 2 valid pixels, every sample degenerate (or without inliers), or a final `S ≤ 0`:
+    /// `S = median(y)/median(x)`, `B = 0`.
+    Median,
+}
+
+impl Fallback {
+    /// `none`, `no_prior` or `median` (the names of the golden cases).
+    pub fn name(self) -> &'static str {
+        match self {
+            Fallback::None => "none",
+            Fallback::NoPrior => "no_prior",
+            Fallback::Median => "median",
+        }
+    }
+}
+
+/// Result of [`fit_scale_shift`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    pub s: f64,
+    pub b: f64,
+    /// `#{|y − S·x − B| ≤ tau}/n_valid` under the final model; 0 when `n_valid = 0`.
+    pub inlier_ratio: f64,
+    /// Pixels used by the fit (mask and both depths finite and > 0).
+    pub n_valid: usize,
+    /// Mask pixels (`d_smpl > 0`) ignored because a depth is NaN, ±inf or ≤ 0.
+    pub n_invalid: usize,
+    pub fallback: Fallback,
+    /// The winning sample iteration, `None` for the fallbacks that have no winner.
+    pub best_iter: Option<usize>,
+}
+
+/// One report line: S, B, inlier ratio, fallback, valid and invalid pixel counts.
+pub fn report_line(fit: &Fit) -> String {
+    format!(
+        "S={:.6} B={:.6} inliers={:.2}% fallback={} n_valid={} n_invalid={}",
+        fit.s,
+        fit.b,
+        100.0 * fit.inlier_ratio,
+        fit.fallback.name(),
+        fit.n_valid,
+        fit.n_invalid
+    )
+}
+
+/// The per-frame prior report: the fit, the focal used, and the original size of a mono depth map
+/// that had to be resized to `H0 × W0` first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PriorReport {
+    pub fit: Fit,
+    pub focal: f64,
+    /// `(H, W)` of the mono depth map before [`resize_bilinear_map`], if it was resized.
+    pub mono_resized_from: Option<(usize, usize)>,
+}
+
+impl PriorReport {
+    pub fn line(&self) -> String {
+        let mut s = format!("{} focal={}", report_line(&self.fit), self.focal);
+        if let Some((h, w)) = self.mono_resized_from {
+            s.push_str(&format!(
+                " (mono depth resized from {w}×{h} with bilinear interpolation)"
+            ));
+        }
+        s
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// RANSAC
+// ---------------------------------------------------------------------------------------------
+
+/// The valid pixels, in row-major order: f64 for the exact maths, and the same values as f32 (the
+/// inputs are f32, so these are exact) for the filtered counting kernel.
+struct Points {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    x32: Vec<f32>,
+    y32: Vec<f32>,
+    xmax: f64,
+    ymax: f64,
+}
+
+/// Elements per block of the filtered counting kernel: a block with an undecided element is
+/// recounted exactly, so small blocks keep that rare work small.
+const BLOCK: usize = 64;
+
+/// Exact inlier count in f64: `#{|y − S·x − B| ≤ tau}`, evaluated as `((y − S·x) − B)`.
+#[inline(always)]
+fn count_exact(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
+    let mut c = 0usize;
+    for (&xi, &yi) in x.iter().zip(y) {
+        c += ((yi - s * xi - b).abs() <= tau) as usize;
+    }
+    c
+}
+
+/// The filtered count. Every element is classified in f32 as surely in (`r32 ≤ lo`), surely out
+/// (`r32 > hi`) or undecided; a block holding an undecided element is recounted exactly in f64.
+/// `lo`/`hi` are `tau ∓ 2δ` with `δ` at least twice the bound on `|r32 − r|` (see [`Counter`]), so
+/// the count equals [`count_exact`] bit for bit.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_impl(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    let mut total = 0usize;
+    let xb = p.x32.chunks_exact(BLOCK);
+    let yb = p.y32.chunks_exact(BLOCK);
+    let tail = xb.remainder().len();
+    for (k, (xs, ys)) in xb.zip(yb).enumerate() {
+        let mut n_lo = [0u32; 16];
+        let mut n_hi = [0u32; 16];
+        for (xc, yc) in xs.chunks_exact(16).zip(ys.chunks_exact(16)) {
+            for l in 0..16 {
+                let r = (yc[l] - s32 * xc[l] - b32).abs();
+                n_lo[l] += (r <= lo) as u32;
+                n_hi[l] += (r <= hi) as u32;
+            }
+        }
+        let lo_sum: u32 = n_lo.iter().sum();
+        let hi_sum: u32 = n_hi.iter().sum();
+        if lo_sum == hi_sum {
+            total += lo_sum as usize;
+        } else {
+            let r = k * BLOCK..(k + 1) * BLOCK;
+            total += count_exact(&p.x[r.clone()], &p.y[r], s, b, tau);
+        }
+    }
+    let n = p.x.len();
+    total + count_exact(&p.x[n - tail..], &p.y[n - tail..], s, b, tau)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_avx512(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_avx2(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_generic(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Isa {
+    Generic,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+fn detect_isa() -> Isa {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::env::var_os("HUPRIOR3R_PRIOR_GENERIC").is_some() {
+            return Isa::Generic;
+        }
+        if is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512vl")
+            && is_x86_feature_detected!("avx512bw")
+            && is_x86_feature_detected!("avx512dq")
+            && is_x86_feature_detected!("avx2")
+            && is_x86_feature_detected!("fma")
+        {
+            return Isa::Avx512;
+        }
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            return Isa::Avx2;
+        }
+    }
+    Isa::Generic
+}
+
+/// Counts inliers of a model over the valid points, exactly.
+struct Counter<'a> {
+    p: &'a Points,
+    tau: f64,
+    isa: Isa,
+}
+
+impl Counter<'_> {
+    fn count(&self, s: f64, b: f64) -> usize {
+        let p = self.p;
+        if !(s.is_finite() && b.is_finite()) {
+            return 0;
+        }
+        // Bound on |r32 − r| for r32 = |fl32(fl32(y − fl32(ŝ·x)) − b̂)| with ŝ, b̂ the f32 roundings of
+        // S, B and x, y exact in f32 (u = 2^-24): model rounding ≤ u(|S|X + |B|) + 2^-149(X + 1), the
+        // three f32 operations ≤ u(3|ŝ|X + 2Y + |b̂|)(1 + u)^2. Both together are below
+        // 4u(|S|X + Y + |B|) + tiny; δ = 8u(|S|X + Y + |B| + tau) + 2^-120 is twice that and also covers
+        // the f32 rounding of the thresholds `tau ∓ 2δ` and the f64 rounding of the exact residual.
+        let mag = s.abs() * p.xmax + p.ymax + b.abs() + self.tau.abs();
+        let delta = 8.0 * f64::from(f32::EPSILON / 2.0) * mag + 1e-36;
+        let lo = self.tau - 2.0 * delta;
+        let hi = self.tau + 2.0 * delta;
+        if !(mag < 1e30) || !(lo > 0.0) || !(delta < 0.01 * self.tau) {
+            return count_exact(&p.x, &p.y, s, b, self.tau);
+        }
+        let (s32, b32, lo32, hi32) = (s as f32, b as f32, lo as f32, hi as f32);
+        match self.isa {
+            // SAFETY: the features were detected at run time.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => unsafe { count_filtered_avx512(p, s, b, self.tau, s32, b32, lo32, hi32) },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { count_filtered_avx2(p, s, b, self.tau, s32, b32, lo32, hi32) },
+            Isa::Generic => count_filtered_generic(p, s, b, self.tau, s32, b32, lo32, hi32),
+        }
+    }
+}
+
+/// Sequential f64 sum of the inlier residuals in row-major order (the tie-break).
+fn inlier_residual_sum(p: &Points, s: f64, b: f64, tau: f64) -> f64 {
+    let mut sum = 0.0;
+    for (&xi, &yi) in p.x.iter().zip(&p.y) {
+        let r = (yi - s * xi - b).abs();
+        if r <= tau {
+            sum += r;
+        }
+    }
+    sum
+}
+
+/// Median (even count: mean of the two middle values). `v` must be non-empty; it is reordered.
+fn median(v: &mut [f64]) -> f64 {
+    let n = v.len();
+    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        hi
+    } else {
+        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo + hi) / 2.0
+    }
+}
+
+fn collect_points(d_mono: &[f32], d_smpl: &[f32]) -> (Points, usize) {
+    let mut n_invalid = 0usize;
+    let mut x32 = Vec::new();
+    let mut y32 = Vec::new();
+    for (&m, &s) in d_mono.iter().zip(d_smpl) {
+        if s > 0.0 {
+            if m.is_finite() && s.is_finite() && m > 0.0 {
+                x32.push(m);
+                y32.push(s);
+            } else {
+                n_invalid += 1;
+            }
+        }
+    }
+    let x: Vec<f64> = x32.iter().map(|&v| f64::from(v)).collect();
+    let y: Vec<f64> = y32.iter().map(|&v| f64::from(v)).collect();
+    let xmax = x.iter().copied().fold(0.0, f64::max);
+    let ymax = y.iter().copied().fold(0.0, f64::max);
+    (
+        Points {
+            x,
+            y,
+            x32,
+            y32,
+            xmax,
+            ymax,
+        },
+        n_invalid,
+    )
+}
+
+/// RANSAC fit of `d_smpl ≈ S·d_mono + B` over the pixels where `d_smpl > 0` and both depths are
+/// finite and > 0 (huprior3r.md §2 step 1; see the module docs for the choices). The slices are
+/// two maps of the same size in row-major order (pixels beyond the shorter one are ignored).
+/// Deterministic: the result depends only on the inputs and `params`, not on the CPU features used.
+pub fn fit_scale_shift(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams) -> Fit {
+    let (p, n_invalid) = collect_points(d_mono, d_smpl);
+    fit_points(&p, n_invalid, params, detect_isa())
+}
+
+/// [`fit_scale_shift`] with the counting kernel forced to `isa` (`generic`, `avx2` or `avx512`);
+/// `None` when this CPU lacks it. For tests that check every kernel gives the same bits.
+#[doc(hidden)]
+pub fn fit_scale_shift_isa(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams, isa: &str) -> Option<Fit> {
+    let isa = match isa {
+        "generic" => Isa::Generic,
+        #[cfg(target_arch = "x86_64")]
+        "avx2" if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") => Isa::Avx2,
+        #[cfg(target_arch = "x86_64")]
+        "avx512" if detect_isa() == Isa::Avx512 => Isa::Avx512,
+        _ => return None,
+    };
+    let (p, n_invalid) = collect_points(d_mono, d_smpl);
+    Some(fit_points(&p, n_invalid, params, isa))
+}
+
+fn fit_points(p: &Points, n_invalid: usize, params: &RansacParams, isa: Isa) -> Fit {
+    let n = p.x.len();
+    let tau = params.tau;
+    let counter = Counter { p, tau, isa };
+    if n == 0 {
+        return finish(p, n_invalid, tau, 1.0, 0.0, Fallback::NoPrior, None);
+    }
+    if n < 2 {
+        return median_fallback(p, n_invalid, tau);
+    }
+
+    // Pass 1: the inlier count of every sample (0 for degenerate ones).
+    let mut rng = Rng::new(params.seed);
+    let mut models: Vec<(usize, f64, f64, usize)> = Vec::with_capacity(params.iters.min(1 << 20));
+    let mut best_count = 0usize;
+    for t in 0..params.iters {
+        let i = (rng.next_u64() % n as u64) as usize;
+        let j = (rng.next_u64() % n as u64) as usize;
+        if i == j || p.x[i] == p.x[j] {
+            continue;
+        }
+        let s = (p.y[j] - p.y[i]) / (p.x[j] - p.x[i]);
+        let b = p.y[i] - s * p.x[i];
+        let c = counter.count(s, b);
+        if c > 0 {
+            best_count = best_count.max(c);
+            models.push((t, s, b, c));
+        }
+    }
+    if best_count == 0 {
+        return median_fallback(p, n_invalid, tau);
+    }
+    // Pass 2: among the samples with the most inliers, the smallest summed residual, then the earliest.
+    let mut best: Option<(usize, f64, f64, f64)> = None;
+    let tied = models.iter().filter(|m| m.3 == best_count);
+    let n_tied = tied.clone().count();
+    for &(t, s, b, _) in tied {
+        let sum = if n_tied > 1 {
+            inlier_residual_sum(p, s, b, tau)
+        } else {
+            0.0
+        };
+        if best.is_none_or(|bb| sum < bb.3) {
+            best = Some((t, s, b, sum));
+        }
+    }
+    let Some((t, s0, b0, _)) = best else {
+        return median_fallback(p, n_invalid, tau);
+    };
+    refit_and_finish(p, n_invalid, tau, t, s0, b0)
+}
+
+/// The final model and its report for a frame whose fit ends in a fallback or a winner.
+fn finish(p: &Points, n_invalid: usize, tau: f64, s: f64, b: f64, fallback: Fallback, best_iter: Option<usize>) -> Fit {
+    let n = p.x.len();
+    let k = if n > 0 { count_exact(&p.x, &p.y, s, b, tau) } else { 0 };
+    Fit {
+        s,
+        b,
+        inlier_ratio: if n > 0 { k as f64 / n as f64 } else { 0.0 },
+        n_valid: n,
+        n_invalid,
+        fallback,
+        best_iter,
+    }
+}
+
+fn median_fallback(p: &Points, n_invalid: usize, tau: f64) -> Fit {
+    let mut xs = p.x.clone();
+    let mut ys = p.y.clone();
+    let s = median(&mut ys) / median(&mut xs);
+    finish(p, n_invalid, tau, s, 0.0, Fallback::Median, None)
+}
+
+/// Refit: centred OLS over the winner's inliers (row-major order); all-equal x keeps the sample's
+/// model; a final S ≤ 0 (or non-finite model) falls back to the median.
+fn refit_and_finish(p: &Points, n_invalid: usize, tau: f64, t: usize, s0: f64, b0: f64) -> Fit {
+    let (mut sx, mut sy, mut k) = (0.0f64, 0.0f64, 0usize);
+    let (mut xmin, mut xmax) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (&xi, &yi) in p.x.iter().zip(&p.y) {
+        if (yi - s0 * xi - b0).abs() <= tau {
+            sx += xi;
+            sy += yi;
+            k += 1;
+            xmin = xmin.min(xi);
+            xmax = xmax.max(xi);
+        }
+    }
+    let (mut s, mut b) = (s0, b0);
+    if k >= 1 && xmin < xmax {
+        let (mx, my) = (sx / k as f64, sy / k as f64);
+        let (mut sxy, mut sxx) = (0.0f64, 0.0f64);
+        for (&xi, &yi) in p.x.iter().zip(&p.y) {
+            if (yi - s0 * xi - b0).abs() <= tau {
+                let dx = xi - mx;
+                sxy += dx * (yi - my);
+                sxx += dx * dx;
+            }
+        }
+        s = sxy / sxx;
+        b = my - s * mx;
+    }
+    if !(s > 0.0 && s.is_finite() && b.is_finite()) {
+        return median_fallback(p, n_invalid, tau);
+    }
+    finish(p, n_invalid, tau, s, b, Fallback::None, Some(t))
+}
+
+/// The plain f64 reference of [`fit_scale_shift`]: the sequential best-so-far loop exactly as the
+/// spec words it, every count and residual sum a full f64 scan. For tests that check the filtered
+/// kernel and the two-pass tie handling change nothing.
+#[doc(hidden)]
+pub fn fit_scale_shift_reference(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams) -> Fit {
+    let (p, n_invalid) = collect_points(d_mono, d_smpl);
+    let n = p.x.len();
+    let tau = params.tau;
+    if n == 0 {
+        return finish(&p, n_invalid, tau, 1.0, 0.0, Fallback::NoPrior, None);
+    }
+    if n < 2 {
+        return median_fallback(&p, n_invalid, tau);
+    }
+    let mut rng = Rng::new(params.seed);
+    let mut best: Option<(usize, f64, f64, usize, f64)> = None;
+    for t in 0..params.iters {
+        let i = (rng.next_u64() % n as u64) as usize;
+        let j = (rng.next_u64() % n as u64) as usize;
+        if i == j || p.x[i] == p.x[j] {
+            continue;
+        }
+        let s = (p.y[j] - p.y[i]) / (p.x[j] - p.x[i]);
+        let b = p.y[i] - s * p.x[i];
+        if !(s.is_finite() && b.is_finite()) {
+            continue;
+        }
+        let c = count_exact(&p.x, &p.y, s, b, tau);
+        let sum = inlier_residual_sum(&p, s, b, tau);
+        if c > 0 && best.is_none_or(|bb| c > bb.3 || (c == bb.3 && sum < bb.4)) {
+            best = Some((t, s, b, c, sum));
+        }
+    }
+    match best {
+        None => median_fallback(&p, n_invalid, tau),
+        Some((t, s, b, _, _)) => refit_and_finish(&p, n_invalid, tau, t, s, b),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Steps 2–4
+// ---------------------------------------------------------------------------------------------
+
+/// The hybrid prior of one frame at its original resolution (steps 1–4).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridPrior {
+    /// `[H0, W0]`: `S·D_mono + B` (f64 maths, f32 storage).
+    pub aligned: HostTensor,
+    /// `[H0, W0, 3]`: the unprojected aligned mono map, min-max normalised per channel.
+    pub pts_mono: HostTensor,
+    /// `[H0, W0, 3]`: the unprojected SMPL map, normalised with the mono min/max, zero outside the mask.
+    pub pts_smpl: HostTensor,
+    pub fit: Fit,
+    pub focal: f64,
+}
+
+fn input_err(name: &str, msg: impl Into<String>) -> Error {
+    Error::Input {
+        name: name.to_string(),
+        msg: msg.into(),
+    }
+}
+
+fn check_map(name: &str, t: &HostTensor) -> Result<(usize, usize)> {
+    if t.shape.len() != 2 {
+        return Err(input_err(
+            name,
+            format!("expected a 2-D [H, W] depth map, got shape {:?}", t.shape),
+        ));
+    }
+    let (h, w) = (t.shape[0], t.shape[1]);
+    if h == 0 || w == 0 {
+        return Err(input_err(name, format!("depth map is empty ({w}×{h})")));
+    }
+    if t.data.len() != h * w {
+        return Err(input_err(
+            name,
+            format!("shape {:?} needs {} values, holds {}", t.shape, h * w, t.data.len()),
+        ));
+    }
+    Ok((h, w))
+}
+
+/// Steps 1–4 of huprior3r.md §2 for one frame: `d_mono` and `d_smpl` are `[H0, W0]` (0 = no body in
+/// `d_smpl`), `focal` the SMPL focal in pixels at `H0 × W0`. See the module docs for the handling of
+/// non-finite and non-positive depths and of frames without a valid body pixel.
+///
+/// Errors ([`Error::Input`]): a map that is not 2-D or is empty (naming it), the two shapes differ
+/// (naming both), `focal` not finite or ≤ 0.
+pub fn hybrid_prior(
+    d_mono: &HostTensor,
+    d_smpl: &HostTensor,
+    focal: f64,
+    params: &RansacParams,
+) -> Result<HybridPrior> {
+    let (h, w) = check_map("d_mono", d_mono)?;
+    let hs = check_map("d_smpl", d_smpl)?;
+    if (h, w) != hs {
+        return Err(input_err(
+            "d_mono/d_smpl",
+            format!(
+                "mono depth is {w}×{h} but SMPL depth is {}×{} (resize the mono map with resize_bilinear_map first)",
+                hs.1, hs.0
+            ),
+        ));
+    }
+    if !(focal.is_finite() && focal > 0.0) {
+        return Err(input_err(
+            "focal",
+            format!("SMPL focal must be finite and > 0, got {focal}"),
+        ));
+    }
+    let fit = fit_scale_shift(&d_mono.data, &d_smpl.data, params);
+    let (s, b) = (fit.s, fit.b);
+
+    // Step 2 and step 3 for the mono map, with the per-channel min/max over finite values.
+    let aligned: Vec<f32> = d_mono.data.iter().map(|&d| (s * f64::from(d) + b) as f32).collect();
+    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+    let mut pm = vec![0f32; h * w * 3];
+    let mut mn = [f32::INFINITY; 3];
+    let mut mx = [f32::NEG_INFINITY; 3];
+    for v in 0..h {
+        let dv = v as f64 - cy;
+        let row = &aligned[v * w..(v + 1) * w];
+        let out = &mut pm[v * w * 3..(v + 1) * w * 3];
+        for (u, (&z, o)) in row.iter().zip(out.chunks_exact_mut(3)).enumerate() {
+            let z64 = f64::from(z);
+            let p = [((u as f64 - cx) * z64 / focal) as f32, (dv * z64 / focal) as f32, z];
+            for c in 0..3 {
+                o[c] = p[c];
+                if p[c].is_finite() {
+                    mn[c] = mn[c].min(p[c]);
+                    mx[c] = mx[c].max(p[c]);
+                }
+            }
+        }
+    }
+    let mut den = [1f32; 3];
+    for c in 0..3 {
+        if mn[c] > mx[c] {
+            // No finite value in this channel.
+            mn[c] = 0.0;
+            mx[c] = 1.0;
+        }
+        let d = mx[c] - mn[c];
+        den[c] = if f64::from(d) < 1e-12 { 1.0 } else { d };
+    }
+    let norm = |p: f32, c: usize| {
+        let q = (p - mn[c]) / den[c];
+        if q.is_finite() {
+            q
+        } else {
+            0.0
+        }
+    };
+    for o in pm.chunks_exact_mut(3) {
+        let fin = o.iter().all(|q| q.is_finite());
+        for c in 0..3 {
+            o[c] = if fin { norm(o[c], c) } else { 0.0 };
+        }
+    }
+
+    // Step 3 and 4 for the SMPL map: same min/max, zero outside the mask (all zero without a prior).
+    let mut ps = vec![0f32; h * w * 3];
+    if fit.fallback != Fallback::NoPrior {
+        for v in 0..h {
+            let dv = v as f64 - cy;
+            let row = &d_smpl.data[v * w..(v + 1) * w];
+            let out = &mut ps[v * w * 3..(v + 1) * w * 3];
+            for (u, (&z, o)) in row.iter().zip(out.chunks_exact_mut(3)).enumerate() {
+                if !(z > 0.0) {
+                    continue;
+                }
+                let z64 = f64::from(z);
+                let p = [((u as f64 - cx) * z64 / focal) as f32, (dv * z64 / focal) as f32, z];
+                if p.iter().all(|q| q.is_finite()) {
+                    for c in 0..3 {
+                        o[c] = norm(p[c], c);
+                    }
+                }
+            }
+        }
+    }
+    Ok(HybridPrior {
+        aligned: HostTensor::new(&[h, w], aligned)?,
+        pts_mono: HostTensor::new(&[h, w, 3], pm)?,
+        pts_smpl: HostTensor::new(&[h, w, 3], ps)?,
+        fit,
+        focal,
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Resampling
+// ---------------------------------------------------------------------------------------------
+
+/// Bilinear resize of a `[H, W]` map to `(h, w)` with PyTorch's `align_corners=False` mapping:
+/// `src = (dst + 0.5)·(in/out) − 0.5`, clamped below at 0, the upper neighbour clamped to the last
+/// row/column; f64 maths. Errors: the map is not 2-D/empty, or `(h, w)` has a zero.
+pub fn resize_bilinear_map(d: &HostTensor, (h, w): (usize, usize)) -> Result<HostTensor> {
+    let (ih, iw) = check_map("depth map", d)?;
+    if h == 0 || w == 0 {
+        return Err(input_err("depth map", format!("cannot resize to an empty {w}×{h} map")));
+    }
+    if (ih, iw) == (h, w) {
+        return Ok(d.clone());
+    }
+    let taps = |o: usize, i: usize| -> Vec<(usize, usize, f64)> {
+        let scale = i as f64 / o as f64;
+        (0..o)
+            .map(|k| {
+                let src = ((k as f64 + 0.5) * scale - 0.5).max(0.0);
+                let i0 = (src.floor() as usize).min(i - 1);
+                let i1 = if i0 < i - 1 { i0 + 1 } else { i0 };
+                (i0, i1, src - i0 as f64)
+            })
+            .collect()
+    };
+    let ty = taps(h, ih);
+    let tx = taps(w, iw);
+    let mut out = Vec::with_capacity(h * w);
+    for &(y0, y1, ly) in &ty {
+        let r0 = &d.data[y0 * iw..(y0 + 1) * iw];
+        let r1 = &d.data[y1 * iw..(y1 + 1) * iw];
+        for &(x0, x1, lx) in &tx {
+            let a = f64::from(r0[x0]) * (1.0 - lx) + f64::from(r0[x1]) * lx;
+            let c = f64::from(r1[x0]) * (1.0 - lx) + f64::from(r1[x1]) * lx;
+            out.push((a * (1.0 - ly) + c * ly) as f32);
+        }
+    }
+    HostTensor::new(&[h, w], out)
+}
+
+/// OpenCV's `interpolateCubic` (A = −0.75) at fractional offset `x`: weights of taps −1, 0, 1, 2.
+fn cubic_coeffs(x: f64) -> Vec<f64> {
+    const A: f64 = -0.75;
+    let c0 = ((A * (x + 1.0) - 5.0 * A) * (x + 1.0) + 8.0 * A) * (x + 1.0) - 4.0 * A;
+    let c1 = ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0;
+    let c2 = ((A + 2.0) * (1.0 - x) - (A + 3.0)) * (1.0 - x) * (1.0 - x) + 1.0;
+    vec![c0, c1, c2, 1.0 - c0 - c1 - c2]
+}
+
+/// OpenCV's `interpolateLanczos4` at fractional offset `x`: weights of taps −3 … 4, the a = 4 Lanczos
+/// window `sinc(t)·sinc(t/4)` evaluated through OpenCV's sine recurrence and normalised to sum 1; a
+/// tap at distance < FLT_EPSILON takes the whole weight.
+fn lanczos4_coeffs(x: f64) -> Vec<f64> {
+    const S45: f64 = std::f64::consts::FRAC_1_SQRT_2;
+    const CS: [[f64; 2]; 8] = [
+        [1.0, 0.0],
+        [-S45, -S45],
+        [0.0, 1.0],
+        [S45, -S45],
+        [-1.0, 0.0],
+        [S45, S45],
+        [0.0, -1.0],
+        [-S45, S45],
+    ];
+    let y0 = -(x + 3.0) * std::f64::consts::PI * 0.25;
+    let (s0, c0) = y0.sin_cos();
+    let mut k = vec![0.0; 8];
+    for (i, ki) in k.iter_mut().enumerate() {
+        let t = x + 3.0 - i as f64;
+        if t.abs() < f64::from(f32::EPSILON) {
+            let mut d = vec![0.0; 8];
+            d[i] = 1.0;
+            return d;
+        }
+        let y = -t * std::f64::consts::PI * 0.25;
+        *ki = (CS[i][0] * s0 + CS[i][1] * c0) / (y * y);
+    }
+    let sum: f64 = k.iter().sum();
+    k.iter().map(|v| v / sum).collect()
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Interp {
+    Cubic,
+    Lanczos4,
+}
+
+/// Per output index: the first source tap (may be negative) and the weights, as `cv::resize` computes
+/// them: `scale = 1/(dst/src)`, `f = (float)((d + 0.5)·scale − 0.5)`, `sx = floor(f)`, taps
+/// `sx − k/2 + 1 …`, weights of the fraction `f − sx`; taps outside the source replicate the border.
+fn resize_taps(src: usize, dst: usize, interp: Interp) -> Vec<(isize, Vec<f64>)> {
+    let scale = 1.0 / (dst as f64 / src as f64);
+    let half = match interp {
+        Interp::Cubic => 2,
+        Interp::Lanczos4 => 4,
+    };
+    (0..dst)
+        .map(|d| {
+            let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
+            let sx = f.floor();
+            let frac = f64::from(f - sx);
+            let w = match interp {
+                Interp::Cubic => cubic_coeffs(frac),
+                Interp::Lanczos4 => lanczos4_coeffs(frac),
+            };
+            (sx as isize - half + 1, w)
+        })
+        .collect()
+}
+
+/// `cv2.resize` of a `[H, W, C]` f32 map to `(dw, dh)` (separable, horizontal pass first, f64
+/// accumulation, border replicate). Same size returns a copy, as OpenCV does.
+fn cv_resize(src: &HostTensor, dw: usize, dh: usize, interp: Interp) -> Vec<f32> {
+    let (h, w, c) = (src.shape[0], src.shape[1], src.shape[2]);
+    if (dw, dh) == (w, h) {
+        return src.data.clone();
+    }
+    let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
+    let tx = resize_taps(w, dw, interp);
+    let ty = resize_taps(h, dh, interp);
+    // Horizontal pass: [h, dw, c] in f64.
+    let mut tmp = vec![0f64; h * dw * c];
+    for y in 0..h {
+        let row = &src.data[y * w * c..(y + 1) * w * c];
+        let out = &mut tmp[y * dw * c..(y + 1) * dw * c];
+        for (dx, (x0, wts)) in tx.iter().enumerate() {
+            for (k, &wk) in wts.iter().enumerate() {
+                let sx = clamp(x0 + k as isize, w);
+                for ch in 0..c {
+                    out[dx * c + ch] += wk * f64::from(row[sx * c + ch]);
+                }
+            }
+        }
+    }
+    // Vertical pass.
+    let mut out = vec![0f64; dh * dw * c];
+    for (dy, (y0, wts)) in ty.iter().enumerate() {
+        let o = &mut out[dy * dw * c..(dy + 1) * dw * c];
+        for (k, &wk) in wts.iter().enumerate() {
+            let sy = clamp(y0 + k as isize, h);
+            let r = &tmp[sy * dw * c..(sy + 1) * dw * c];
+            for (ov, &rv) in o.iter_mut().zip(r) {
+                *ov += wk * rv;
+            }
+        }
+    }
+    out.into_iter().map(|v| v as f32).collect()
+}
+
+/// Step 5 (network.md §10.1 step 4): resize a `[H0, W0, C]` point map to the image's target size for
+/// network size `size` ([`target_size`]) with `cv2.resize` maths — `INTER_LANCZOS4` when the long side
+/// shrinks, `INTER_CUBIC` otherwise, nothing when the size is unchanged — then the same centre crop as
+/// the RGB. Returns `[h, w, C]` of the crop. Errors: not a non-empty 3-D map, or an empty crop.
+pub fn resize_points_to_network(pts: &HostTensor, size: usize) -> Result<HostTensor> {
+    if pts.shape.len() != 3
+        || pts.shape.iter().any(|&d| d == 0)
+        || pts.data.len() != pts.shape.iter().product::<usize>()
+    {
+        return Err(input_err(
+            "point map",
+            format!("expected a non-empty [H, W, C] point map, got shape {:?}", pts.shape),
+        ));
+    }
+    if size == 0 {
+        return Err(input_err("point map", "network image size is 0"));
+    }
+    let (h, w, c) = (pts.shape[0], pts.shape[1], pts.shape[2]);
+    let ((rw, rh), (l, t, r, b)) = target_size(w, h, size);
+    if rw == 0 || rh == 0 || r <= l || b <= t {
+        return Err(input_err(
+            "point map",
+            format!("{w}×{h} resizes to {rw}×{rh} with an empty crop for size {size}"),
+        ));
+    }
+    let interp = if w.max(h) > rw.max(rh) {
+        Interp::Lanczos4
+    } else {
+        Interp::Cubic
+    };
+    let resized = cv_resize(pts, rw, rh, interp);
+    let (cw, ch) = (r - l, b - t);
+    let mut out = Vec::with_capacity(cw * ch * c);
+    for y in t..b {
+        out.extend_from_slice(&resized[(y * rw + l) * c..(y * rw + r) * c]);
+    }
+    HostTensor::new(&[ch, cw, c], out)
+}
