@@ -25,6 +25,8 @@
 //!   only (min 0 and max 1 if none is finite). Any point that is not finite (in either map) is written
 //!   as `(0, 0, 0)` in the normalised maps, so no NaN/inf reaches the network.
 
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord, clippy::useless_vec)]
+
 use crate::error::{Error, Result};
 use crate::preprocess::target_size;
 use crate::tensor::{HostTensor, Rng};
@@ -143,6 +145,9 @@ struct Points {
 /// recounted exactly, so small blocks keep that rare work small.
 const BLOCK: usize = 64;
 
+/// Points per tile of the model sweep (a multiple of [`BLOCK`]): 4096 points are 32 KiB of f32 pairs.
+const TILE: usize = 4096;
+
 /// Exact inlier count in f64: `#{|y − S·x − B| ≤ tau}`, evaluated as `((y − S·x) − B)`.
 #[inline(always)]
 fn count_exact(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
@@ -155,14 +160,15 @@ fn count_exact(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
 
 /// The filtered count. Every element is classified in f32 as surely in (`r32 ≤ lo`), surely out
 /// (`r32 > hi`) or undecided; a block holding an undecided element is recounted exactly in f64.
-/// `lo`/`hi` are `tau ∓ 2δ` with `δ` at least twice the bound on `|r32 − r|` (see [`Counter`]), so
+/// `lo`/`hi` are `tau ∓ δ` with `δ` at least twice the bound on `|r32 − r|` (see [`Counter`]), so
 /// the count equals [`count_exact`] bit for bit.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn count_filtered_impl(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+fn count_filtered_impl(t: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
     let mut total = 0usize;
-    let xb = p.x32.chunks_exact(BLOCK);
-    let yb = p.y32.chunks_exact(BLOCK);
+    let mut acc = [0u32; 16];
+    let xb = t.x32.chunks_exact(BLOCK);
+    let yb = t.y32.chunks_exact(BLOCK);
     let tail = xb.remainder().len();
     for (k, (xs, ys)) in xb.zip(yb).enumerate() {
         let mut n_lo = [0u32; 16];
@@ -174,35 +180,61 @@ fn count_filtered_impl(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32,
                 n_hi[l] += (r <= hi) as u32;
             }
         }
-        let lo_sum: u32 = n_lo.iter().sum();
-        let hi_sum: u32 = n_hi.iter().sum();
-        if lo_sum == hi_sum {
-            total += lo_sum as usize;
-        } else {
+        // Lane-wise: any lane with an undecided element sends the block to the exact recount.
+        let mut diff = 0u32;
+        for l in 0..16 {
+            diff |= n_lo[l] ^ n_hi[l];
+            acc[l] += n_lo[l];
+        }
+        if diff != 0 {
+            let lo_sum: u32 = n_lo.iter().sum();
             let r = k * BLOCK..(k + 1) * BLOCK;
-            total += count_exact(&p.x[r.clone()], &p.y[r], s, b, tau);
+            total += count_exact(&t.x[r.clone()], &t.y[r], s, b, tau);
+            total -= lo_sum as usize;
         }
     }
-    let n = p.x.len();
-    total + count_exact(&p.x[n - tail..], &p.y[n - tail..], s, b, tau)
+    total += acc.iter().map(|&v| v as usize).sum::<usize>();
+    let n = t.x.len();
+    total + count_exact(&t.x[n - tail..], &t.y[n - tail..], s, b, tau)
+}
+
+/// A contiguous range of the valid points (f32 and f64 copies of the same values).
+#[derive(Clone, Copy)]
+struct Tile<'a> {
+    x32: &'a [f32],
+    y32: &'a [f32],
+    x: &'a [f64],
+    y: &'a [f64],
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-fn count_filtered_avx512(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+fn count_filtered_avx512(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
     count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 #[allow(clippy::too_many_arguments)]
-fn count_filtered_avx2(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+fn count_filtered_avx2(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
     count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
 }
 
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+fn count_exact_avx512(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
+    count_exact(x, y, s, b, tau)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn count_exact_avx2(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
+    count_exact(x, y, s, b, tau)
+}
+
 #[allow(clippy::too_many_arguments)]
-fn count_filtered_generic(p: &Points, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+fn count_filtered_generic(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
     count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
 }
 
@@ -245,31 +277,41 @@ struct Counter<'a> {
 }
 
 impl Counter<'_> {
-    fn count(&self, s: f64, b: f64) -> usize {
+    /// Exact inlier count of the model over the points `range`.
+    fn count(&self, s: f64, b: f64, range: std::ops::Range<usize>) -> usize {
         let p = self.p;
+        let tile = Tile {
+            x32: &p.x32[range.clone()],
+            y32: &p.y32[range.clone()],
+            x: &p.x[range.clone()],
+            y: &p.y[range],
+        };
         if !(s.is_finite() && b.is_finite()) {
             return 0;
         }
         // Bound on |r32 − r| for r32 = |fl32(fl32(y − fl32(ŝ·x)) − b̂)| with ŝ, b̂ the f32 roundings of
         // S, B and x, y exact in f32 (u = 2^-24): model rounding ≤ u(|S|X + |B|) + 2^-149(X + 1), the
         // three f32 operations ≤ u(3|ŝ|X + 2Y + |b̂|)(1 + u)^2. Both together are below
-        // 4u(|S|X + Y + |B|) + tiny; δ = 8u(|S|X + Y + |B| + tau) + 2^-120 is twice that and also covers
-        // the f32 rounding of the thresholds `tau ∓ 2δ` and the f64 rounding of the exact residual.
+        // 4u(|S|X + Y + |B|) + tiny, so δ = 8u(|S|X + Y + |B| + tau) + 1e-36 is at least twice that.
         let mag = s.abs() * p.xmax + p.ymax + b.abs() + self.tau.abs();
         let delta = 8.0 * f64::from(f32::EPSILON / 2.0) * mag + 1e-36;
-        let lo = self.tau - 2.0 * delta;
-        let hi = self.tau + 2.0 * delta;
-        if !(mag < 1e30) || !(lo > 0.0) || !(delta < 0.01 * self.tau) {
-            return count_exact(&p.x, &p.y, s, b, self.tau);
-        }
+        let (lo, hi) = (self.tau - delta, self.tau + delta);
+        // Thresholds: r32 ≤ lo ⇒ r ≤ tau − δ + δ/2 + u(tau + δ) < tau − δ/4 ⇒ the f64 residual ≤ tau;
+        // r32 > hi ⇒ likewise > tau. In between the block is recounted in f64.
+        let filtered = mag < 1e30 && delta < 0.25 * self.tau;
         let (s32, b32, lo32, hi32) = (s as f32, b as f32, lo as f32, hi as f32);
-        match self.isa {
+        match (self.isa, filtered) {
             // SAFETY: the features were detected at run time.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => unsafe { count_filtered_avx512(p, s, b, self.tau, s32, b32, lo32, hi32) },
+            (Isa::Avx512, true) => unsafe { count_filtered_avx512(tile, s, b, self.tau, s32, b32, lo32, hi32) },
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { count_filtered_avx2(p, s, b, self.tau, s32, b32, lo32, hi32) },
-            Isa::Generic => count_filtered_generic(p, s, b, self.tau, s32, b32, lo32, hi32),
+            (Isa::Avx2, true) => unsafe { count_filtered_avx2(tile, s, b, self.tau, s32, b32, lo32, hi32) },
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx512, false) => unsafe { count_exact_avx512(tile.x, tile.y, s, b, self.tau) },
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx2, false) => unsafe { count_exact_avx2(tile.x, tile.y, s, b, self.tau) },
+            (Isa::Generic, true) => count_filtered_generic(tile, s, b, self.tau, s32, b32, lo32, hi32),
+            (Isa::Generic, false) => count_exact(tile.x, tile.y, s, b, self.tau),
         }
     }
 }
@@ -365,10 +407,10 @@ fn fit_points(p: &Points, n_invalid: usize, params: &RansacParams, isa: Isa) -> 
         return median_fallback(p, n_invalid, tau);
     }
 
-    // Pass 1: the inlier count of every sample (0 for degenerate ones).
+    // Pass 1: the inlier count of every non-degenerate sample. All models are known up front, so the
+    // points are swept in cache-sized tiles, each tile against every model.
     let mut rng = Rng::new(params.seed);
     let mut models: Vec<(usize, f64, f64, usize)> = Vec::with_capacity(params.iters.min(1 << 20));
-    let mut best_count = 0usize;
     for t in 0..params.iters {
         let i = (rng.next_u64() % n as u64) as usize;
         let j = (rng.next_u64() % n as u64) as usize;
@@ -377,12 +419,19 @@ fn fit_points(p: &Points, n_invalid: usize, params: &RansacParams, isa: Isa) -> 
         }
         let s = (p.y[j] - p.y[i]) / (p.x[j] - p.x[i]);
         let b = p.y[i] - s * p.x[i];
-        let c = counter.count(s, b);
-        if c > 0 {
-            best_count = best_count.max(c);
-            models.push((t, s, b, c));
+        if s.is_finite() && b.is_finite() {
+            models.push((t, s, b, 0));
         }
     }
+    let mut r0 = 0;
+    while r0 < n {
+        let r1 = (r0 + TILE).min(n);
+        for m in models.iter_mut() {
+            m.3 += counter.count(m.1, m.2, r0..r1);
+        }
+        r0 = r1;
+    }
+    let best_count = models.iter().map(|m| m.3).max().unwrap_or(0);
     if best_count == 0 {
         return median_fallback(p, n_invalid, tau);
     }

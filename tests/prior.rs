@@ -1,5 +1,7 @@
 //! Hybrid depth prior (huprior3r.md §2) and depth file loading. CPU only.
 
+#![allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+
 use std::path::{Path, PathBuf};
 
 use huprior3r::depth_io::load_depth;
