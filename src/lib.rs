@@ -17,6 +17,7 @@ pub mod outputs;
 pub mod pair;
 pub mod preprocess;
 pub mod prior;
+pub mod prior_job;
 pub mod selftest;
 pub mod shaders;
 pub mod tensor;

@@ -7,6 +7,9 @@ use clap::{Parser, Subcommand};
 use huprior3r::bench::{bench_table, BenchResult};
 use huprior3r::device::{list_adapters, Device, DeviceOptions, Tuning};
 use huprior3r::model::{Config, Dust3r, LoadOptions};
+use huprior3r::pair::PairPriorFiles;
+use huprior3r::prior::RansacParams;
+use huprior3r::prior_job::{PriorOptions, ViewPriorFiles};
 use huprior3r::{DType, Error, Result};
 
 #[derive(Parser)]
@@ -62,6 +65,37 @@ enum Cmd {
         /// Preprocessing size (default: the model's img_size; 224 selects the square-crop rule).
         #[arg(long)]
         image_size: Option<usize>,
+        /// Mono depth of each view (.npy, or 16-bit PNG with --depth-scale); for Align3R /
+        /// HuPrior3R models.
+        #[arg(long, num_args = 2, value_names = ["A", "B"])]
+        mono_depth: Option<Vec<PathBuf>>,
+        /// SMPL (body) depth of each view, 0 = no body; for HuPrior3R models.
+        #[arg(long, num_args = 2, value_names = ["A", "B"])]
+        smpl_depth: Option<Vec<PathBuf>>,
+        /// Focal (pixels, at the original resolution) of each view's SMPL estimate (default 200).
+        #[arg(long, num_args = 2, value_names = ["FA", "FB"])]
+        focal: Option<Vec<f64>>,
+        #[command(flatten)]
+        prior: PriorFlags,
+    },
+    /// The hybrid depth prior of one image alone (huprior3r.md §2): RANSAC alignment of the mono
+    /// depth to the SMPL depth, both point maps at full and at network resolution, prior.json.
+    Prior {
+        #[arg(long)]
+        image: PathBuf,
+        #[arg(long)]
+        mono_depth: PathBuf,
+        #[arg(long)]
+        smpl_depth: Option<PathBuf>,
+        #[arg(long)]
+        focal: Option<f64>,
+        /// Network size the maps are resized to (as the image would be).
+        #[arg(long, default_value_t = 512)]
+        image_size: usize,
+        #[command(flatten)]
+        prior: PriorFlags,
+        #[arg(short = 'o', long = "out")]
+        out: PathBuf,
     },
     /// Benchmark one pair with random weights: seconds per pair, slowest nodes, memory.
     BenchPair {
@@ -87,6 +121,38 @@ enum Cmd {
         #[arg(long, default_value = "selftest_out")]
         out: PathBuf,
     },
+}
+
+/// Options shared by the commands that build depth priors.
+#[derive(clap::Args, Clone)]
+struct PriorFlags {
+    /// Multiplier of depth values (required for PNG depth maps).
+    #[arg(long)]
+    depth_scale: Option<f64>,
+    /// Resize depth maps whose size differs from their image (bilinear) instead of failing.
+    #[arg(long)]
+    resize_priors: bool,
+    #[arg(long, default_value_t = 1000)]
+    ransac_iters: usize,
+    /// RANSAC inlier threshold, in SMPL depth units (metres).
+    #[arg(long, default_value_t = 0.001)]
+    ransac_tau: f64,
+    #[arg(long, default_value_t = 0)]
+    ransac_seed: u64,
+}
+
+impl PriorFlags {
+    fn options(&self) -> PriorOptions {
+        PriorOptions {
+            depth_scale: self.depth_scale,
+            resize_priors: self.resize_priors,
+            ransac: RansacParams {
+                iters: self.ransac_iters,
+                tau: self.ransac_tau,
+                seed: self.ransac_seed,
+            },
+        }
+    }
 }
 
 fn device(cli: &Cli) -> Result<Device> {
@@ -161,6 +227,30 @@ fn selftest(cli: &Cli, out: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
+/// The pair's prior files from the flags: mono depth is what turns priors on.
+fn pair_priors(
+    mono: &Option<Vec<PathBuf>>,
+    smpl: &Option<Vec<PathBuf>>,
+    focal: &Option<Vec<f64>>,
+    flags: &PriorFlags,
+) -> Result<Option<PairPriorFiles>> {
+    let Some(mono) = mono else {
+        if smpl.is_some() || focal.is_some() {
+            return Err(Error::Other("--smpl-depth / --focal need --mono-depth".into()));
+        }
+        return Ok(None);
+    };
+    let view = |v: usize| ViewPriorFiles {
+        mono: mono[v].clone(),
+        smpl: smpl.as_ref().map(|s| s[v].clone()),
+        focal: focal.as_ref().map(|f| f[v]),
+    };
+    Ok(Some(PairPriorFiles {
+        views: [view(0), view(1)],
+        opts: flags.options(),
+    }))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn pair(
     cli: &Cli,
@@ -171,6 +261,7 @@ fn pair(
     dump: bool,
     dtype: &str,
     image_size: Option<usize>,
+    priors: Option<&PairPriorFiles>,
 ) -> Result<()> {
     let dtype = DType::parse(dtype)?;
     let dev = device(cli)?;
@@ -192,7 +283,7 @@ fn pair(
         t.elapsed().as_secs_f64(),
         dev.info().name
     );
-    let r = huprior3r::pair::run_pair(&m, img1, img2, out, dump, image_size)?;
+    let r = huprior3r::pair::run_pair(&m, img1, img2, priors, out, dump, image_size)?;
     print!("{}", r.text);
     Ok(())
 }
@@ -240,7 +331,40 @@ fn main() -> ExitCode {
             dump_intermediates,
             dtype,
             image_size,
-        } => pair(&cli, model, img1, img2, out, *dump_intermediates, dtype, *image_size),
+            mono_depth,
+            smpl_depth,
+            focal,
+            prior,
+        } => pair_priors(mono_depth, smpl_depth, focal, prior).and_then(|p| {
+            pair(
+                &cli,
+                model,
+                img1,
+                img2,
+                out,
+                *dump_intermediates,
+                dtype,
+                *image_size,
+                p.as_ref(),
+            )
+        }),
+        Cmd::Prior {
+            image,
+            mono_depth,
+            smpl_depth,
+            focal,
+            image_size,
+            prior,
+            out,
+        } => {
+            let files = ViewPriorFiles {
+                mono: mono_depth.clone(),
+                smpl: smpl_depth.clone(),
+                focal: *focal,
+            };
+            huprior3r::prior_job::run_prior_job(image, &files, *image_size, &prior.options(), out)
+                .map(|s| println!("{s}"))
+        }
         Cmd::BenchPair {
             preset,
             size,

@@ -14,6 +14,7 @@ use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
 use crate::preprocess::load_image;
+use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use crate::tensor::{HostTensor, Rng};
 
 /// The z channel of a `[H, W, 3]` point map as a `[H, W]` depth map.
@@ -76,11 +77,19 @@ pub struct PairReport {
     pub text: String,
 }
 
-/// Loads the images at the model's resolution (or `size`), runs the pair, writes the results.
+/// The depth priors of a pair (models with a prior branch).
+pub struct PairPriorFiles {
+    pub views: [ViewPriorFiles; 2],
+    pub opts: PriorOptions,
+}
+
+/// Loads the images at the model's resolution (or `size`), builds the priors when given, runs the
+/// pair, writes the results.
 pub fn run_pair(
     model: &Dust3r,
     img1: &Path,
     img2: &Path,
+    priors: Option<&PairPriorFiles>,
     out_dir: &Path,
     dump: bool,
     size: Option<usize>,
@@ -89,22 +98,57 @@ pub fn run_pair(
     let t = Instant::now();
     let a = load_image(img1, size)?;
     let b = load_image(img2, size)?;
+    let mut prior_lines = Vec::new();
+    let mut prior_json = Vec::new();
+    let pair_priors = match priors {
+        None => None,
+        Some(pf) => {
+            let mut maps = Vec::new();
+            for (v, img) in [&a, &b].into_iter().enumerate() {
+                let vp = prepare_view(&pf.views[v], img.original, size, &pf.opts)?;
+                prior_lines.push(format!(
+                    "view{} prior: {}{}",
+                    v + 1,
+                    vp.report.line(),
+                    if vp.focal_defaulted {
+                        " (no --focal: default 200)"
+                    } else {
+                        ""
+                    }
+                ));
+                prior_json.push(report_json(&vp.report, vp.focal_defaulted));
+                maps.push((vp.pts_mono_net, vp.pts_smpl_net));
+            }
+            let (m2, s2) = maps.pop().unwrap();
+            let (m1, s1) = maps.pop().unwrap();
+            Some(PairPriors {
+                pts_mono: [m1, m2],
+                pts_smpl: [s1, s2],
+            })
+        }
+    };
     let load_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
     let exe = model.executable(a.true_shape, b.true_shape, dump)?;
     let compile_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
-    let out = model.pair(&a.tensor, &b.tensor, dump)?;
+    let out = model.pair_with_priors(&a.tensor, &b.tensor, pair_priors.as_ref(), dump)?;
     let run_ms = t.elapsed().as_secs_f64() * 1e3;
-    let meta = std::collections::HashMap::from([
+    let mut meta = std::collections::HashMap::from([
         ("view1.image".to_string(), img1.display().to_string()),
         ("view2.image".to_string(), img2.display().to_string()),
         ("view1.true_shape".to_string(), format!("{:?}", a.true_shape)),
         ("view2.true_shape".to_string(), format!("{:?}", b.true_shape)),
         ("weights_dtype".to_string(), model.dtype().name().to_string()),
     ]);
+    for (v, j) in prior_json.iter().enumerate() {
+        meta.insert(format!("view{}.prior", v + 1), j.to_string());
+    }
     write_pair(out_dir, &out, meta)?;
     let mut text = String::new();
+    for l in &prior_lines {
+        let _ = writeln!(text, "{l}");
+    }
     let _ = writeln!(
         text,
         "view1 {} {}×{} → {}×{}; view2 {} {}×{} → {}×{} (W×H)",
