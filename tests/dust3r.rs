@@ -227,35 +227,30 @@ fn the_plan_is_reused_for_pairs_of_the_same_shape() {
 fn dpt_maps_over_a_small_binding_limit_are_split_and_give_the_same_answer() {
     use huprior3r::{Device, DeviceOptions};
     let cfg = tiny(HeadType::Dpt);
+    let (s1, s2) = ((208, 256), (48, 64));
     let mut rng = Rng::new(21);
-    let (a, b) = (image(&mut rng, 48, 64), image(&mut rng, 48, 64));
+    let (a, b) = (image(&mut rng, s1.0, s1.1), image(&mut rng, s2.0, s2.1));
     let (guard, device) = test_device();
     let model = Dust3r::random(&device, cfg.clone(), 21, LoadOptions::default()).unwrap();
     let whole = model.pair(&a, &b, false).unwrap();
-    let launches = model.executable((48, 64), (48, 64), false).unwrap().launch_count();
+    let launches = model.executable(s1, s2, false).unwrap().launch_count();
     drop((model, device, guard));
-    // 256 KiB: the 128-channel full-resolution map (48·64·128·4 B = 1.5 MiB) and the 256-channel
-    // refinenet maps exceed it, so the planner must split those ops into row chunks.
+    // 24 MiB: the largest DPT weight (act_postprocess.3.1, 21.2 MB) fits, but view 1's 128-channel
+    // full-resolution maps (208·256·128·4 B = 27.3 MB) do not, so the planner must split those
+    // ops into row chunks — the situation of the real 512×512 head under lavapipe's 128 MiB.
     let small = Device::new(&DeviceOptions {
-        binding_limit: Some(256 << 10),
+        binding_limit: Some(24 << 20),
         ..DeviceOptions::from_env()
     })
     .unwrap();
     let model = Dust3r::random(&small, cfg, 21, LoadOptions::default()).unwrap();
     let split = model.pair(&a, &b, false).unwrap();
-    let split_launches = model.executable((48, 64), (48, 64), false).unwrap().launch_count();
-    assert!(
-        split_launches > launches,
-        "{split_launches} launches split vs {launches} whole"
-    );
+    let split_launches = model.executable(s1, s2, false).unwrap().launch_count();
+    assert!(split_launches > launches, "{split_launches} launches split vs {launches} whole");
     for (n, g, w) in [
         ("pts3d", &split.pts3d, &whole.pts3d),
         ("conf", &split.conf, &whole.conf),
-        (
-            "pts3d_in_other_view",
-            &split.pts3d_in_other_view,
-            &whole.pts3d_in_other_view,
-        ),
+        ("pts3d_in_other_view", &split.pts3d_in_other_view, &whole.pts3d_in_other_view),
     ] {
         compare(n, g, w).check(Tol::F32).unwrap_or_else(|e| panic!("{n}: {e}"));
     }
