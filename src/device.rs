@@ -57,7 +57,12 @@ impl DeviceOptions {
     }
 }
 
+static NEXT_DEVICE_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
 struct Inner {
+    /// Unique per `Device::new` in this process (wgpu resource ids are not unique across
+    /// instances, so they cannot tell devices apart).
+    id: u64,
     adapter: wgpu::Adapter,
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -165,6 +170,7 @@ impl Device {
         let binding_limit = opts.binding_limit.map_or(hw_binding, |b| b.min(hw_binding));
         Ok(Device {
             inner: Arc::new(Inner {
+                id: NEXT_DEVICE_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
                 adapter,
                 device,
                 queue,
@@ -183,6 +189,11 @@ impl Device {
     /// Opens a device from the environment's options (`HUPRIOR3R_ADAPTER`, `HUPRIOR3R_TUNING`).
     pub fn from_env() -> Result<Device> {
         Device::new(&DeviceOptions::from_env())
+    }
+
+    /// This device's identity within the process.
+    pub fn id(&self) -> u64 {
+        self.inner.id
     }
 
     pub fn wgpu(&self) -> &wgpu::Device {

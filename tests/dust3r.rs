@@ -141,6 +141,7 @@ fn tiny(head_type: HeadType) -> Config {
         img_size: (64, 64),
         rope_base: 100.0,
         prior: None,
+        refine: false,
     }
 }
 
@@ -246,11 +247,18 @@ fn dpt_maps_over_a_small_binding_limit_are_split_and_give_the_same_answer() {
     let model = Dust3r::random(&small, cfg, 21, LoadOptions::default()).unwrap();
     let split = model.pair(&a, &b, false).unwrap();
     let split_launches = model.executable(s1, s2, false).unwrap().launch_count();
-    assert!(split_launches > launches, "{split_launches} launches split vs {launches} whole");
+    assert!(
+        split_launches > launches,
+        "{split_launches} launches split vs {launches} whole"
+    );
     for (n, g, w) in [
         ("pts3d", &split.pts3d, &whole.pts3d),
         ("conf", &split.conf, &whole.conf),
-        ("pts3d_in_other_view", &split.pts3d_in_other_view, &whole.pts3d_in_other_view),
+        (
+            "pts3d_in_other_view",
+            &split.pts3d_in_other_view,
+            &whole.pts3d_in_other_view,
+        ),
     ] {
         compare(n, g, w).check(Tol::F32).unwrap_or_else(|e| panic!("{n}: {e}"));
     }

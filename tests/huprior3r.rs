@@ -188,6 +188,7 @@ fn tiny(prior: Option<PriorConfig>) -> Config {
         img_size: (64, 64),
         rope_base: 100.0,
         prior,
+        refine: false,
     }
 }
 

@@ -32,7 +32,9 @@ pub struct Constant {
     pub meta: TensorMeta,
     /// The storage bytes (f32, or f16 packed two per u32) until released.
     host: Mutex<Option<Arc<Vec<u8>>>>,
-    gpu: Mutex<Option<(wgpu::Device, wgpu::Buffer)>>,
+    /// The buffer on the device (by [`Device::id`](crate::device::Device::id)) that uploaded it
+    /// first.
+    gpu: Mutex<Option<(u64, wgpu::Buffer)>>,
 }
 
 impl Constant {
@@ -78,14 +80,14 @@ impl Constant {
     pub fn upload(&self, device: &crate::device::Device) -> Result<wgpu::Buffer> {
         let mut gpu = lock(&self.gpu);
         if let Some((d, b)) = gpu.as_ref() {
-            if d == device.wgpu() {
+            if *d == device.id() {
                 return Ok(b.clone());
             }
             let buf = self.create_buffer(device)?;
             return Ok(buf);
         }
         let buf = self.create_buffer(device)?;
-        *gpu = Some((device.wgpu().clone(), buf.clone()));
+        *gpu = Some((device.id(), buf.clone()));
         Ok(buf)
     }
 

@@ -87,6 +87,9 @@ pub struct Config {
     /// from the tensors (huprior3r.md §5); `config.json` may state `fusion` / `pm_depth`, which
     /// must then agree.
     pub prior: Option<PriorConfig>,
+    /// The human-centric refinement network (`ref.*`, huprior3r.md §4) is present. Detected from a
+    /// checkpoint's tensors.
+    pub refine: bool,
 }
 
 /// The presets, by name.
@@ -114,6 +117,7 @@ impl Config {
             img_size: (img, img),
             rope_base: 100.0,
             prior: None,
+            refine: false,
         };
         match name {
             "dust3r_224_linear" => Ok(vit_l_b(HeadType::Linear, 224)),
@@ -131,6 +135,7 @@ impl Config {
                     fusion: Fusion::Ffm,
                     pm_depth: 2,
                 }),
+                refine: true,
                 ..vit_l_b(HeadType::Dpt, 512)
             }),
             other => Err(Error::Other(format!(
@@ -235,6 +240,7 @@ impl Config {
             img_size,
             rope_base,
             prior,
+            refine: false,
         };
         cfg.validate(what)?;
         Ok(cfg)
@@ -266,6 +272,11 @@ impl Config {
                     self.dec_embed_dim
                 )));
             }
+        }
+        if self.refine && self.prior.map(|p| p.fusion) != Some(Fusion::Ffm) {
+            return Err(Error::Other(format!(
+                "{what}: the refinement network (ref.*) exists only for fusion = ffm"
+            )));
         }
         if self.head_type == HeadType::Dpt && self.patch_size != 16 {
             return Err(Error::Other(format!(

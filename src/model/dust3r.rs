@@ -477,6 +477,15 @@ pub struct PairPriors {
     pub pts_smpl: [HostTensor; 2],
 }
 
+/// Graph-building context: the graph, whether to dump intermediates, and the name prefixes of
+/// inputs (`""` or `"crop."`) and of nodes and dumps (`""` or `"refine."`).
+struct Stage<'a> {
+    g: &'a mut Graph,
+    dump: bool,
+    inp: &'static str,
+    out: &'static str,
+}
+
 /// A view's point tokens entering the decoder: `P0` (fused or mono) and, for `add`, the SMPL
 /// chain's `Ps0`.
 #[derive(Clone, Copy)]
@@ -574,6 +583,63 @@ impl PriorBranch {
             smpl_chain,
         })
     }
+}
+
+/// `ref.cross.{l}` (huprior3r.md §4): crop point tokens attend to the global scene tokens of the
+/// same view; no RoPE (the grids differ).
+pub struct RefCross {
+    norm_q: Norm,
+    norm_kv: Norm,
+    projq: Linear,
+    projk: Linear,
+    projv: Linear,
+    proj: Linear,
+    heads: usize,
+}
+
+impl RefCross {
+    fn forward(&self, g: &mut Graph, name: &str, p: TensorId, scene: TensorId) -> Result<TensorId> {
+        let nq = self.norm_q.forward(g, &format!("{name}.norm_q"), p)?;
+        let nkv = self.norm_kv.forward(g, &format!("{name}.norm_kv"), scene)?;
+        let q = self.projq.forward(g, &format!("{name}.projq"), nq)?;
+        let k = self.projk.forward(g, &format!("{name}.projk"), nkv)?;
+        let v = self.projv.forward(g, &format!("{name}.projv"), nkv)?;
+        let c = g.shape(q)[1];
+        let scale = 1.0 / ((c / self.heads) as f32).sqrt();
+        let a = g.attention(&format!("{name}.attn"), q, k, v, self.heads, scale, None)?;
+        self.proj.forward(g, &format!("{name}.proj"), a)
+    }
+}
+
+/// The refinement network under `ref.` (huprior3r.md §4–5).
+pub struct RefineBranch {
+    patch_embed_points: Conv,
+    zero_conv_points: Linear,
+    zero_convs: Vec<Linear>,
+    decoder_embed: Linear,
+    dec_blocks: [Vec<DecoderBlock>; 2],
+    dec_norm: Norm,
+    heads: [Head; 2],
+    cross: Vec<RefCross>,
+}
+
+/// The refinement pass's own inputs per view: the crop's image and priors (graph inputs
+/// `crop.view{V}.img`, `.pts_mono`, `.pts_smpl`) and the global points resampled to the crop
+/// (`crop.view{V}.pts_point`, see [`Dust3r::point_guide`]), all `[H, W, 3]`, plus the global pass's
+/// scene tokens ([`GlobalPass::scene`]).
+#[derive(Clone, Debug)]
+pub struct RefineInputs {
+    pub img: [HostTensor; 2],
+    pub priors: PairPriors,
+    pub pts_point: [HostTensor; 2],
+}
+
+/// A global pass that kept what refinement needs.
+#[derive(Clone, Debug)]
+pub struct GlobalPass {
+    pub out: PairOutput,
+    /// `scene[v][i]` = view v's decoder stream right after injection point i, `[N, Cd]`.
+    pub scene: [Vec<HostTensor>; 2],
 }
 
 /// `LinearPts3d` (network.md §7.1).
@@ -755,6 +821,7 @@ pub struct Dust3r {
     dec_norm: Norm,
     heads: [Head; 2],
     prior: Option<PriorBranch>,
+    refine: Option<RefineBranch>,
     /// Bytes of all weights as stored on the device.
     pub weight_bytes: u64,
     pub opts: LoadOptions,
@@ -766,6 +833,16 @@ struct PairKey {
     shape1: (usize, usize),
     shape2: (usize, usize),
     dump: bool,
+    pass: Pass,
+}
+
+/// Which graph of a pair.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum Pass {
+    Global,
+    /// The global pass keeping the scene tokens for refinement.
+    GlobalScene,
+    Refine,
 }
 
 /// Keys a checkpoint may hold that the inference forward never reads (network.md §16.11).
@@ -818,6 +895,7 @@ impl Dust3r {
             }
             _ => cfg.prior = detected,
         }
+        cfg.refine = file.names().iter().any(|n| n.starts_with("ref."));
         let file = Arc::new(file);
         let model = Dust3r::from_source(device, cfg, file.clone(), opts)?;
         let unexpected: Vec<String> = file.unused().into_iter().filter(|k| !expected_unused(k)).collect();
@@ -880,6 +958,51 @@ impl Dust3r {
             Some(pc) => Some(PriorBranch::load(&mut l, &vb, &cfg, pc)?),
             None => None,
         };
+        let refine = if cfg.refine {
+            let r = vb.pp("ref");
+            let ref_dec = |key: &str, l: &mut Loader| {
+                (0..cfg.dec_depth)
+                    .map(|i| DecoderBlock::load(l, &r.pp(key).pp(i), cd, cfg.dec_num_heads, cfg.mlp_ratio))
+                    .collect::<Result<Vec<_>>>()
+            };
+            let ref_head = |v: usize, l: &mut Loader| -> Result<Head> {
+                let hv = r.pp(format!("downstream_head{v}"));
+                Ok(match cfg.head_type {
+                    HeadType::Linear => Head::Linear(LinearHead {
+                        proj: l.linear(&hv.pp("proj"), cd, 4 * p * p)?,
+                        patch: p,
+                    }),
+                    HeadType::Dpt => Head::Dpt(DptHead::load(l, &hv, &cfg)?),
+                })
+            };
+            let mut cross = Vec::new();
+            for i in 0..cfg.n_pc() {
+                let c = r.pp("cross").pp(i);
+                cross.push(RefCross {
+                    norm_q: l.norm(&c.pp("norm_q"), cd)?,
+                    norm_kv: l.norm(&c.pp("norm_kv"), cd)?,
+                    projq: l.linear(&c.pp("projq"), cd, cd)?,
+                    projk: l.linear(&c.pp("projk"), cd, cd)?,
+                    projv: l.linear(&c.pp("projv"), cd, cd)?,
+                    proj: l.linear(&c.pp("proj"), cd, cd)?,
+                    heads: cfg.dec_num_heads,
+                });
+            }
+            Some(RefineBranch {
+                patch_embed_points: l.conv(&r.pp("patch_embed_points.proj"), &["weight"], 3, cd, p, true)?,
+                zero_conv_points: l.conv1d_linear(&r.pp("zero_conv_points.0"), cd, cd)?,
+                zero_convs: (0..=cfg.n_pc())
+                    .map(|i| l.conv1d_linear(&r.pp("zero_convs").pp(i).pp(0), cd, cd))
+                    .collect::<Result<_>>()?,
+                decoder_embed: l.linear(&r.pp("decoder_embed"), ce, cd)?,
+                dec_blocks: [ref_dec("dec_blocks", &mut l)?, ref_dec("dec_blocks2", &mut l)?],
+                dec_norm: l.norm(&r.pp("dec_norm"), cd)?,
+                heads: [ref_head(1, &mut l)?, ref_head(2, &mut l)?],
+                cross,
+            })
+        } else {
+            None
+        };
         // Weight uploads were queued; finish them so upload errors surface at load.
         device.wait()?;
         Ok(Dust3r {
@@ -895,6 +1018,7 @@ impl Dust3r {
             dec_norm,
             heads,
             prior,
+            refine,
             cache: Mutex::new(HashMap::new()),
         })
     }
@@ -912,86 +1036,33 @@ impl Dust3r {
     }
 
     /// The static graph of one pair: inputs `view1.img [H1, W1, 3]` and `view2.img [H2, W2, 3]`
-    /// (normalised RGB, channels-last); outputs `view1.out` / `view2.out` `[H, W, 4]` = (x, y, z,
-    /// conf) after post-processing, and with `dump` the intermediates of [`PairOutput`].
+    /// (normalised RGB, channels-last) and, with a prior branch, `view{1,2}.pts_mono` /
+    /// `view{1,2}.pts_smpl [H, W, 3]`; outputs `view1.out` / `view2.out` `[H, W, 4]` = (x, y, z,
+    /// conf) after post-processing, with `dump` the intermediates of [`PairOutput`], and with
+    /// `scene` the scene tokens the refinement pass reads (`view{V}.scene.{i}`, i = 0..=n_pc).
     pub fn build_pair(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Graph> {
-        self.check_shape("view1.img", s1)?;
-        self.check_shape("view2.img", s2)?;
+        self.build_pair_ext(s1, s2, dump, false)
+    }
+
+    fn build_pair_ext(&self, s1: (usize, usize), s2: (usize, usize), dump: bool, scene: bool) -> Result<Graph> {
         let cfg = &self.cfg;
-        let p = cfg.patch_size;
         let base = cfg.rope_base;
-        let mut g = Graph::new();
-        let mut views = Vec::new();
-        let mut enc = Vec::new();
-        for (v, (h, w)) in [(1, s1), (2, s2)] {
-            let img = g.input(&format!("view{v}.img"), &[h, w, 3])?;
-            let grid = (h / p, w / p);
-            let pos = g.weight(&format!("view{v}.pos"), &grid_positions(grid.0, grid.1), DType::F32)?;
-            let view = View { pos, grid };
-            let pw = g.constant(self.patch_embed.w.clone())?;
-            let pb = bias(&mut g, &self.patch_embed.b)?;
-            let mut x = g.patch_embed(&format!("view{v}.patch_embed"), img, pw, pb.unwrap(), p)?;
-            if dump {
-                g.output(&format!("view{v}.patch_embed"), x)?;
-            }
-            for (i, b) in self.enc_blocks.iter().enumerate() {
-                x = b.forward(&mut g, &format!("view{v}.enc_blocks.{i}"), x, view, base)?;
-                if dump {
-                    g.output(&format!("view{v}.enc.block{i}"), x)?;
-                }
-            }
-            let e = self.enc_norm.forward(&mut g, &format!("view{v}.enc_norm"), x)?;
-            if dump {
-                g.output(&format!("view{v}.enc.out"), e)?;
-            }
-            views.push(view);
-            enc.push(e);
-        }
-        // The prior branch: point-map tokens of both views (and the FFM), huprior3r.md §3.
-        let mut pts: Option<[PriorTokens; 2]> = None;
-        if let Some(pb) = &self.prior {
-            let mut per_view = Vec::new();
-            for (v, (h, w)) in [(1, s1), (2, s2)] {
-                let view = views[v - 1];
-                let mono = g.input(&format!("view{v}.pts_mono"), &[h, w, 3])?;
-                let f_mono = pb
-                    .pm_mono
-                    .forward(&mut g, &format!("view{v}.pm_mono"), mono, view, base)?;
-                if dump {
-                    g.output(&format!("view{v}.pm_mono"), f_mono)?;
-                }
-                let mut t = PriorTokens { p0: f_mono, ps0: None };
-                if let Some(pm_smpl) = &pb.pm_smpl {
-                    let smpl = g.input(&format!("view{v}.pts_smpl"), &[h, w, 3])?;
-                    let f_smpl = pm_smpl.forward(&mut g, &format!("view{v}.pm_smpl"), smpl, view, base)?;
-                    if dump {
-                        g.output(&format!("view{v}.pm_smpl"), f_smpl)?;
-                    }
-                    match &pb.ffm {
-                        Some(ffm) => {
-                            let o =
-                                ffm[v - 1].forward(&mut g, &format!("view{v}.ffm{v}"), enc[v - 1], f_mono, f_smpl)?;
-                            if dump {
-                                g.output(&format!("view{v}.ffm.cross"), o.cross)?;
-                                let gate = g.sigmoid(&format!("view{v}.ffm{v}.gate"), o.gate_logits)?;
-                                g.output(&format!("view{v}.ffm.gate"), gate)?;
-                                g.output(&format!("view{v}.ffm.fused"), o.fused)?;
-                            }
-                            t.p0 = o.fused;
-                        }
-                        None => t.ps0 = Some(f_smpl),
-                    }
-                }
-                per_view.push(t);
-            }
-            pts = Some([per_view[0], per_view[1]]);
-        }
+        let mut graph = Graph::new();
+        let mut st = Stage {
+            g: &mut graph,
+            dump,
+            inp: "",
+            out: "",
+        };
+        let (views, enc) = self.encode_pair(&mut st, [s1, s2])?;
+        let pts = self.prior_tokens(&mut st, [s1, s2], &views, &enc)?;
+        let g = &mut *st.g;
         // Decoders in lock-step: both read the other's previous layer (network.md §6).
         let mut f = Vec::new();
         for v in 0..2 {
             let d = self
                 .decoder_embed
-                .forward(&mut g, &format!("view{}.decoder_embed", v + 1), enc[v])?;
+                .forward(g, &format!("view{}.decoder_embed", v + 1), enc[v])?;
             if dump {
                 g.output(&format!("view{}.dec.embed", v + 1), d)?;
             }
@@ -1002,9 +1073,12 @@ impl Dust3r {
         if let (Some(pb), Some(pt)) = (&self.prior, &pts) {
             for v in 0..2 {
                 streams.push((pt[v].p0, pt[v].ps0));
-                f[v] = self.inject(&mut g, pb, v, 0, f[v], streams[v])?;
+                f[v] = self.inject(g, pb, v, 0, f[v], streams[v])?;
                 if dump {
                     g.output(&format!("view{}.dec.inject0", v + 1), f[v])?;
+                }
+                if scene {
+                    g.output(&format!("view{}.scene.0", v + 1), f[v])?;
                 }
             }
         }
@@ -1015,7 +1089,7 @@ impl Dust3r {
             for v in 0..2 {
                 let o = 1 - v;
                 let mut x = self.dec_blocks[v][l].forward(
-                    &mut g,
+                    g,
                     &format!("view{}.{}.{l}", v + 1, key[v]),
                     f[v],
                     f[o],
@@ -1026,20 +1100,14 @@ impl Dust3r {
                 if let Some(pb) = self.prior.as_ref().filter(|_| l < cfg.n_pc()) {
                     let vn = v + 1;
                     let (p, ps) = streams[v];
-                    let p = pb.chain.blocks[l].forward(
-                        &mut g,
-                        &format!("view{vn}.dec_blocks_pc.{l}"),
-                        p,
-                        views[v],
-                        base,
-                    )?;
+                    let p = pb.chain.blocks[l].forward(g, &format!("view{vn}.dec_blocks_pc.{l}"), p, views[v], base)?;
                     if dump {
                         g.output(&format!("view{vn}.pc.block{l}"), p)?;
                     }
                     let ps = match (ps, &pb.smpl_chain) {
                         (Some(ps), Some(sc)) => {
                             let ps = sc.blocks[l].forward(
-                                &mut g,
+                                g,
                                 &format!("view{vn}.dec_blocks_pc_smpl.{l}"),
                                 ps,
                                 views[v],
@@ -1053,7 +1121,10 @@ impl Dust3r {
                         _ => None,
                     };
                     streams[v] = (p, ps);
-                    x = self.inject(&mut g, pb, v, l + 1, x, streams[v])?;
+                    x = self.inject(g, pb, v, l + 1, x, streams[v])?;
+                    if scene {
+                        g.output(&format!("view{vn}.scene.{}", l + 1), x)?;
+                    }
                 }
                 if dump {
                     g.output(&format!("view{}.dec.block{l}", v + 1), x)?;
@@ -1065,38 +1136,142 @@ impl Dust3r {
             }
             f = next;
         }
+        let mut st = Stage {
+            g,
+            dump,
+            inp: "",
+            out: "",
+        };
+        self.heads_out(&mut st, &self.dec_norm, &self.heads, dec, &views)?;
+        Ok(graph)
+    }
+
+    /// Patch embedding, encoder and enc_norm of both views (inputs `{inp}view{V}.img`).
+    fn encode_pair(&self, st: &mut Stage, shapes: [(usize, usize); 2]) -> Result<(Vec<View>, Vec<TensorId>)> {
+        let p = self.cfg.patch_size;
+        let base = self.cfg.rope_base;
+        let (g, dump, inp, out) = (&mut *st.g, st.dump, st.inp, st.out);
+        let mut views = Vec::new();
+        let mut enc = Vec::new();
+        for (v, (h, w)) in [(1, shapes[0]), (2, shapes[1])] {
+            self.check_shape(&format!("{inp}view{v}.img"), (h, w))?;
+            let img = g.input(&format!("{inp}view{v}.img"), &[h, w, 3])?;
+            let grid = (h / p, w / p);
+            let pos = g.weight(
+                &format!("{out}view{v}.pos"),
+                &grid_positions(grid.0, grid.1),
+                DType::F32,
+            )?;
+            let view = View { pos, grid };
+            let pw = g.constant(self.patch_embed.w.clone())?;
+            let pb = bias(g, &self.patch_embed.b)?;
+            let mut x = g.patch_embed(&format!("{out}view{v}.patch_embed"), img, pw, pb.unwrap(), p)?;
+            if dump {
+                g.output(&format!("{out}view{v}.patch_embed"), x)?;
+            }
+            for (i, b) in self.enc_blocks.iter().enumerate() {
+                x = b.forward(g, &format!("{out}view{v}.enc_blocks.{i}"), x, view, base)?;
+                if dump {
+                    g.output(&format!("{out}view{v}.enc.block{i}"), x)?;
+                }
+            }
+            let e = self.enc_norm.forward(g, &format!("{out}view{v}.enc_norm"), x)?;
+            if dump {
+                g.output(&format!("{out}view{v}.enc.out"), e)?;
+            }
+            views.push(view);
+            enc.push(e);
+        }
+        Ok((views, enc))
+    }
+
+    /// The prior branch's point tokens of both views (and the FFM), huprior3r.md §3; inputs
+    /// `{inp}view{V}.pts_mono` / `.pts_smpl`.
+    fn prior_tokens(
+        &self,
+        st: &mut Stage,
+        shapes: [(usize, usize); 2],
+        views: &[View],
+        enc: &[TensorId],
+    ) -> Result<Option<[PriorTokens; 2]>> {
+        let Some(pb) = &self.prior else { return Ok(None) };
+        let base = self.cfg.rope_base;
+        let (g, dump, inp, out) = (&mut *st.g, st.dump, st.inp, st.out);
+        let mut per_view = Vec::new();
+        for (v, (h, w)) in [(1, shapes[0]), (2, shapes[1])] {
+            let view = views[v - 1];
+            let mono = g.input(&format!("{inp}view{v}.pts_mono"), &[h, w, 3])?;
+            let f_mono = pb
+                .pm_mono
+                .forward(g, &format!("{out}view{v}.pm_mono"), mono, view, base)?;
+            if dump {
+                g.output(&format!("{out}view{v}.pm_mono"), f_mono)?;
+            }
+            let mut t = PriorTokens { p0: f_mono, ps0: None };
+            if let Some(pm_smpl) = &pb.pm_smpl {
+                let smpl = g.input(&format!("{inp}view{v}.pts_smpl"), &[h, w, 3])?;
+                let f_smpl = pm_smpl.forward(g, &format!("{out}view{v}.pm_smpl"), smpl, view, base)?;
+                if dump {
+                    g.output(&format!("{out}view{v}.pm_smpl"), f_smpl)?;
+                }
+                match &pb.ffm {
+                    Some(ffm) => {
+                        let o = ffm[v - 1].forward(g, &format!("{out}view{v}.ffm{v}"), enc[v - 1], f_mono, f_smpl)?;
+                        if dump {
+                            g.output(&format!("{out}view{v}.ffm.cross"), o.cross)?;
+                            let gate = g.sigmoid(&format!("{out}view{v}.ffm{v}.gate"), o.gate_logits)?;
+                            g.output(&format!("{out}view{v}.ffm.gate"), gate)?;
+                            g.output(&format!("{out}view{v}.ffm.fused"), o.fused)?;
+                        }
+                        t.p0 = o.fused;
+                    }
+                    None => t.ps0 = Some(f_smpl),
+                }
+            }
+            per_view.push(t);
+        }
+        Ok(Some([per_view[0], per_view[1]]))
+    }
+
+    /// `dec_norm` on the last decoder entry, the heads and post-processing: outputs
+    /// `{out}view{V}.out` (and the dumps).
+    fn heads_out(
+        &self,
+        st: &mut Stage,
+        dec_norm: &Norm,
+        heads: &[Head; 2],
+        mut dec: [Vec<TensorId>; 2],
+        views: &[View],
+    ) -> Result<()> {
+        let (g, dump, out) = (&mut *st.g, st.dump, st.out);
         for (v, d) in dec.iter_mut().enumerate() {
             let last = *d.last().unwrap();
-            let n = self
-                .dec_norm
-                .forward(&mut g, &format!("view{}.dec_norm", v + 1), last)?;
+            let n = dec_norm.forward(g, &format!("{out}view{}.dec_norm", v + 1), last)?;
             if dump {
-                g.output(&format!("view{}.dec.out", v + 1), n)?;
+                g.output(&format!("{out}view{}.dec.out", v + 1), n)?;
             }
             *d.last_mut().unwrap() = n;
         }
         for v in 0..2 {
-            let name = format!("view{}.downstream_head{}", v + 1, v + 1);
+            let name = format!("{out}view{}.downstream_head{}", v + 1, v + 1);
             let (gh, gw) = views[v].grid;
-            let raw = match &self.heads[v] {
+            let raw = match &heads[v] {
                 Head::Linear(hd) => {
-                    let proj = hd
-                        .proj
-                        .forward(&mut g, &format!("{name}.proj"), *dec[v].last().unwrap())?;
+                    let proj = hd.proj.forward(g, &format!("{name}.proj"), *dec[v].last().unwrap())?;
                     if dump {
-                        g.output(&format!("view{}.head.proj", v + 1), proj)?;
+                        g.output(&format!("{out}view{}.head.proj", v + 1), proj)?;
                     }
                     g.pixel_shuffle(&format!("{name}.pixel_shuffle"), proj, (gh, gw), hd.patch)?
                 }
-                Head::Dpt(hd) => hd.forward(&mut g, &name, &dec[v], (gh, gw))?,
+                Head::Dpt(hd) => hd.forward(g, &name, &dec[v], (gh, gw))?,
             };
             if dump {
-                g.output(&format!("view{}.head.raw", v + 1), raw)?;
+                g.output(&format!("{out}view{}.head.raw", v + 1), raw)?;
             }
-            let out = g.dust3r_post(&format!("view{}.postprocess", v + 1), raw)?;
-            g.output(&format!("view{}.out", v + 1), out)?;
+            let o = g.dust3r_post(&format!("{out}view{}.postprocess", v + 1), raw)?;
+            g.output(&format!("{out}view{}.out", v + 1), o)?;
         }
-        Ok(g)
+        Ok(())
     }
 
     /// Injection point `i` into view `v`'s decoder stream: `x + Z_i(P)` (`+ Zs_i(Ps)` for
@@ -1124,21 +1299,283 @@ impl Dust3r {
 
     /// The compiled graph for a pair of shapes, compiled on first use and cached.
     pub fn executable(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Arc<Executable>> {
+        self.executable_for(s1, s2, dump, Pass::Global)
+    }
+
+    fn executable_for(
+        &self,
+        s1: (usize, usize),
+        s2: (usize, usize),
+        dump: bool,
+        pass: Pass,
+    ) -> Result<Arc<Executable>> {
         let key = PairKey {
             shape1: s1,
             shape2: s2,
             dump,
+            pass,
         };
         if let Some(e) = self.cache.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
             return Ok(e.clone());
         }
-        let g = self.build_pair(s1, s2, dump)?;
+        let g = match pass {
+            Pass::Global => self.build_pair_ext(s1, s2, dump, false)?,
+            Pass::GlobalScene => self.build_pair_ext(s1, s2, dump, true)?,
+            Pass::Refine => self.build_refine(s1, s2, dump)?,
+        };
         let exe = Arc::new(Executable::compile(&self.device, &g, &ExecOptions::default())?);
         self.cache
             .lock()
             .unwrap_or_else(|e| e.into_inner())
             .insert(key, exe.clone());
         Ok(exe)
+    }
+
+    /// Whether the model has the refinement network (`ref.*`).
+    pub fn has_refine(&self) -> bool {
+        self.refine.is_some()
+    }
+
+    fn refine_branch(&self) -> Result<&RefineBranch> {
+        self.refine.as_ref().ok_or_else(|| Error::Input {
+            name: "--refine".into(),
+            msg: "this checkpoint has no refinement network (no ref.* tensors); run without refinement".into(),
+        })
+    }
+
+    /// The refinement graph (huprior3r.md §4): the global encoder, pm_mono, pm_smpl and ffm on the
+    /// crop inputs `crop.view{V}.*`, the point guide, `ref.*` decoders with `ref.cross` attention
+    /// to the scene tokens `view{V}.scene.{i}`, the `ref.` heads; outputs `refine.view{V}.out`.
+    pub fn build_refine(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Graph> {
+        let rb = self.refine_branch()?;
+        let pb = self
+            .prior
+            .as_ref()
+            .ok_or_else(|| Error::Graph("refinement needs the prior branch".into()))?;
+        let cfg = &self.cfg;
+        let (base, cd, n_pc, p) = (cfg.rope_base, cfg.dec_embed_dim, cfg.n_pc(), cfg.patch_size);
+        let mut graph = Graph::new();
+        let mut st = Stage {
+            g: &mut graph,
+            dump,
+            inp: "crop.",
+            out: "refine.",
+        };
+        let (views, enc) = self.encode_pair(&mut st, [s1, s2])?;
+        let pts = self
+            .prior_tokens(&mut st, [s1, s2], &views, &enc)?
+            .ok_or_else(|| Error::Graph("refinement needs the prior tokens".into()))?;
+        let g = &mut *st.g;
+        let mut scene = Vec::new();
+        let mut f = Vec::new();
+        let mut pc = Vec::new();
+        for (v, (h, w)) in [s1, s2].into_iter().enumerate() {
+            let vn = v + 1;
+            let n = (h / p) * (w / p);
+            // ref.cross.{l} reads the scene tokens after injection point l + 1 (1..=n_pc).
+            scene.push(
+                (1..=n_pc)
+                    .map(|i| g.input(&format!("view{vn}.scene.{i}"), &[n, cd]))
+                    .collect::<Result<Vec<_>>>()?,
+            );
+            let guide = g.input(&format!("crop.view{vn}.pts_point"), &[h, w, 3])?;
+            let pw = g.constant(rb.patch_embed_points.w.clone())?;
+            let pbias = bias(g, &rb.patch_embed_points.b)?;
+            let fp = g.patch_embed(
+                &format!("refine.view{vn}.patch_embed_points"),
+                guide,
+                pw,
+                pbias.unwrap(),
+                p,
+            )?;
+            if dump {
+                g.output(&format!("refine.view{vn}.points_embed"), fp)?;
+            }
+            let d = rb
+                .decoder_embed
+                .forward(g, &format!("refine.view{vn}.decoder_embed"), enc[v])?;
+            let z = &rb.zero_convs[0];
+            let (zw, zb) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
+            let d = g.zero_conv_add(&format!("refine.view{vn}.zero_convs.0"), d, pts[v].p0, zw, zb)?;
+            let z = &rb.zero_conv_points;
+            let (zw, zb) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
+            let d = g.zero_conv_add(&format!("refine.view{vn}.zero_conv_points"), d, fp, zw, zb)?;
+            if dump {
+                g.output(&format!("refine.view{vn}.dec.inject0"), d)?;
+            }
+            f.push(d);
+            pc.push(pts[v].p0);
+        }
+        let mut dec: [Vec<TensorId>; 2] = [vec![enc[0]], vec![enc[1]]];
+        for l in 0..cfg.dec_depth {
+            let key = ["dec_blocks", "dec_blocks2"];
+            let mut next = Vec::new();
+            for v in 0..2 {
+                let (vn, o) = (v + 1, 1 - v);
+                let mut x = rb.dec_blocks[v][l].forward(
+                    g,
+                    &format!("refine.view{vn}.{}.{l}", key[v]),
+                    f[v],
+                    f[o],
+                    views[v],
+                    views[o],
+                    base,
+                )?;
+                if l < n_pc {
+                    // The GLOBAL dec_blocks_pc on the crop's point tokens.
+                    pc[v] = pb.chain.blocks[l].forward(
+                        g,
+                        &format!("refine.view{vn}.dec_blocks_pc.{l}"),
+                        pc[v],
+                        views[v],
+                        base,
+                    )?;
+                    let c = rb.cross[l].forward(g, &format!("refine.view{vn}.cross.{l}"), pc[v], scene[v][l])?;
+                    if dump {
+                        g.output(&format!("refine.view{vn}.cross.{l}"), c)?;
+                    }
+                    let z = &rb.zero_convs[l + 1];
+                    let (zw, zb) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
+                    x = g.zero_conv_add(&format!("refine.view{vn}.zero_convs.{}", l + 1), x, c, zw, zb)?;
+                }
+                if dump {
+                    g.output(&format!("refine.view{vn}.dec.block{l}"), x)?;
+                }
+                next.push(x);
+            }
+            for v in 0..2 {
+                dec[v].push(next[v]);
+            }
+            f = next;
+        }
+        let mut st = Stage {
+            g,
+            dump,
+            inp: "crop.",
+            out: "refine.",
+        };
+        self.heads_out(&mut st, &rb.dec_norm, &rb.heads, dec, &views)?;
+        Ok(graph)
+    }
+
+    /// The global pass of a pair that keeps the scene tokens refinement attends to (read back,
+    /// not recomputed).
+    pub fn global_pass(
+        &self,
+        img1: &HostTensor,
+        img2: &HostTensor,
+        priors: Option<&PairPriors>,
+        dump: bool,
+    ) -> Result<GlobalPass> {
+        self.refine_branch()?;
+        let (s1, s2, inputs) = self.pair_inputs(img1, img2, priors)?;
+        let exe = self.executable_for(s1, s2, dump, Pass::GlobalScene)?;
+        let mut outs = exe.run(&inputs)?.0;
+        let mut scene: [Vec<HostTensor>; 2] = [Vec::new(), Vec::new()];
+        for (v, sv) in scene.iter_mut().enumerate() {
+            for i in 0..=self.cfg.n_pc() {
+                let name = format!("view{}.scene.{i}", v + 1);
+                let k = outs
+                    .iter()
+                    .position(|(n, _)| *n == name)
+                    .ok_or_else(|| Error::Graph(format!("global pass lacks `{name}`")))?;
+                sv.push(outs.remove(k).1);
+            }
+        }
+        Ok(GlobalPass {
+            out: split_outputs(outs, "")?,
+            scene,
+        })
+    }
+
+    /// The refinement pass of a pair (huprior3r.md §4): `refine.view1.pts3d_crop` etc. as a
+    /// [`PairOutput`] over the crops (in view 1's crop camera frame, like the global outputs).
+    pub fn refine_pair(&self, global: &GlobalPass, inputs: &RefineInputs, dump: bool) -> Result<PairOutput> {
+        self.refine_branch()?;
+        let (s1, s2, mut named) = self.pair_inputs(&inputs.img[0], &inputs.img[1], Some(&inputs.priors))?;
+        for (k, n) in named.iter_mut() {
+            *k = match *k {
+                "view1.img" => "crop.view1.img",
+                "view2.img" => "crop.view2.img",
+                "view1.pts_mono" => "crop.view1.pts_mono",
+                "view2.pts_mono" => "crop.view2.pts_mono",
+                "view1.pts_smpl" => "crop.view1.pts_smpl",
+                "view2.pts_smpl" => "crop.view2.pts_smpl",
+                other => {
+                    return Err(Error::Graph(format!(
+                        "unexpected refinement input `{other}` ({:?})",
+                        n.shape
+                    )))
+                }
+            };
+        }
+        let guide_names = ["crop.view1.pts_point", "crop.view2.pts_point"];
+        for (v, s) in [s1, s2].into_iter().enumerate() {
+            if inputs.pts_point[v].shape != [s.0, s.1, 3] {
+                return Err(Error::Input {
+                    name: guide_names[v].into(),
+                    msg: format!(
+                        "shape {:?}, the crop needs [{}, {}, 3]",
+                        inputs.pts_point[v].shape, s.0, s.1
+                    ),
+                });
+            }
+            named.push((guide_names[v], &inputs.pts_point[v]));
+        }
+        let scene_names: Vec<Vec<String>> = (0..2)
+            .map(|v| {
+                (0..=self.cfg.n_pc())
+                    .map(|i| format!("view{}.scene.{i}", v + 1))
+                    .collect()
+            })
+            .collect();
+        for v in 0..2 {
+            if global.scene[v].len() != self.cfg.n_pc() + 1 {
+                return Err(Error::Input {
+                    name: format!("view{}.scene", v + 1),
+                    msg: format!(
+                        "{} scene token sets, the model needs {}",
+                        global.scene[v].len(),
+                        self.cfg.n_pc() + 1
+                    ),
+                });
+            }
+            for (i, t) in global.scene[v].iter().enumerate().skip(1) {
+                named.push((scene_names[v][i].as_str(), t));
+            }
+        }
+        let exe = self.executable_for(s1, s2, dump, Pass::Refine)?;
+        split_outputs(exe.run(&named)?.0, "refine.")
+    }
+
+    /// `X_point = bicubic(X[y0:y1, x0:x1], size = (H, W))` (PyTorch bicubic, a = −0.75,
+    /// align_corners = false, taps clamped at the box border) on the engine: the global points of
+    /// a view resampled to its crop. `box_net = [x0, y0, x1, y1]`, end-exclusive.
+    pub fn point_guide(&self, pts: &HostTensor, box_net: [usize; 4], (h, w): (usize, usize)) -> Result<HostTensor> {
+        let [x0, y0, x1, y1] = box_net;
+        let (ph, pw) = match pts.shape.as_slice() {
+            &[a, b, 3] => (a, b),
+            s => {
+                return Err(Error::Input {
+                    name: "global points".into(),
+                    msg: format!("expected [H, W, 3], got {s:?}"),
+                })
+            }
+        };
+        if x0 >= x1 || y0 >= y1 || x1 > pw || y1 > ph {
+            return Err(Error::Input {
+                name: "box_net".into(),
+                msg: format!("box {box_net:?} is empty or outside the {pw}×{ph} map"),
+            });
+        }
+        let mut g = Graph::new();
+        let x = g.input("pts", &[ph, pw, 3])?;
+        let c = g.crop2d("point_guide.crop", x, y0..y1, x0..x1)?;
+        let r = g.resize_bicubic("point_guide.bicubic", c, (h, w))?;
+        g.output("guide", r)?;
+        let exe = Executable::compile(&self.device, &g, &ExecOptions::default())?;
+        let out = exe.run(&[("pts", pts)])?;
+        Ok(out.get("guide")?.clone())
     }
 
     /// Runs one pair of normalised images `[H, W, 3]` (see `preprocess`) through a model
@@ -1159,7 +1596,7 @@ impl Dust3r {
         let (s1, s2, inputs) = self.pair_inputs(img1, img2, priors)?;
         let exe = self.executable(s1, s2, dump)?;
         let outs = exe.run(&inputs)?;
-        split_outputs(outs.0)
+        split_outputs(outs.0, "")
     }
 
     /// The same pair through the ops' CPU references (needs `keep_host`): the oracle of the
@@ -1173,7 +1610,7 @@ impl Dust3r {
     ) -> Result<PairOutput> {
         let (s1, s2, inputs) = self.pair_inputs(img1, img2, priors)?;
         let g = self.build_pair(s1, s2, dump)?;
-        split_outputs(g.run_reference(&inputs)?)
+        split_outputs(g.run_reference(&inputs)?, "")
     }
 
     /// Checks images and priors against the model; the named graph inputs.
@@ -1266,13 +1703,17 @@ fn image_shape(what: &str, t: &HostTensor) -> Result<(usize, usize)> {
 
 /// Splits the `[H, W, 4]` post-processed maps into points and confidence; converts the dumped
 /// `head.raw` maps to the golden layout `[4, H, W]`.
-fn split_outputs(outs: Vec<(String, HostTensor)>) -> Result<PairOutput> {
+fn split_outputs(outs: Vec<(String, HostTensor)>, prefix: &str) -> Result<PairOutput> {
     let mut pts = [None, None];
     let mut conf = [None, None];
     let mut intermediates = Vec::new();
     for (name, t) in outs {
-        let v = if name.starts_with("view1.") { 0 } else { 1 };
-        if name.ends_with(".out") && (name == "view1.out" || name == "view2.out") {
+        let v = if name.strip_prefix(prefix).unwrap_or(&name).starts_with("view1.") {
+            0
+        } else {
+            1
+        };
+        if name == format!("{prefix}view1.out") || name == format!("{prefix}view2.out") {
             let (h, w) = (t.shape[0], t.shape[1]);
             let mut p = Vec::with_capacity(h * w * 3);
             let mut c = Vec::with_capacity(h * w);

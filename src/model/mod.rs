@@ -5,4 +5,4 @@ pub mod dust3r;
 pub mod weights;
 
 pub use config::{Config, Fusion, HeadType, PriorConfig};
-pub use dust3r::{Dust3r, LoadOptions, PairOutput, PairPriors};
+pub use dust3r::{Dust3r, GlobalPass, LoadOptions, PairOutput, PairPriors, RefineInputs};

@@ -2,7 +2,11 @@
 
 Usage (from the repo root):
     python3 tools/reference/make_golden.py            # everything, into tests/fixtures/
-    python3 tools/reference/make_golden.py --only net|prior [--out DIR]
+    python3 tools/reference/make_golden.py --only net|prior|refine|bicubic [--out DIR]
+
+    net     = align3r_tiny, huprior3r_tiny_{none,add,ffm} (+ identity asserts)
+    refine  = huprior3r_tiny_ffm_refine (global + human-centric refinement, huprior3r.md §4; + identity assert)
+    bicubic = bicubic_cases.safetensors (PyTorch bicubic a=-0.75, align_corners=False; bicubic_cases.py)
 
 Network cases: seeded random weights, run in float64 (stored, cast to float32) and float32 (the
 difference is written to noise_f32_vs_f64.json). Prior cases: prior_ref.py in float64.
@@ -65,6 +69,8 @@ def init_weights(model: nn.Module, seed: int):
         else:
             fan_in = p[0].numel()
             gain = 2.0 if any(s in name for s in SHARP) else 1.0
+            if name.startswith("ref.cross.") and (".projq." in name or ".projk." in name):
+                gain = 2.0  # refinement cross-attention q/k producers (no existing case has ref.*)
             if name.startswith("ffm"):
                 gain = next((gv for s, gv in FFM_GAIN.items() if s in name), gain)
             a = gain / math.sqrt(fan_in)
@@ -424,7 +430,7 @@ pixels propagate NaN/inf into pts_mono/pts_smpl — see `nonfinite_pts_mono`).
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--only", choices=["net", "prior"])
+    ap.add_argument("--only", choices=["net", "prior", "refine", "bicubic"])
     ap.add_argument("--out", default=os.path.join(REPO, "tests", "fixtures"))
     ap.add_argument("--enc-dim", dest="enc_dim", type=int, default=64)
     ap.add_argument("--enc-depth", dest="enc_depth", type=int, default=2)
@@ -437,6 +443,12 @@ def main():
         net_cases(a, a.out)
     if a.only in (None, "prior"):
         prior_cases(os.path.join(a.out, "prior_cases"))
+    if a.only in (None, "refine"):
+        import make_refine
+        make_refine.refine_case(a, a.out)
+    if a.only in (None, "bicubic"):
+        import bicubic_cases
+        bicubic_cases.write(os.path.join(a.out, "bicubic_cases.safetensors"))
 
 
 if __name__ == "__main__":
