@@ -149,3 +149,100 @@ fn the_bicubic_kernel_matches_pytorch() {
     }
     assert!(k >= 8, "only {k} cases");
 }
+
+/// Random weights with some tensors zeroed and the `ref.*` trunk readable under plain names.
+struct Src {
+    inner: huprior3r::model::weights::RandomWeights,
+    zero: fn(&str) -> bool,
+    /// Serve `decoder_embed.*`, `dec_blocks*`, `dec_norm.*`, `downstream_head*` from `ref.*`.
+    plain_from_ref: bool,
+}
+
+impl WeightSource for Src {
+    fn get(&self, name: &str, shape: &[usize]) -> huprior3r::Result<HostTensor> {
+        let refd = [
+            "decoder_embed.",
+            "dec_blocks.",
+            "dec_blocks2.",
+            "dec_norm.",
+            "downstream_head",
+        ];
+        let key = if self.plain_from_ref && refd.iter().any(|p| name.starts_with(p)) {
+            format!("ref.{name}")
+        } else {
+            name.to_string()
+        };
+        let t = self.inner.get(&key, shape)?;
+        Ok(if (self.zero)(&key) {
+            HostTensor::zeros(&t.shape)
+        } else {
+            t
+        })
+    }
+    fn contains(&self, name: &str) -> bool {
+        self.inner.contains(name)
+    }
+    fn describe(&self) -> String {
+        "test weights".into()
+    }
+}
+
+#[test]
+fn zero_ref_zero_convs_make_the_refined_crop_a_plain_pass_of_ref_bit_for_bit() {
+    use huprior3r::model::{Config, Fusion, HeadType, PriorConfig};
+    use huprior3r::tensor::Rng;
+    use std::sync::Arc;
+    let cfg = Config {
+        enc_embed_dim: 64,
+        enc_depth: 2,
+        enc_num_heads: 4,
+        dec_embed_dim: 32,
+        dec_depth: 6,
+        dec_num_heads: 4,
+        mlp_ratio: 2,
+        patch_size: 16,
+        head_type: HeadType::Dpt,
+        img_size: (64, 64),
+        rope_base: 100.0,
+        prior: Some(PriorConfig {
+            fusion: Fusion::Ffm,
+            pm_depth: 1,
+        }),
+        refine: true,
+    };
+    let (_g, device) = test_device();
+    let zero: fn(&str) -> bool = |n| n.starts_with("ref.zero_convs.") || n.starts_with("ref.zero_conv_points.");
+    let src = |zero, plain_from_ref| {
+        Arc::new(Src {
+            inner: huprior3r::model::weights::RandomWeights { seed: 8 },
+            zero,
+            plain_from_ref,
+        })
+    };
+    let full = Dust3r::from_source(&device, cfg.clone(), src(zero, false), LoadOptions::default()).unwrap();
+    let plain_cfg = Config {
+        prior: None,
+        refine: false,
+        ..cfg
+    };
+    let plain = Dust3r::from_source(&device, plain_cfg, src(|_| false, true), LoadOptions::default()).unwrap();
+    let mut r = Rng::new(4);
+    let (s1, s2) = ([48, 64, 3], [64, 48, 3]);
+    let priors = |r: &mut Rng| PairPriors {
+        pts_mono: [r.tensor(&s1, 0.0, 1.0), r.tensor(&s2, 0.0, 1.0)],
+        pts_smpl: [r.tensor(&s1, 0.0, 1.0), r.tensor(&s2, 0.0, 1.0)],
+    };
+    let (a, b, pa) = (r.tensor(&s1, -1.0, 1.0), r.tensor(&s2, -1.0, 1.0), priors(&mut r));
+    let global = full.global_pass(&a, &b, Some(&pa), false).unwrap();
+    let inputs = RefineInputs {
+        img: [r.tensor(&s1, -1.0, 1.0), r.tensor(&s2, -1.0, 1.0)],
+        priors: priors(&mut r),
+        pts_point: [r.tensor(&s1, -2.0, 2.0), r.tensor(&s2, -2.0, 2.0)],
+    };
+    let refined = full.refine_pair(&global, &inputs, false).unwrap();
+    let want = plain.pair(&inputs.img[0], &inputs.img[1], false).unwrap();
+    assert_eq!(refined.pts3d.data, want.pts3d.data);
+    assert_eq!(refined.conf.data, want.conf.data);
+    assert_eq!(refined.pts3d_in_other_view.data, want.pts3d_in_other_view.data);
+    assert_eq!(refined.conf2.data, want.conf2.data);
+}
