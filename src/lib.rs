@@ -18,6 +18,7 @@ pub mod pair;
 pub mod preprocess;
 pub mod prior;
 pub mod prior_job;
+pub mod refine_geom;
 pub mod selftest;
 pub mod shaders;
 pub mod tensor;
