@@ -7,7 +7,8 @@ use clap::{Parser, Subcommand};
 use huprior3r::bench::{bench_table, BenchResult};
 use huprior3r::device::{list_adapters, Device, DeviceOptions, Tuning};
 use huprior3r::model::{Config, Dust3r, LoadOptions};
-use huprior3r::pair::PairPriorFiles;
+use huprior3r::pair::{PairPriorFiles, RefineMode};
+use huprior3r::refine_geom::RefineParams;
 use huprior3r::prior::RansacParams;
 use huprior3r::prior_job::{PriorOptions, ViewPriorFiles};
 use huprior3r::{DType, Error, Result};
@@ -139,6 +140,18 @@ struct PriorFlags {
     ransac_tau: f64,
     #[arg(long, default_value_t = 0)]
     ransac_seed: u64,
+    /// Human-centric refinement: auto (when both views' people are small), on, off.
+    #[arg(long, default_value = "auto")]
+    refine: String,
+    /// Refinement triggers when the mask box covers less than this fraction of the frame.
+    #[arg(long, default_value_t = 0.25)]
+    refine_area_frac: f64,
+    /// Crop margin, as a fraction of the mask box size per axis.
+    #[arg(long, default_value_t = 0.1)]
+    refine_margin: f64,
+    /// Dilation radius (network pixels) of the paste-back mask.
+    #[arg(long, default_value_t = 2)]
+    refine_dilate: usize,
 }
 
 impl PriorFlags {
@@ -248,6 +261,13 @@ fn pair_priors(
     Ok(Some(PairPriorFiles {
         views: [view(0), view(1)],
         opts: flags.options(),
+        refine: RefineMode::parse(&flags.refine)?,
+        refine_params: RefineParams {
+            area_frac: flags.refine_area_frac,
+            margin: flags.refine_margin,
+            dilate: flags.refine_dilate,
+            ..RefineParams::default()
+        },
     }))
 }
 

@@ -13,7 +13,10 @@ use crate::model::{Config, Dust3r, LoadOptions, PairOutput, PairPriors};
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
-use crate::preprocess::load_image;
+use crate::model::RefineInputs;
+use crate::preprocess::{crop_resize_normalised, decode_image, load_image};
+use crate::prior::crop_priors;
+use crate::refine_geom::{crop_box, mask_box, network_mask, paste_back, triggers, RefineParams};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use crate::tensor::{HostTensor, Rng};
 
@@ -40,12 +43,28 @@ pub fn result_tensors(out: &PairOutput) -> Vec<(String, HostTensor)> {
 
 /// Writes `pair.safetensors`, one `.npy` per tensor, `view{1,2}_depth.png` and
 /// `view{1,2}_conf.png` into `out_dir`; nothing is written unless everything is.
-pub fn write_pair(out_dir: &Path, out: &PairOutput, metadata: std::collections::HashMap<String, String>) -> Result<()> {
+pub fn write_pair(
+    out_dir: &Path,
+    out: &PairOutput,
+    metadata: std::collections::HashMap<String, String>,
+    extra_json: Option<(&str, String)>,
+) -> Result<()> {
     let tensors = result_tensors(out);
     let refs: Vec<(&str, &HostTensor)> = tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let depth1 = depth_of(&out.pts3d);
     let depth2 = depth_of(&out.pts3d_in_other_view);
     let mut files: Vec<(String, FileWriter)> = Vec::new();
+    if let Some((name, text)) = extra_json {
+        files.push((
+            name.to_string(),
+            Box::new(move |p: &Path| {
+                std::fs::write(p, text.as_bytes()).map_err(|e| Error::Io {
+                    path: p.display().to_string(),
+                    source: e,
+                })
+            }),
+        ));
+    }
     files.push((
         "pair.safetensors".into(),
         Box::new(move |p: &Path| write_safetensors(p, &refs, Some(metadata))),
@@ -81,6 +100,29 @@ pub struct PairReport {
 pub struct PairPriorFiles {
     pub views: [ViewPriorFiles; 2],
     pub opts: PriorOptions,
+    pub refine: RefineMode,
+    pub refine_params: RefineParams,
+}
+
+/// `--refine`: the trigger of huprior3r.md §4, forced, or off.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RefineMode {
+    /// Refine when both views trigger (mask box area fraction and pixel count).
+    Auto,
+    /// Always refine (a view without a body is an error).
+    On,
+    Off,
+}
+
+impl RefineMode {
+    pub fn parse(s: &str) -> Result<RefineMode> {
+        match s {
+            "auto" => Ok(RefineMode::Auto),
+            "on" => Ok(RefineMode::On),
+            "off" => Ok(RefineMode::Off),
+            o => Err(Error::Other(format!("--refine `{o}`: expected auto, on or off"))),
+        }
+    }
 }
 
 /// Loads the images at the model's resolution (or `size`), builds the priors when given, runs the
@@ -100,12 +142,13 @@ pub fn run_pair(
     let b = load_image(img2, size)?;
     let mut prior_lines = Vec::new();
     let mut prior_json = Vec::new();
+    let mut view_priors = Vec::new();
     let pair_priors = match priors {
         None => None,
         Some(pf) => {
             let mut maps = Vec::new();
             for (v, img) in [&a, &b].into_iter().enumerate() {
-                let vp = prepare_view(&pf.views[v], img.original, size, &pf.opts)?;
+                let mut vp = prepare_view(&pf.views[v], img.original, size, &pf.opts)?;
                 prior_lines.push(format!(
                     "view{} prior: {}{}",
                     v + 1,
@@ -117,7 +160,10 @@ pub fn run_pair(
                     }
                 ));
                 prior_json.push(report_json(&vp.report, vp.focal_defaulted));
-                maps.push((vp.pts_mono_net, vp.pts_smpl_net));
+                let m = std::mem::replace(&mut vp.pts_mono_net, HostTensor::zeros(&[1]));
+                let sm = std::mem::replace(&mut vp.pts_smpl_net, HostTensor::zeros(&[1]));
+                maps.push((m, sm));
+                view_priors.push(vp);
             }
             let (m2, s2) = maps.pop().unwrap();
             let (m1, s1) = maps.pop().unwrap();
@@ -132,7 +178,126 @@ pub fn run_pair(
     let exe = model.executable(a.true_shape, b.true_shape, dump)?;
     let compile_ms = t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
-    let out = model.pair_with_priors(&a.tensor, &b.tensor, pair_priors.as_ref(), dump)?;
+    let refine = match priors {
+        Some(pf) if pf.refine != RefineMode::Off => {
+            let masks: Vec<Vec<bool>> = view_priors.iter().map(|vp| vp.d_smpl.data.iter().map(|&d| d > 0.0).collect()).collect();
+            let mut trig = Vec::new();
+            for (v, img) in [&a, &b].into_iter().enumerate() {
+                trig.push(triggers(&masks[v], img.original.0, img.original.1, &pf.refine_params)?);
+            }
+            let go = match pf.refine {
+                RefineMode::On => {
+                    for (v, m) in masks.iter().enumerate() {
+                        if !m.iter().any(|&x| x) {
+                            return Err(Error::Input {
+                                name: format!("view{} SMPL depth", v + 1),
+                                msg: "--refine on, but this view has no body (empty mask)".into(),
+                            });
+                        }
+                    }
+                    true
+                }
+                _ => trig[0] && trig[1],
+            };
+            if pf.refine == RefineMode::On && !model.has_refine() {
+                return Err(Error::Input {
+                    name: "--refine on".into(),
+                    msg: "this checkpoint has no refinement network (no ref.* tensors)".into(),
+                });
+            }
+            (go && model.has_refine()).then_some((pf, masks, trig))
+        }
+        _ => None,
+    };
+    let mut extra_json = None;
+    let out = match (&refine, &pair_priors) {
+        (Some((pf, masks, trig)), Some(pp)) => {
+            let global = model.global_pass(&a.tensor, &b.tensor, Some(pp), dump)?;
+            let rgb = [decode_image(img1)?, decode_image(img2)?];
+            let mut boxes = Vec::new();
+            let mut imgs = Vec::new();
+            let mut monos = Vec::new();
+            let mut smpls = Vec::new();
+            let mut guides = Vec::new();
+            for (v, img) in [&a, &b].into_iter().enumerate() {
+                let (w0, h0) = img.original;
+                let (nh, nw) = img.true_shape;
+                let mb = mask_box(&masks[v], w0, h0)?.ok_or_else(|| Error::Input {
+                    name: format!("view{} SMPL depth", v + 1),
+                    msg: "no body pixel to refine around".into(),
+                })?;
+                let cb = crop_box(mb, (w0, h0), size, (nw, nh), &pf.refine_params)?;
+                imgs.push(crop_resize_normalised(&rgb[v], cb.orig, (nw, nh))?);
+                let vp = &view_priors[v];
+                let (m, s) = crop_priors(&vp.aligned, &vp.d_smpl, vp.report.focal, cb.orig, (nw, nh))?;
+                monos.push(m);
+                smpls.push(s);
+                let pts = if v == 0 { &global.out.pts3d } else { &global.out.pts3d_in_other_view };
+                guides.push(model.point_guide(pts, cb.net, (nh, nw))?);
+                boxes.push(cb);
+            }
+            let (g2, g1) = (guides.pop().unwrap(), guides.pop().unwrap());
+            let (i2, i1) = (imgs.pop().unwrap(), imgs.pop().unwrap());
+            let (m2, m1) = (monos.pop().unwrap(), monos.pop().unwrap());
+            let (s2, s1) = (smpls.pop().unwrap(), smpls.pop().unwrap());
+            let inputs = RefineInputs {
+                img: [i1, i2],
+                priors: PairPriors {
+                    pts_mono: [m1, m2],
+                    pts_smpl: [s1, s2],
+                },
+                pts_point: [g1, g2],
+            };
+            let refined = model.refine_pair(&global, &inputs, false)?;
+            let mut out = global.out;
+            let crops = [
+                (&refined.pts3d, &refined.conf, "view1.pts3d", "view1.conf"),
+                (
+                    &refined.pts3d_in_other_view,
+                    &refined.conf2,
+                    "view2.pts3d_in_other_view",
+                    "view2.conf",
+                ),
+            ];
+            let mut box_json = Vec::new();
+            for (v, img) in [&a, &b].into_iter().enumerate() {
+                let (nh, nw) = img.true_shape;
+                let (mut pts, mut conf) = if v == 0 {
+                    (out.pts3d.clone(), out.conf.clone())
+                } else {
+                    (out.pts3d_in_other_view.clone(), out.conf2.clone())
+                };
+                let mnet = network_mask(&masks[v], img.original, size, (nw, nh), pf.refine_params.dilate)?;
+                let (cp, cc, pn, cn) = crops[v];
+                paste_back(&mut pts.data, &mut conf.data, (nw, nh), boxes[v].net, &cp.data, &cc.data, (nw, nh), &mnet)?;
+                let vn = v + 1;
+                out.intermediates.push((format!("{pn}_pasted"), pts));
+                out.intermediates.push((format!("{cn}_pasted"), conf));
+                out.intermediates.push((format!("refine.{pn}_crop"), cp.clone()));
+                out.intermediates.push((format!("refine.{cn}_crop"), cc.clone()));
+                let as_t = |b: [usize; 4]| HostTensor::new(&[4], b.iter().map(|&x| x as f32).collect());
+                out.intermediates.push((format!("refine.view{vn}.box_net"), as_t(boxes[v].net)?));
+                out.intermediates.push((format!("refine.view{vn}.box_orig"), as_t(boxes[v].orig)?));
+                box_json.push(serde_json::json!({
+                    "view": vn,
+                    "triggered": trig[v],
+                    "box_net": boxes[v].net,
+                    "box_orig": boxes[v].orig,
+                }));
+            }
+            extra_json = Some((
+                "refine_boxes.json",
+                serde_json::to_string_pretty(&serde_json::json!({ "refined": true, "views": box_json }))
+                    .map_err(|e| Error::Other(e.to_string()))?,
+            ));
+            prior_lines.push(format!(
+                "refined: view1 box {:?} (net {:?}), view2 box {:?} (net {:?})",
+                boxes[0].orig, boxes[0].net, boxes[1].orig, boxes[1].net
+            ));
+            out
+        }
+        _ => model.pair_with_priors(&a.tensor, &b.tensor, pair_priors.as_ref(), dump)?,
+    };
     let run_ms = t.elapsed().as_secs_f64() * 1e3;
     let mut meta = std::collections::HashMap::from([
         ("view1.image".to_string(), img1.display().to_string()),
@@ -144,7 +309,7 @@ pub fn run_pair(
     for (v, j) in prior_json.iter().enumerate() {
         meta.insert(format!("view{}.prior", v + 1), j.to_string());
     }
-    write_pair(out_dir, &out, meta)?;
+    write_pair(out_dir, &out, meta, extra_json)?;
     let mut text = String::new();
     for l in &prior_lines {
         let _ = writeln!(text, "{l}");

@@ -162,6 +162,39 @@ fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preproces
     })
 }
 
+/// Decodes an image file (EXIF orientation applied, RGB8) without preprocessing it.
+pub fn decode_image(path: &Path) -> Result<RgbImage> {
+    let name = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        path: name.clone(),
+        source,
+    })?;
+    decode(&bytes, &name)
+}
+
+/// The refinement crop input (huprior3r.md §4): `img[y0..y1, x0..x1]` at original resolution
+/// resized to exactly `(w, h)` with the image rule of network.md §2.1 (Lanczos when the long side
+/// shrinks, bicubic otherwise), normalised as [`load_image`] does. Returns `[h, w, 3]`.
+pub fn crop_resize_normalised(img: &RgbImage, [x0, y0, x1, y1]: [usize; 4], (w, h): (usize, usize)) -> Result<HostTensor> {
+    let (iw, ih) = (img.width() as usize, img.height() as usize);
+    if x0 >= x1 || y0 >= y1 || x1 > iw || y1 > ih || w == 0 || h == 0 {
+        return Err(input_err(
+            "crop box",
+            format!("box [{x0}, {y0}, {x1}, {y1}) is empty or outside the {iw}×{ih} image (target {w}×{h})"),
+        ));
+    }
+    let crop = image::imageops::crop_imm(img, x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32).to_image();
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    let resized = if (cw, ch) == (w, h) {
+        crop
+    } else {
+        let filter = if cw.max(ch) > w.max(h) { FilterType::Lanczos3 } else { FilterType::CatmullRom };
+        image::imageops::resize(&crop, w as u32, h as u32, filter)
+    };
+    let data = resized.as_raw().iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect();
+    HostTensor::new(&[h, w, 3], data)
+}
+
 /// Decode a PNG or JPEG file and preprocess it for a network of image size `size`.
 /// The EXIF orientation (JPEG APP1 or PNG eXIf) is applied before anything else.
 pub fn load_image(path: &Path, size: usize) -> Result<Preprocessed> {

@@ -703,6 +703,100 @@ pub fn hybrid_prior(
     })
 }
 
+/// The refinement crop priors (huprior3r.md §4 "Crop inputs"): the full-frame points of §2 step
+/// 3 (full-frame intrinsics: `cx = W0/2`, `cy = H0/2`) inside `box_orig = [x0, y0, x1, y1)`,
+/// re-normalised per channel with the min/max of the cropped aligned mono map (SMPL zero outside
+/// the cropped mask), resized to exactly `(w, h)` with step 5's rule (Lanczos-4 when the long side
+/// shrinks, bicubic otherwise). `aligned` and `d_smpl` are the `[H0, W0]` maps of
+/// [`hybrid_prior`]. Returns `(mono, smpl)`, each `[h, w, 3]`.
+pub fn crop_priors(
+    aligned: &HostTensor,
+    d_smpl: &HostTensor,
+    focal: f64,
+    box_orig: [usize; 4],
+    (w, h): (usize, usize),
+) -> Result<(HostTensor, HostTensor)> {
+    let (h0, w0) = check_map("aligned", aligned)?;
+    if check_map("d_smpl", d_smpl)? != (h0, w0) {
+        return Err(input_err("d_smpl", format!("shape {:?} differs from the aligned map {:?}", d_smpl.shape, aligned.shape)));
+    }
+    let [x0, y0, x1, y1] = box_orig;
+    if x0 >= x1 || y0 >= y1 || x1 > w0 || y1 > h0 || w == 0 || h == 0 || !(focal.is_finite() && focal > 0.0) {
+        return Err(input_err(
+            "crop box",
+            format!("box [{x0}, {y0}, {x1}, {y1}) in a {w0}×{h0} frame, target {w}×{h}, focal {focal}: empty, outside or invalid"),
+        ));
+    }
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    let (cx, cy) = (w0 as f64 / 2.0, h0 as f64 / 2.0);
+    let point = |u: usize, v: usize, z: f32| {
+        let z64 = f64::from(z);
+        [((u as f64 - cx) * z64 / focal) as f32, ((v as f64 - cy) * z64 / focal) as f32, z]
+    };
+    let mut pm = vec![0f32; cw * ch * 3];
+    let mut mn = [f32::INFINITY; 3];
+    let mut mx = [f32::NEG_INFINITY; 3];
+    for v in y0..y1 {
+        for u in x0..x1 {
+            let p = point(u, v, aligned.data[v * w0 + u]);
+            let o = ((v - y0) * cw + (u - x0)) * 3;
+            for c in 0..3 {
+                pm[o + c] = p[c];
+                if p[c].is_finite() {
+                    mn[c] = mn[c].min(p[c]);
+                    mx[c] = mx[c].max(p[c]);
+                }
+            }
+        }
+    }
+    let mut den = [1f32; 3];
+    for c in 0..3 {
+        if mn[c] > mx[c] {
+            mn[c] = 0.0;
+            mx[c] = 1.0;
+        }
+        let d = mx[c] - mn[c];
+        den[c] = if f64::from(d) < 1e-12 { 1.0 } else { d };
+    }
+    let norm = |p: f32, c: usize| {
+        let q = (p - mn[c]) / den[c];
+        if q.is_finite() {
+            q
+        } else {
+            0.0
+        }
+    };
+    for o in pm.chunks_exact_mut(3) {
+        let fin = o.iter().all(|q| q.is_finite());
+        for c in 0..3 {
+            o[c] = if fin { norm(o[c], c) } else { 0.0 };
+        }
+    }
+    let mut ps = vec![0f32; cw * ch * 3];
+    for v in y0..y1 {
+        for u in x0..x1 {
+            let z = d_smpl.data[v * w0 + u];
+            if !(z > 0.0) {
+                continue;
+            }
+            let p = point(u, v, z);
+            if p.iter().all(|q| q.is_finite()) {
+                let o = ((v - y0) * cw + (u - x0)) * 3;
+                for c in 0..3 {
+                    ps[o + c] = norm(p[c], c);
+                }
+            }
+        }
+    }
+    let interp = if cw.max(ch) > w.max(h) { Interp::Lanczos4 } else { Interp::Cubic };
+    let mono = HostTensor::new(&[ch, cw, 3], pm)?;
+    let smpl = HostTensor::new(&[ch, cw, 3], ps)?;
+    Ok((
+        HostTensor::new(&[h, w, 3], cv_resize(&mono, w, h, interp))?,
+        HostTensor::new(&[h, w, 3], cv_resize(&smpl, w, h, interp))?,
+    ))
+}
+
 // ---------------------------------------------------------------------------------------------
 // Resampling
 // ---------------------------------------------------------------------------------------------

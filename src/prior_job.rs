@@ -35,6 +35,8 @@ pub struct ViewPriorFiles {
 
 /// A view's prior at full and at network resolution.
 pub struct ViewPrior {
+    /// The SMPL depth at the image's resolution (0 = no body): the refinement mask.
+    pub d_smpl: HostTensor,
     pub aligned: HostTensor,
     pub pts_mono: HostTensor,
     pub pts_smpl: HostTensor,
@@ -93,6 +95,7 @@ pub fn prepare_view(
     let pts_mono_net = resize_points_to_network(&hp.pts_mono, size)?;
     let pts_smpl_net = resize_points_to_network(&hp.pts_smpl, size)?;
     Ok(ViewPrior {
+        d_smpl: smpl,
         report: PriorReport {
             fit: hp.fit.clone(),
             focal,
