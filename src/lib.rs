@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod device;
 pub mod error;
+pub mod eval;
 pub mod graph;
 pub mod model;
 pub mod ops;

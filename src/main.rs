@@ -28,6 +28,11 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Depth and pose metrics (MonST3R / Align3R / evo definitions) and dataset readers.
+    Eval {
+        #[command(subcommand)]
+        cmd: huprior3r::eval::cli::EvalCmd,
+    },
     /// List the adapters and print the chosen one's report (features, limits, tuning).
     Info,
     /// Benchmark every kernel at the network's shapes (the op-case table's perf mode).
@@ -229,6 +234,7 @@ fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, to
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.cmd {
+        Cmd::Eval { cmd } => huprior3r::eval::cli::run(cmd),
         Cmd::Info => info(&cli),
         Cmd::BenchOps { filter, iters, json } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref()),
         Cmd::Selftest { out } => selftest(&cli, out),
