@@ -111,8 +111,7 @@ fn monst3r_lad2_behaviour() {
     assert!(steps <= 1000 && t > 0.0 && t <= 0.1 + 1e-4, "t = {t}, steps = {steps}");
     let before = l1(&p, &y, s0 as f64, 0.0);
     assert!(l1(&p, &y, s as f64, t as f64) < before);
-    // first Adam step: |Δ| = lr exactly for each parameter with a non-zero gradient (m̂/√v̂ = ±1)
-    // here sign(r) is +1 everywhere with s0 = 10 → Δs = −1e-4, Δt = −1e-4 in float32
+    // identity data: the median init is already exact, the result stays there
     let y2: Vec<f64> = x.iter().map(|&v| v as f64).collect();
     let m = evaluate_sequence(
         &x,

@@ -62,7 +62,13 @@ pub fn parse_npy(bytes: &[u8], what: &str) -> Result<NpyArray> {
     }
     let header = std::str::from_utf8(&bytes[hstart..end]).map_err(|_| bad(what, "NPY header is not text"))?;
     let descr = dict_value(header, "descr").ok_or_else(|| bad(what, "NPY header lacks 'descr'"))?;
-    let descr = descr.trim_matches(|c| c == '\'' || c == '"');
+    let q = descr.chars().next().unwrap_or(' ');
+    let descr = if q == '\'' || q == '"' {
+        let rest = &descr[1..];
+        &rest[..rest.find(q).ok_or_else(|| bad(what, "bad 'descr' in NPY header"))?]
+    } else {
+        descr
+    };
     let fortran = dict_value(header, "fortran_order").unwrap_or("False");
     if fortran.starts_with("True") {
         return Err(bad(what, "Fortran-order arrays are not supported (save with C order)"));
