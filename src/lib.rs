@@ -10,6 +10,7 @@ pub mod bench;
 pub mod depth_io;
 pub mod device;
 pub mod error;
+pub mod eval;
 pub mod graph;
 pub mod model;
 pub mod ops;
