@@ -8,9 +8,9 @@ use huprior3r::bench::{bench_table, BenchResult};
 use huprior3r::device::{list_adapters, Device, DeviceOptions, Tuning};
 use huprior3r::model::{Config, Dust3r, LoadOptions};
 use huprior3r::pair::{PairPriorFiles, RefineMode};
-use huprior3r::refine_geom::RefineParams;
 use huprior3r::prior::RansacParams;
 use huprior3r::prior_job::{PriorOptions, ViewPriorFiles};
+use huprior3r::refine_geom::RefineParams;
 use huprior3r::{DType, Error, Result};
 
 #[derive(Parser)]

@@ -9,15 +9,15 @@ use std::time::Instant;
 
 use crate::device::Device;
 use crate::error::{Error, Result};
+use crate::model::RefineInputs;
 use crate::model::{Config, Dust3r, LoadOptions, PairOutput, PairPriors};
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
-use crate::model::RefineInputs;
 use crate::preprocess::{crop_resize_normalised, decode_image, load_image};
 use crate::prior::crop_priors;
-use crate::refine_geom::{crop_box, mask_box, network_mask, paste_back, triggers, RefineParams};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
+use crate::refine_geom::{crop_box, mask_box, network_mask, paste_back, triggers, RefineParams};
 use crate::tensor::{HostTensor, Rng};
 
 /// The z channel of a `[H, W, 3]` point map as a `[H, W]` depth map.
@@ -180,7 +180,10 @@ pub fn run_pair(
     let t = Instant::now();
     let refine = match priors {
         Some(pf) if pf.refine != RefineMode::Off => {
-            let masks: Vec<Vec<bool>> = view_priors.iter().map(|vp| vp.d_smpl.data.iter().map(|&d| d > 0.0).collect()).collect();
+            let masks: Vec<Vec<bool>> = view_priors
+                .iter()
+                .map(|vp| vp.d_smpl.data.iter().map(|&d| d > 0.0).collect())
+                .collect();
             let mut trig = Vec::new();
             for (v, img) in [&a, &b].into_iter().enumerate() {
                 trig.push(triggers(&masks[v], img.original.0, img.original.1, &pf.refine_params)?);
@@ -232,7 +235,11 @@ pub fn run_pair(
                 let (m, s) = crop_priors(&vp.aligned, &vp.d_smpl, vp.report.focal, cb.orig, (nw, nh))?;
                 monos.push(m);
                 smpls.push(s);
-                let pts = if v == 0 { &global.out.pts3d } else { &global.out.pts3d_in_other_view };
+                let pts = if v == 0 {
+                    &global.out.pts3d
+                } else {
+                    &global.out.pts3d_in_other_view
+                };
                 guides.push(model.point_guide(pts, cb.net, (nh, nw))?);
                 boxes.push(cb);
             }
@@ -269,15 +276,26 @@ pub fn run_pair(
                 };
                 let mnet = network_mask(&masks[v], img.original, size, (nw, nh), pf.refine_params.dilate)?;
                 let (cp, cc, pn, cn) = crops[v];
-                paste_back(&mut pts.data, &mut conf.data, (nw, nh), boxes[v].net, &cp.data, &cc.data, (nw, nh), &mnet)?;
+                paste_back(
+                    &mut pts.data,
+                    &mut conf.data,
+                    (nw, nh),
+                    boxes[v].net,
+                    &cp.data,
+                    &cc.data,
+                    (nw, nh),
+                    &mnet,
+                )?;
                 let vn = v + 1;
                 out.intermediates.push((format!("{pn}_pasted"), pts));
                 out.intermediates.push((format!("{cn}_pasted"), conf));
                 out.intermediates.push((format!("refine.{pn}_crop"), cp.clone()));
                 out.intermediates.push((format!("refine.{cn}_crop"), cc.clone()));
                 let as_t = |b: [usize; 4]| HostTensor::new(&[4], b.iter().map(|&x| x as f32).collect());
-                out.intermediates.push((format!("refine.view{vn}.box_net"), as_t(boxes[v].net)?));
-                out.intermediates.push((format!("refine.view{vn}.box_orig"), as_t(boxes[v].orig)?));
+                out.intermediates
+                    .push((format!("refine.view{vn}.box_net"), as_t(boxes[v].net)?));
+                out.intermediates
+                    .push((format!("refine.view{vn}.box_orig"), as_t(boxes[v].orig)?));
                 box_json.push(serde_json::json!({
                     "view": vn,
                     "triggered": trig[v],

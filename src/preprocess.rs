@@ -175,7 +175,11 @@ pub fn decode_image(path: &Path) -> Result<RgbImage> {
 /// The refinement crop input (huprior3r.md §4): `img[y0..y1, x0..x1]` at original resolution
 /// resized to exactly `(w, h)` with the image rule of network.md §2.1 (Lanczos when the long side
 /// shrinks, bicubic otherwise), normalised as [`load_image`] does. Returns `[h, w, 3]`.
-pub fn crop_resize_normalised(img: &RgbImage, [x0, y0, x1, y1]: [usize; 4], (w, h): (usize, usize)) -> Result<HostTensor> {
+pub fn crop_resize_normalised(
+    img: &RgbImage,
+    [x0, y0, x1, y1]: [usize; 4],
+    (w, h): (usize, usize),
+) -> Result<HostTensor> {
     let (iw, ih) = (img.width() as usize, img.height() as usize);
     if x0 >= x1 || y0 >= y1 || x1 > iw || y1 > ih || w == 0 || h == 0 {
         return Err(input_err(
@@ -188,10 +192,18 @@ pub fn crop_resize_normalised(img: &RgbImage, [x0, y0, x1, y1]: [usize; 4], (w, 
     let resized = if (cw, ch) == (w, h) {
         crop
     } else {
-        let filter = if cw.max(ch) > w.max(h) { FilterType::Lanczos3 } else { FilterType::CatmullRom };
+        let filter = if cw.max(ch) > w.max(h) {
+            FilterType::Lanczos3
+        } else {
+            FilterType::CatmullRom
+        };
         image::imageops::resize(&crop, w as u32, h as u32, filter)
     };
-    let data = resized.as_raw().iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect();
+    let data = resized
+        .as_raw()
+        .iter()
+        .map(|&p| (p as f32 / 255.0 - 0.5) / 0.5)
+        .collect();
     HostTensor::new(&[h, w, 3], data)
 }
 

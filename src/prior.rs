@@ -718,7 +718,13 @@ pub fn crop_priors(
 ) -> Result<(HostTensor, HostTensor)> {
     let (h0, w0) = check_map("aligned", aligned)?;
     if check_map("d_smpl", d_smpl)? != (h0, w0) {
-        return Err(input_err("d_smpl", format!("shape {:?} differs from the aligned map {:?}", d_smpl.shape, aligned.shape)));
+        return Err(input_err(
+            "d_smpl",
+            format!(
+                "shape {:?} differs from the aligned map {:?}",
+                d_smpl.shape, aligned.shape
+            ),
+        ));
     }
     let [x0, y0, x1, y1] = box_orig;
     if x0 >= x1 || y0 >= y1 || x1 > w0 || y1 > h0 || w == 0 || h == 0 || !(focal.is_finite() && focal > 0.0) {
@@ -731,7 +737,11 @@ pub fn crop_priors(
     let (cx, cy) = (w0 as f64 / 2.0, h0 as f64 / 2.0);
     let point = |u: usize, v: usize, z: f32| {
         let z64 = f64::from(z);
-        [((u as f64 - cx) * z64 / focal) as f32, ((v as f64 - cy) * z64 / focal) as f32, z]
+        [
+            ((u as f64 - cx) * z64 / focal) as f32,
+            ((v as f64 - cy) * z64 / focal) as f32,
+            z,
+        ]
     };
     let mut pm = vec![0f32; cw * ch * 3];
     let mut mn = [f32::INFINITY; 3];
@@ -788,7 +798,11 @@ pub fn crop_priors(
             }
         }
     }
-    let interp = if cw.max(ch) > w.max(h) { Interp::Lanczos4 } else { Interp::Cubic };
+    let interp = if cw.max(ch) > w.max(h) {
+        Interp::Lanczos4
+    } else {
+        Interp::Cubic
+    };
     let mono = HostTensor::new(&[ch, cw, 3], pm)?;
     let smpl = HostTensor::new(&[ch, cw, 3], ps)?;
     Ok((
