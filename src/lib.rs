@@ -6,6 +6,7 @@
 //! params, dispatch sizes, FLOP/byte counts, and the CPU reference of each kernel).
 //! Shaders live in `shaders/`, one file per op family; [`shaders`] registers every variant.
 
+pub mod align;
 pub mod bench;
 pub mod device;
 pub mod error;
