@@ -43,6 +43,7 @@ mod geometry;
 mod init;
 mod optimize;
 mod pairs;
+pub mod synth;
 
 pub use geometry::{
     mat_mul, mat_vec, nearest_rotation, pnp_ransac, quat_to_rot, rot_to_quat, rotation_angle, transpose, umeyama,
