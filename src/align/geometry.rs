@@ -486,8 +486,9 @@ fn refine(mut pose: W2c, world: &[Vec3], uv: &[[f64; 2]], idx: &[usize], k: &Pin
 }
 
 /// PnP-RANSAC: the world-to-camera pose that best explains `uv ≈ K (R X + t)`. Each of `iters`
-/// hypotheses is a DLT on 6 random correspondences refined on its own sample; the hypothesis with
-/// the most inliers (reprojection error ≤ `thresh` px) is refined on its inliers and re-scored.
+/// hypotheses is a DLT on 6 random correspondences; each new best (most inliers, reprojection
+/// error ≤ `thresh` px) is locally optimised — Levenberg-Marquardt on its inliers, re-scored,
+/// repeated while the inlier count grows (LO-RANSAC).
 /// Returns the pose and its inlier count, or `None` with fewer than 6 points or no inlier.
 pub fn pnp_ransac(
     world: &[Vec3],
@@ -504,6 +505,28 @@ pub fn pnp_ransac(
     let mut rng = SplitMix(seed);
     let mut best: Option<(W2c, usize)> = None;
     let count = |p: &W2c| (0..n).filter(|&i| reproj_err(p, k, world[i], uv[i]) <= thresh).count();
+    let local_opt = |mut p: W2c, mut c: usize| -> (W2c, usize) {
+        for _ in 0..5 {
+            let inl: Vec<usize> = (0..n)
+                .filter(|&i| reproj_err(&p, k, world[i], uv[i]) <= thresh)
+                .collect();
+            if inl.len() < 6 {
+                break;
+            }
+            let p2 = refine(p, world, uv, &inl, k, 30);
+            let c2 = count(&p2);
+            if c2 < c {
+                break;
+            }
+            let grew = c2 > c;
+            p = p2;
+            c = c2;
+            if !grew {
+                break;
+            }
+        }
+        (p, c)
+    };
     for _ in 0..iters.max(1) {
         let mut sample = Vec::with_capacity(6);
         let mut guard = 0;
@@ -517,21 +540,13 @@ pub fn pnp_ransac(
         let Some(p) = dlt(world, uv, &sample, k) else { continue };
         let c = count(&p);
         if best.as_ref().is_none_or(|b| c > b.1) {
-            best = Some((p, c));
+            // local optimisation of each new best: refine on its inliers until the count stops growing
+            best = Some(local_opt(p, c));
         }
     }
     let (p, c) = best?;
     if c == 0 {
         return None;
     }
-    let inl: Vec<usize> = (0..n)
-        .filter(|&i| reproj_err(&p, k, world[i], uv[i]) <= thresh)
-        .collect();
-    let p2 = refine(p, world, uv, &inl, k, 30);
-    let c2 = count(&p2);
-    if c2 >= c {
-        Some((p2, c2))
-    } else {
-        Some((p, c))
-    }
+    Some((p, c))
 }

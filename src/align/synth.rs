@@ -91,7 +91,7 @@ impl SynthScene {
         let (ri, ti) = &self.poses_c2w[i];
         let rit = transpose(ri);
         let hw = self.h * self.w;
-        let mut gauss = move |uu: &mut dyn FnMut() -> f64| {
+        let gauss = move |uu: &mut dyn FnMut() -> f64| {
             let (a, b) = (uu().max(1e-300), uu());
             (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
         };
