@@ -39,6 +39,9 @@
 //! is computed by one thread in a fixed order and combined serially, so the bits do not depend on
 //! the thread count. RANSAC is seeded from `opts.seed` and the frame index.
 
+// `!(x > 0.0)` is deliberate (NaN counts as bad); index loops mirror the formulas.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 mod geometry;
 mod init;
 mod optimize;
