@@ -20,6 +20,7 @@ pub mod pair;
 pub mod preprocess;
 pub mod prior;
 pub mod prior_job;
+pub mod reconstruct;
 pub mod refine_geom;
 pub mod selftest;
 pub mod shaders;

@@ -84,6 +84,47 @@ enum Cmd {
         #[command(flatten)]
         prior: PriorFlags,
     },
+    /// Reconstruct a folder of frames: pair graph → pairwise predictions (cached in OUT/cache,
+    /// resumable) → CPU global alignment → depth, confidence, TUM poses, intrinsics, PLY clouds.
+    Reconstruct {
+        #[arg(long)]
+        model: PathBuf,
+        /// Folder of PNG/JPEG frames (natural sort).
+        #[arg(long)]
+        frames: PathBuf,
+        #[arg(short = 'o', long = "out")]
+        out: PathBuf,
+        /// Pair graph: complete, swin-K, swinstride-K, logwin-K, oneref, oneref-mid (+ -noncyclic).
+        #[arg(long, default_value = "swinstride-5-noncyclic")]
+        graph: String,
+        #[arg(long, default_value_t = 1)]
+        stride: usize,
+        #[arg(long)]
+        max_frames: Option<usize>,
+        #[arg(long)]
+        image_size: Option<usize>,
+        #[arg(long, default_value = "f32")]
+        dtype: String,
+        /// Folder of per-frame mono depths (<frame stem>.npy / .png), for Align3R / HuPrior3R.
+        #[arg(long)]
+        mono_depth: Option<PathBuf>,
+        /// Folder of per-frame SMPL depths.
+        #[arg(long)]
+        smpl_depth: Option<PathBuf>,
+        /// JSON object {"<frame stem>": focal} of the SMPL focals.
+        #[arg(long)]
+        focals: Option<PathBuf>,
+        #[command(flatten)]
+        prior: PriorFlags,
+        /// Adam iterations of the global alignment.
+        #[arg(long, default_value_t = 300)]
+        align_iters: usize,
+        /// Stop the alignment after its initialisation.
+        #[arg(long)]
+        fast: bool,
+        #[arg(long)]
+        quiet: bool,
+    },
     /// The hybrid depth prior of one image alone (huprior3r.md §2): RANSAC alignment of the mono
     /// depth to the SMPL depth, both point maps at full and at network resolution, prior.json.
     Prior {
@@ -374,6 +415,55 @@ fn main() -> ExitCode {
                 p.as_ref(),
             )
         }),
+        Cmd::Reconstruct {
+            model,
+            frames,
+            out,
+            graph,
+            stride,
+            max_frames,
+            image_size,
+            dtype,
+            mono_depth,
+            smpl_depth,
+            focals,
+            prior,
+            align_iters,
+            fast,
+            quiet,
+        } => (|| {
+            let dev = device(&cli)?;
+            let m = Dust3r::load(
+                &dev,
+                model,
+                LoadOptions {
+                    dtype: DType::parse(dtype)?,
+                    keep_host: false,
+                },
+            )?;
+            let opts = huprior3r::reconstruct::ReconstructOptions {
+                frames: frames.clone(),
+                out: out.clone(),
+                graph: graph.clone(),
+                stride: *stride,
+                max_frames: *max_frames,
+                image_size: *image_size,
+                priors: mono_depth.as_ref().map(|d| huprior3r::reconstruct::FramePriors {
+                    mono_dir: d.clone(),
+                    smpl_dir: smpl_depth.clone(),
+                    focals: focals.clone(),
+                    opts: prior.options(),
+                }),
+                align: huprior3r::align::AlignOptions {
+                    iters: *align_iters,
+                    fast_init_only: *fast,
+                    ..Default::default()
+                },
+                quiet: *quiet,
+            };
+            println!("{}", huprior3r::reconstruct::reconstruct(&m, &opts)?);
+            Ok(())
+        })(),
         Cmd::Prior {
             image,
             mono_depth,

@@ -500,6 +500,50 @@ pub fn bench_pair(
             total / (total - prior_ns).max(1.0)
         );
     }
+    if model.has_refine() {
+        // A refined pair = the global pass keeping its scene tokens + the refinement pass.
+        let ge = model.global_scene_executable(hw, hw)?;
+        let gp = ge.profile(&inputs)?;
+        let global = model.global_pass(&a, &b, priors.as_ref(), false)?;
+        let rinputs = crate::model::RefineInputs {
+            img: [a.clone(), b.clone()],
+            priors: priors
+                .clone()
+                .ok_or_else(|| Error::Other("refinement needs priors".into()))?,
+            pts_point: [global.out.pts3d.clone(), global.out.pts3d_in_other_view.clone()],
+        };
+        let re = model.refine_executable(hw, hw)?;
+        let mut named: Vec<(String, &HostTensor)> = vec![
+            ("crop.view1.img".into(), &rinputs.img[0]),
+            ("crop.view2.img".into(), &rinputs.img[1]),
+            ("crop.view1.pts_mono".into(), &rinputs.priors.pts_mono[0]),
+            ("crop.view2.pts_mono".into(), &rinputs.priors.pts_mono[1]),
+            ("crop.view1.pts_smpl".into(), &rinputs.priors.pts_smpl[0]),
+            ("crop.view2.pts_smpl".into(), &rinputs.priors.pts_smpl[1]),
+            ("crop.view1.pts_point".into(), &rinputs.pts_point[0]),
+            ("crop.view2.pts_point".into(), &rinputs.pts_point[1]),
+        ];
+        for v in 0..2 {
+            for (i, t) in global.scene[v].iter().enumerate().skip(1) {
+                named.push((format!("view{}.scene.{i}", v + 1), t));
+            }
+        }
+        let refs: Vec<(&str, &HostTensor)> = named.iter().map(|(n, t)| (n.as_str(), *t)).collect();
+        let t = Instant::now();
+        model.refine_pair(&global, &rinputs, false)?;
+        let refine_wall = t.elapsed().as_secs_f64();
+        let rp = re.profile(&refs)?;
+        let (gt, rt, plain) = (gp.total_ns(), rp.total_ns(), profile.total_ns());
+        let _ = writeln!(
+            s,
+            "refinement: global pass with scene tokens {:.2} s + refinement pass {:.2} s (wall {refine_wall:.2} s) = {:.2} s profiled; refined / unrefined pair = {:.3}",
+            gt / 1e9,
+            rt / 1e9,
+            (gt + rt) / 1e9,
+            (gt + rt) / plain.max(1.0)
+        );
+        let _ = writeln!(s, "refinement pass, slowest {top} nodes:\n{}", rp.table_top_nodes(top));
+    }
     let _ = writeln!(
         s,
         "\nslowest {top} nodes ({}):\n{}",

@@ -54,7 +54,16 @@ pub(crate) fn mst_init(store: &Store, opts: &AlignOptions) -> Result<Init> {
     let n = store.n_frames;
     let (h, w) = (store.h, store.w);
     let pp = (w as f64 / 2.0, h as f64 / 2.0);
-    let focal_of = |view: usize| weiszfeld_focal(&store.views[view].pts_f32(), h, w, pp);
+    // A prediction whose rays give no positive focal (points behind the camera, e.g. an untrained
+    // model) falls back to a 53° field of view instead of poisoning the log-focal with NaN.
+    let focal_of = |view: usize| {
+        let f = weiszfeld_focal(&store.views[view].pts_f32(), h, w, pp);
+        if f.is_finite() && f > 0.0 {
+            f
+        } else {
+            h.max(w) as f64
+        }
+    };
 
     // Kruskal, strongest first.
     let mut order: Vec<usize> = (0..store.edges.len()).collect();

@@ -1331,6 +1331,16 @@ impl Dust3r {
         Ok(exe)
     }
 
+    /// The compiled refinement graph for a pair of crop shapes (the network shapes of the views).
+    pub fn refine_executable(&self, s1: (usize, usize), s2: (usize, usize)) -> Result<Arc<Executable>> {
+        self.executable_for(s1, s2, false, Pass::Refine)
+    }
+
+    /// The compiled global graph that keeps the scene tokens.
+    pub fn global_scene_executable(&self, s1: (usize, usize), s2: (usize, usize)) -> Result<Arc<Executable>> {
+        self.executable_for(s1, s2, false, Pass::GlobalScene)
+    }
+
     /// Whether the model has the refinement network (`ref.*`).
     pub fn has_refine(&self) -> bool {
         self.refine.is_some()

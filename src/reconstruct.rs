@@ -1,0 +1,436 @@
+//! `huprior3r reconstruct`: a folder of frames → pair graph → pairwise network predictions (cached
+//! on disk, so a re-run resumes) → CPU global alignment → per-frame depth, confidence, poses,
+//! intrinsics and point clouds, written all-or-nothing.
+//!
+//! Outputs in `OUT/` (frame k = the k-th frame after natural sort, stride and max-frames):
+//! - `depth_KKKK.npy` (f32 `[H, W]`, alignment units), `depth_KKKK.png` (16-bit, value =
+//!   round(depth / `DEPTH_PNG_SCALE`), i.e. depth = value × 0.001), `depth_KKKK_preview.png`;
+//! - `conf_KKKK.npy` (f32 `[H, W]`, the alignment's per-pixel confidence);
+//! - `poses_tum.txt`: camera-to-world poses, one line per frame in TUM order
+//!   `timestamp tx ty tz qx qy qz qw` (timestamp = frame index), OpenCV camera axes;
+//! - `intrinsics.json` (per frame fx, fy, cx, cy and K at network resolution);
+//! - `cloud_KKKK.ply` and `fused.ply`: binary little-endian PLY, x y z float + RGB, pixels whose
+//!   confidence exceeds the alignment's `min_conf_thr`;
+//! - `summary.json`: model, frames, pair graph, timings, per-frame prior reports.
+//! `OUT/cache/pair_IIIII_JJJJJ.safetensors` holds each directed pair's prediction.
+
+use std::cmp::Ordering;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::align::{rot_to_quat, AlignOptions, Aligner, PairGraph, PairPrediction};
+use crate::error::{Error, Result};
+use crate::model::weights::{SafetensorsFile, WeightSource};
+use crate::model::{Dust3r, PairPriors};
+use crate::outputs::{depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter};
+use crate::preprocess::{load_image, Preprocessed};
+use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
+use crate::tensor::HostTensor;
+
+/// 16-bit depth PNGs store depth / this.
+pub const DEPTH_PNG_SCALE: f64 = 0.001;
+
+/// Per-frame prior files: `<stem>.npy` or `<stem>.png` in each folder, focals from a JSON object
+/// `{ "<stem>": focal, … }` (a frame without an entry uses the default focal).
+#[derive(Clone, Debug)]
+pub struct FramePriors {
+    pub mono_dir: PathBuf,
+    pub smpl_dir: Option<PathBuf>,
+    pub focals: Option<PathBuf>,
+    pub opts: PriorOptions,
+}
+
+#[derive(Clone, Debug)]
+pub struct ReconstructOptions {
+    pub frames: PathBuf,
+    pub out: PathBuf,
+    /// Pair graph (pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
+    pub graph: String,
+    pub stride: usize,
+    pub max_frames: Option<usize>,
+    pub image_size: Option<usize>,
+    pub priors: Option<FramePriors>,
+    pub align: AlignOptions,
+    pub quiet: bool,
+}
+
+/// Natural order: digit runs compare as numbers (`f2` < `f10`).
+pub fn natural_cmp(a: &str, b: &str) -> Ordering {
+    let (mut x, mut y) = (a.chars().peekable(), b.chars().peekable());
+    loop {
+        match (x.peek().copied(), y.peek().copied()) {
+            (None, None) => return Ordering::Equal,
+            (None, _) => return Ordering::Less,
+            (_, None) => return Ordering::Greater,
+            (Some(c), Some(d)) if c.is_ascii_digit() && d.is_ascii_digit() => {
+                let mut na = String::new();
+                while let Some(c) = x.peek().copied().filter(char::is_ascii_digit) {
+                    na.push(c);
+                    x.next();
+                }
+                let mut nb = String::new();
+                while let Some(d) = y.peek().copied().filter(char::is_ascii_digit) {
+                    nb.push(d);
+                    y.next();
+                }
+                let (ta, tb) = (na.trim_start_matches('0'), nb.trim_start_matches('0'));
+                let o = ta.len().cmp(&tb.len()).then(ta.cmp(tb)).then(na.len().cmp(&nb.len()));
+                if o != Ordering::Equal {
+                    return o;
+                }
+            }
+            (Some(c), Some(d)) => {
+                if c != d {
+                    return c.cmp(&d);
+                }
+                x.next();
+                y.next();
+            }
+        }
+    }
+}
+
+/// The frame files of a folder (PNG/JPEG by extension), naturally sorted, strided and capped.
+pub fn list_frames(dir: &Path, stride: usize, max_frames: Option<usize>) -> Result<Vec<PathBuf>> {
+    let io = |e| Error::Io {
+        path: dir.display().to_string(),
+        source: e,
+    };
+    if !dir.is_dir() {
+        return Err(Error::Input {
+            name: dir.display().to_string(),
+            msg: "is not a folder of frames".into(),
+        });
+    }
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+        })
+        .collect();
+    v.sort_by(|a, b| natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
+    let v: Vec<PathBuf> = v
+        .into_iter()
+        .step_by(stride.max(1))
+        .take(max_frames.unwrap_or(usize::MAX))
+        .collect();
+    if v.len() < 2 {
+        return Err(Error::Input {
+            name: dir.display().to_string(),
+            msg: format!(
+                "{} frame(s) after stride and max-frames; reconstruction needs at least 2",
+                v.len()
+            ),
+        });
+    }
+    Ok(v)
+}
+
+fn stem(p: &Path) -> String {
+    p.file_stem()
+        .map(|s| s.to_string_lossy().to_string())
+        .unwrap_or_default()
+}
+
+/// `<dir>/<stem>.npy` or `.png`.
+fn prior_file(dir: &Path, frame: &Path, what: &str) -> Result<PathBuf> {
+    let s = stem(frame);
+    for ext in ["npy", "png"] {
+        let p = dir.join(format!("{s}.{ext}"));
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    Err(Error::Input {
+        name: frame.display().to_string(),
+        msg: format!("no {what} depth `{s}.npy` or `{s}.png` in {}", dir.display()),
+    })
+}
+
+fn cache_name(i: usize, j: usize) -> String {
+    format!("pair_{i:05}_{j:05}.safetensors")
+}
+
+fn to_pts(t: &HostTensor) -> Vec<[f32; 3]> {
+    t.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+}
+
+/// A binary PLY of coloured points.
+fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])]) -> Result<()> {
+    let mut b = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
+        pts.len()
+    )
+    .into_bytes();
+    for (p, c) in pts {
+        for v in p {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(c);
+    }
+    std::fs::write(path, b).map_err(|e| Error::Io {
+        path: path.display().to_string(),
+        source: e,
+    })
+}
+
+fn colour(img: &HostTensor, k: usize) -> [u8; 3] {
+    let c = |x: f32| (((x + 1.0) * 0.5) * 255.0).round().clamp(0.0, 255.0) as u8;
+    [c(img.data[3 * k]), c(img.data[3 * k + 1]), c(img.data[3 * k + 2])]
+}
+
+/// Runs the whole job; returns the console summary.
+pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> {
+    let t0 = Instant::now();
+    if opts.out.exists() && !opts.out.is_dir() {
+        return Err(Error::Input {
+            name: opts.out.display().to_string(),
+            msg: "output path exists and is not a folder".into(),
+        });
+    }
+    let frames = list_frames(&opts.frames, opts.stride, opts.max_frames)?;
+    let size = opts.image_size.unwrap_or(model.cfg.img_size.0);
+    let imgs: Vec<Preprocessed> = frames.iter().map(|f| load_image(f, size)).collect::<Result<_>>()?;
+    let (h, w) = imgs[0].true_shape;
+    for (f, im) in frames.iter().zip(&imgs) {
+        if im.true_shape != (h, w) {
+            return Err(Error::Input {
+                name: f.display().to_string(),
+                msg: format!(
+                    "frame is {}×{} at network resolution, the first frame {w}×{h}: all frames must have one size",
+                    im.true_shape.1, im.true_shape.0
+                ),
+            });
+        }
+    }
+    let n = frames.len();
+    // Priors, once per frame.
+    let mut priors: Vec<Option<(HostTensor, HostTensor)>> = vec![None; n];
+    let mut prior_reports = Vec::new();
+    match (&opts.priors, model.prior_config()) {
+        (Some(fp), Some(_)) => {
+            let focals: serde_json::Value = match &fp.focals {
+                Some(p) => serde_json::from_str(&std::fs::read_to_string(p).map_err(|e| Error::Io {
+                    path: p.display().to_string(),
+                    source: e,
+                })?)
+                .map_err(|e| Error::Input {
+                    name: p.display().to_string(),
+                    msg: format!("not a JSON object of focals: {e}"),
+                })?,
+                None => serde_json::Value::Null,
+            };
+            for (k, f) in frames.iter().enumerate() {
+                let files = ViewPriorFiles {
+                    mono: prior_file(&fp.mono_dir, f, "mono")?,
+                    smpl: fp.smpl_dir.as_ref().map(|d| prior_file(d, f, "SMPL")).transpose()?,
+                    focal: focals.get(stem(f)).and_then(|v| v.as_f64()),
+                };
+                let vp = prepare_view(&files, imgs[k].original, size, &fp.opts)?;
+                prior_reports
+                    .push(serde_json::json!({"frame": stem(f), "report": report_json(&vp.report, vp.focal_defaulted)}));
+                priors[k] = Some((vp.pts_mono_net, vp.pts_smpl_net));
+            }
+        }
+        (None, Some(_)) => {
+            return Err(Error::Input {
+                name: "--mono-depth".into(),
+                msg:
+                    "this model has a depth-prior branch: give --mono-depth DIR (and --smpl-depth DIR, --focals F.json)"
+                        .into(),
+            })
+        }
+        (Some(_), None) => {
+            return Err(Error::Input {
+                name: "--mono-depth".into(),
+                msg: "this model has no depth-prior branch; run without priors".into(),
+            })
+        }
+        (None, None) => {}
+    }
+    let pairs = PairGraph::parse(&opts.graph)?.pairs(n)?;
+    let cache = opts.out.join("cache");
+    std::fs::create_dir_all(&cache).map_err(|e| Error::Io {
+        path: cache.display().to_string(),
+        source: e,
+    })?;
+    let t_inf = Instant::now();
+    let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
+    let (mut cached, mut computed) = (0, 0);
+    for (idx, &(i, j)) in pairs.iter().enumerate() {
+        let path = cache.join(cache_name(i, j));
+        let from_cache = SafetensorsFile::open(&path).ok().and_then(|f| {
+            Some((
+                f.get("view1.pts3d", &[h, w, 3]).ok()?,
+                f.get("view1.conf", &[h, w]).ok()?,
+                f.get("view2.pts3d_in_other_view", &[h, w, 3]).ok()?,
+                f.get("view2.conf", &[h, w]).ok()?,
+            ))
+        });
+        let (p1, c1, p2, c2) = match from_cache {
+            Some(t) => {
+                cached += 1;
+                t
+            }
+            None => {
+                let pp = match (&priors[i], &priors[j]) {
+                    (Some(a), Some(b)) => Some(PairPriors {
+                        pts_mono: [a.0.clone(), b.0.clone()],
+                        pts_smpl: [a.1.clone(), b.1.clone()],
+                    }),
+                    _ => None,
+                };
+                let o = model.pair_with_priors(&imgs[i].tensor, &imgs[j].tensor, pp.as_ref(), false)?;
+                write_safetensors(
+                    &path,
+                    &[
+                        ("view1.pts3d", &o.pts3d),
+                        ("view1.conf", &o.conf),
+                        ("view2.pts3d_in_other_view", &o.pts3d_in_other_view),
+                        ("view2.conf", &o.conf2),
+                    ],
+                    None,
+                )?;
+                computed += 1;
+                (o.pts3d, o.conf, o.pts3d_in_other_view, o.conf2)
+            }
+        };
+        aligner.add_pair(&PairPrediction {
+            i,
+            j,
+            h,
+            w,
+            pts_i: to_pts(&p1),
+            conf_i: c1.data,
+            pts_j: to_pts(&p2),
+            conf_j: c2.data,
+        })?;
+        if !opts.quiet {
+            eprint!(
+                "\rpairs {}/{} ({computed} computed, {cached} cached)",
+                idx + 1,
+                pairs.len()
+            );
+        }
+    }
+    if !opts.quiet {
+        eprintln!();
+    }
+    let inference_s = t_inf.elapsed().as_secs_f64();
+    let t_al = Instant::now();
+    let al = aligner.run()?;
+    let align_s = t_al.elapsed().as_secs_f64();
+    // Outputs.
+    let t_io = Instant::now();
+    let mut tum = String::new();
+    let mut intr = Vec::new();
+    let mut fused = Vec::new();
+    let mut clouds = Vec::new();
+    for k in 0..n {
+        let p = &al.poses_c2w[k];
+        let r = [
+            [p[0][0], p[0][1], p[0][2]],
+            [p[1][0], p[1][1], p[1][2]],
+            [p[2][0], p[2][1], p[2][2]],
+        ];
+        let q = rot_to_quat(&r);
+        tum.push_str(&format!(
+            "{k} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
+            p[0][3], p[1][3], p[2][3], q[0], q[1], q[2], q[3]
+        ));
+        let kk = al.intrinsics(k);
+        intr.push(serde_json::json!({"frame": stem(&frames[k]), "fx": kk[0][0], "fy": kk[1][1], "cx": kk[0][2], "cy": kk[1][2], "K": kk}));
+        let world = al.world_points(k);
+        let mask = al.mask(k);
+        let cloud: Vec<([f32; 3], [u8; 3])> = (0..h * w)
+            .filter(|&px| mask[px] && world[px].iter().all(|x| x.is_finite()))
+            .map(|px| (world[px], colour(&imgs[k].tensor, px)))
+            .collect();
+        fused.extend(cloud.iter().copied());
+        clouds.push(cloud);
+    }
+    let depths: Vec<HostTensor> = al
+        .depths
+        .iter()
+        .map(|d| HostTensor::new(&[h, w], d.clone()))
+        .collect::<Result<_>>()?;
+    let confs: Vec<HostTensor> = al
+        .conf
+        .iter()
+        .map(|c| HostTensor::new(&[h, w], c.clone()))
+        .collect::<Result<_>>()?;
+    let mut files: Vec<(String, FileWriter)> = Vec::new();
+    for k in 0..n {
+        let (d, c, cl) = (&depths[k], &confs[k], &clouds[k]);
+        files.push((format!("depth_{k:04}.npy"), Box::new(move |p: &Path| write_npy(p, d))));
+        files.push((
+            format!("depth_{k:04}.png"),
+            Box::new(move |p: &Path| {
+                let px: Vec<u16> = d
+                    .data
+                    .iter()
+                    .map(|&z| {
+                        if z.is_finite() && z > 0.0 {
+                            (z as f64 / DEPTH_PNG_SCALE).round().min(65535.0) as u16
+                        } else {
+                            0
+                        }
+                    })
+                    .collect();
+                let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, px)
+                    .ok_or_else(|| Error::Other("depth PNG buffer".into()))?;
+                img.save_with_format(p, image::ImageFormat::Png)
+                    .map_err(|e| Error::Other(format!("{}: {e}", p.display())))
+            }),
+        ));
+        files.push((
+            format!("depth_{k:04}_preview.png"),
+            Box::new(move |p: &Path| depth_preview_png(p, d)),
+        ));
+        files.push((format!("conf_{k:04}.npy"), Box::new(move |p: &Path| write_npy(p, c))));
+        files.push((format!("cloud_{k:04}.ply"), Box::new(move |p: &Path| write_ply(p, cl))));
+    }
+    let text = |s: String| -> FileWriter {
+        Box::new(move |p: &Path| {
+            std::fs::write(p, s.as_bytes()).map_err(|e| Error::Io {
+                path: p.display().to_string(),
+                source: e,
+            })
+        })
+    };
+    files.push(("poses_tum.txt".into(), text(tum)));
+    files.push((
+        "intrinsics.json".into(),
+        text(serde_json::to_string_pretty(&intr).map_err(|e| Error::Other(e.to_string()))?),
+    ));
+    let fused_ref = &fused;
+    files.push(("fused.ply".into(), Box::new(move |p: &Path| write_ply(p, fused_ref))));
+    let summary = serde_json::json!({
+        "frames": frames.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
+        "network_hw": [h, w],
+        "pair_graph": opts.graph,
+        "pairs": pairs.len(),
+        "pairs_computed": computed,
+        "pairs_cached": cached,
+        "align": {"iters": opts.align.iters, "fast_init_only": opts.align.fast_init_only, "init_loss": al.init_loss,
+                   "final_loss": al.loss_history.last(), "pnp_frames": al.pnp_frames, "pnp_failed": al.pnp_failed},
+        "depth_png_scale": DEPTH_PNG_SCALE,
+        "timings_s": {"inference": inference_s, "alignment": align_s},
+        "priors": prior_reports,
+    });
+    files.push((
+        "summary.json".into(),
+        text(serde_json::to_string_pretty(&summary).map_err(|e| Error::Other(e.to_string()))?),
+    ));
+    write_all_atomically(&opts.out, files)?;
+    let io_s = t_io.elapsed().as_secs_f64();
+    Ok(format!(
+        "{n} frames {w}×{h}, {} pairs ({computed} computed, {cached} cached): inference {inference_s:.2} s, alignment {align_s:.2} s, output {io_s:.2} s, total {:.2} s\nwrote {}",
+        pairs.len(),
+        t0.elapsed().as_secs_f64(),
+        opts.out.display()
+    ))
+}

@@ -1,0 +1,149 @@
+//! `huprior3r reconstruct` end to end on a few frames with the tiny golden DUSt3R: every output
+//! exists and re-reads, the TUM file is in standard order, the PLY parses back, a second run
+//! resumes from the pair cache; and the bad inputs.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use huprior3r::reconstruct::natural_cmp;
+use huprior3r::tensor::Rng;
+
+fn model() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("huprior3r-reconstruct-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn frames(dir: &Path, n: usize, size: (u32, u32)) {
+    let mut rng = Rng::new(31);
+    for k in 0..n {
+        let img = image::RgbImage::from_fn(size.0, size.1, |x, y| {
+            let t = rng.range(0.0, 30.0) as u8;
+            image::Rgb([(x * 3 + k as u32 * 5) as u8 ^ t, (y * 4) as u8, (x + 2 * y) as u8])
+        });
+        img.save(dir.join(format!("frame{k}.png"))).unwrap();
+    }
+}
+
+fn run(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+        .arg("reconstruct")
+        .arg("--model")
+        .arg(model())
+        .arg("--frames")
+        .arg(frames)
+        .arg("-o")
+        .arg(out)
+        .args(["--graph", "complete", "--align-iters", "5", "--quiet"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn frames_reconstruct_and_a_rerun_resumes_from_the_cache() {
+    let dir = scratch("ok");
+    let fr = dir.join("frames");
+    std::fs::create_dir_all(&fr).unwrap();
+    frames(&fr, 4, (64, 48));
+    let out = dir.join("out");
+    let r = run(&fr, &out, &[]);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for k in 0..4 {
+        for f in [
+            "depth_{k}.npy",
+            "depth_{k}.png",
+            "conf_{k}.npy",
+            "cloud_{k}.ply",
+            "depth_{k}_preview.png",
+        ] {
+            let f = f.replace("{k}", &format!("{k:04}"));
+            assert!(out.join(&f).is_file(), "{f} missing");
+        }
+    }
+    // TUM: "timestamp tx ty tz qx qy qz qw", unit quaternions.
+    let tum = std::fs::read_to_string(out.join("poses_tum.txt")).unwrap();
+    let lines: Vec<Vec<f64>> = tum
+        .lines()
+        .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(lines.len(), 4);
+    for (k, l) in lines.iter().enumerate() {
+        assert_eq!(l.len(), 8);
+        assert_eq!(l[0], k as f64);
+        let qn = (l[4] * l[4] + l[5] * l[5] + l[6] * l[6] + l[7] * l[7]).sqrt();
+        assert!((qn - 1.0).abs() < 1e-6, "quaternion norm {qn}");
+    }
+    // PLY parses back: header vertex count × 15 bytes = body.
+    let ply = std::fs::read(out.join("fused.ply")).unwrap();
+    let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let header = String::from_utf8_lossy(&ply[..end]);
+    let nv: usize = header.lines().find(|l| l.starts_with("element vertex")).unwrap()[15..]
+        .trim()
+        .parse()
+        .unwrap();
+    assert_eq!(ply.len() - end, nv * 15);
+    // 16-bit depth PNG with the documented scale.
+    let png = image::open(out.join("depth_0000.png")).unwrap().into_luma16();
+    assert_eq!(png.dimensions(), (64, 48));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["pairs"], 12);
+    assert_eq!(summary["pairs_computed"], 12);
+    assert_eq!(summary["depth_png_scale"], 0.001);
+    // A second run resumes.
+    let r = run(&fr, &out, &[]);
+    assert!(r.status.success());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["pairs_cached"], 12);
+    assert_eq!(summary["pairs_computed"], 0);
+    assert_eq!(
+        std::fs::read_to_string(out.join("poses_tum.txt")).unwrap(),
+        tum,
+        "same input, same bits"
+    );
+}
+
+#[test]
+fn reconstruct_bad_inputs() {
+    let dir = scratch("bad");
+    let one = dir.join("one");
+    std::fs::create_dir_all(&one).unwrap();
+    frames(&one, 1, (64, 48));
+    let out = dir.join("out");
+    let r = run(&one, &out, &[]);
+    assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("at least 2"));
+    let mixed = dir.join("mixed");
+    std::fs::create_dir_all(&mixed).unwrap();
+    frames(&mixed, 2, (64, 48));
+    image::RgbImage::new(48, 64).save(mixed.join("frame9.png")).unwrap();
+    let r = run(&mixed, &out, &[]);
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        !r.status.success() && e.contains("frame9.png") && e.contains("one size"),
+        "{e}"
+    );
+    let file = dir.join("a_file");
+    std::fs::write(&file, "x").unwrap();
+    let ok = dir.join("ok");
+    std::fs::create_dir_all(&ok).unwrap();
+    frames(&ok, 2, (64, 48));
+    let r = run(&ok, &file, &[]);
+    assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("not a folder"));
+    // Priors given to a model without a prior branch.
+    let r = run(&ok, &out, &["--mono-depth", ok.to_str().unwrap()]);
+    assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("no depth-prior branch"));
+}
+
+#[test]
+fn natural_sort() {
+    let mut v = vec!["f10.png", "f2.png", "f1.png", "f02.png", "a.png"];
+    v.sort_by(|a, b| natural_cmp(a, b));
+    assert_eq!(v, ["a.png", "f1.png", "f2.png", "f02.png", "f10.png"]);
+}
