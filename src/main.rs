@@ -84,6 +84,19 @@ enum Cmd {
         #[command(flatten)]
         prior: PriorFlags,
     },
+    /// Render a small synthetic human scene, reconstruct it with the bundled tiny HuPrior3R model
+    /// and score it against the ground truth (writes ./demo_out).
+    Demo {
+        /// A HuPrior3R model (default: the bundled tiny one, seeded random weights).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        #[arg(short = 'o', long = "out", default_value = "demo_out")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 8)]
+        frames: usize,
+        #[arg(long, default_value_t = 100)]
+        align_iters: usize,
+    },
     /// Reconstruct a folder of frames: pair graph → pairwise predictions (cached in OUT/cache,
     /// resumable) → CPU global alignment → depth, confidence, TUM poses, intrinsics, PLY clouds.
     Reconstruct {
@@ -415,6 +428,27 @@ fn main() -> ExitCode {
                 p.as_ref(),
             )
         }),
+        Cmd::Demo {
+            model,
+            out,
+            frames,
+            align_iters,
+        } => (|| {
+            let path = model.clone().unwrap_or_else(|| {
+                let rel = PathBuf::from("tests/fixtures/huprior3r_tiny_ffm");
+                if rel.is_dir() {
+                    rel
+                } else {
+                    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+                }
+            });
+            let dev = device(&cli)?;
+            print!("{}", dev.report());
+            let m = Dust3r::load(&dev, &path, LoadOptions::default())?;
+            println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
+            println!("{}", huprior3r::demo::run_demo(&m, out, *frames, *align_iters)?);
+            Ok(())
+        })(),
         Cmd::Reconstruct {
             model,
             frames,

@@ -1,0 +1,266 @@
+//! `huprior3r demo`: a small synthetic human scene rendered in memory — a room (back wall and
+//! floor with procedural textures), a person (an ellipsoid body with a head) walking sideways, a
+//! camera moving along a short arc — with ground-truth depth, a mono depth that is an affine,
+//! noisy distortion of it, the body's depth as the SMPL depth, and the focal. The whole pipeline
+//! (`reconstruct` with priors) runs on it with a bundled tiny HuPrior3R model and the results are
+//! scored against the ground truth (depth Abs Rel / δ<1.25 after median scaling, ATE / RTE / RRE).
+//!
+//! The bundled weights (`tests/fixtures/huprior3r_tiny_ffm`) are seeded random, not trained: the
+//! demo exercises every stage and its outputs, but its metrics say nothing about accuracy yet.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Matrix3, Matrix4, Vector3};
+
+use crate::align::AlignOptions;
+use crate::error::{Error, Result};
+use crate::eval::depth::{evaluate_sequence, Align, DepthOptions};
+use crate::eval::pose::{evaluate_poses, pose, read_tum, PoseOptions, Trajectory};
+use crate::model::Dust3r;
+use crate::outputs::write_npy;
+use crate::prior::RansacParams;
+use crate::prior_job::PriorOptions;
+use crate::reconstruct::{reconstruct, FramePriors, ReconstructOptions};
+use crate::tensor::{HostTensor, Rng};
+
+/// One rendered frame: RGB, ground-truth depth, mono depth, SMPL depth, camera-to-world pose.
+pub struct Frame {
+    pub rgb: image::RgbImage,
+    pub depth: Vec<f32>,
+    pub mono: Vec<f32>,
+    pub smpl: Vec<f32>,
+    pub c2w: Matrix4<f64>,
+}
+
+pub struct Scene {
+    pub w: usize,
+    pub h: usize,
+    pub focal: f64,
+    pub frames: Vec<Frame>,
+}
+
+/// Renders `n` frames of `w × h` by ray casting (deterministic for a seed).
+pub fn render(n: usize, w: usize, h: usize, seed: u64) -> Scene {
+    let focal = 0.9 * w as f64;
+    let mut rng = Rng::new(seed);
+    let mut frames = Vec::new();
+    for k in 0..n {
+        let t = k as f64 / n.max(1) as f64;
+        // Camera: a sideways arc looking at the room centre, slight yaw.
+        let yaw = -0.15 + 0.3 * t;
+        let (s, c) = yaw.sin_cos();
+        let r = Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c);
+        let cam = Vector3::new(-0.4 + 0.8 * t, -0.1, 0.1 * (t * 3.0).sin());
+        let c2w = pose(&r, &cam);
+        // The person walks right to left at depth ~2.6 m.
+        let body = Vector3::new(0.5 - 0.6 * t, 0.35, 2.6);
+        let head = body + Vector3::new(0.0, -0.75, 0.0);
+        let mut rgb = image::RgbImage::new(w as u32, h as u32);
+        let (mut depth, mut smpl) = (vec![0f32; w * h], vec![0f32; w * h]);
+        for v in 0..h {
+            for u in 0..w {
+                let dc = Vector3::new(
+                    (u as f64 + 0.5 - w as f64 / 2.0) / focal,
+                    (v as f64 + 0.5 - h as f64 / 2.0) / focal,
+                    1.0,
+                );
+                let d = r * dc;
+                let (mut best, mut col, mut is_body) = (f64::INFINITY, [0u8; 3], false);
+                // Back wall z = 4.5 (world), floor y = 1.2.
+                if d.z > 1e-9 {
+                    let tw = (4.5 - cam.z) / d.z;
+                    let p = cam + d * tw;
+                    let chk = ((p.x * 2.0).floor() as i64 + (p.y * 2.0).floor() as i64).rem_euclid(2) as u8;
+                    best = tw;
+                    col = [
+                        120 + 60 * chk,
+                        110 + (p.y * 20.0).clamp(-50.0, 50.0) as u8 / 2,
+                        90 + 40 * chk,
+                    ];
+                }
+                if d.y > 1e-9 {
+                    let tf = (1.2 - cam.y) / d.y;
+                    if tf < best {
+                        let p = cam + d * tf;
+                        let stripe = ((p.x * 3.0).floor() as i64).rem_euclid(2) as u8;
+                        best = tf;
+                        col = [70 + 50 * stripe, 60, 40 + 30 * stripe];
+                    }
+                }
+                // Body and head ellipsoids.
+                for (ctr, rad, tone) in [
+                    (body, Vector3::new(0.22, 0.55, 0.18), [200u8, 80, 60]),
+                    (head, Vector3::new(0.13, 0.15, 0.13), [230, 180, 150]),
+                ] {
+                    let o = (cam - ctr).component_div(&rad);
+                    let dd = d.component_div(&rad);
+                    let (a, b, cc) = (dd.dot(&dd), 2.0 * o.dot(&dd), o.dot(&o) - 1.0);
+                    let disc = b * b - 4.0 * a * cc;
+                    if disc >= 0.0 {
+                        let te = (-b - disc.sqrt()) / (2.0 * a);
+                        if te > 0.0 && te < best {
+                            best = te;
+                            let shade = (0.6 + 0.4 * (-(o + dd * te).y).clamp(-1.0, 1.0)) as f32;
+                            col = tone.map(|x| (x as f32 * shade) as u8);
+                            is_body = true;
+                        }
+                    }
+                }
+                // Depth along the camera's z axis: t · dc.z = t.
+                let z = best as f32;
+                depth[v * w + u] = z;
+                if is_body {
+                    smpl[v * w + u] = z;
+                }
+                rgb.put_pixel(u as u32, v as u32, image::Rgb(col));
+            }
+        }
+        let mono = depth.iter().map(|&z| 0.45 * z + 0.3 + rng.range(-0.01, 0.01)).collect();
+        frames.push(Frame {
+            rgb,
+            depth,
+            mono,
+            smpl,
+            c2w,
+        });
+    }
+    Scene { w, h, focal, frames }
+}
+
+/// Renders the scene into `out/inputs`, reconstructs it into `out/reconstruction`, scores it.
+pub fn run_demo(model: &Dust3r, out: &Path, n_frames: usize, align_iters: usize) -> Result<String> {
+    let io = |p: &Path, e| Error::Io {
+        path: p.display().to_string(),
+        source: e,
+    };
+    if model.prior_config().is_none() {
+        return Err(Error::Other(
+            "the demo needs a HuPrior3R model (with a prior branch)".into(),
+        ));
+    }
+    let size = model.cfg.img_size.0;
+    let (w, h) = (2 * size, 2 * size * 3 / 4);
+    let scene = render(n_frames, w, h, 7);
+    let inp = out.join("inputs");
+    let dirs: Vec<PathBuf> = ["frames", "mono", "smpl", "gt_depth"]
+        .iter()
+        .map(|d| inp.join(d))
+        .collect();
+    for d in &dirs {
+        std::fs::create_dir_all(d).map_err(|e| io(d, e))?;
+    }
+    let mut focals = serde_json::Map::new();
+    for (k, f) in scene.frames.iter().enumerate() {
+        let name = format!("frame_{k:04}");
+        let p = dirs[0].join(format!("{name}.png"));
+        f.rgb
+            .save(&p)
+            .map_err(|e| Error::Other(format!("{}: {e}", p.display())))?;
+        write_npy(
+            &dirs[1].join(format!("{name}.npy")),
+            &HostTensor::new(&[h, w], f.mono.clone())?,
+        )?;
+        write_npy(
+            &dirs[2].join(format!("{name}.npy")),
+            &HostTensor::new(&[h, w], f.smpl.clone())?,
+        )?;
+        write_npy(
+            &dirs[3].join(format!("{name}.npy")),
+            &HostTensor::new(&[h, w], f.depth.clone())?,
+        )?;
+        focals.insert(name, serde_json::json!(scene.focal));
+    }
+    let focals_path = inp.join("focals.json");
+    std::fs::write(&focals_path, serde_json::Value::Object(focals).to_string()).map_err(|e| io(&focals_path, e))?;
+    let rec = out.join("reconstruction");
+    let opts = ReconstructOptions {
+        frames: dirs[0].clone(),
+        out: rec.clone(),
+        graph: "swinstride-3-noncyclic".into(),
+        stride: 1,
+        max_frames: None,
+        image_size: Some(size),
+        priors: Some(FramePriors {
+            mono_dir: dirs[1].clone(),
+            smpl_dir: Some(dirs[2].clone()),
+            focals: Some(focals_path),
+            opts: PriorOptions {
+                depth_scale: None,
+                resize_priors: false,
+                ransac: RansacParams {
+                    tau: 0.01,
+                    ..RansacParams::default()
+                },
+            },
+        }),
+        align: AlignOptions {
+            iters: align_iters,
+            ..AlignOptions::default()
+        },
+        quiet: true,
+    };
+    let text = reconstruct(model, &opts)?;
+    // Depth: ground truth downsampled to the network resolution (the demo's frames are 2× it,
+    // no crop), median-scaled over the sequence.
+    let (nw, nh) = (w / 2, h / 2);
+    let mut pred = Vec::new();
+    let mut gt = Vec::new();
+    for (k, f) in scene.frames.iter().enumerate() {
+        let d = crate::depth_io::load_depth(&rec.join(format!("depth_{k:04}.npy")), None)?;
+        if d.shape != [nh, nw] {
+            return Err(Error::Other(format!(
+                "depth_{k:04}.npy is {:?}, expected [{nh}, {nw}]",
+                d.shape
+            )));
+        }
+        pred.extend_from_slice(&d.data);
+        for y in 0..nh {
+            for x in 0..nw {
+                let s = (f.depth[2 * y * w + 2 * x]
+                    + f.depth[2 * y * w + 2 * x + 1]
+                    + f.depth[(2 * y + 1) * w + 2 * x]
+                    + f.depth[(2 * y + 1) * w + 2 * x + 1])
+                    / 4.0;
+                gt.push(s);
+            }
+        }
+    }
+    let dm = evaluate_sequence(
+        &pred,
+        &gt,
+        &DepthOptions {
+            align: Align::Median,
+            ..DepthOptions::default()
+        },
+    )?;
+    let est = read_tum(&rec.join("poses_tum.txt"))?;
+    let gt_traj = Trajectory {
+        stamps: (0..scene.frames.len()).map(|k| k as f64).collect(),
+        poses: scene.frames.iter().map(|f| f.c2w).collect(),
+    };
+    let pm = evaluate_poses(
+        &gt_traj,
+        &est,
+        &PoseOptions {
+            max_diff: None,
+            ..PoseOptions::default()
+        },
+    )?;
+    Ok(format!(
+        "demo: {n_frames} synthetic frames {w}×{h} (person walking, camera moving), focal {:.1} px\n{text}\n\
+         depth vs ground truth (median scale): Abs Rel {:.3}, δ<1.25 {:.3} ({} px)\n\
+         poses vs ground truth (Sim(3)): ATE {:.4}, RTE {:.4}, RRE {:.3}°\n\
+         note: the bundled tiny HuPrior3R weights are seeded random (no trained tiny model exists yet), so these\n\
+         numbers exercise the pipeline and say nothing about accuracy.\n\
+         inputs in {}, results in {}",
+        scene.focal,
+        dm.abs_rel,
+        dm.delta1,
+        dm.valid_pixels,
+        pm.ate.rmse,
+        pm.rte.rmse,
+        pm.rre.rmse,
+        inp.display(),
+        rec.display()
+    ))
+}

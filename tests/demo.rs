@@ -1,0 +1,61 @@
+//! `huprior3r demo` end to end on a few frames: the synthetic scene is consistent (SMPL depth =
+//! ground truth on the body, zero elsewhere; mono depth an affine copy), every stage runs, and
+//! the outputs and scores exist.
+
+use std::path::Path;
+use std::process::Command;
+
+use huprior3r::demo::render;
+
+#[test]
+fn the_synthetic_scene_is_consistent() {
+    let s = render(3, 64, 48, 1);
+    assert_eq!(s.frames.len(), 3);
+    for f in &s.frames {
+        let body = f.smpl.iter().filter(|&&d| d > 0.0).count();
+        assert!(body > 50 && body < 64 * 48 / 2, "{body} body pixels");
+        for k in 0..64 * 48 {
+            assert!(
+                f.depth[k].is_finite() && f.depth[k] > 0.5 && f.depth[k] < 30.0,
+                "depth {}",
+                f.depth[k]
+            );
+            assert!(f.smpl[k] == 0.0 || f.smpl[k] == f.depth[k]);
+            assert!((f.mono[k] - (0.45 * f.depth[k] + 0.3)).abs() <= 0.0101);
+        }
+    }
+    // The camera moves.
+    assert!((s.frames[0].c2w - s.frames[2].c2w).norm() > 0.1);
+}
+
+#[test]
+fn the_demo_runs_and_writes_everything() {
+    let out = std::env::temp_dir().join(format!("huprior3r-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["demo", "--frames", "4", "--align-iters", "10", "-o"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for s in ["Abs Rel", "ATE", "seeded random"] {
+        assert!(stdout.contains(s), "`{s}` not in {stdout}");
+    }
+    let rec = out.join("reconstruction");
+    for f in [
+        "poses_tum.txt",
+        "intrinsics.json",
+        "fused.ply",
+        "summary.json",
+        "depth_0003.npy",
+        "cloud_0000.ply",
+    ] {
+        assert!(rec.join(f).is_file(), "{f}");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rec.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["priors"].as_array().unwrap().len(), 4);
+    assert!(Path::new(&out.join("inputs/frames/frame_0000.png")).is_file());
+}
