@@ -626,21 +626,57 @@ pub fn hybrid_prior(
     let fit = fit_scale_shift(&d_mono.data, &d_smpl.data, params);
     let (s, b) = (fit.s, fit.b);
 
-    // Step 2 and step 3 for the mono map, with the per-channel min/max over finite values.
+    // Step 2, then steps 3 and 4 over the whole frame.
     let aligned: Vec<f32> = d_mono.data.iter().map(|&d| (s * f64::from(d) + b) as f32).collect();
-    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
-    let mut pm = vec![0f32; h * w * 3];
+    let (pm, ps) = normalised_points(
+        &aligned,
+        &d_smpl.data,
+        (w, h),
+        [0, 0, w, h],
+        focal,
+        fit.fallback != Fallback::NoPrior,
+    );
+    Ok(HybridPrior {
+        aligned: HostTensor::new(&[h, w], aligned)?,
+        pts_mono: HostTensor::new(&[h, w, 3], pm)?,
+        pts_smpl: HostTensor::new(&[h, w, 3], ps)?,
+        fit,
+        focal,
+    })
+}
+
+/// Steps 3–4 of huprior3r.md §2 inside `[x0, y0, x1, y1)` of a `(w0, h0)` frame: unproject with
+/// the full-frame intrinsics (`cx = W0/2`, `cy = H0/2`), min-max normalise each channel of the
+/// aligned mono map over the box (finite values only; a denominator under 1e-12 becomes 1;
+/// non-finite points become 0), the SMPL map with the same min/max and zero outside its mask (all
+/// zero when `with_smpl` is false). Returns the two `[y1−y0, x1−x0, 3]` maps' data.
+fn normalised_points(
+    aligned: &[f32],
+    d_smpl: &[f32],
+    (w0, h0): (usize, usize),
+    [x0, y0, x1, y1]: [usize; 4],
+    focal: f64,
+    with_smpl: bool,
+) -> (Vec<f32>, Vec<f32>) {
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    let (cx, cy) = (w0 as f64 / 2.0, h0 as f64 / 2.0);
+    let point = |u: usize, v: usize, z: f32| {
+        let z64 = f64::from(z);
+        [
+            ((u as f64 - cx) * z64 / focal) as f32,
+            ((v as f64 - cy) * z64 / focal) as f32,
+            z,
+        ]
+    };
+    let mut pm = vec![0f32; cw * ch * 3];
     let mut mn = [f32::INFINITY; 3];
     let mut mx = [f32::NEG_INFINITY; 3];
-    for v in 0..h {
-        let dv = v as f64 - cy;
-        let row = &aligned[v * w..(v + 1) * w];
-        let out = &mut pm[v * w * 3..(v + 1) * w * 3];
-        for (u, (&z, o)) in row.iter().zip(out.chunks_exact_mut(3)).enumerate() {
-            let z64 = f64::from(z);
-            let p = [((u as f64 - cx) * z64 / focal) as f32, (dv * z64 / focal) as f32, z];
+    for v in y0..y1 {
+        for u in x0..x1 {
+            let p = point(u, v, aligned[v * w0 + u]);
+            let o = ((v - y0) * cw + (u - x0)) * 3;
             for c in 0..3 {
-                o[c] = p[c];
+                pm[o + c] = p[c];
                 if p[c].is_finite() {
                     mn[c] = mn[c].min(p[c]);
                     mx[c] = mx[c].max(p[c]);
@@ -672,35 +708,25 @@ pub fn hybrid_prior(
             o[c] = if fin { norm(o[c], c) } else { 0.0 };
         }
     }
-
-    // Step 3 and 4 for the SMPL map: same min/max, zero outside the mask (all zero without a prior).
-    let mut ps = vec![0f32; h * w * 3];
-    if fit.fallback != Fallback::NoPrior {
-        for v in 0..h {
-            let dv = v as f64 - cy;
-            let row = &d_smpl.data[v * w..(v + 1) * w];
-            let out = &mut ps[v * w * 3..(v + 1) * w * 3];
-            for (u, (&z, o)) in row.iter().zip(out.chunks_exact_mut(3)).enumerate() {
+    let mut ps = vec![0f32; cw * ch * 3];
+    if with_smpl {
+        for v in y0..y1 {
+            for u in x0..x1 {
+                let z = d_smpl[v * w0 + u];
                 if !(z > 0.0) {
                     continue;
                 }
-                let z64 = f64::from(z);
-                let p = [((u as f64 - cx) * z64 / focal) as f32, (dv * z64 / focal) as f32, z];
+                let p = point(u, v, z);
                 if p.iter().all(|q| q.is_finite()) {
+                    let o = ((v - y0) * cw + (u - x0)) * 3;
                     for c in 0..3 {
-                        o[c] = norm(p[c], c);
+                        ps[o + c] = norm(p[c], c);
                     }
                 }
             }
         }
     }
-    Ok(HybridPrior {
-        aligned: HostTensor::new(&[h, w], aligned)?,
-        pts_mono: HostTensor::new(&[h, w, 3], pm)?,
-        pts_smpl: HostTensor::new(&[h, w, 3], ps)?,
-        fit,
-        focal,
-    })
+    (pm, ps)
 }
 
 /// The refinement crop priors (huprior3r.md §4 "Crop inputs"): the full-frame points of §2 step
@@ -734,70 +760,7 @@ pub fn crop_priors(
         ));
     }
     let (cw, ch) = (x1 - x0, y1 - y0);
-    let (cx, cy) = (w0 as f64 / 2.0, h0 as f64 / 2.0);
-    let point = |u: usize, v: usize, z: f32| {
-        let z64 = f64::from(z);
-        [
-            ((u as f64 - cx) * z64 / focal) as f32,
-            ((v as f64 - cy) * z64 / focal) as f32,
-            z,
-        ]
-    };
-    let mut pm = vec![0f32; cw * ch * 3];
-    let mut mn = [f32::INFINITY; 3];
-    let mut mx = [f32::NEG_INFINITY; 3];
-    for v in y0..y1 {
-        for u in x0..x1 {
-            let p = point(u, v, aligned.data[v * w0 + u]);
-            let o = ((v - y0) * cw + (u - x0)) * 3;
-            for c in 0..3 {
-                pm[o + c] = p[c];
-                if p[c].is_finite() {
-                    mn[c] = mn[c].min(p[c]);
-                    mx[c] = mx[c].max(p[c]);
-                }
-            }
-        }
-    }
-    let mut den = [1f32; 3];
-    for c in 0..3 {
-        if mn[c] > mx[c] {
-            mn[c] = 0.0;
-            mx[c] = 1.0;
-        }
-        let d = mx[c] - mn[c];
-        den[c] = if f64::from(d) < 1e-12 { 1.0 } else { d };
-    }
-    let norm = |p: f32, c: usize| {
-        let q = (p - mn[c]) / den[c];
-        if q.is_finite() {
-            q
-        } else {
-            0.0
-        }
-    };
-    for o in pm.chunks_exact_mut(3) {
-        let fin = o.iter().all(|q| q.is_finite());
-        for c in 0..3 {
-            o[c] = if fin { norm(o[c], c) } else { 0.0 };
-        }
-    }
-    let mut ps = vec![0f32; cw * ch * 3];
-    for v in y0..y1 {
-        for u in x0..x1 {
-            let z = d_smpl.data[v * w0 + u];
-            if !(z > 0.0) {
-                continue;
-            }
-            let p = point(u, v, z);
-            if p.iter().all(|q| q.is_finite()) {
-                let o = ((v - y0) * cw + (u - x0)) * 3;
-                for c in 0..3 {
-                    ps[o + c] = norm(p[c], c);
-                }
-            }
-        }
-    }
+    let (pm, ps) = normalised_points(&aligned.data, &d_smpl.data, (w0, h0), box_orig, focal, true);
     let interp = if cw.max(ch) > w.max(h) {
         Interp::Lanczos4
     } else {

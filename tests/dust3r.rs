@@ -2,6 +2,8 @@
 //! from shared/golden into tests/fixtures) and, where no golden data exists (other sizes, the DPT
 //! head, portrait and odd grids), against the same graph run through the ops' CPU references.
 
+mod common;
+use common::nchw_to_hwc;
 use std::path::{Path, PathBuf};
 
 use huprior3r::model::weights::{SafetensorsFile, WeightSource};
@@ -12,18 +14,6 @@ use huprior3r::DType;
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
-}
-
-/// `[1, 3, H, W]` NCHW → `[H, W, 3]`.
-fn nchw_to_hwc(t: &HostTensor) -> HostTensor {
-    let (h, w) = (t.shape[2], t.shape[3]);
-    let mut d = vec![0f32; h * w * 3];
-    for c in 0..3 {
-        for i in 0..h * w {
-            d[i * 3 + c] = t.data[c * h * w + i];
-        }
-    }
-    HostTensor::new(&[h, w, 3], d).unwrap()
 }
 
 fn golden_inputs() -> (HostTensor, HostTensor) {

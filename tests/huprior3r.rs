@@ -2,6 +2,8 @@
 //! reference in tools/reference/ (written from network.md §10 and huprior3r.md), and the
 //! identities of huprior3r.md §3 on the engine, bit for bit.
 
+mod common;
+use common::nchw_to_hwc;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -14,18 +16,6 @@ use huprior3r::{DType, Result};
 
 fn fixture(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)
-}
-
-/// `[1, 3, H, W]` → `[H, W, 3]`.
-fn nchw_to_hwc(t: &HostTensor) -> HostTensor {
-    let (h, w) = (t.shape[2], t.shape[3]);
-    let mut d = vec![0f32; h * w * 3];
-    for c in 0..3 {
-        for i in 0..h * w {
-            d[i * 3 + c] = t.data[c * h * w + i];
-        }
-    }
-    HostTensor::new(&[h, w, 3], d).unwrap()
 }
 
 fn all_outputs(out: &PairOutput) -> Vec<(String, HostTensor)> {

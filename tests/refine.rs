@@ -2,6 +2,8 @@
 //! reference (tools/reference/refine_ref.py → tests/fixtures/huprior3r_tiny_ffm_refine), the
 //! engine's bicubic kernel against PyTorch's values, and the zero-ZeroConv identity.
 
+mod common;
+use common::nchw_to_hwc;
 use std::path::{Path, PathBuf};
 
 use huprior3r::model::weights::{SafetensorsFile, WeightSource};
@@ -11,17 +13,6 @@ use huprior3r::tensor::HostTensor;
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
-}
-
-fn nchw_to_hwc(t: &HostTensor) -> HostTensor {
-    let (h, w) = (t.shape[2], t.shape[3]);
-    let mut d = vec![0f32; h * w * 3];
-    for c in 0..3 {
-        for i in 0..h * w {
-            d[i * 3 + c] = t.data[c * h * w + i];
-        }
-    }
-    HostTensor::new(&[h, w, 3], d).unwrap()
 }
 
 fn outputs(prefix: &str, out: &PairOutput, crop: bool) -> Vec<(String, HostTensor)> {
