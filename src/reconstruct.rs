@@ -42,6 +42,7 @@ pub struct FramePriors {
 
 #[derive(Clone, Debug)]
 pub struct ReconstructOptions {
+    /// A folder of frames, or a video file (decoded with `ffmpeg` into `OUT/video_frames`).
     pub frames: PathBuf,
     pub out: PathBuf,
     /// Pair graph (pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
@@ -88,6 +89,47 @@ pub fn natural_cmp(a: &str, b: &str) -> Ordering {
             }
         }
     }
+}
+
+/// A video file's frames extracted with `ffmpeg` (which must be on PATH) into `into/`, once: a
+/// second run with the folder present reuses it.
+pub fn extract_video(video: &Path, into: &Path) -> Result<PathBuf> {
+    if into.join(".complete").is_file() {
+        return Ok(into.to_path_buf());
+    }
+    let tmp = into.with_extension("partial");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| Error::Io {
+        path: tmp.display().to_string(),
+        source: e,
+    })?;
+    let st = std::process::Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-nostdin", "-i"])
+        .arg(video)
+        .args(["-vsync", "0"])
+        .arg(tmp.join("frame_%05d.png"))
+        .status()
+        .map_err(|e| Error::Input {
+            name: video.display().to_string(),
+            msg: format!("video input needs `ffmpeg` on PATH ({e}); or pass a folder of frames"),
+        })?;
+    if !st.success() {
+        let _ = std::fs::remove_dir_all(&tmp);
+        return Err(Error::Input {
+            name: video.display().to_string(),
+            msg: format!("ffmpeg could not decode it ({st})"),
+        });
+    }
+    std::fs::write(tmp.join(".complete"), b"").map_err(|e| Error::Io {
+        path: tmp.display().to_string(),
+        source: e,
+    })?;
+    let _ = std::fs::remove_dir_all(into);
+    std::fs::rename(&tmp, into).map_err(|e| Error::Io {
+        path: into.display().to_string(),
+        source: e,
+    })?;
+    Ok(into.to_path_buf())
 }
 
 /// The frame files of a folder (PNG/JPEG by extension), naturally sorted, strided and capped.
@@ -191,7 +233,12 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
             msg: "output path exists and is not a folder".into(),
         });
     }
-    let frames = list_frames(&opts.frames, opts.stride, opts.max_frames)?;
+    let frame_dir = if opts.frames.is_file() {
+        extract_video(&opts.frames, &opts.out.join("video_frames"))?
+    } else {
+        opts.frames.clone()
+    };
+    let frames = list_frames(&frame_dir, opts.stride, opts.max_frames)?;
     let size = opts.image_size.unwrap_or(model.cfg.img_size.0);
     let imgs: Vec<Preprocessed> = frames.iter().map(|f| load_image(f, size)).collect::<Result<_>>()?;
     let (h, w) = imgs[0].true_shape;
@@ -260,6 +307,15 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
     let t_inf = Instant::now();
     let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
     let (mut cached, mut computed) = (0, 0);
+    let bar = if opts.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(pairs.len() as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("pairs {bar:30} {pos}/{len} {msg} [{elapsed_precise} < {eta}]")
+            .map_err(|e| Error::Other(e.to_string()))?,
+    );
     for (idx, &(i, j)) in pairs.iter().enumerate() {
         let path = cache.join(cache_name(i, j));
         let from_cache = SafetensorsFile::open(&path).ok().and_then(|f| {
@@ -419,6 +475,7 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
                    "final_loss": al.loss_history.last(), "pnp_frames": al.pnp_frames, "pnp_failed": al.pnp_failed},
         "depth_png_scale": DEPTH_PNG_SCALE,
         "timings_s": {"inference": inference_s, "alignment": align_s},
+        "peak_rss_mb": crate::pair::peak_rss_bytes() as f64 / 1e6,
         "priors": prior_reports,
     });
     files.push((
@@ -427,10 +484,12 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
     ));
     write_all_atomically(&opts.out, files)?;
     let io_s = t_io.elapsed().as_secs_f64();
+    let total = t0.elapsed().as_secs_f64();
     Ok(format!(
-        "{n} frames {w}×{h}, {} pairs ({computed} computed, {cached} cached): inference {inference_s:.2} s, alignment {align_s:.2} s, output {io_s:.2} s, total {:.2} s\nwrote {}",
+        "{n} frames {w}×{h}, {} pairs ({computed} computed, {cached} cached): inference {inference_s:.2} s, alignment {align_s:.2} s, output {io_s:.2} s, total {total:.2} s ({:.3} s per frame), peak RSS {:.1} MB\nwrote {}",
         pairs.len(),
-        t0.elapsed().as_secs_f64(),
+        total / n as f64,
+        crate::pair::peak_rss_bytes() as f64 / 1e6,
         opts.out.display()
     ))
 }

@@ -136,6 +136,15 @@ fn reconstruct_bad_inputs() {
     frames(&ok, 2, (64, 48));
     let r = run(&ok, &file, &[]);
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("not a folder"));
+    // A video file: decoded with ffmpeg when it is on PATH, otherwise a clear error.
+    let video = dir.join("clip.mp4");
+    std::fs::write(&video, b"not really a video").unwrap();
+    let r = run(&video, &dir.join("vout"), &[]);
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        !r.status.success() && e.contains("clip.mp4") && e.contains("ffmpeg"),
+        "{e}"
+    );
     // Priors given to a model without a prior branch.
     let r = run(&ok, &out, &["--mono-depth", ok.to_str().unwrap()]);
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("no depth-prior branch"));
