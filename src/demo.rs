@@ -175,6 +175,7 @@ pub fn run_demo(model: &Dust3r, out: &Path, n_frames: usize, align_iters: usize)
     let rec = out.join("reconstruction");
     let opts = ReconstructOptions {
         frames: dirs[0].clone(),
+        frame_list: None,
         out: rec.clone(),
         graph: "swinstride-3-noncyclic".into(),
         stride: 1,

@@ -477,6 +477,7 @@ fn main() -> ExitCode {
             )?;
             let opts = huprior3r::reconstruct::ReconstructOptions {
                 frames: frames.clone(),
+                frame_list: None,
                 out: out.clone(),
                 graph: graph.clone(),
                 stride: *stride,

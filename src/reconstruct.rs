@@ -5,7 +5,7 @@
 //! Outputs in `OUT/` (frame k = the k-th frame after natural sort, stride and max-frames):
 //! - `depth_KKKK.npy` (f32 `[H, W]`, alignment units), `depth_KKKK.png` (16-bit, value =
 //!   round(depth / `DEPTH_PNG_SCALE`), i.e. depth = value × 0.001), `depth_KKKK_preview.png`;
-//! - `conf_KKKK.npy` (f32 `[H, W]`, the alignment's per-pixel confidence);
+//! - `conf_KKKK.npy` (f32 `[H, W]`, the alignment's per-pixel confidence), `conf_KKKK_preview.png`;
 //! - `poses_tum.txt`: camera-to-world poses, one line per frame in TUM order
 //!   `timestamp tx ty tz qx qy qz qw` (timestamp = frame index), OpenCV camera axes;
 //! - `intrinsics.json` (per frame fx, fy, cx, cy and K at network resolution);
@@ -22,7 +22,9 @@ use crate::align::{rot_to_quat, AlignOptions, Aligner, PairGraph, PairPrediction
 use crate::error::{Error, Result};
 use crate::model::weights::{SafetensorsFile, WeightSource};
 use crate::model::{Dust3r, PairPriors};
-use crate::outputs::{depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter};
+use crate::outputs::{
+    conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
+};
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use crate::tensor::HostTensor;
@@ -44,6 +46,8 @@ pub struct FramePriors {
 pub struct ReconstructOptions {
     /// A folder of frames, or a video file (decoded with `ffmpeg` into `OUT/video_frames`).
     pub frames: PathBuf,
+    /// Explicit frame files (used instead of listing `frames`; stride and max-frames still apply).
+    pub frame_list: Option<Vec<PathBuf>>,
     pub out: PathBuf,
     /// Pair graph (pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
     pub graph: String,
@@ -238,7 +242,21 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
     } else {
         opts.frames.clone()
     };
-    let frames = list_frames(&frame_dir, opts.stride, opts.max_frames)?;
+    let frames = match &opts.frame_list {
+        Some(list) if list.len() >= 2 => list
+            .iter()
+            .step_by(opts.stride.max(1))
+            .take(opts.max_frames.unwrap_or(usize::MAX))
+            .cloned()
+            .collect(),
+        Some(list) => {
+            return Err(Error::Input {
+                name: frame_dir.display().to_string(),
+                msg: format!("{} frame(s) given; reconstruction needs at least 2", list.len()),
+            })
+        }
+        None => list_frames(&frame_dir, opts.stride, opts.max_frames)?,
+    };
     let size = opts.image_size.unwrap_or(model.cfg.img_size.0);
     let imgs: Vec<Preprocessed> = frames.iter().map(|f| load_image(f, size)).collect::<Result<_>>()?;
     let (h, w) = imgs[0].true_shape;
@@ -447,6 +465,10 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
             Box::new(move |p: &Path| depth_preview_png(p, d)),
         ));
         files.push((format!("conf_{k:04}.npy"), Box::new(move |p: &Path| write_npy(p, c))));
+        files.push((
+            format!("conf_{k:04}_preview.png"),
+            Box::new(move |p: &Path| conf_preview_png(p, c)),
+        ));
         files.push((format!("cloud_{k:04}.ply"), Box::new(move |p: &Path| write_ply(p, cl))));
     }
     let text = |s: String| -> FileWriter {
@@ -465,6 +487,10 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
     let fused_ref = &fused;
     files.push(("fused.ply".into(), Box::new(move |p: &Path| write_ply(p, fused_ref))));
     let summary = serde_json::json!({
+        "model": {"head_type": model.cfg.head_type.name(), "enc_embed_dim": model.cfg.enc_embed_dim,
+                  "dec_embed_dim": model.cfg.dec_embed_dim, "dec_depth": model.cfg.dec_depth,
+                  "prior": model.prior_config().map(|p| format!("{} (pm_depth {})", p.fusion.name(), p.pm_depth)),
+                  "weights": model.dtype().name()},
         "frames": frames.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
         "network_hw": [h, w],
         "pair_graph": opts.graph,

@@ -15,6 +15,31 @@ use crate::{Error, Result};
 
 #[derive(Subcommand, Debug)]
 pub enum EvalCmd {
+    /// Reconstruct dataset sequences (TUM / Bonn layouts) with a model and score them; prints a
+    /// Markdown table (Abs Rel, δ<1.25, ATE, RTE, RRE).
+    Run {
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset root (or one sequence folder).
+        #[arg(long)]
+        gt: PathBuf,
+        #[arg(long)]
+        protocol: String,
+        /// Sequences (comma separated; default: the protocol's).
+        #[arg(long, value_delimiter = ',')]
+        seq: Vec<String>,
+        #[arg(short = 'o', long = "out", default_value = "eval_out")]
+        out: PathBuf,
+        #[arg(long, default_value = "swinstride-5-noncyclic")]
+        graph: String,
+        #[arg(long)]
+        max_frames: Option<usize>,
+        #[arg(long, default_value_t = 300)]
+        align_iters: usize,
+        /// Also write the numbers as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Video depth metrics (Abs Rel, Sq Rel, RMSE, log RMSE, δ<1.25^k), one alignment per sequence.
     Depth {
         /// Prediction root: <seq>/frame_%04d.npy (or <seq>.npy stacks); a single sequence's folder.
@@ -347,6 +372,44 @@ pub fn run(cmd: &EvalCmd) -> Result<()> {
             }
             if let Some(path) = aligned_out {
                 write_tum(path, &m.aligned_est)?;
+            }
+            Ok(())
+        }
+        EvalCmd::Run {
+            model,
+            gt,
+            protocol,
+            seq,
+            out,
+            graph,
+            max_frames,
+            align_iters,
+            json,
+        } => {
+            let (table, scores) = super::run::run_eval(&super::run::RunOptions {
+                model: model.clone(),
+                root: gt.clone(),
+                protocol: protocol.clone(),
+                seqs: seq.clone(),
+                out: out.clone(),
+                graph: graph.clone(),
+                max_frames: *max_frames,
+                align_iters: *align_iters,
+            })?;
+            print!("{table}");
+            if let Some(j) = json {
+                let v: Vec<serde_json::Value> = scores
+                    .iter()
+                    .map(|s| serde_json::json!({"sequence": s.name, "frames": s.frames, "depth": s.depth, "pose": s.pose}))
+                    .collect();
+                std::fs::write(
+                    j,
+                    serde_json::to_string_pretty(&v).map_err(|e| crate::Error::Other(e.to_string()))?,
+                )
+                .map_err(|e| crate::Error::Io {
+                    path: j.display().to_string(),
+                    source: e,
+                })?;
             }
             Ok(())
         }

@@ -10,6 +10,7 @@ pub mod npy;
 pub mod plot;
 pub mod pose;
 pub mod readers;
+pub mod run;
 
 use std::path::{Path, PathBuf};
 
