@@ -73,6 +73,13 @@ pub(crate) fn init_params(store: &Store, opts: &AlignOptions, init: &Init) -> Re
     for (k, &(i, j)) in store.edges.iter().enumerate() {
         let sim = register(store, 2 * k, &init.pts3d[i])
             .ok_or_else(|| input("pairs", format!("degenerate prediction for pair ({i}, {j})")))?;
+        // A registration that is not a proper similarity (a degenerate, e.g. untrained, prediction)
+        // starts from the identity instead of poisoning the parameters with NaN.
+        let proper = sim.s.is_finite()
+            && sim.s > 0.0
+            && sim.t.iter().all(|x| x.is_finite())
+            && sim.r.iter().flatten().all(|x| x.is_finite());
+        let sim = if proper { sim } else { super::geometry::Sim3::identity() };
         let o = 7 * n + 8 * k;
         small[o..o + 4].copy_from_slice(&rot_to_quat(&sim.r));
         for d in 0..3 {
