@@ -78,6 +78,8 @@ fn eval_run_reconstructs_and_scores_a_tum_sequence() {
     assert_eq!(s["depth"]["valid_pixels"], 5 * 64 * 48);
     assert!(s["pose"]["ate"]["rmse"].as_f64().unwrap().is_finite());
     assert_eq!(s["pose"]["poses"], 5);
+    let svg = std::fs::read_to_string(d.join("out/walking_xyz/trajectory.svg")).unwrap();
+    assert!(svg.starts_with("<svg") || svg.contains("<svg"));
 }
 
 #[test]
