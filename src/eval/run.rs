@@ -108,6 +108,13 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
         let gtp = read_tum(&s.dir.join("groundtruth.txt"))?;
         let pose = evaluate_poses(&gtp, &est, &PoseOptions::default())
             .map_err(|e| Error::Other(format!("{}: {e}", s.name)))?;
+        // Trajectory plot: estimate after alignment vs ground truth.
+        let svg = out.join("trajectory.svg");
+        let plot = super::plot::trajectory_svg(&pose.gt, &pose.aligned_est, &s.name);
+        std::fs::write(&svg, plot).map_err(|e| Error::Io {
+            path: svg.display().to_string(),
+            source: e,
+        })?;
         scores.push(SeqScore {
             name: s.name.clone(),
             frames: rgb.len(),
