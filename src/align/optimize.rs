@@ -203,6 +203,14 @@ struct AdamStep {
 
 const LANES: usize = 8;
 
+/// `‖(dx, dy, dz)‖` without overflow: squares in f64 (residuals of degenerate initialisations reach
+/// 1e27, whose f32 squares are +inf).
+#[inline(always)]
+fn norm3(dx: f32, dy: f32, dz: f32) -> f32 {
+    let (x, y, z) = (dx as f64, dy as f64, dz as f64);
+    (x * x + y * y + z * z).sqrt() as f32
+}
+
 /// Accumulates one observation into the scratch gradient and returns its sums.
 fn accumulate(store: &Store, job: &ObsJob, s: &mut Scratch, scale: f32) -> ObsOut {
     let v = &store.views[job.view];
@@ -224,7 +232,7 @@ fn accumulate(store: &Store, job: &ObsJob, s: &mut Scratch, scale: f32) -> ObsOu
                 let dx = s.px[q] - (a[0] * x + a[1] * y + a[2] * z + b[0]);
                 let dy = s.py[q] - (a[3] * x + a[4] * y + a[5] * z + b[1]);
                 let dz = s.pz[q] - (a[6] * x + a[7] * y + a[8] * z + b[2]);
-                let nrm = (dx * dx + dy * dy + dz * dz).sqrt();
+                let nrm = norm3(dx, dy, dz);
                 let c = scale * wt / nrm.max(1e-30);
                 let (gx, gy, gz) = (c * dx, c * dy, c * dz);
                 s.gx[q] += gx;
@@ -251,7 +259,7 @@ fn accumulate(store: &Store, job: &ObsJob, s: &mut Scratch, scale: f32) -> ObsOu
             let dx = s.px[k] - (a[0] * x + a[1] * y + a[2] * z + b[0]);
             let dy = s.py[k] - (a[3] * x + a[4] * y + a[5] * z + b[1]);
             let dz = s.pz[k] - (a[6] * x + a[7] * y + a[8] * z + b[2]);
-            let nrm = (dx * dx + dy * dy + dz * dz).sqrt();
+            let nrm = norm3(dx, dy, dz);
             let c = scale * wt / nrm.max(1e-30);
             let (gx, gy, gz) = (c * dx, c * dy, c * dz);
             s.gx[k] += gx;
