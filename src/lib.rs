@@ -15,6 +15,7 @@ pub mod error;
 pub mod eval;
 pub mod graph;
 pub mod model;
+pub mod npy;
 pub mod ops;
 pub mod outputs;
 pub mod pair;

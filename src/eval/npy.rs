@@ -1,5 +1,4 @@
-//! Minimal NPY / NPZ reading for the evaluator: C-order little-endian `<f4`, `<f8`, `<u2`, `<u1`,
-//! `<i4`, `<i8` arrays of any rank, returned as f64 (or f32) values with their shape. NPZ archives
+//! NPZ members and NPY arrays for the evaluator (the NPY parser is [`crate::npy`]). NPZ archives
 //! must be stored uncompressed (what `np.savez` writes); `np.savez_compressed` is rejected with a
 //! clear message.
 
@@ -8,136 +7,15 @@ use std::path::Path;
 
 use crate::{Error, Result};
 
-/// An array read from an NPY file: shape and values (converted to f64) in C order.
-#[derive(Debug, Clone)]
-pub struct NpyArray {
-    pub shape: Vec<usize>,
-    pub data: Vec<f64>,
-}
-
-impl NpyArray {
-    pub fn len(&self) -> usize {
-        self.data.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.data.is_empty()
-    }
-}
+pub use crate::npy::{parse_npy, read_npy, NpyArray};
 
 fn bad(what: &str, msg: impl std::fmt::Display) -> Error {
     Error::Other(format!("{what}: {msg}"))
 }
 
-/// Read an NPY file.
-pub fn read_npy(path: &Path) -> Result<NpyArray> {
-    let bytes = fs::read(path).map_err(|e| Error::Io {
-        path: path.display().to_string(),
-        source: e,
-    })?;
-    parse_npy(&bytes, &path.display().to_string())
-}
-
-/// Parse NPY bytes; `what` names the source in errors.
-pub fn parse_npy(bytes: &[u8], what: &str) -> Result<NpyArray> {
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err(bad(what, "not an NPY file (bad magic)"));
-    }
-    let major = bytes[6];
-    let (hlen, hstart) = match major {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 => {
-            if bytes.len() < 12 {
-                return Err(bad(what, "truncated NPY header"));
-            }
-            (
-                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-                12,
-            )
-        }
-        v => return Err(bad(what, format!("unsupported NPY version {v}"))),
-    };
-    let end = hstart + hlen;
-    if bytes.len() < end {
-        return Err(bad(what, "truncated NPY header"));
-    }
-    let header = std::str::from_utf8(&bytes[hstart..end]).map_err(|_| bad(what, "NPY header is not text"))?;
-    let descr = dict_value(header, "descr").ok_or_else(|| bad(what, "NPY header lacks 'descr'"))?;
-    let q = descr.chars().next().unwrap_or(' ');
-    let descr = if q == '\'' || q == '"' {
-        let rest = &descr[1..];
-        &rest[..rest.find(q).ok_or_else(|| bad(what, "bad 'descr' in NPY header"))?]
-    } else {
-        descr
-    };
-    let fortran = dict_value(header, "fortran_order").unwrap_or("False");
-    if fortran.starts_with("True") {
-        return Err(bad(what, "Fortran-order arrays are not supported (save with C order)"));
-    }
-    let shape_s = dict_value(header, "shape").ok_or_else(|| bad(what, "NPY header lacks 'shape'"))?;
-    let inner = shape_s.trim().trim_start_matches('(');
-    let inner = &inner[..inner.find(')').ok_or_else(|| bad(what, "bad shape in NPY header"))?];
-    let mut shape = Vec::new();
-    for p in inner.split(',') {
-        let p = p.trim();
-        if p.is_empty() {
-            continue;
-        }
-        shape.push(
-            p.parse::<usize>()
-                .map_err(|_| bad(what, format!("bad shape entry `{p}`")))?,
-        );
-    }
-    let n: usize = shape.iter().product();
-    let (size, conv): (usize, fn(&[u8]) -> f64) = match descr {
-        "<f4" => (4, |b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64),
-        "<f8" => (8, |b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8]))),
-        "<u2" => (2, |b| u16::from_le_bytes([b[0], b[1]]) as f64),
-        "|u1" | "<u1" => (1, |b| b[0] as f64),
-        "|b1" => (1, |b| (b[0] != 0) as u8 as f64),
-        "<i4" => (4, |b| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64),
-        "<i8" => (8, |b| i64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as f64),
-        d => {
-            return Err(bad(
-                what,
-                format!("unsupported NPY dtype `{d}` (want <f4, <f8, <u2, u1, <i4, <i8)"),
-            ))
-        }
-    };
-    let data_bytes = &bytes[end..];
-    if data_bytes.len() < n * size {
-        return Err(bad(
-            what,
-            format!(
-                "NPY data truncated: shape {shape:?} needs {} bytes, file has {}",
-                n * size,
-                data_bytes.len()
-            ),
-        ));
-    }
-    let data = data_bytes[..n * size].chunks_exact(size).map(conv).collect();
-    Ok(NpyArray { shape, data })
-}
-
-fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
-    let pat1 = format!("'{key}'");
-    let pat2 = format!("\"{key}\"");
-    let at = header.find(&pat1).or_else(|| header.find(&pat2))?;
-    let rest = &header[at + key.len() + 2..];
-    let colon = rest.find(':')?;
-    Some(rest[colon + 1..].trim_start())
-}
-
 /// Write a C-order `<f4` NPY of `shape` (used by tests and by `eval` outputs).
 pub fn write_npy_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
-    let mut out = crate::outputs::npy_header(shape);
-    out.reserve(data.len() * 4);
-    for x in data {
-        out.extend_from_slice(&x.to_le_bytes());
-    }
-    fs::write(path, out).map_err(|e| Error::Io {
-        path: path.display().to_string(),
-        source: e,
-    })
+    crate::outputs::write_npy(path, &crate::tensor::HostTensor::new(shape, data.to_vec())?)
 }
 
 /// Read one member `<name>.npy` of an uncompressed NPZ (zip) archive.
