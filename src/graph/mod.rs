@@ -102,9 +102,10 @@ impl Constant {
                 mapped_at_creation: false,
             })
         })?;
-        let mut padded = bytes.as_slice().to_vec();
-        padded.resize(padded.len().div_ceil(4) * 4, 0);
-        device.queue().write_buffer(&buf, 0, &padded);
+        // Storage bytes are whole u32 words (f32, or f16 packed in pairs), as write_buffer needs:
+        // no padded copy of the weights.
+        debug_assert!(bytes.len() % 4 == 0);
+        device.queue().write_buffer(&buf, 0, &bytes);
         Ok(buf)
     }
 

@@ -1082,60 +1082,35 @@ impl Dust3r {
                 }
             }
         }
-        let mut dec: [Vec<TensorId>; 2] = [vec![enc[0]], vec![enc[1]]];
-        for l in 0..cfg.dec_depth {
-            let key = ["dec_blocks", "dec_blocks2"];
-            let mut next = Vec::new();
-            for v in 0..2 {
-                let o = 1 - v;
-                let mut x = self.dec_blocks[v][l].forward(
-                    g,
-                    &format!("view{}.{}.{l}", v + 1, key[v]),
-                    f[v],
-                    f[o],
-                    views[v],
-                    views[o],
-                    base,
-                )?;
-                if let Some(pb) = self.prior.as_ref().filter(|_| l < cfg.n_pc()) {
-                    let vn = v + 1;
-                    let (p, ps) = streams[v];
-                    let p = pb.chain.blocks[l].forward(g, &format!("view{vn}.dec_blocks_pc.{l}"), p, views[v], base)?;
+        let n_pc = cfg.n_pc();
+        let dec = self.decoder_lockstep(g, "", &self.dec_blocks, f, &enc, &views, dump, |g, v, l, x| {
+            let Some(pb) = self.prior.as_ref().filter(|_| l < n_pc) else {
+                return Ok(x);
+            };
+            let vn = v + 1;
+            let (p, ps) = streams[v];
+            let p = pb.chain.blocks[l].forward(g, &format!("view{vn}.dec_blocks_pc.{l}"), p, views[v], base)?;
+            if dump {
+                g.output(&format!("view{vn}.pc.block{l}"), p)?;
+            }
+            let ps = match (ps, &pb.smpl_chain) {
+                (Some(ps), Some(sc)) => {
+                    let ps =
+                        sc.blocks[l].forward(g, &format!("view{vn}.dec_blocks_pc_smpl.{l}"), ps, views[v], base)?;
                     if dump {
-                        g.output(&format!("view{vn}.pc.block{l}"), p)?;
+                        g.output(&format!("view{vn}.pcs.block{l}"), ps)?;
                     }
-                    let ps = match (ps, &pb.smpl_chain) {
-                        (Some(ps), Some(sc)) => {
-                            let ps = sc.blocks[l].forward(
-                                g,
-                                &format!("view{vn}.dec_blocks_pc_smpl.{l}"),
-                                ps,
-                                views[v],
-                                base,
-                            )?;
-                            if dump {
-                                g.output(&format!("view{vn}.pcs.block{l}"), ps)?;
-                            }
-                            Some(ps)
-                        }
-                        _ => None,
-                    };
-                    streams[v] = (p, ps);
-                    x = self.inject(g, pb, v, l + 1, x, streams[v])?;
-                    if scene {
-                        g.output(&format!("view{vn}.scene.{}", l + 1), x)?;
-                    }
+                    Some(ps)
                 }
-                if dump {
-                    g.output(&format!("view{}.dec.block{l}", v + 1), x)?;
-                }
-                next.push(x);
+                _ => None,
+            };
+            streams[v] = (p, ps);
+            let x = self.inject(g, pb, v, l + 1, x, streams[v])?;
+            if scene {
+                g.output(&format!("view{vn}.scene.{}", l + 1), x)?;
             }
-            for v in 0..2 {
-                dec[v].push(next[v]);
-            }
-            f = next;
-        }
+            Ok(x)
+        })?;
         let mut st = Stage {
             g,
             dump,
@@ -1144,6 +1119,43 @@ impl Dust3r {
         };
         self.heads_out(&mut st, &self.dec_norm, &self.heads, dec, &views)?;
         Ok(graph)
+    }
+
+    /// The two decoders in lock-step (network.md §6): at layer l both read the other's layer l−1;
+    /// `inject(g, v, l, x)` adds what follows block l of view v (the prior / refinement injections).
+    /// Returns each view's entries `[enc, block 0, …, block L−1]` (dumped as `{out}view{V}.dec.block{l}`).
+    #[allow(clippy::too_many_arguments)]
+    fn decoder_lockstep(
+        &self,
+        g: &mut Graph,
+        out: &str,
+        blocks: &[Vec<DecoderBlock>; 2],
+        mut f: Vec<TensorId>,
+        enc: &[TensorId],
+        views: &[View],
+        dump: bool,
+        mut inject: impl FnMut(&mut Graph, usize, usize, TensorId) -> Result<TensorId>,
+    ) -> Result<[Vec<TensorId>; 2]> {
+        let key = ["dec_blocks", "dec_blocks2"];
+        let mut dec: [Vec<TensorId>; 2] = [vec![enc[0]], vec![enc[1]]];
+        for l in 0..self.cfg.dec_depth {
+            let mut next = Vec::new();
+            for v in 0..2 {
+                let (vn, o) = (v + 1, 1 - v);
+                let name = format!("{out}view{vn}.{}.{l}", key[v]);
+                let x = blocks[v][l].forward(g, &name, f[v], f[o], views[v], views[o], self.cfg.rope_base)?;
+                let x = inject(g, v, l, x)?;
+                if dump {
+                    g.output(&format!("{out}view{vn}.dec.block{l}"), x)?;
+                }
+                next.push(x);
+            }
+            for v in 0..2 {
+                dec[v].push(next[v]);
+            }
+            f = next;
+        }
+        Ok(dec)
     }
 
     /// Patch embedding, encoder and enc_norm of both views (inputs `{inp}view{V}.img`).
@@ -1416,48 +1428,22 @@ impl Dust3r {
             f.push(d);
             pc.push(pts[v].p0);
         }
-        let mut dec: [Vec<TensorId>; 2] = [vec![enc[0]], vec![enc[1]]];
-        for l in 0..cfg.dec_depth {
-            let key = ["dec_blocks", "dec_blocks2"];
-            let mut next = Vec::new();
-            for v in 0..2 {
-                let (vn, o) = (v + 1, 1 - v);
-                let mut x = rb.dec_blocks[v][l].forward(
-                    g,
-                    &format!("refine.view{vn}.{}.{l}", key[v]),
-                    f[v],
-                    f[o],
-                    views[v],
-                    views[o],
-                    base,
-                )?;
-                if l < n_pc {
-                    // The GLOBAL dec_blocks_pc on the crop's point tokens.
-                    pc[v] = pb.chain.blocks[l].forward(
-                        g,
-                        &format!("refine.view{vn}.dec_blocks_pc.{l}"),
-                        pc[v],
-                        views[v],
-                        base,
-                    )?;
-                    let c = rb.cross[l].forward(g, &format!("refine.view{vn}.cross.{l}"), pc[v], scene[v][l])?;
-                    if dump {
-                        g.output(&format!("refine.view{vn}.cross.{l}"), c)?;
-                    }
-                    let z = &rb.zero_convs[l + 1];
-                    let (zw, zb) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
-                    x = g.zero_conv_add(&format!("refine.view{vn}.zero_convs.{}", l + 1), x, c, zw, zb)?;
-                }
-                if dump {
-                    g.output(&format!("refine.view{vn}.dec.block{l}"), x)?;
-                }
-                next.push(x);
+        let dec = self.decoder_lockstep(g, "refine.", &rb.dec_blocks, f, &enc, &views, dump, |g, v, l, x| {
+            if l >= n_pc {
+                return Ok(x);
             }
-            for v in 0..2 {
-                dec[v].push(next[v]);
+            let vn = v + 1;
+            // The GLOBAL dec_blocks_pc on the crop's point tokens.
+            pc[v] =
+                pb.chain.blocks[l].forward(g, &format!("refine.view{vn}.dec_blocks_pc.{l}"), pc[v], views[v], base)?;
+            let c = rb.cross[l].forward(g, &format!("refine.view{vn}.cross.{l}"), pc[v], scene[v][l])?;
+            if dump {
+                g.output(&format!("refine.view{vn}.cross.{l}"), c)?;
             }
-            f = next;
-        }
+            let z = &rb.zero_convs[l + 1];
+            let (zw, zb) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
+            g.zero_conv_add(&format!("refine.view{vn}.zero_convs.{}", l + 1), x, c, zw, zb)
+        })?;
         let mut st = Stage {
             g,
             dump,
