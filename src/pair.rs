@@ -357,23 +357,21 @@ pub fn run_pair(
 
 /// Peak resident set of this process (VmHWM), bytes; 0 where /proc is unavailable.
 pub fn peak_rss_bytes() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<u64>().ok()))
-        })
-        .map_or(0, |kb| kb * 1024)
+    proc_status_bytes("VmHWM:")
 }
 
 /// Current resident set (VmRSS), bytes.
 pub fn rss_bytes() -> u64 {
+    proc_status_bytes("VmRSS:")
+}
+
+/// A `kB` field of /proc/self/status, in bytes.
+fn proc_status_bytes(key: &str) -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
             s.lines()
-                .find(|l| l.starts_with("VmRSS:"))
+                .find(|l| l.starts_with(key))
                 .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<u64>().ok()))
         })
         .map_or(0, |kb| kb * 1024)
@@ -513,21 +511,7 @@ pub fn bench_pair(
             pts_point: [global.out.pts3d.clone(), global.out.pts3d_in_other_view.clone()],
         };
         let re = model.refine_executable(hw, hw)?;
-        let mut named: Vec<(String, &HostTensor)> = vec![
-            ("crop.view1.img".into(), &rinputs.img[0]),
-            ("crop.view2.img".into(), &rinputs.img[1]),
-            ("crop.view1.pts_mono".into(), &rinputs.priors.pts_mono[0]),
-            ("crop.view2.pts_mono".into(), &rinputs.priors.pts_mono[1]),
-            ("crop.view1.pts_smpl".into(), &rinputs.priors.pts_smpl[0]),
-            ("crop.view2.pts_smpl".into(), &rinputs.priors.pts_smpl[1]),
-            ("crop.view1.pts_point".into(), &rinputs.pts_point[0]),
-            ("crop.view2.pts_point".into(), &rinputs.pts_point[1]),
-        ];
-        for v in 0..2 {
-            for (i, t) in global.scene[v].iter().enumerate().skip(1) {
-                named.push((format!("view{}.scene.{i}", v + 1), t));
-            }
-        }
+        let (_, _, named) = model.refine_inputs(&global, &rinputs)?;
         let refs: Vec<(&str, &HostTensor)> = named.iter().map(|(n, t)| (n.as_str(), *t)).collect();
         let t = Instant::now();
         model.refine_pair(&global, &rinputs, false)?;

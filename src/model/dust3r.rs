@@ -1487,44 +1487,37 @@ impl Dust3r {
     /// The refinement pass of a pair (huprior3r.md §4): `refine.view1.pts3d_crop` etc. as a
     /// [`PairOutput`] over the crops (in view 1's crop camera frame, like the global outputs).
     pub fn refine_pair(&self, global: &GlobalPass, inputs: &RefineInputs, dump: bool) -> Result<PairOutput> {
+        let (s1, s2, named) = self.refine_inputs(global, inputs)?;
+        let refs: Vec<(&str, &HostTensor)> = named.iter().map(|(n, t)| (n.as_str(), *t)).collect();
+        let exe = self.executable_for(s1, s2, dump, Pass::Refine)?;
+        split_outputs(exe.run(&refs)?.0, "refine.")
+    }
+
+    /// The refinement graph's named inputs (checked): the crop images and priors under `crop.`,
+    /// the point guides `crop.view{V}.pts_point`, and the scene tokens `view{V}.scene.{i}`,
+    /// i = 1..=n_pc (the ones `ref.cross` reads).
+    #[allow(clippy::type_complexity)]
+    pub fn refine_inputs<'a>(
+        &self,
+        global: &'a GlobalPass,
+        inputs: &'a RefineInputs,
+    ) -> Result<((usize, usize), (usize, usize), Vec<(String, &'a HostTensor)>)> {
         self.refine_branch()?;
-        let (s1, s2, mut named) = self.pair_inputs(&inputs.img[0], &inputs.img[1], Some(&inputs.priors))?;
-        for (k, n) in named.iter_mut() {
-            *k = match *k {
-                "view1.img" => "crop.view1.img",
-                "view2.img" => "crop.view2.img",
-                "view1.pts_mono" => "crop.view1.pts_mono",
-                "view2.pts_mono" => "crop.view2.pts_mono",
-                "view1.pts_smpl" => "crop.view1.pts_smpl",
-                "view2.pts_smpl" => "crop.view2.pts_smpl",
-                other => {
-                    return Err(Error::Graph(format!(
-                        "unexpected refinement input `{other}` ({:?})",
-                        n.shape
-                    )))
-                }
-            };
-        }
-        let guide_names = ["crop.view1.pts_point", "crop.view2.pts_point"];
+        let (s1, s2, crop) = self.pair_inputs(&inputs.img[0], &inputs.img[1], Some(&inputs.priors))?;
+        let mut named: Vec<(String, &HostTensor)> = crop.into_iter().map(|(k, t)| (format!("crop.{k}"), t)).collect();
         for (v, s) in [s1, s2].into_iter().enumerate() {
+            let name = format!("crop.view{}.pts_point", v + 1);
             if inputs.pts_point[v].shape != [s.0, s.1, 3] {
                 return Err(Error::Input {
-                    name: guide_names[v].into(),
+                    name,
                     msg: format!(
                         "shape {:?}, the crop needs [{}, {}, 3]",
                         inputs.pts_point[v].shape, s.0, s.1
                     ),
                 });
             }
-            named.push((guide_names[v], &inputs.pts_point[v]));
+            named.push((name, &inputs.pts_point[v]));
         }
-        let scene_names: Vec<Vec<String>> = (0..2)
-            .map(|v| {
-                (0..=self.cfg.n_pc())
-                    .map(|i| format!("view{}.scene.{i}", v + 1))
-                    .collect()
-            })
-            .collect();
         for v in 0..2 {
             if global.scene[v].len() != self.cfg.n_pc() + 1 {
                 return Err(Error::Input {
@@ -1537,11 +1530,10 @@ impl Dust3r {
                 });
             }
             for (i, t) in global.scene[v].iter().enumerate().skip(1) {
-                named.push((scene_names[v][i].as_str(), t));
+                named.push((format!("view{}.scene.{i}", v + 1), t));
             }
         }
-        let exe = self.executable_for(s1, s2, dump, Pass::Refine)?;
-        split_outputs(exe.run(&named)?.0, "refine.")
+        Ok((s1, s2, named))
     }
 
     /// `X_point = bicubic(X[y0:y1, x0:x1], size = (H, W))` (PyTorch bicubic, a = −0.75,
