@@ -412,21 +412,7 @@ pub fn bench_pair(
         pts_mono: [map(&mut rng), map(&mut rng)],
         pts_smpl: [map(&mut rng), map(&mut rng)],
     });
-    let mut inputs: Vec<(&str, &HostTensor)> = vec![("view1.img", &a), ("view2.img", &b)];
-    if let Some(p) = &priors {
-        inputs.extend([
-            ("view1.pts_mono", &p.pts_mono[0]),
-            ("view2.pts_mono", &p.pts_mono[1]),
-            ("view1.pts_smpl", &p.pts_smpl[0]),
-            ("view2.pts_smpl", &p.pts_smpl[1]),
-        ]);
-        if model
-            .prior_config()
-            .is_some_and(|c| c.fusion == crate::model::Fusion::None)
-        {
-            inputs.truncate(4);
-        }
-    }
+    let (_, _, inputs) = model.pair_inputs(&a, &b, priors.as_ref())?;
     let t = Instant::now();
     let first = model.pair_with_priors(&a, &b, priors.as_ref(), false)?;
     let first_s = t.elapsed().as_secs_f64();

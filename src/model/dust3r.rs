@@ -1601,9 +1601,10 @@ impl Dust3r {
         split_outputs(g.run_reference(&inputs)?, "")
     }
 
-    /// Checks images and priors against the model; the named graph inputs.
+    /// Checks images and priors against the model; the named graph inputs (also what a profile
+    /// of [`Dust3r::executable`] needs).
     #[allow(clippy::type_complexity)]
-    fn pair_inputs<'a>(
+    pub fn pair_inputs<'a>(
         &self,
         img1: &'a HostTensor,
         img2: &'a HostTensor,
