@@ -46,13 +46,16 @@ fn main() {
         16
     );
     let t1 = Instant::now();
+    let cpu0 = huprior3r::bench::process_cpu_seconds();
     let a = al.run().unwrap();
+    let cpu = huprior3r::bench::process_cpu_seconds() - cpu0;
     let total = t1.elapsed().as_secs_f64();
-    let per_it = if iters > 0 { total / iters as f64 } else { 0.0 };
+    let per_it = if iters > 0 { a.optimize_s / iters as f64 } else { 0.0 };
     let e = sc.errors(&a);
     println!(
-        "run (MST init + {iters} Adam iterations): {total:.2} s ({:.3} s/iter upper bound); loss {:.4e} → {:.4e}",
-        per_it,
+        "run: {total:.2} s wall, {cpu:.2} CPU-s = MST init {:.2} s + {iters} Adam iterations {:.2} s ({per_it:.3} s/iter); loss {:.4e} → {:.4e}",
+        a.init_s,
+        a.optimize_s,
         a.init_loss,
         a.loss_history.last().copied().unwrap_or(a.init_loss)
     );

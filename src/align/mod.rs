@@ -179,6 +179,9 @@ pub struct Alignment {
     pub pnp_frames: Vec<usize>,
     pub pnp_failed: Vec<usize>,
     pub min_conf_thr: f64,
+    /// Wall seconds of the MST initialisation (incl. PnP) and of the Adam loop (incl. reading out).
+    pub init_s: f64,
+    pub optimize_s: f64,
 }
 
 impl Alignment {
@@ -225,6 +228,8 @@ pub(crate) struct View {
     pub zs: Vec<f32>,
     /// ln(conf).
     pub wt: Vec<f32>,
+    /// max |coordinate| over the view (bounds the residuals, see `optimize::F32_NORM_SAFE`).
+    pub max_abs: f32,
 }
 
 impl View {
@@ -234,6 +239,7 @@ impl View {
             ys: pts.iter().map(|p| p[1]).collect(),
             zs: pts.iter().map(|p| p[2]).collect(),
             wt: conf.iter().map(|&c| c.ln()).collect(),
+            max_abs: pts.iter().flatten().fold(0f32, |m, v| m.max(v.abs())),
         }
     }
     pub fn pt(&self, k: usize) -> [f64; 3] {
@@ -368,8 +374,14 @@ impl Aligner {
         if let Some(n) = covered.iter().position(|c| !c) {
             return Err(input("pairs", format!("frame {n} is in no pair")));
         }
+        let t0 = std::time::Instant::now();
         let init = init::mst_init(s, &self.opts)?;
-        optimize::optimize(s, &self.opts, init)
+        let init_s = t0.elapsed().as_secs_f64();
+        let t1 = std::time::Instant::now();
+        let mut a = optimize::optimize(s, &self.opts, init)?;
+        a.init_s = init_s;
+        a.optimize_s = t1.elapsed().as_secs_f64();
+        Ok(a)
     }
 }
 

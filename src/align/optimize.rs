@@ -3,7 +3,7 @@
 
 use super::geometry::{mat_mul, mat_vec, quat_grad, quat_to_rot, rot_to_quat, transpose, Mat3, Sim3};
 use super::init::{register, Init};
-use super::{input, signed_expm1, signed_log1p, AlignOptions, Alignment, Store};
+use super::{input, signed_expm1, signed_log1p, AlignOptions, Alignment, Store, View};
 use crate::error::Result;
 
 const BETA1: f64 = 0.9;
@@ -169,7 +169,42 @@ struct ObsJob {
     b: [f32; 3],
 }
 
-/// Per-thread scratch: camera points and their gradients.
+/// Rows per tile. The frame pass walks a frame in tiles and runs every observation over a tile
+/// before moving on, so the tile's camera points and gradients (6 f32 per pixel: 48 KB at
+/// W = 512) stay in cache while each observation's view streams from memory once.
+const TILE_ROWS: usize = 4;
+
+/// A residual component bounded by this has an f32 square sum far from overflow: below it the
+/// norm is taken in f32 (vectorised); above it (degenerate initialisations reach 1e27) in f64.
+const F32_NORM_SAFE: f64 = 1e18;
+
+/// `exp(x)` for f32 in plain arithmetic, so that loops over it vectorise (libm's `expf` is a
+/// call per element): Cody–Waite reduction by ln 2, a degree-6 Taylor polynomial on
+/// |r| ≤ ln2/2 (truncation < 2e-8 relative), scaling by 2ⁿ through the exponent bits. Accurate
+/// to a few ulp in the normal range (gradual underflow below); NaN stays NaN, overflow gives +inf.
+#[inline(always)]
+fn exp_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // round to nearest through the 1.5·2²³ shifter (no SSE4.1 roundps needed)
+    const SHIFT: f32 = 12_582_912.0;
+    // clamping keeps 2ⁿ's two factors normal; beyond it the true result is inf / below f32's range
+    let xc = x.clamp(-104.0, 89.0);
+    let t = xc * LOG2E + SHIFT;
+    // n sits in the shifter's low mantissa bits: no float → int conversion (which would not vectorise)
+    let n = t.to_bits() as i32 - SHIFT.to_bits() as i32;
+    let nf = t - SHIFT;
+    let r = (xc - nf * LN2_HI) - nf * LN2_LO;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    // 2ⁿ for n in [−150, 129] as 2^(n>>1) · 2^(n−(n>>1)), both factors normal
+    let (n1, n2) = (n >> 1, n - (n >> 1));
+    let e = |k: i32| f32::from_bits(((k + 127) as u32) << 23);
+    // NaN: clamp keeps it, and it propagates through p
+    p * e(n1) * e(n2)
+}
+
+/// Per-thread scratch of one tile: camera points and their gradients.
 struct Scratch {
     px: Vec<f32>,
     py: Vec<f32>,
@@ -177,11 +212,13 @@ struct Scratch {
     gx: Vec<f32>,
     gy: Vec<f32>,
     gz: Vec<f32>,
+    /// One row's log-depth gradient.
+    grow: Vec<f32>,
 }
 
 impl Scratch {
-    fn new(hw: usize) -> Self {
-        let z = || vec![0f32; hw];
+    fn new(n: usize) -> Self {
+        let z = || vec![0f32; n];
         Scratch {
             px: z(),
             py: z(),
@@ -189,6 +226,7 @@ impl Scratch {
             gx: z(),
             gy: z(),
             gz: z(),
+            grow: z(),
         }
     }
 }
@@ -203,100 +241,349 @@ struct AdamStep {
 
 const LANES: usize = 8;
 
-/// `‖(dx, dy, dz)‖` without overflow: squares in f64 (residuals of degenerate initialisations reach
-/// 1e27, whose f32 squares are +inf).
+/// f32 lane partials of one observation over one image row:
+/// `[w‖r‖, (g xᵀ) row-major (9), g (3)]`.
+type RowSums = [[f32; LANES]; 13];
+
+/// `‖(dx, dy, dz)‖` squared in f64, for residuals whose f32 squares could overflow.
 #[inline(always)]
-fn norm3(dx: f32, dy: f32, dz: f32) -> f32 {
+fn norm3_f64(dx: f32, dy: f32, dz: f32) -> f32 {
     let (x, y, z) = (dx as f64, dy as f64, dz as f64);
     (x * x + y * y + z * z).sqrt() as f32
 }
 
-/// Accumulates one observation into the scratch gradient and returns its sums.
-fn accumulate(store: &Store, job: &ObsJob, s: &mut Scratch, scale: f32) -> ObsOut {
-    let v = &store.views[job.view];
-    let a = job.a;
-    let b = job.b;
-    let hw = v.xs.len();
-    let mut out = ObsOut::default();
-    let w = store.w;
-    let mut start = 0;
-    while start < hw {
-        // one image row (or the tail) at a time: f32 lane partials, flushed into f64
-        let end = (start + w).min(hw);
-        let mut acc = [[0f32; LANES]; 13];
-        let mut k = start;
-        while k + LANES <= end {
-            for l in 0..LANES {
-                let q = k + l;
-                let (x, y, z, wt) = (v.xs[q], v.ys[q], v.zs[q], v.wt[q]);
-                let dx = s.px[q] - (a[0] * x + a[1] * y + a[2] * z + b[0]);
-                let dy = s.py[q] - (a[3] * x + a[4] * y + a[5] * z + b[1]);
-                let dz = s.pz[q] - (a[6] * x + a[7] * y + a[8] * z + b[2]);
-                let nrm = norm3(dx, dy, dz);
-                let c = scale * wt / nrm.max(1e-30);
-                let (gx, gy, gz) = (c * dx, c * dy, c * dz);
-                s.gx[q] += gx;
-                s.gy[q] += gy;
-                s.gz[q] += gz;
-                acc[0][l] += wt * nrm;
-                acc[1][l] += gx * x;
-                acc[2][l] += gx * y;
-                acc[3][l] += gx * z;
-                acc[4][l] += gy * x;
-                acc[5][l] += gy * y;
-                acc[6][l] += gy * z;
-                acc[7][l] += gz * x;
-                acc[8][l] += gz * y;
-                acc[9][l] += gz * z;
-                acc[10][l] += gx;
-                acc[11][l] += gy;
-                acc[12][l] += gz;
+/// One observation over `n` pixels: view pixels `q0..q0 + n`, tile pixels `t0..t0 + n`. Adds the
+/// residual gradient into the tile's g and returns the row's lane partials. `F32_NORM` picks the
+/// f32 norm (callers check [`F32_NORM_SAFE`]); both forms give ‖r‖ to f32 rounding.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn obs_row_body<const F32_NORM: bool>(
+    v: &View,
+    q0: usize,
+    t0: usize,
+    n: usize,
+    a: &[f32; 9],
+    b: &[f32; 3],
+    s: &mut Scratch,
+    scale: f32,
+) -> RowSums {
+    let mut acc: RowSums = [[0f32; LANES]; 13];
+    obs_row_from::<F32_NORM>(v, q0, t0, n, a, b, s, scale, 0, &mut acc);
+    acc
+}
+
+/// [`obs_row_body`] from pixel `from` on (a multiple of LANES, or the tail), into `acc`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn obs_row_from<const F32_NORM: bool>(
+    v: &View,
+    q0: usize,
+    t0: usize,
+    n: usize,
+    a: &[f32; 9],
+    b: &[f32; 3],
+    s: &mut Scratch,
+    scale: f32,
+    from: usize,
+    acc: &mut RowSums,
+) {
+    let (xs, ys, zs, wt) = (
+        &v.xs[q0..q0 + n],
+        &v.ys[q0..q0 + n],
+        &v.zs[q0..q0 + n],
+        &v.wt[q0..q0 + n],
+    );
+    let (px, py, pz) = (&s.px[t0..t0 + n], &s.py[t0..t0 + n], &s.pz[t0..t0 + n]);
+    let (gxs, gys, gzs) = (&mut s.gx[t0..t0 + n], &mut s.gy[t0..t0 + n], &mut s.gz[t0..t0 + n]);
+    // a macro, not a closure: the lane body must inline into the vectorised loop
+    macro_rules! lane {
+        ($k:expr, $l:expr) => {{
+            let (k, l) = ($k, $l);
+            let (x, y, z, wk) = (xs[k], ys[k], zs[k], wt[k]);
+            let dx = px[k] - (a[0] * x + a[1] * y + a[2] * z + b[0]);
+            let dy = py[k] - (a[3] * x + a[4] * y + a[5] * z + b[1]);
+            let dz = pz[k] - (a[6] * x + a[7] * y + a[8] * z + b[2]);
+            let nrm = if F32_NORM {
+                (dx * dx + dy * dy + dz * dz).sqrt()
+            } else {
+                norm3_f64(dx, dy, dz)
+            };
+            let c = scale * wk / nrm.max(1e-30);
+            let (gx, gy, gz) = (c * dx, c * dy, c * dz);
+            gxs[k] += gx;
+            gys[k] += gy;
+            gzs[k] += gz;
+            acc[0][l] += wk * nrm;
+            acc[1][l] += gx * x;
+            acc[2][l] += gx * y;
+            acc[3][l] += gx * z;
+            acc[4][l] += gy * x;
+            acc[5][l] += gy * y;
+            acc[6][l] += gy * z;
+            acc[7][l] += gz * x;
+            acc[8][l] += gz * y;
+            acc[9][l] += gz * z;
+            acc[10][l] += gx;
+            acc[11][l] += gy;
+            acc[12][l] += gz;
+        }};
+    }
+    let body = n / LANES * LANES;
+    let mut k = from;
+    while k < body {
+        for l in 0..LANES {
+            lane!(k + l, l);
+        }
+        k += LANES;
+    }
+    while k < n {
+        lane!(k, 0);
+        k += 1;
+    }
+}
+
+/// The row kernel in AVX-512 (16 pixels per vector, FMA, `rsqrt14` + one Newton step in place of
+/// sqrt and divide: ‖r‖ and 1/‖r‖ to ~1 ulp of f32). Not bit-equal to [`obs_row_body`] (a test
+/// bounds the difference); the same bits on every AVX-512 CPU, as rsqrt14 is exactly specified.
+/// Lanes l and l + 8 are summed into partial l; the tail (< 16 pixels) is the generic code.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f")]
+#[allow(clippy::too_many_arguments)]
+fn obs_row_avx512<const F32_NORM: bool>(
+    v: &View,
+    q0: usize,
+    t0: usize,
+    n: usize,
+    a: &[f32; 9],
+    b: &[f32; 3],
+    s: &mut Scratch,
+    scale: f32,
+) -> RowSums {
+    use std::arch::x86_64::*;
+    if !F32_NORM {
+        return obs_row_body::<false>(v, q0, t0, n, a, b, s, scale);
+    }
+    const W: usize = 16;
+    let (xs, ys, zs, wt) = (
+        &v.xs[q0..q0 + n],
+        &v.ys[q0..q0 + n],
+        &v.zs[q0..q0 + n],
+        &v.wt[q0..q0 + n],
+    );
+    let (px, py, pz) = (&s.px[t0..t0 + n], &s.py[t0..t0 + n], &s.pz[t0..t0 + n]);
+    let body = n / W * W;
+    let mut acc = [_mm512_setzero_ps(); 13];
+    {
+        let (gxs, gys, gzs) = (&mut s.gx[t0..t0 + n], &mut s.gy[t0..t0 + n], &mut s.gz[t0..t0 + n]);
+        let av = a.map(|x| _mm512_set1_ps(x));
+        let bv = b.map(|x| _mm512_set1_ps(x));
+        let sc = _mm512_set1_ps(scale);
+        // 1/‖r‖ is capped at 1e19 (scalar code: 1e30); either way |g| ≤ scale·w near r = 0
+        let floor = _mm512_set1_ps(1e-38);
+        let (half, three_halves) = (_mm512_set1_ps(0.5), _mm512_set1_ps(1.5));
+        let mut k = 0;
+        while k < body {
+            // SAFETY: k + 16 ≤ body ≤ n = every slice's length.
+            unsafe {
+                let ld = |p: &[f32]| _mm512_loadu_ps(p.as_ptr().add(k));
+                let (x, y, z, wk) = (ld(xs), ld(ys), ld(zs), ld(wt));
+                let lin = |r: usize| {
+                    _mm512_fmadd_ps(
+                        av[3 * r + 2],
+                        z,
+                        _mm512_fmadd_ps(av[3 * r + 1], y, _mm512_fmadd_ps(av[3 * r], x, bv[r])),
+                    )
+                };
+                let dx = _mm512_sub_ps(ld(px), lin(0));
+                let dy = _mm512_sub_ps(ld(py), lin(1));
+                let dz = _mm512_sub_ps(ld(pz), lin(2));
+                let n2 = _mm512_fmadd_ps(dz, dz, _mm512_fmadd_ps(dy, dy, _mm512_mul_ps(dx, dx)));
+                let n2c = _mm512_max_ps(n2, floor);
+                let r0 = _mm512_rsqrt14_ps(n2c);
+                let rinv = _mm512_mul_ps(
+                    r0,
+                    _mm512_fnmadd_ps(_mm512_mul_ps(_mm512_mul_ps(half, n2c), r0), r0, three_halves),
+                );
+                let nrm = _mm512_mul_ps(n2, rinv);
+                let c = _mm512_mul_ps(_mm512_mul_ps(sc, wk), rinv);
+                let (gx, gy, gz) = (_mm512_mul_ps(c, dx), _mm512_mul_ps(c, dy), _mm512_mul_ps(c, dz));
+                for (g, d) in [(&mut *gxs, gx), (&mut *gys, gy), (&mut *gzs, gz)] {
+                    let p = g.as_mut_ptr().add(k);
+                    _mm512_storeu_ps(p, _mm512_add_ps(_mm512_loadu_ps(p), d));
+                }
+                acc[0] = _mm512_fmadd_ps(wk, nrm, acc[0]);
+                for (q, gq) in [gx, gy, gz].into_iter().enumerate() {
+                    acc[1 + 3 * q] = _mm512_fmadd_ps(gq, x, acc[1 + 3 * q]);
+                    acc[2 + 3 * q] = _mm512_fmadd_ps(gq, y, acc[2 + 3 * q]);
+                    acc[3 + 3 * q] = _mm512_fmadd_ps(gq, z, acc[3 + 3 * q]);
+                    acc[10 + q] = _mm512_add_ps(acc[10 + q], gq);
+                }
+            }
+            k += W;
+        }
+    }
+    let mut out: RowSums = [[0f32; LANES]; 13];
+    for (o, r) in out.iter_mut().zip(acc) {
+        let mut t = [0f32; W];
+        // SAFETY: t is 16 f32.
+        unsafe { _mm512_storeu_ps(t.as_mut_ptr(), r) };
+        for l in 0..LANES {
+            o[l] = t[l] + t[l + LANES];
+        }
+    }
+    obs_row_from::<true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
+    out
+}
+
+/// The row kernel in AVX2 intrinsics (selected at run time). Lane l of each vector is lane l of
+/// [`obs_row_body`]'s partials and every operation is the same IEEE op in the same order (no FMA),
+/// so both give the same bits. The rare f64-norm case stays scalar.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+fn obs_row_avx2<const F32_NORM: bool>(
+    v: &View,
+    q0: usize,
+    t0: usize,
+    n: usize,
+    a: &[f32; 9],
+    b: &[f32; 3],
+    s: &mut Scratch,
+    scale: f32,
+) -> RowSums {
+    use std::arch::x86_64::*;
+    const { assert!(LANES == 8) };
+    if !F32_NORM {
+        return obs_row_body::<false>(v, q0, t0, n, a, b, s, scale);
+    }
+    let (xs, ys, zs, wt) = (
+        &v.xs[q0..q0 + n],
+        &v.ys[q0..q0 + n],
+        &v.zs[q0..q0 + n],
+        &v.wt[q0..q0 + n],
+    );
+    let (px, py, pz) = (&s.px[t0..t0 + n], &s.py[t0..t0 + n], &s.pz[t0..t0 + n]);
+    let body = n / LANES * LANES;
+    let mut acc = [_mm256_setzero_ps(); 13];
+    {
+        let (gxs, gys, gzs) = (&mut s.gx[t0..t0 + n], &mut s.gy[t0..t0 + n], &mut s.gz[t0..t0 + n]);
+        let av = a.map(|x| _mm256_set1_ps(x));
+        let bv = b.map(|x| _mm256_set1_ps(x));
+        let (sc, tiny) = (_mm256_set1_ps(scale), _mm256_set1_ps(1e-30));
+        let mut k = 0;
+        while k < body {
+            // SAFETY: k + 8 ≤ body ≤ n = every slice's length.
+            unsafe {
+                let ld = |p: &[f32]| _mm256_loadu_ps(p.as_ptr().add(k));
+                let (x, y, z, wk) = (ld(xs), ld(ys), ld(zs), ld(wt));
+                let lin = |r: usize, bb: __m256| {
+                    _mm256_add_ps(
+                        _mm256_add_ps(
+                            _mm256_add_ps(_mm256_mul_ps(av[3 * r], x), _mm256_mul_ps(av[3 * r + 1], y)),
+                            _mm256_mul_ps(av[3 * r + 2], z),
+                        ),
+                        bb,
+                    )
+                };
+                let dx = _mm256_sub_ps(ld(px), lin(0, bv[0]));
+                let dy = _mm256_sub_ps(ld(py), lin(1, bv[1]));
+                let dz = _mm256_sub_ps(ld(pz), lin(2, bv[2]));
+                let n2 = _mm256_add_ps(
+                    _mm256_add_ps(_mm256_mul_ps(dx, dx), _mm256_mul_ps(dy, dy)),
+                    _mm256_mul_ps(dz, dz),
+                );
+                let nrm = _mm256_sqrt_ps(n2);
+                // max_ps returns its second operand for NaN, as f32::max(NaN, 1e-30) = 1e-30
+                let c = _mm256_div_ps(_mm256_mul_ps(sc, wk), _mm256_max_ps(nrm, tiny));
+                let (gx, gy, gz) = (_mm256_mul_ps(c, dx), _mm256_mul_ps(c, dy), _mm256_mul_ps(c, dz));
+                for (g, d) in [(&mut *gxs, gx), (&mut *gys, gy), (&mut *gzs, gz)] {
+                    let p = g.as_mut_ptr().add(k);
+                    _mm256_storeu_ps(p, _mm256_add_ps(_mm256_loadu_ps(p), d));
+                }
+                let terms = [
+                    _mm256_mul_ps(wk, nrm),
+                    _mm256_mul_ps(gx, x),
+                    _mm256_mul_ps(gx, y),
+                    _mm256_mul_ps(gx, z),
+                    _mm256_mul_ps(gy, x),
+                    _mm256_mul_ps(gy, y),
+                    _mm256_mul_ps(gy, z),
+                    _mm256_mul_ps(gz, x),
+                    _mm256_mul_ps(gz, y),
+                    _mm256_mul_ps(gz, z),
+                    gx,
+                    gy,
+                    gz,
+                ];
+                for (r, t) in acc.iter_mut().zip(terms) {
+                    *r = _mm256_add_ps(*r, t);
+                }
             }
             k += LANES;
         }
-        while k < end {
-            let (x, y, z, wt) = (v.xs[k], v.ys[k], v.zs[k], v.wt[k]);
-            let dx = s.px[k] - (a[0] * x + a[1] * y + a[2] * z + b[0]);
-            let dy = s.py[k] - (a[3] * x + a[4] * y + a[5] * z + b[1]);
-            let dz = s.pz[k] - (a[6] * x + a[7] * y + a[8] * z + b[2]);
-            let nrm = norm3(dx, dy, dz);
-            let c = scale * wt / nrm.max(1e-30);
-            let (gx, gy, gz) = (c * dx, c * dy, c * dz);
-            s.gx[k] += gx;
-            s.gy[k] += gy;
-            s.gz[k] += gz;
-            let vals = [
-                wt * nrm,
-                gx * x,
-                gx * y,
-                gx * z,
-                gy * x,
-                gy * y,
-                gy * z,
-                gz * x,
-                gz * y,
-                gz * z,
-                gx,
-                gy,
-                gz,
-            ];
-            for (r, val) in acc.iter_mut().zip(vals) {
-                r[0] += val;
-            }
-            k += 1;
-        }
-        let sum = |r: &[f32; LANES]| r.iter().map(|&x| x as f64).sum::<f64>();
-        out.loss += sum(&acc[0]);
-        for d in 0..9 {
-            out.ga[d] += sum(&acc[1 + d]);
-        }
-        for d in 0..3 {
-            out.gb[d] += sum(&acc[10 + d]);
-        }
-        start = end;
     }
-    out.loss *= scale as f64;
+    let mut out: RowSums = [[0f32; LANES]; 13];
+    for (o, r) in out.iter_mut().zip(acc) {
+        // SAFETY: o is 8 f32.
+        unsafe { _mm256_storeu_ps(o.as_mut_ptr(), r) };
+    }
+    obs_row_from::<true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
     out
+}
+
+/// Which compilation of the row kernel this CPU runs.
+#[derive(Clone, Copy)]
+enum RowKernel {
+    Generic,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl RowKernel {
+    fn detect() -> RowKernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx2") && has!("fma") && has!("avx512f") {
+                return RowKernel::Avx512;
+            }
+            if has!("avx2") {
+                return RowKernel::Avx2;
+            }
+        }
+        RowKernel::Generic
+    }
+
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        self,
+        f32_norm: bool,
+        v: &View,
+        q0: usize,
+        t0: usize,
+        n: usize,
+        a: &[f32; 9],
+        b: &[f32; 3],
+        s: &mut Scratch,
+        scale: f32,
+    ) -> RowSums {
+        match (self, f32_norm) {
+            (RowKernel::Generic, true) => obs_row_body::<true>(v, q0, t0, n, a, b, s, scale),
+            (RowKernel::Generic, false) => obs_row_body::<false>(v, q0, t0, n, a, b, s, scale),
+            // SAFETY: `detect` chose Avx2 only after checking the CPU has it.
+            #[cfg(target_arch = "x86_64")]
+            (RowKernel::Avx2, true) => unsafe { obs_row_avx2::<true>(v, q0, t0, n, a, b, s, scale) },
+            #[cfg(target_arch = "x86_64")]
+            (RowKernel::Avx2, false) => unsafe { obs_row_avx2::<false>(v, q0, t0, n, a, b, s, scale) },
+            #[cfg(target_arch = "x86_64")]
+            (RowKernel::Avx512, true) => unsafe { obs_row_avx512::<true>(v, q0, t0, n, a, b, s, scale) },
+            #[cfg(target_arch = "x86_64")]
+            (RowKernel::Avx512, false) => unsafe { obs_row_avx512::<false>(v, q0, t0, n, a, b, s, scale) },
+        }
+    }
 }
 
 /// One frame: camera points from log-depth, every observation, the log-depth gradient (and Adam
@@ -310,51 +597,116 @@ fn frame_pass(
     s: &mut Scratch,
     scale: f32,
     step: Option<AdamStep>,
-    grad_out: Option<&mut Vec<f32>>,
+    mut grad_out: Option<&mut Vec<f32>>,
+    kernel: RowKernel,
 ) -> FrameOut {
     let (h, w) = (store.h, store.w);
     let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
     let inv_f = (1.0 / focal) as f32;
-    for r in 0..h {
-        let ry = ((r as f64 - cy) as f32) * inv_f;
-        for c in 0..w {
-            let k = r * w + c;
-            let d = fv.logd[k].exp();
-            let rx = ((c as f64 - cx) as f32) * inv_f;
-            s.px[k] = d * rx;
-            s.py[k] = d * ry;
-            s.pz[k] = d;
-        }
-    }
-    s.gx.fill(0.0);
-    s.gy.fill(0.0);
-    s.gz.fill(0.0);
-    let obs = jobs.iter().map(|j| accumulate(store, j, s, scale)).collect();
+    // |A x + b| ≤ max row-sum |A| · max|x| + max|b| per observation
+    let reach: Vec<f64> = jobs
+        .iter()
+        .map(|j| {
+            let a = j.a.map(|x| x.abs() as f64);
+            let am = (0..3)
+                .map(|r| a[3 * r] + a[3 * r + 1] + a[3 * r + 2])
+                .fold(0.0, f64::max);
+            let bm = j.b.iter().map(|x| x.abs() as f64).fold(0.0, f64::max);
+            am * store.views[j.view].max_abs as f64 + bm
+        })
+        .collect();
+    let rays_x: Vec<f32> = (0..w).map(|c| ((c as f64 - cx) as f32) * inv_f).collect();
+    let mut obs = vec![ObsOut::default(); jobs.len()];
     let mut focal_sum = 0f64;
-    let mut grads = grad_out;
-    for r in 0..h {
-        let mut fs = 0f32;
-        for c in 0..w {
-            let k = r * w + c;
-            fs += s.gx[k] * s.px[k] + s.gy[k] * s.py[k];
-            let g = s.gx[k] * s.px[k] + s.gy[k] * s.py[k] + s.gz[k] * s.pz[k];
-            if let Some(st) = step {
-                let m = BETA1 as f32 * fv.m[k] + (1.0 - BETA1 as f32) * g;
-                let v = BETA2 as f32 * fv.v[k] + (1.0 - BETA2 as f32) * g * g;
-                fv.m[k] = m;
-                fv.v[k] = v;
-                let denom = (v.sqrt() / (st.bc2.sqrt() as f32)) + EPS as f32;
-                fv.logd[k] -= (st.lr / st.bc1) as f32 * m / denom;
+    let sum = |r: &[f32; LANES]| r.iter().map(|&x| x as f64).sum::<f64>();
+    for r0 in (0..h).step_by(TILE_ROWS) {
+        let r1 = (r0 + TILE_ROWS).min(h);
+        let (k0, n) = (r0 * w, (r1 - r0) * w);
+        // camera points; |P| ≤ max D · max(1, max|ray|) bounds the residual check below
+        let mut lmax = [f32::NEG_INFINITY; LANES];
+        for r in r0..r1 {
+            let ry = ((r as f64 - cy) as f32) * inv_f;
+            let t = (r - r0) * w;
+            let logd = &fv.logd[r * w..r * w + w];
+            for ch in logd.chunks(LANES) {
+                for (m, &l) in lmax.iter_mut().zip(ch) {
+                    *m = if l > *m { l } else { *m };
+                }
             }
-            if let Some(go) = grads.as_deref_mut() {
-                go[k] = g;
+            let (px, py, pz) = (&mut s.px[t..t + w], &mut s.py[t..t + w], &mut s.pz[t..t + w]);
+            for c in 0..w {
+                let d = exp_f32(logd[c]);
+                px[c] = d * rays_x[c];
+                py[c] = d * ry;
+                pz[c] = d;
             }
         }
-        focal_sum += fs as f64;
+        let lmax = lmax.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
+        let ray_max = (cx.max(w as f64 - cx).max(cy).max(h as f64 - cy) / focal).max(1.0);
+        let pmax = (lmax as f64).exp() * ray_max * (1.0 + 1e-6);
+        s.gx[..n].fill(0.0);
+        s.gy[..n].fill(0.0);
+        s.gz[..n].fill(0.0);
+        for (ji, job) in jobs.iter().enumerate() {
+            // NaN or inf anywhere fails the test and takes the f64 path (which propagates it)
+            let f32_norm = pmax + reach[ji] < F32_NORM_SAFE;
+            let v = &store.views[job.view];
+            let o = &mut obs[ji];
+            for r in r0..r1 {
+                let acc = kernel.run(f32_norm, v, r * w, (r - r0) * w, w, &job.a, &job.b, s, scale);
+                o.loss += sum(&acc[0]);
+                for d in 0..9 {
+                    o.ga[d] += sum(&acc[1 + d]);
+                }
+                for d in 0..3 {
+                    o.gb[d] += sum(&acc[10 + d]);
+                }
+            }
+        }
+        for r in r0..r1 {
+            let t = (r - r0) * w;
+            let (gx, gy, gz) = (&s.gx[t..t + w], &s.gy[t..t + w], &s.gz[t..t + w]);
+            let (px, py, pz) = (&s.px[t..t + w], &s.py[t..t + w], &s.pz[t..t + w]);
+            let grow = &mut s.grow[..w];
+            // focal-gradient sum in lane partials (vectorises), flushed per row into f64
+            for c in 0..w {
+                grow[c] = gx[c] * px[c] + gy[c] * py[c];
+            }
+            let mut fs = [0f32; LANES];
+            for ch in grow.chunks(LANES) {
+                for (f, &g) in fs.iter_mut().zip(ch) {
+                    *f += g;
+                }
+            }
+            for c in 0..w {
+                grow[c] += gz[c] * pz[c];
+            }
+            focal_sum += fs.iter().map(|&x| x as f64).sum::<f64>();
+            let k = r * w;
+            if let Some(st) = step {
+                let (b1, b2) = (BETA1 as f32, BETA2 as f32);
+                let (sbc2, lr) = (st.bc2.sqrt() as f32, (st.lr / st.bc1) as f32);
+                let (m, v, logd) = (&mut fv.m[k..k + w], &mut fv.v[k..k + w], &mut fv.logd[k..k + w]);
+                for c in 0..w {
+                    let g = grow[c];
+                    let mc = b1 * m[c] + (1.0 - b1) * g;
+                    let vc = b2 * v[c] + (1.0 - b2) * g * g;
+                    m[c] = mc;
+                    v[c] = vc;
+                    logd[c] -= lr * mc / ((vc.sqrt() / sbc2) + EPS as f32);
+                }
+            }
+            if let Some(go) = grad_out.as_deref_mut() {
+                go[k..k + w].copy_from_slice(grow);
+            }
+        }
+        debug_assert!(k0 + n <= h * w);
+    }
+    for o in obs.iter_mut() {
+        o.loss *= scale as f64;
     }
     FrameOut { obs, focal_sum }
 }
-
 /// Loss and gradient of the small parameters; runs the frame passes (with Adam steps on log-depth
 /// when `step` is Some). `depth_grads`, when given, receives the log-depth gradients.
 pub(crate) fn evaluate(
@@ -398,6 +750,7 @@ pub(crate) fn evaluate(
         bc2: 1.0 - BETA2.powi(t as i32),
     });
     let focals: Vec<f64> = (0..n).map(|f| p.focal(f)).collect();
+    let kernel = RowKernel::detect();
 
     // split frames into contiguous blocks balanced by observation count
     let threads = if opts.threads == 0 {
@@ -439,7 +792,7 @@ pub(crate) fn evaluate(
                     None => None,
                 };
                 let work = move || {
-                    let mut s = Scratch::new(hw);
+                    let mut s = Scratch::new(TILE_ROWS * store.w);
                     let mut gchunk = gchunk;
                     for (idx, f) in (lo..hi).enumerate() {
                         let go = gchunk.as_deref_mut().map(|g| &mut g[idx]);
@@ -452,6 +805,7 @@ pub(crate) fn evaluate(
                             scale,
                             adam,
                             go,
+                            kernel,
                         ));
                     }
                 };
@@ -641,6 +995,8 @@ pub(crate) fn optimize(store: &Store, opts: &AlignOptions, init: Init) -> Result
         pnp_frames: init.pnp_frames,
         pnp_failed: init.pnp_failed,
         min_conf_thr: opts.min_conf_thr,
+        init_s: 0.0,
+        optimize_s: 0.0,
     })
 }
 
@@ -669,6 +1025,7 @@ mod tests {
                 ys: vec![],
                 zs: vec![],
                 wt: vec![],
+                max_abs: 2.0,
             };
             for _ in 0..h * w {
                 v.xs.push((u() - 0.5) as f32);
@@ -744,5 +1101,130 @@ mod tests {
             }
             eprintln!("shared={shared}: worst relative gradient error {worst:.2e}");
         }
+    }
+}
+
+#[cfg(test)]
+mod kernel_tests {
+    use super::*;
+
+    fn row_case(n: usize, seed: u64) -> (View, Scratch) {
+        let mut rng = super::super::SplitMix(seed);
+        let mut u = || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+        let mut v = View {
+            xs: vec![],
+            ys: vec![],
+            zs: vec![],
+            wt: vec![],
+            max_abs: 0.0,
+        };
+        let mut s = Scratch::new(n);
+        for k in 0..n {
+            v.xs.push(u() - 0.5);
+            v.ys.push(u() - 0.5);
+            v.zs.push(1.0 + u());
+            v.wt.push(0.1 + u());
+            s.px[k] = u() - 0.5;
+            s.py[k] = u() - 0.5;
+            s.pz[k] = 1.0 + u();
+            s.gx[k] = u();
+        }
+        // exact zero residuals on some pixels (the ‖r‖ = 0 case)
+        for k in (3..n).step_by(7) {
+            (s.px[k], s.py[k], s.pz[k]) = (v.xs[k], v.ys[k], v.zs[k]);
+        }
+        (v, s)
+    }
+
+    fn sums(acc: &RowSums) -> Vec<f64> {
+        acc.iter().map(|r| r.iter().map(|&x| x as f64).sum()).collect()
+    }
+
+    /// Every compiled row kernel against the generic one on odd lengths (tails of every size),
+    /// with zero residuals; AVX2 must match bit for bit, AVX-512 (rsqrt + Newton, FMA) to 1e-5.
+    #[test]
+    fn row_kernels_agree_with_the_generic_code() {
+        let (a, b) = ([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], [0.0; 3]);
+        let a2 = [0.93, 0.1, -0.02, -0.1, 0.95, 0.05, 0.01, -0.03, 1.02];
+        let b2 = [0.01, -0.02, 0.05];
+        #[allow(unused_mut)]
+        let mut kernels = vec![];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                kernels.push((RowKernel::Avx2, 0.0));
+            }
+            if matches!(RowKernel::detect(), RowKernel::Avx512) {
+                kernels.push((RowKernel::Avx512, 1e-5));
+            }
+        }
+        eprintln!("kernels under test besides the generic one: {}", kernels.len());
+        for n in [1usize, 7, 8, 15, 16, 17, 33, 100, 515] {
+            for (aa, bb) in [(&a, &b), (&a2, &b2)] {
+                let (v, s0) = row_case(n, n as u64);
+                let mut sg = Scratch::new(n);
+                sg.px.copy_from_slice(&s0.px);
+                sg.py.copy_from_slice(&s0.py);
+                sg.pz.copy_from_slice(&s0.pz);
+                sg.gx.copy_from_slice(&s0.gx);
+                let want = RowKernel::Generic.run(true, &v, 0, 0, n, aa, bb, &mut sg, 0.37);
+                let mut s64 = Scratch::new(n);
+                s64.px.copy_from_slice(&s0.px);
+                s64.py.copy_from_slice(&s0.py);
+                s64.pz.copy_from_slice(&s0.pz);
+                let want64 = RowKernel::Generic.run(false, &v, 0, 0, n, aa, bb, &mut s64, 0.37);
+                for (x, y) in sums(&want).iter().zip(sums(&want64)) {
+                    assert!((x - y).abs() <= 1e-5 * (1.0 + y.abs()), "f32 vs f64 norm: {x} vs {y}");
+                }
+                for &(kern, tol) in &kernels {
+                    let mut sk = Scratch::new(n);
+                    sk.px.copy_from_slice(&s0.px);
+                    sk.py.copy_from_slice(&s0.py);
+                    sk.pz.copy_from_slice(&s0.pz);
+                    sk.gx.copy_from_slice(&s0.gx);
+                    let got = kern.run(true, &v, 0, 0, n, aa, bb, &mut sk, 0.37);
+                    let (gs, ws) = (sums(&got), sums(&want));
+                    for (q, (x, y)) in gs.iter().zip(&ws).enumerate() {
+                        assert!(x.is_finite(), "n {n} sum {q} not finite");
+                        if tol == 0.0 {
+                            assert_eq!(x.to_bits(), y.to_bits(), "n {n} sum {q}: {x} vs {y}");
+                        } else {
+                            assert!((x - y).abs() <= tol * (1.0 + y.abs()), "n {n} sum {q}: {x} vs {y}");
+                        }
+                    }
+                    for (g, h) in [(&sk.gx, &sg.gx), (&sk.gy, &sg.gy), (&sk.gz, &sg.gz)] {
+                        for k in 0..n {
+                            if tol == 0.0 {
+                                assert_eq!(g[k].to_bits(), h[k].to_bits(), "n {n} g[{k}]");
+                            } else {
+                                assert!((g[k] - h[k]).abs() <= tol as f32 * (1.0 + h[k].abs()), "n {n} g[{k}]");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn exp_f32_matches_std_to_a_few_ulp() {
+        let mut worst = 0f64;
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let (got, want) = (exp_f32(x) as f64, (x as f64).exp());
+            worst = worst.max((got - want).abs() / want);
+            x += 0.0137;
+        }
+        eprintln!("exp_f32 worst relative error {worst:.2e}");
+        assert!(worst < 5e-7, "{worst}");
+        assert_eq!(exp_f32(0.0), 1.0);
+        assert!(exp_f32(f32::NAN).is_nan());
+        assert_eq!(exp_f32(100.0), f32::INFINITY);
+        assert_eq!(exp_f32(f32::INFINITY), f32::INFINITY);
+        assert!(
+            (exp_f32(-100.0) as f64 - (-100f64).exp()).abs() < 3e-45,
+            "gradual underflow"
+        );
+        assert_eq!(exp_f32(f32::NEG_INFINITY), 0.0);
     }
 }
