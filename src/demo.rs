@@ -199,6 +199,7 @@ pub fn run_demo(model: &Dust3r, out: &Path, n_frames: usize, align_iters: usize)
             ..AlignOptions::default()
         },
         quiet: true,
+        batch_size: 1,
     };
     let text = reconstruct(model, &opts)?;
     // Depth: ground truth downsampled to the network resolution (the demo's frames are 2× it,

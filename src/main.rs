@@ -137,6 +137,9 @@ enum Cmd {
         fast: bool,
         #[arg(long)]
         quiet: bool,
+        /// Uncached pairs run together as one batched graph (≥ 1; results do not depend on it).
+        #[arg(long, default_value_t = 1)]
+        batch_size: usize,
     },
     /// The hybrid depth prior of one image alone (huprior3r.md §2): RANSAC alignment of the mono
     /// depth to the SMPL depth, both point maps at full and at network resolution, prior.json.
@@ -173,6 +176,10 @@ enum Cmd {
         /// Nodes in the profile table.
         #[arg(long, default_value_t = 10)]
         top: usize,
+        /// Also time this many pairs per run through the batched graph (seconds per pair next to
+        /// the single-pair number).
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
     },
     /// Run a small end-to-end graph on the device, check it against the CPU reference, and
     /// print its profile (by op and by node) and a Chrome trace.
@@ -367,7 +374,13 @@ fn pair(
     Ok(())
 }
 
-fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, top: usize) -> Result<()> {
+fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, top: usize, batch: usize) -> Result<()> {
+    if batch == 0 {
+        return Err(Error::Input {
+            name: "--batch".into(),
+            msg: "must be at least 1".into(),
+        });
+    }
     let cfg = Config::preset(preset)?;
     let dtype = DType::parse(dtype)?;
     let (w, h) = size
@@ -391,6 +404,7 @@ fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, to
         },
         iters,
         top,
+        batch,
     )?;
     print!("{r}");
     Ok(())
@@ -465,7 +479,14 @@ fn main() -> ExitCode {
             align_iters,
             fast,
             quiet,
+            batch_size,
         } => (|| {
+            if *batch_size == 0 {
+                return Err(Error::Input {
+                    name: "--batch-size".into(),
+                    msg: "must be at least 1 (the number of pairs run together)".into(),
+                });
+            }
             let dev = device(&cli)?;
             let m = Dust3r::load(
                 &dev,
@@ -495,6 +516,7 @@ fn main() -> ExitCode {
                     ..Default::default()
                 },
                 quiet: *quiet,
+                batch_size: *batch_size,
             };
             println!("{}", huprior3r::reconstruct::reconstruct(&m, &opts)?);
             Ok(())
@@ -522,7 +544,8 @@ fn main() -> ExitCode {
             dtype,
             iters,
             top,
-        } => bench_pair(&cli, preset, size, dtype, *iters, *top),
+            batch,
+        } => bench_pair(&cli, preset, size, dtype, *iters, *top, *batch),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -386,7 +386,10 @@ pub fn is_prior_node(name: &str) -> bool {
 }
 
 /// Benchmarks one pair of `(H, W)` images through `cfg` with random weights: load, compile, first
-/// and steady-state forward, the profile's `top` slowest nodes, and memory.
+/// and steady-state forward, the profile's `top` slowest nodes, and memory. With `batch` > 1 it
+/// also times `batch` pairs per run through the batched graph ([`Dust3r::pairs_batched`]) and
+/// reports seconds per pair next to the single-pair number.
+#[allow(clippy::too_many_arguments)]
 pub fn bench_pair(
     device: &Device,
     cfg: Config,
@@ -394,7 +397,14 @@ pub fn bench_pair(
     opts: LoadOptions,
     iters: usize,
     top: usize,
+    batch: usize,
 ) -> Result<String> {
+    if batch == 0 {
+        return Err(Error::Input {
+            name: "--batch".into(),
+            msg: "must be at least 1".into(),
+        });
+    }
     let mut s = String::new();
     let cpu0 = crate::bench::process_cpu_seconds();
     let t = Instant::now();
@@ -429,6 +439,50 @@ pub fn bench_pair(
     }
     let steady_s = t.elapsed().as_secs_f64() / iters.max(1) as f64;
     let cpu_per_pair = (crate::bench::process_cpu_seconds() - cpu1) / iters.max(1) as f64;
+    let batched = if batch > 1 {
+        // Slot 0 is the pair timed above (its outputs must match bit for bit), the others random.
+        let mut pairs = vec![(a.clone(), b.clone(), priors.clone())];
+        for _ in 1..batch {
+            let x = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
+            let y = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
+            let p = model.prior_config().map(|_| PairPriors {
+                pts_mono: [map(&mut rng), map(&mut rng)],
+                pts_smpl: [map(&mut rng), map(&mut rng)],
+            });
+            pairs.push((x, y, p));
+        }
+        let refs: Vec<(&HostTensor, &HostTensor, Option<&PairPriors>)> =
+            pairs.iter().map(|(x, y, p)| (x, y, p.as_ref())).collect();
+        let t = Instant::now();
+        let bexe = model.batched_executable(hw, hw, batch)?;
+        let compile_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let outs = model.pairs_batched(&refs)?;
+        let first_s = t.elapsed().as_secs_f64();
+        if outs[0].pts3d.data != first.pts3d.data || outs[0].conf2.data != first.conf2.data {
+            return Err(Error::Other(
+                "bench-pair: the batched graph's slot 0 differs from the same pair run alone".into(),
+            ));
+        }
+        let cpu1 = crate::bench::process_cpu_seconds();
+        let t = Instant::now();
+        for _ in 0..iters {
+            model.pairs_batched(&refs)?;
+        }
+        let run_s = t.elapsed().as_secs_f64() / iters.max(1) as f64;
+        let cpu_s = (crate::bench::process_cpu_seconds() - cpu1) / iters.max(1) as f64;
+        Some(format!(
+            "batched: {batch} pairs per run, {} launches, compile {compile_s:.2} s, first run {first_s:.2} s; steady state {run_s:.3} s per run = {:.3} s per pair ({:.2} CPU-s per pair) vs {steady_s:.3} s per pair alone: {:.3}× the single-pair throughput; activations/inputs/outputs {:.1} MB (pool {:.1} MB)",
+            bexe.launch_count(),
+            run_s / batch as f64,
+            cpu_s / batch as f64,
+            steady_s * batch as f64 / run_s.max(1e-12),
+            bexe.plan().activation_bytes() as f64 / 1e6,
+            bexe.plan().pool_bytes as f64 / 1e6,
+        ))
+    } else {
+        None
+    };
     let profile = exe.profile(&inputs)?;
     let _ = writeln!(
         s,
@@ -452,6 +506,9 @@ pub fn bench_pair(
         flops as f64 / 1e9 / steady_s,
         flops as f64 / 1e9 / cpu_per_pair.max(1e-9)
     );
+    if let Some(line) = &batched {
+        let _ = writeln!(s, "{line}");
+    }
     let _ = writeln!(
         s,
         "device memory: weights {:.1} MB + activations/inputs/outputs {:.1} MB (pool {:.1} MB) = {:.1} MB",

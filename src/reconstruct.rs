@@ -57,6 +57,9 @@ pub struct ReconstructOptions {
     pub priors: Option<FramePriors>,
     pub align: AlignOptions,
     pub quiet: bool,
+    /// Uncached pairs run together as one batched graph ([`Dust3r::pairs_batched`]), ≥ 1; only
+    /// one batch of predictions is held at a time. The results do not depend on it.
+    pub batch_size: usize,
 }
 
 /// Natural order: digit runs compare as numbers (`f2` < `f10`).
@@ -200,6 +203,10 @@ fn cache_name(i: usize, j: usize) -> String {
     format!("pair_{i:05}_{j:05}.safetensors")
 }
 
+/// One pair's prediction: view 1's points and confidence, view 2's points (in view 1's frame)
+/// and confidence.
+type Prediction = [HostTensor; 4];
+
 fn to_pts(t: &HostTensor) -> Vec<[f32; 3]> {
     t.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
 }
@@ -322,6 +329,13 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
         path: cache.display().to_string(),
         source: e,
     })?;
+    if opts.batch_size == 0 {
+        return Err(Error::Input {
+            name: "--batch-size".into(),
+            msg: "must be at least 1".into(),
+        });
+    }
+    let batch_size = opts.batch_size;
     let t_inf = Instant::now();
     let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
     let (mut cached, mut computed) = (0, 0);
@@ -334,32 +348,58 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
         indicatif::ProgressStyle::with_template("pairs {bar:30} {pos}/{len} {msg} [{elapsed_precise} < {eta}]")
             .map_err(|e| Error::Other(e.to_string()))?,
     );
-    for (idx, &(i, j)) in pairs.iter().enumerate() {
-        let path = cache.join(cache_name(i, j));
-        let from_cache = SafetensorsFile::open(&path).ok().and_then(|f| {
-            Some((
-                f.get("view1.pts3d", &[h, w, 3]).ok()?,
-                f.get("view1.conf", &[h, w]).ok()?,
-                f.get("view2.pts3d_in_other_view", &[h, w, 3]).ok()?,
-                f.get("view2.conf", &[h, w]).ok()?,
-            ))
-        });
-        let (p1, c1, p2, c2) = match from_cache {
-            Some(t) => {
-                cached += 1;
-                t
+    let from_cache = |i: usize, j: usize| -> Option<Prediction> {
+        let f = SafetensorsFile::open(&cache.join(cache_name(i, j))).ok()?;
+        Some([
+            f.get("view1.pts3d", &[h, w, 3]).ok()?,
+            f.get("view1.conf", &[h, w]).ok()?,
+            f.get("view2.pts3d_in_other_view", &[h, w, 3]).ok()?,
+            f.get("view2.conf", &[h, w]).ok()?,
+        ])
+    };
+    let pair_priors = |i: usize, j: usize| match (&priors[i], &priors[j]) {
+        (Some(a), Some(b)) => Some(PairPriors {
+            pts_mono: [a.0.clone(), b.0.clone()],
+            pts_smpl: [a.1.clone(), b.1.clone()],
+        }),
+        _ => None,
+    };
+    // Walks the pairs in order: a cached pair is fed to the aligner at once; an uncached one starts
+    // a batch of up to `batch_size` consecutive uncached pairs (a cached pair met while gathering
+    // ends the batch and is fed right after it), run as one graph, cached, then fed in order.
+    let mut idx = 0;
+    let mut added = 0;
+    while idx < pairs.len() {
+        let mut ready: Vec<((usize, usize), Prediction)> = Vec::new();
+        let (i, j) = pairs[idx];
+        idx += 1;
+        if let Some(p) = from_cache(i, j) {
+            cached += 1;
+            ready.push(((i, j), p));
+        } else {
+            let mut batch = vec![(i, j)];
+            let mut after = None;
+            while batch.len() < batch_size && idx < pairs.len() {
+                let (i, j) = pairs[idx];
+                idx += 1;
+                match from_cache(i, j) {
+                    Some(p) => {
+                        after = Some(((i, j), p));
+                        break;
+                    }
+                    None => batch.push((i, j)),
+                }
             }
-            None => {
-                let pp = match (&priors[i], &priors[j]) {
-                    (Some(a), Some(b)) => Some(PairPriors {
-                        pts_mono: [a.0.clone(), b.0.clone()],
-                        pts_smpl: [a.1.clone(), b.1.clone()],
-                    }),
-                    _ => None,
-                };
-                let o = model.pair_with_priors(&imgs[i].tensor, &imgs[j].tensor, pp.as_ref(), false)?;
+            let pp: Vec<Option<PairPriors>> = batch.iter().map(|&(i, j)| pair_priors(i, j)).collect();
+            let inputs: Vec<(&HostTensor, &HostTensor, Option<&PairPriors>)> = batch
+                .iter()
+                .zip(&pp)
+                .map(|(&(i, j), p)| (&imgs[i].tensor, &imgs[j].tensor, p.as_ref()))
+                .collect();
+            let outs = model.pairs_batched(&inputs)?;
+            for (&(i, j), o) in batch.iter().zip(outs) {
                 write_safetensors(
-                    &path,
+                    &cache.join(cache_name(i, j)),
                     &[
                         ("view1.pts3d", &o.pts3d),
                         ("view1.conf", &o.conf),
@@ -369,25 +409,28 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
                     None,
                 )?;
                 computed += 1;
-                (o.pts3d, o.conf, o.pts3d_in_other_view, o.conf2)
+                ready.push(((i, j), [o.pts3d, o.conf, o.pts3d_in_other_view, o.conf2]));
             }
-        };
-        aligner.add_pair(&PairPrediction {
-            i,
-            j,
-            h,
-            w,
-            pts_i: to_pts(&p1),
-            conf_i: c1.data,
-            pts_j: to_pts(&p2),
-            conf_j: c2.data,
-        })?;
-        if !opts.quiet {
-            eprint!(
-                "\rpairs {}/{} ({computed} computed, {cached} cached)",
-                idx + 1,
-                pairs.len()
-            );
+            if let Some(a) = after {
+                cached += 1;
+                ready.push(a);
+            }
+        }
+        for ((i, j), [p1, c1, p2, c2]) in ready {
+            aligner.add_pair(&PairPrediction {
+                i,
+                j,
+                h,
+                w,
+                pts_i: to_pts(&p1),
+                conf_i: c1.data,
+                pts_j: to_pts(&p2),
+                conf_j: c2.data,
+            })?;
+            added += 1;
+            if !opts.quiet {
+                eprint!("\rpairs {added}/{} ({computed} computed, {cached} cached)", pairs.len());
+            }
         }
     }
     if !opts.quiet {
@@ -494,6 +537,7 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
         "frames": frames.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
         "network_hw": [h, w],
         "pair_graph": opts.graph,
+        "config": {"batch_size": batch_size},
         "pairs": pairs.len(),
         "pairs_computed": computed,
         "pairs_cached": cached,

@@ -84,6 +84,7 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
                 ..AlignOptions::default()
             },
             quiet: true,
+            batch_size: 1,
         };
         reconstruct(&model, &rec)?;
         let mut frames = Vec::new();

@@ -5,7 +5,8 @@
 //! Loading converts every tensor to the engine layout (linear weights `[K, N]`, conv weights
 //! `[k·k·Cin, Cout]`), uploads it once and (unless asked to keep it) drops the host copy.
 //! [`Dust3r::build_pair`] emits the static graph of one image pair; [`Dust3r::pair`] compiles it
-//! once per pair of shapes and replays it.
+//! once per pair of shapes and replays it; [`Dust3r::pairs_batched`] runs several pairs of one
+//! shape as one graph of independent copies (compiled once per shapes and batch size).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -478,12 +479,13 @@ pub struct PairPriors {
 }
 
 /// Graph-building context: the graph, whether to dump intermediates, and the name prefixes of
-/// inputs (`""` or `"crop."`) and of nodes and dumps (`""` or `"refine."`).
+/// inputs (`""`, `"crop."` or a batch slot's `"b{k}."`) and of nodes and dumps (`""`,
+/// `"refine."` or `"b{k}."`).
 struct Stage<'a> {
     g: &'a mut Graph,
     dump: bool,
-    inp: &'static str,
-    out: &'static str,
+    inp: &'a str,
+    out: &'a str,
 }
 
 /// A view's point tokens entering the decoder: `P0` (fused or mono) and, for `add`, the SMPL
@@ -834,6 +836,8 @@ struct PairKey {
     shape2: (usize, usize),
     dump: bool,
     pass: Pass,
+    /// Independent pairs in the graph (slot k's names prefixed `b{k}.`); 1 = the plain pair graph.
+    batch: usize,
 }
 
 /// Which graph of a pair.
@@ -1045,14 +1049,30 @@ impl Dust3r {
     }
 
     fn build_pair_ext(&self, s1: (usize, usize), s2: (usize, usize), dump: bool, scene: bool) -> Result<Graph> {
+        let mut graph = Graph::new();
+        self.build_pair_into(&mut graph, "", s1, s2, dump, scene)?;
+        Ok(graph)
+    }
+
+    /// Adds one pair network to `graph`, every input, node and output name prefixed by `pre`
+    /// (`""` for the single-pair graph, `"b{k}."` for slot k of a batch).
+    #[allow(clippy::too_many_arguments)]
+    fn build_pair_into(
+        &self,
+        graph: &mut Graph,
+        pre: &str,
+        s1: (usize, usize),
+        s2: (usize, usize),
+        dump: bool,
+        scene: bool,
+    ) -> Result<()> {
         let cfg = &self.cfg;
         let base = cfg.rope_base;
-        let mut graph = Graph::new();
         let mut st = Stage {
-            g: &mut graph,
+            g: graph,
             dump,
-            inp: "",
-            out: "",
+            inp: pre,
+            out: pre,
         };
         let (views, enc) = self.encode_pair(&mut st, [s1, s2])?;
         let pts = self.prior_tokens(&mut st, [s1, s2], &views, &enc)?;
@@ -1062,9 +1082,9 @@ impl Dust3r {
         for v in 0..2 {
             let d = self
                 .decoder_embed
-                .forward(g, &format!("view{}.decoder_embed", v + 1), enc[v])?;
+                .forward(g, &format!("{pre}view{}.decoder_embed", v + 1), enc[v])?;
             if dump {
-                g.output(&format!("view{}.dec.embed", v + 1), d)?;
+                g.output(&format!("{pre}view{}.dec.embed", v + 1), d)?;
             }
             f.push(d);
         }
@@ -1073,52 +1093,56 @@ impl Dust3r {
         if let (Some(pb), Some(pt)) = (&self.prior, &pts) {
             for v in 0..2 {
                 streams.push((pt[v].p0, pt[v].ps0));
-                f[v] = self.inject(g, pb, v, 0, f[v], streams[v])?;
+                f[v] = self.inject(g, pre, pb, v, 0, f[v], streams[v])?;
                 if dump {
-                    g.output(&format!("view{}.dec.inject0", v + 1), f[v])?;
+                    g.output(&format!("{pre}view{}.dec.inject0", v + 1), f[v])?;
                 }
                 if scene {
-                    g.output(&format!("view{}.scene.0", v + 1), f[v])?;
+                    g.output(&format!("{pre}view{}.scene.0", v + 1), f[v])?;
                 }
             }
         }
         let n_pc = cfg.n_pc();
-        let dec = self.decoder_lockstep(g, "", &self.dec_blocks, f, &enc, &views, dump, |g, v, l, x| {
+        let dec = self.decoder_lockstep(g, pre, &self.dec_blocks, f, &enc, &views, dump, |g, v, l, x| {
             let Some(pb) = self.prior.as_ref().filter(|_| l < n_pc) else {
                 return Ok(x);
             };
             let vn = v + 1;
             let (p, ps) = streams[v];
-            let p = pb.chain.blocks[l].forward(g, &format!("view{vn}.dec_blocks_pc.{l}"), p, views[v], base)?;
+            let p = pb.chain.blocks[l].forward(g, &format!("{pre}view{vn}.dec_blocks_pc.{l}"), p, views[v], base)?;
             if dump {
-                g.output(&format!("view{vn}.pc.block{l}"), p)?;
+                g.output(&format!("{pre}view{vn}.pc.block{l}"), p)?;
             }
             let ps = match (ps, &pb.smpl_chain) {
                 (Some(ps), Some(sc)) => {
-                    let ps =
-                        sc.blocks[l].forward(g, &format!("view{vn}.dec_blocks_pc_smpl.{l}"), ps, views[v], base)?;
+                    let ps = sc.blocks[l].forward(
+                        g,
+                        &format!("{pre}view{vn}.dec_blocks_pc_smpl.{l}"),
+                        ps,
+                        views[v],
+                        base,
+                    )?;
                     if dump {
-                        g.output(&format!("view{vn}.pcs.block{l}"), ps)?;
+                        g.output(&format!("{pre}view{vn}.pcs.block{l}"), ps)?;
                     }
                     Some(ps)
                 }
                 _ => None,
             };
             streams[v] = (p, ps);
-            let x = self.inject(g, pb, v, l + 1, x, streams[v])?;
+            let x = self.inject(g, pre, pb, v, l + 1, x, streams[v])?;
             if scene {
-                g.output(&format!("view{vn}.scene.{}", l + 1), x)?;
+                g.output(&format!("{pre}view{vn}.scene.{}", l + 1), x)?;
             }
             Ok(x)
         })?;
         let mut st = Stage {
             g,
             dump,
-            inp: "",
-            out: "",
+            inp: pre,
+            out: pre,
         };
-        self.heads_out(&mut st, &self.dec_norm, &self.heads, dec, &views)?;
-        Ok(graph)
+        self.heads_out(&mut st, &self.dec_norm, &self.heads, dec, &views)
     }
 
     /// The two decoders in lock-step (network.md §6): at layer l both read the other's layer l−1;
@@ -1288,9 +1312,11 @@ impl Dust3r {
 
     /// Injection point `i` into view `v`'s decoder stream: `x + Z_i(P)` (`+ Zs_i(Ps)` for
     /// `fusion = add`, in that order).
+    #[allow(clippy::too_many_arguments)]
     fn inject(
         &self,
         g: &mut Graph,
+        pre: &str,
         pb: &PriorBranch,
         v: usize,
         i: usize,
@@ -1300,11 +1326,11 @@ impl Dust3r {
         let vn = v + 1;
         let z = &pb.chain.zero_convs[i];
         let (w, b) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
-        let mut x = g.zero_conv_add(&format!("view{vn}.zero_convs.{i}"), x, p, w, b)?;
+        let mut x = g.zero_conv_add(&format!("{pre}view{vn}.zero_convs.{i}"), x, p, w, b)?;
         if let (Some(ps), Some(sc)) = (ps, &pb.smpl_chain) {
             let z = &sc.zero_convs[i];
             let (w, b) = (g.constant(z.w.clone())?, bias(g, &z.b)?);
-            x = g.zero_conv_add(&format!("view{vn}.zero_convs_smpl.{i}"), x, ps, w, b)?;
+            x = g.zero_conv_add(&format!("{pre}view{vn}.zero_convs_smpl.{i}"), x, ps, w, b)?;
         }
         Ok(x)
     }
@@ -1321,19 +1347,25 @@ impl Dust3r {
         dump: bool,
         pass: Pass,
     ) -> Result<Arc<Executable>> {
-        let key = PairKey {
+        self.compiled(PairKey {
             shape1: s1,
             shape2: s2,
             dump,
             pass,
-        };
+            batch: 1,
+        })
+    }
+
+    fn compiled(&self, key: PairKey) -> Result<Arc<Executable>> {
         if let Some(e) = self.cache.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
             return Ok(e.clone());
         }
-        let g = match pass {
-            Pass::Global => self.build_pair_ext(s1, s2, dump, false)?,
-            Pass::GlobalScene => self.build_pair_ext(s1, s2, dump, true)?,
-            Pass::Refine => self.build_refine(s1, s2, dump)?,
+        let (s1, s2, dump) = (key.shape1, key.shape2, key.dump);
+        let g = match (key.pass, key.batch) {
+            (Pass::Global, 1) => self.build_pair_ext(s1, s2, dump, false)?,
+            (Pass::Global, b) => self.build_batched(s1, s2, b)?,
+            (Pass::GlobalScene, _) => self.build_pair_ext(s1, s2, dump, true)?,
+            (Pass::Refine, _) => self.build_refine(s1, s2, dump)?,
         };
         let exe = Arc::new(Executable::compile(&self.device, &g, &ExecOptions::default())?);
         self.cache
@@ -1341,6 +1373,113 @@ impl Dust3r {
             .unwrap_or_else(|e| e.into_inner())
             .insert(key, exe.clone());
         Ok(exe)
+    }
+
+    /// The global graph of `batch` independent pairs of the shapes `s1` / `s2` (no dumps): slot k
+    /// is the pair network with every name prefixed by [`batch_prefix`] (`b{k}.view1.img`, …,
+    /// `b{k}.view2.out`), all slots reading the same weight constants. One slot is exactly the
+    /// graph of [`Dust3r::build_pair`], names unprefixed.
+    pub fn build_batched(&self, s1: (usize, usize), s2: (usize, usize), batch: usize) -> Result<Graph> {
+        if batch == 0 {
+            return Err(Error::Input {
+                name: "batch".into(),
+                msg: "a batch needs at least one pair".into(),
+            });
+        }
+        let mut graph = Graph::new();
+        for k in 0..batch {
+            self.build_pair_into(&mut graph, &batch_prefix(batch, k), s1, s2, false, false)?;
+        }
+        Ok(graph)
+    }
+
+    /// The compiled graph of [`Dust3r::build_batched`], compiled once per (shapes, batch) and
+    /// cached; batch 1 is the same executable as [`Dust3r::executable`] without dumps.
+    pub fn batched_executable(&self, s1: (usize, usize), s2: (usize, usize), batch: usize) -> Result<Arc<Executable>> {
+        if batch == 0 {
+            return Err(Error::Input {
+                name: "batch".into(),
+                msg: "a batch needs at least one pair".into(),
+            });
+        }
+        self.compiled(PairKey {
+            shape1: s1,
+            shape2: s2,
+            dump: false,
+            pass: Pass::Global,
+            batch,
+        })
+    }
+
+    /// Checks every pair of a batch (errors name the pair's index) and that all pairs share one
+    /// pair of shapes; the named inputs of [`Dust3r::batched_executable`].
+    #[allow(clippy::type_complexity)]
+    pub fn batched_inputs<'a>(
+        &self,
+        pairs: &[(&'a HostTensor, &'a HostTensor, Option<&'a PairPriors>)],
+    ) -> Result<((usize, usize), (usize, usize), Vec<(String, &'a HostTensor)>)> {
+        if pairs.is_empty() {
+            return Err(Error::Input {
+                name: "batch".into(),
+                msg: "a batch needs at least one pair".into(),
+            });
+        }
+        let b = pairs.len();
+        let mut shapes = None;
+        let mut named = Vec::new();
+        for (k, &(img1, img2, priors)) in pairs.iter().enumerate() {
+            let (s1, s2, inputs) = self.pair_inputs(img1, img2, priors).map_err(|e| match e {
+                Error::Input { name, msg } => Error::Input {
+                    name: format!("batch pair {k}: {name}"),
+                    msg,
+                },
+                e => Error::Other(format!("batch pair {k}: {e}")),
+            })?;
+            match shapes {
+                None => shapes = Some((s1, s2)),
+                Some((a, c)) if (a, c) != (s1, s2) => {
+                    return Err(Error::Input {
+                        name: format!("batch pair {k}"),
+                        msg: format!(
+                            "views of {}×{} and {}×{} (W×H), pair 0's are {}×{} and {}×{}: one batch runs one graph, so all its pairs need the same shapes",
+                            s1.1, s1.0, s2.1, s2.0, a.1, a.0, c.1, c.0
+                        ),
+                    })
+                }
+                Some(_) => {}
+            }
+            let pre = batch_prefix(b, k);
+            named.extend(inputs.into_iter().map(|(n, t)| (format!("{pre}{n}"), t)));
+        }
+        let (s1, s2) = shapes.ok_or_else(|| Error::Graph("empty batch".into()))?;
+        Ok((s1, s2, named))
+    }
+
+    /// Runs several independent pairs of one pair of shapes as one graph (the global pass, no
+    /// dumps); `priors` as in [`Dust3r::pair_with_priors`]. The outputs are in the pairs' order
+    /// and equal, bit for bit, what each pair gives alone.
+    pub fn pairs_batched(&self, pairs: &[(&HostTensor, &HostTensor, Option<&PairPriors>)]) -> Result<Vec<PairOutput>> {
+        let (s1, s2, named) = self.batched_inputs(pairs)?;
+        let b = pairs.len();
+        let exe = self.batched_executable(s1, s2, b)?;
+        let refs: Vec<(&str, &HostTensor)> = named.iter().map(|(n, t)| (n.as_str(), *t)).collect();
+        let mut per: Vec<Vec<(String, HostTensor)>> = (0..b).map(|_| Vec::new()).collect();
+        for (name, t) in exe.run(&refs)?.0 {
+            let k = if b == 1 {
+                0
+            } else {
+                name.strip_prefix('b')
+                    .and_then(|r| r.split_once('.'))
+                    .and_then(|(k, _)| k.parse::<usize>().ok())
+                    .filter(|&k| k < b)
+                    .ok_or_else(|| Error::Graph(format!("batched graph output `{name}` names no slot")))?
+            };
+            per[k].push((name, t));
+        }
+        per.into_iter()
+            .enumerate()
+            .map(|(k, outs)| split_outputs(outs, &batch_prefix(b, k)))
+            .collect()
     }
 
     /// The compiled refinement graph for a pair of crop shapes (the network shapes of the views).
@@ -1677,6 +1816,15 @@ impl Dust3r {
     /// Storage type of the matrix weights.
     pub fn dtype(&self) -> DType {
         self.opts.dtype
+    }
+}
+
+/// The name prefix of slot `k` in a graph of `batch` pairs: `""` for a single pair, else `b{k}.`.
+pub fn batch_prefix(batch: usize, k: usize) -> String {
+    if batch == 1 {
+        String::new()
+    } else {
+        format!("b{k}.")
     }
 }
 

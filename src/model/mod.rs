@@ -5,4 +5,4 @@ pub mod dust3r;
 pub mod weights;
 
 pub use config::{Config, Fusion, HeadType, PriorConfig};
-pub use dust3r::{Dust3r, GlobalPass, LoadOptions, PairOutput, PairPriors, RefineInputs};
+pub use dust3r::{batch_prefix, Dust3r, GlobalPass, LoadOptions, PairOutput, PairPriors, RefineInputs};
