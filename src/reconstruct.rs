@@ -11,7 +11,9 @@
 //! - `intrinsics.json` (per frame fx, fy, cx, cy and K at network resolution);
 //! - `cloud_KKKK.ply` and `fused.ply`: binary little-endian PLY, x y z float + RGB, pixels whose
 //!   confidence exceeds the alignment's `min_conf_thr`;
-//! - `summary.json`: model, frames, pair graph, timings, per-frame prior reports.
+//! - `summary.json`: model, frames, pair graph, config (`batch_size`), timings, per-frame prior
+//!   reports.
+//!
 //! `OUT/cache/pair_IIIII_JJJJJ.safetensors` holds each directed pair's prediction.
 
 use std::cmp::Ordering;
@@ -238,6 +240,12 @@ fn colour(img: &HostTensor, k: usize) -> [u8; 3] {
 /// Runs the whole job; returns the console summary.
 pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> {
     let t0 = Instant::now();
+    if opts.batch_size == 0 {
+        return Err(Error::Input {
+            name: "--batch-size".into(),
+            msg: "must be at least 1".into(),
+        });
+    }
     if opts.out.exists() && !opts.out.is_dir() {
         return Err(Error::Input {
             name: opts.out.display().to_string(),
@@ -329,12 +337,6 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
         path: cache.display().to_string(),
         source: e,
     })?;
-    if opts.batch_size == 0 {
-        return Err(Error::Input {
-            name: "--batch-size".into(),
-            msg: "must be at least 1".into(),
-        });
-    }
     let batch_size = opts.batch_size;
     let t_inf = Instant::now();
     let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
