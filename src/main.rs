@@ -26,6 +26,11 @@ struct Cli {
     /// Kernel tuning: gpu or cpu (default: from the adapter's device type; env HUPRIOR3R_TUNING).
     #[arg(long, global = true)]
     tuning: Option<String>,
+    /// This program's messages on stderr at or above this level: error, warn, info, debug or trace
+    /// (`--quiet` lowers it to warn; dependencies log warnings only). RUST_LOG, when set, adds
+    /// its own directives (e.g. RUST_LOG=wgpu_core=info).
+    #[arg(long, global = true, default_value = "info")]
+    log_level: log::LevelFilter,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -135,6 +140,11 @@ enum Cmd {
         /// Stop the alignment after its initialisation.
         #[arg(long)]
         fast: bool,
+        /// Precision of the alignment's prediction store: f16 (8 B per pixel per view, the
+        /// default, faster) or f32 (16 B, exact).
+        #[arg(long, default_value = "f16")]
+        align_store: String,
+        /// No progress bars, warnings and errors only.
         #[arg(long)]
         quiet: bool,
         /// Uncached pairs run together as one batched graph (≥ 1; results do not depend on it).
@@ -412,6 +422,20 @@ fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, to
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let quiet = matches!(&cli.cmd, Cmd::Reconstruct { quiet: true, .. });
+    let level = if quiet {
+        cli.log_level.min(log::LevelFilter::Warn)
+    } else {
+        cli.log_level
+    };
+    // the level is this program's; dependencies (wgpu, naga) log at warn and above
+    env_logger::Builder::new()
+        .filter_level(level.min(log::LevelFilter::Warn))
+        .filter_module("huprior3r", level)
+        .format_timestamp(None)
+        .format_target(false)
+        .parse_default_env()
+        .init();
     let r = match &cli.cmd {
         Cmd::Eval { cmd } => huprior3r::eval::cli::run(cmd),
         Cmd::Info => info(&cli),
@@ -478,6 +502,7 @@ fn main() -> ExitCode {
             prior,
             align_iters,
             fast,
+            align_store,
             quiet,
             batch_size,
         } => (|| {
@@ -513,6 +538,7 @@ fn main() -> ExitCode {
                 align: huprior3r::align::AlignOptions {
                     iters: *align_iters,
                     fast_init_only: *fast,
+                    store: huprior3r::align::PointStore::parse(align_store)?,
                     ..Default::default()
                 },
                 quiet: *quiet,

@@ -118,12 +118,12 @@ fn quantile(sorted: &[f32], q: f64) -> f32 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-/// Map finite values to 1..=255 between their 2nd and 98th percentiles (clamped); non-finite → 0.
-/// `invert` makes the low end bright. A constant map becomes mid-grey.
-fn to_grey(values: &[f32], invert: bool) -> Vec<u8> {
+/// Map finite values to [0, 1] between their 2nd and 98th percentiles (clamped); non-finite →
+/// None. `invert` makes the low end 1. A constant map becomes 0.5.
+fn to_unit(values: &[f32], invert: bool) -> Vec<Option<f64>> {
     let mut finite: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
     if finite.is_empty() {
-        return vec![0; values.len()];
+        return vec![None; values.len()];
     }
     finite.sort_by(f32::total_cmp);
     let (lo, hi) = (quantile(&finite, 0.02) as f64, quantile(&finite, 0.98) as f64);
@@ -131,17 +131,41 @@ fn to_grey(values: &[f32], invert: bool) -> Vec<u8> {
         .iter()
         .map(|&v| {
             if !v.is_finite() {
-                return 0;
+                return None;
             }
             let u = if hi > lo {
                 ((v as f64 - lo) / (hi - lo)).clamp(0.0, 1.0)
             } else {
                 0.5
             };
-            let u = if invert { 1.0 - u } else { u };
-            (1.0 + u * 254.0).round() as u8
+            Some(if invert { 1.0 - u } else { u })
         })
         .collect()
+}
+
+/// matplotlib's viridis at 0, 1/8, …, 1 (sRGB): dark purple → blue → green → yellow, lightness
+/// increasing monotonically, so a grey conversion of a preview still orders its values.
+const VIRIDIS: [[u8; 3]; 9] = [
+    [68, 1, 84],
+    [71, 45, 123],
+    [59, 82, 139],
+    [44, 114, 142],
+    [33, 145, 140],
+    [39, 173, 129],
+    [94, 201, 98],
+    [170, 220, 50],
+    [253, 231, 37],
+];
+
+/// Viridis colour of u ∈ [0, 1] (linear between the anchors); None (invalid) is black, which
+/// viridis never produces.
+fn viridis(u: Option<f64>) -> [u8; 3] {
+    let Some(u) = u else { return [0, 0, 0] };
+    let x = u.clamp(0.0, 1.0) * (VIRIDIS.len() - 1) as f64;
+    let i = (x.floor() as usize).min(VIRIDIS.len() - 2);
+    let t = x - i as f64;
+    let (a, b) = (VIRIDIS[i], VIRIDIS[i + 1]);
+    [0, 1, 2].map(|c| (a[c] as f64 + t * (b[c] as f64 - a[c] as f64)).round() as u8)
 }
 
 fn map_hw(what: &str, path: &Path, t: &HostTensor) -> Result<(u32, u32)> {
@@ -162,8 +186,9 @@ fn map_hw(what: &str, path: &Path, t: &HostTensor) -> Result<(u32, u32)> {
     }
 }
 
-fn write_grey_png(path: &Path, w: u32, h: u32, grey: Vec<u8>) -> Result<()> {
-    let img = image::GrayImage::from_raw(w, h, grey)
+fn write_colour_png(path: &Path, w: u32, h: u32, unit: Vec<Option<f64>>) -> Result<()> {
+    let rgb: Vec<u8> = unit.into_iter().flat_map(viridis).collect();
+    let img = image::RgbImage::from_raw(w, h, rgb)
         .ok_or_else(|| Error::Other(format!("{}: preview buffer size mismatch", path.display())))?;
     write_via_temp(path, |tmp| {
         img.save_with_format(tmp, image::ImageFormat::Png)
@@ -171,16 +196,17 @@ fn write_grey_png(path: &Path, w: u32, h: u32, grey: Vec<u8>) -> Result<()> {
     })
 }
 
-/// 8-bit grey PNG of a depth map `[H, W]`: near (small depth) is bright, far is dark, scaled
-/// between the 2nd and 98th percentiles of the finite values; NaN/±Inf pixels are black (0).
+/// Colour (viridis) RGB PNG of a depth map `[H, W]`: near (small depth) is bright yellow, far is
+/// dark purple, scaled between the 2nd and 98th percentiles of the finite values; NaN/±Inf
+/// pixels are black.
 pub fn depth_preview_png(path: &Path, depth: &HostTensor) -> Result<()> {
     let (w, h) = map_hw("depth", path, depth)?;
-    write_grey_png(path, w, h, to_grey(&depth.data, true))
+    write_colour_png(path, w, h, to_unit(&depth.data, true))
 }
 
-/// 8-bit grey PNG of a confidence map `[H, W]` on a log scale (`ln conf`; DUSt3R confidences are
-/// ≥ 1): confident is bright, scaled between the 2nd and 98th percentiles; values ≤ 0 or
-/// non-finite are black (0).
+/// Colour (viridis) RGB PNG of a confidence map `[H, W]` on a log scale (`ln conf`; DUSt3R
+/// confidences are ≥ 1): confident is bright yellow, scaled between the 2nd and 98th percentiles;
+/// values ≤ 0 or non-finite are black.
 pub fn conf_preview_png(path: &Path, conf: &HostTensor) -> Result<()> {
     let (w, h) = map_hw("confidence", path, conf)?;
     let logc: Vec<f32> = conf
@@ -188,7 +214,7 @@ pub fn conf_preview_png(path: &Path, conf: &HostTensor) -> Result<()> {
         .iter()
         .map(|&c| if c > 0.0 && c.is_finite() { c.ln() } else { f32::NAN })
         .collect();
-    write_grey_png(path, w, h, to_grey(&logc, false))
+    write_colour_png(path, w, h, to_unit(&logc, false))
 }
 
 /// A deferred file writer: called with the path it must create.

@@ -237,6 +237,21 @@ fn colour(img: &HostTensor, k: usize) -> [u8; 3] {
     [c(img.data[3 * k]), c(img.data[3 * k + 1]), c(img.data[3 * k + 2])]
 }
 
+/// An indicatif bar on stderr (hidden when `quiet`).
+fn progress_bar(quiet: bool, len: usize, what: &str) -> Result<indicatif::ProgressBar> {
+    if quiet {
+        return Ok(indicatif::ProgressBar::hidden());
+    }
+    let bar = indicatif::ProgressBar::new(len as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(&format!(
+            "{what:>5} {{bar:30}} {{pos}}/{{len}} {{msg}} [{{elapsed_precise}} < {{eta}}]"
+        ))
+        .map_err(|e| Error::Other(e.to_string()))?,
+    );
+    Ok(bar)
+}
+
 /// Runs the whole job; returns the console summary.
 pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> {
     let t0 = Instant::now();
@@ -341,15 +356,12 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
     let t_inf = Instant::now();
     let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
     let (mut cached, mut computed) = (0, 0);
-    let bar = if opts.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(pairs.len() as u64)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("pairs {bar:30} {pos}/{len} {msg} [{elapsed_precise} < {eta}]")
-            .map_err(|e| Error::Other(e.to_string()))?,
+    log::info!(
+        "{n} frames at {w}×{h}, pair graph {}: {} directed pairs, batch size {batch_size}",
+        opts.graph,
+        pairs.len()
     );
+    let bar = progress_bar(opts.quiet, pairs.len(), "pairs")?;
     let from_cache = |i: usize, j: usize| -> Option<Prediction> {
         let f = SafetensorsFile::open(&cache.join(cache_name(i, j))).ok()?;
         Some([
@@ -398,7 +410,9 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
                 .zip(&pp)
                 .map(|(&(i, j), p)| (&imgs[i].tensor, &imgs[j].tensor, p.as_ref()))
                 .collect();
+            let t_batch = Instant::now();
             let outs = model.pairs_batched(&inputs)?;
+            bar.suspend(|| log::debug!("pairs {batch:?}: {:.2} s", t_batch.elapsed().as_secs_f64()));
             for (&(i, j), o) in batch.iter().zip(outs) {
                 write_safetensors(
                     &cache.join(cache_name(i, j)),
@@ -430,18 +444,29 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
                 conf_j: c2.data,
             })?;
             added += 1;
-            if !opts.quiet {
-                eprint!("\rpairs {added}/{} ({computed} computed, {cached} cached)", pairs.len());
-            }
+            bar.set_position(added);
+            bar.set_message(format!("{computed} computed, {cached} cached"));
         }
     }
-    if !opts.quiet {
-        eprintln!();
-    }
+    bar.finish_and_clear();
     let inference_s = t_inf.elapsed().as_secs_f64();
+    log::info!("pairs: {computed} computed, {cached} read from the cache, {inference_s:.1} s");
     let t_al = Instant::now();
-    let al = aligner.run()?;
+    let iters = if opts.align.fast_init_only { 0 } else { opts.align.iters };
+    let abar = progress_bar(opts.quiet || iters == 0, iters, "align")?;
+    let al = aligner.run_with_progress(&mut |it, loss| {
+        abar.set_position(it as u64);
+        abar.set_message(format!("loss {loss:.4e}"));
+    })?;
+    abar.finish_and_clear();
     let align_s = t_al.elapsed().as_secs_f64();
+    log::info!(
+        "alignment: initialisation {:.2} s, {iters} Adam iterations {:.2} s, loss {:.4e} → {:.4e}",
+        al.init_s,
+        al.optimize_s,
+        al.init_loss,
+        al.loss_history.last().copied().unwrap_or(al.init_loss)
+    );
     // Outputs.
     let t_io = Instant::now();
     let mut tum = String::new();
@@ -539,12 +564,17 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
         "frames": frames.iter().map(|f| f.display().to_string()).collect::<Vec<_>>(),
         "network_hw": [h, w],
         "pair_graph": opts.graph,
-        "config": {"batch_size": batch_size},
+        "config": {"batch_size": batch_size, "stride": opts.stride, "max_frames": opts.max_frames,
+                   "image_size": opts.image_size},
         "pairs": pairs.len(),
         "pairs_computed": computed,
         "pairs_cached": cached,
-        "align": {"iters": opts.align.iters, "fast_init_only": opts.align.fast_init_only, "init_loss": al.init_loss,
-                   "final_loss": al.loss_history.last(), "pnp_frames": al.pnp_frames, "pnp_failed": al.pnp_failed},
+        "align": {"iters": opts.align.iters, "fast_init_only": opts.align.fast_init_only,
+                   "lr": opts.align.lr, "lr_min": opts.align.lr_min, "schedule": format!("{:?}", opts.align.schedule),
+                   "shared_focal": opts.align.shared_focal, "temporal_smoothing": opts.align.temporal_smoothing,
+                   "store": format!("{:?}", opts.align.store), "init_loss": al.init_loss,
+                   "final_loss": al.loss_history.last(), "pnp_frames": al.pnp_frames, "pnp_failed": al.pnp_failed,
+                   "init_s": al.init_s, "optimize_s": al.optimize_s},
         "depth_png_scale": DEPTH_PNG_SCALE,
         "timings_s": {"inference": inference_s, "alignment": align_s},
         "peak_rss_mb": crate::pair::peak_rss_bytes() as f64 / 1e6,

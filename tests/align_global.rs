@@ -1,7 +1,7 @@
 //! Global alignment on synthetic point maps from known poses, depths and focal.
 
 use huprior3r::align::synth::SynthScene;
-use huprior3r::align::{global_align, AlignOptions, Aligner, PairGraph, Schedule};
+use huprior3r::align::{global_align, AlignOptions, Aligner, PairGraph, PointStore, Schedule};
 
 const H: usize = 12;
 const W: usize = 16;
@@ -18,13 +18,26 @@ fn noiseless_mst_init_is_exact() {
     let preds = sc.predictions(&pairs, 0.0, 1);
     let opts = AlignOptions {
         fast_init_only: true,
+        store: PointStore::F32,
         ..AlignOptions::dust3r()
     };
     let a = global_align(&preds, 6, &opts).unwrap();
     let e = sc.errors(&a);
-    eprintln!("noiseless init: {e:?}");
+    eprintln!("noiseless init (f32 store): {e:?}");
     assert!(e.pose_max() < 1e-4 && e.depth_rel_max < 1e-4, "{e:?}");
     assert!(a.loss_history.is_empty() && a.init_loss < 1e-4);
+    // the f16 store rounds every coordinate to 2⁻¹² relative (≤ 2.4e-4): the per-pixel depths
+    // carry that rounding, the poses average it out over the pixels
+    let h = AlignOptions {
+        store: PointStore::F16,
+        ..opts
+    };
+    let e = sc.errors(&global_align(&preds, 6, &h).unwrap());
+    eprintln!("noiseless init (f16 store): {e:?}");
+    assert!(
+        e.pose_max() < 5e-4 && e.depth_rel_max < 1e-3 && e.depth_rel_mean < 3e-4,
+        "{e:?}"
+    );
 }
 
 #[test]
@@ -35,14 +48,17 @@ fn noiseless_ga_from_the_exact_init() {
     // Adam's first steps move every parameter by ≈ lr whatever the gradient's size, and the
     // unsquared L1 loss has no small gradient near its zero-residual optimum: from the exact
     // init, lr 0.01 (the published value) wanders off and only partly comes back in 300 steps.
-    let small = AlignOptions {
-        lr: 1e-4,
-        ..AlignOptions::dust3r()
-    };
-    let a = global_align(&preds, 6, &small).unwrap();
-    let e = sc.errors(&a);
-    eprintln!("noiseless GA (cosine, lr 1e-4): {e:?}");
-    assert!(e.pose_max() < 1e-4, "{e:?}");
+    for store in [PointStore::F32, PointStore::F16] {
+        let small = AlignOptions {
+            lr: 1e-4,
+            store,
+            ..AlignOptions::dust3r()
+        };
+        let a = global_align(&preds, 6, &small).unwrap();
+        let e = sc.errors(&a);
+        eprintln!("noiseless GA (cosine, lr 1e-4, {store:?} store): {e:?}");
+        assert!(e.pose_max() < 1e-4, "{e:?}");
+    }
     let a = global_align(&preds, 6, &AlignOptions::dust3r()).unwrap();
     let e = sc.errors(&a);
     eprintln!(
@@ -134,7 +150,11 @@ fn deterministic_across_threads_and_streaming() {
         let p = sc.prediction(i, j, 0.02, 6u64.wrapping_add(e as u64 * 7919));
         s.add_pair(&p).unwrap();
     }
-    assert_eq!(s.store_bytes(), pairs.len() * 2 * H * W * 16);
+    assert_eq!(
+        s.store_bytes(),
+        pairs.len() * 2 * H * W * 8,
+        "f16 store: 8 bytes per pixel per view"
+    );
     let c = s.run().unwrap();
     for x in [&b, &c] {
         assert_eq!(a.poses_c2w, x.poses_c2w);

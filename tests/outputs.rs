@@ -153,7 +153,18 @@ fn previews_are_pngs_of_the_map_size_and_nan_safe() {
     depth.data[5] = 1e30; // an outlier the percentile clip ignores
     let p = dir.path("depth.png");
     depth_preview_png(&p, &depth).unwrap();
-    let img = image::open(&p).unwrap().into_luma8();
+    let dynimg = image::open(&p).unwrap();
+    assert_eq!(dynimg.color(), image::ColorType::Rgb8, "colour preview");
+    let rgb = dynimg.to_rgb8();
+    assert_eq!(rgb.get_pixel(0, 0).0, [0, 0, 0], "NaN is black");
+    // viridis ends: near (bright) is yellow, far is dark purple
+    let (near, far) = (rgb.get_pixel(2, 0).0, rgb.get_pixel(8, 5).0);
+    assert!(
+        near[0] > 200 && near[1] > 200 && near[2] < 80,
+        "near is yellow: {near:?}"
+    );
+    assert!(far[2] > far[1] && far[0] < 90, "far is purple: {far:?}");
+    let img = dynimg.into_luma8();
     assert_eq!(img.dimensions(), (w as u32, h as u32));
     assert_eq!(img.get_pixel(0, 0).0[0], 0, "NaN is black");
     assert_eq!(img.get_pixel(1, 0).0[0], 0, "Inf is black");

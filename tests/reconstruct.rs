@@ -156,3 +156,67 @@ fn natural_sort() {
     v.sort_by(|a, b| natural_cmp(a, b));
     assert_eq!(v, ["a.png", "f1.png", "f2.png", "f02.png", "f10.png"]);
 }
+
+/// `--quiet` prints nothing on stderr; `--log-level debug` prints the phase lines and one line per
+/// computed batch; `--align-store f32` is recorded and changes nothing but precision; a bad store
+/// name is an error naming the flag, with nothing written.
+#[test]
+fn log_levels_and_the_alignment_store() {
+    let dir = scratch("log");
+    let fr = dir.join("frames");
+    std::fs::create_dir_all(&fr).unwrap();
+    frames(&fr, 3, (64, 48));
+    let out = dir.join("quiet");
+    let r = run(&fr, &out, &[]);
+    assert!(r.status.success());
+    // (the Vulkan loader may print its own lines; ours are tagged with their level)
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!err.contains("INFO") && !err.contains("pairs"), "--quiet: {err}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["align"]["store"], "F16");
+
+    let out = dir.join("debug");
+    let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+        .args(["--log-level", "debug", "reconstruct", "--model"])
+        .arg(model())
+        .arg("--frames")
+        .arg(&fr)
+        .arg("-o")
+        .arg(&out)
+        .args(["--graph", "complete", "--align-iters", "5", "--align-store", "f32"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(err.contains("3 frames at 64×48"), "{err}");
+    assert!(err.contains("pairs: 6 computed, 0 read from the cache"), "{err}");
+    assert!(err.contains("alignment: initialisation"), "{err}");
+    assert_eq!(
+        err.matches("DEBUG").count(),
+        6,
+        "one debug line per computed pair: {err}"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["align"]["store"], "F32");
+    // the same predictions (from the first run's network) align to nearly the same depths
+    let d16 = huprior3r::npy::read_npy(&dir.join("quiet/depth_0001.npy")).unwrap();
+    let d32 = huprior3r::npy::read_npy(&out.join("depth_0001.npy")).unwrap();
+    assert_eq!(d16.shape, d32.shape);
+    let rel = d16
+        .data
+        .iter()
+        .zip(&d32.data)
+        .map(|(a, b)| ((a - b) / b).abs())
+        .fold(0f64, f64::max);
+    eprintln!("f16 vs f32 store: worst relative depth difference {rel:.2e}");
+    assert!(rel < 5e-3, "f16 vs f32 store depth {rel}");
+
+    let bad = dir.join("bad");
+    let r = run(&fr, &bad, &["--align-store", "f8"]);
+    assert!(!r.status.success());
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(err.contains("--align-store"), "{err}");
+    assert!(!bad.join("summary.json").exists());
+}

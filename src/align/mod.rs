@@ -16,10 +16,14 @@
 //!   `fast_init_only` (= niter 0) stops after the MST initialisation.
 //!
 //! # What alignment keeps (memory)
-//! `add_pair` copies each view into a structure-of-arrays store: x, y, z (f32) and the loss weight
-//! `ln(conf)` (f32) — 16 bytes per pixel per view, i.e. 2·16·H·W bytes per directed pair (4.7 MB
-//! at 512×288; 2.4 GB for 500 pairs). That is exactly what DUSt3R's loss reads every iteration;
-//! raw confidence for the Umeyama weights is recovered as `exp(w)`. Also kept: per-frame
+//! `add_pair` copies each view into a structure-of-arrays store: x, y, z and the loss weight
+//! `ln(conf)`. With the default [`PointStore::F16`] each is an IEEE half (coordinates divided by a
+//! per-view power of two that keeps the view's largest one below 2¹⁵; relative rounding ≤ 2⁻¹²,
+//! far below any network's error) — 8 bytes per pixel per view, 2·8·H·W per directed pair
+//! (2.4 MB at 512×288; 1.06 GB for 450 pairs). [`PointStore::F32`] keeps the prediction exactly at
+//! 16 bytes. That is exactly what DUSt3R's loss reads every iteration, and reading it is what
+//! bounds the Adam loop on a CPU (memory bandwidth), hence the f16 default. Raw confidence for the
+//! Umeyama weights is recovered as `exp(w)`. Also kept: per-frame
 //! `im_conf` (running max of raw conf), per-edge mean confidences (MST scores), and per frame
 //! log-depth plus two Adam moments (12 bytes per pixel). Nothing else of a prediction survives
 //! `add_pair`. [`Aligner::store_bytes`] reports the store's size.
@@ -114,6 +118,8 @@ pub struct AlignOptions {
     pub seed: u64,
     /// Worker threads (0 = available parallelism).
     pub threads: usize,
+    /// Precision of the prediction store (module doc).
+    pub store: PointStore,
 }
 
 impl Default for AlignOptions {
@@ -133,6 +139,7 @@ impl Default for AlignOptions {
             pnp_reproj_px: 5.0,
             seed: 0,
             threads: 0,
+            store: PointStore::F16,
         }
     }
 }
@@ -221,37 +228,116 @@ impl Alignment {
     }
 }
 
-/// One view of one edge in structure-of-arrays form.
+/// How the store keeps each view's points and weights (module doc, "What alignment keeps").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PointStore {
+    /// IEEE half precision (8 bytes per pixel per view): coordinates to 2⁻¹² relative, half the
+    /// memory traffic of the loss — which bounds the Adam loop's speed.
+    F16,
+    /// f32 (16 bytes per pixel per view), exactly the prediction.
+    F32,
+}
+
+impl PointStore {
+    pub fn parse(s: &str) -> Result<PointStore> {
+        match s {
+            "f16" => Ok(PointStore::F16),
+            "f32" => Ok(PointStore::F32),
+            _ => Err(input("--align-store", format!("`{s}`: expected f16 or f32"))),
+        }
+    }
+    pub fn bytes_per_pixel(self) -> usize {
+        match self {
+            PointStore::F16 => 8,
+            PointStore::F32 => 16,
+        }
+    }
+}
+
+/// One view's x, y, z and ln(conf) in structure-of-arrays form (`T` = f32, or u16 f16 bits).
+pub(crate) struct Lanes<T> {
+    pub xs: Vec<T>,
+    pub ys: Vec<T>,
+    pub zs: Vec<T>,
+    pub wt: Vec<T>,
+}
+
+pub(crate) enum ViewData {
+    F32(Lanes<f32>),
+    F16(Lanes<u16>),
+}
+
+/// One view of one edge.
 pub(crate) struct View {
-    pub xs: Vec<f32>,
-    pub ys: Vec<f32>,
-    pub zs: Vec<f32>,
-    /// ln(conf).
-    pub wt: Vec<f32>,
+    pub data: ViewData,
+    /// Stored coordinate × `scale` = the prediction's coordinate. A power of two (exact to fold
+    /// into the affine): 1 for f32; for f16 it puts the view's largest |coordinate| in
+    /// [2¹⁴, 2¹⁵], so nothing overflows f16's 65504.
+    pub scale: f32,
     /// max |coordinate| over the view (bounds the residuals, see `optimize::F32_NORM_SAFE`).
     pub max_abs: f32,
 }
 
 impl View {
-    fn from(pts: &[[f32; 3]], conf: &[f32]) -> View {
-        View {
-            xs: pts.iter().map(|p| p[0]).collect(),
-            ys: pts.iter().map(|p| p[1]).collect(),
-            zs: pts.iter().map(|p| p[2]).collect(),
-            wt: conf.iter().map(|&c| c.ln()).collect(),
-            max_abs: pts.iter().flatten().fold(0f32, |m, v| m.max(v.abs())),
+    fn from(pts: &[[f32; 3]], conf: &[f32], store: PointStore) -> View {
+        let max_abs = pts.iter().flatten().fold(0f32, |m, v| m.max(v.abs()));
+        let wt = conf.iter().map(|&c| c.ln());
+        let axis = |d: usize| pts.iter().map(move |p| p[d]);
+        match store {
+            PointStore::F32 => View {
+                data: ViewData::F32(Lanes {
+                    xs: axis(0).collect(),
+                    ys: axis(1).collect(),
+                    zs: axis(2).collect(),
+                    wt: wt.collect(),
+                }),
+                scale: 1.0,
+                max_abs,
+            },
+            PointStore::F16 => {
+                let scale = if max_abs > 0.0 {
+                    2f32.powi((max_abs as f64).log2().ceil() as i32 - 15)
+                } else {
+                    1.0
+                };
+                let half = |it: &mut dyn Iterator<Item = f32>| -> Vec<u16> {
+                    it.map(|v| half::f16::from_f32(v).to_bits()).collect()
+                };
+                let inv = 1.0 / scale;
+                View {
+                    data: ViewData::F16(Lanes {
+                        xs: half(&mut axis(0).map(|v| v * inv)),
+                        ys: half(&mut axis(1).map(|v| v * inv)),
+                        zs: half(&mut axis(2).map(|v| v * inv)),
+                        wt: half(&mut wt.into_iter()),
+                    }),
+                    scale,
+                    max_abs,
+                }
+            }
         }
     }
     pub fn pt(&self, k: usize) -> [f64; 3] {
-        [self.xs[k] as f64, self.ys[k] as f64, self.zs[k] as f64]
+        let s = self.scale as f64;
+        match &self.data {
+            ViewData::F32(l) => [l.xs[k] as f64, l.ys[k] as f64, l.zs[k] as f64],
+            ViewData::F16(l) => [l.xs[k], l.ys[k], l.zs[k]].map(|b| half::f16::from_bits(b).to_f64() * s),
+        }
     }
     pub fn conf(&self, k: usize) -> f64 {
-        (self.wt[k] as f64).exp()
+        match &self.data {
+            ViewData::F32(l) => (l.wt[k] as f64).exp(),
+            ViewData::F16(l) => half::f16::from_bits(l.wt[k]).to_f64().exp(),
+        }
+    }
+    pub fn len(&self) -> usize {
+        match &self.data {
+            ViewData::F32(l) => l.xs.len(),
+            ViewData::F16(l) => l.xs.len(),
+        }
     }
     pub fn pts_f32(&self) -> Vec<[f32; 3]> {
-        (0..self.xs.len())
-            .map(|k| [self.xs[k], self.ys[k], self.zs[k]])
-            .collect()
+        (0..self.len()).map(|k| self.pt(k).map(|v| v as f32)).collect()
     }
 }
 
@@ -350,18 +436,23 @@ impl Aligner {
             }
         }
         s.edges.push((p.i, p.j));
-        s.views.push(View::from(&p.pts_i, &p.conf_i));
-        s.views.push(View::from(&p.pts_j, &p.conf_j));
+        s.views.push(View::from(&p.pts_i, &p.conf_i, self.opts.store));
+        s.views.push(View::from(&p.pts_j, &p.conf_j, self.opts.store));
         Ok(())
     }
 
     /// Bytes held by the prediction store (points and weights of every view).
     pub fn store_bytes(&self) -> usize {
-        self.store.views.len() * self.store.h * self.store.w * 16
+        self.store.views.len() * self.store.h * self.store.w * self.opts.store.bytes_per_pixel()
     }
 
     /// MST initialisation, then (unless `fast_init_only` or `iters == 0`) Adam.
     pub fn run(self) -> Result<Alignment> {
+        self.run_with_progress(&mut |_, _| {})
+    }
+
+    /// [`Aligner::run`], calling `progress(iteration, loss)` after each Adam step.
+    pub fn run_with_progress(self, progress: &mut dyn FnMut(usize, f64)) -> Result<Alignment> {
         let s = &self.store;
         if s.edges.is_empty() {
             return Err(input("pairs", "no pair predictions were given".into()));
@@ -378,7 +469,7 @@ impl Aligner {
         let init = init::mst_init(s, &self.opts)?;
         let init_s = t0.elapsed().as_secs_f64();
         let t1 = std::time::Instant::now();
-        let mut a = optimize::optimize(s, &self.opts, init)?;
+        let mut a = optimize::optimize(s, &self.opts, init, progress)?;
         a.init_s = init_s;
         a.optimize_s = t1.elapsed().as_secs_f64();
         Ok(a)

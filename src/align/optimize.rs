@@ -3,7 +3,7 @@
 
 use super::geometry::{mat_mul, mat_vec, quat_grad, quat_to_rot, rot_to_quat, transpose, Mat3, Sim3};
 use super::init::{register, Init};
-use super::{input, signed_expm1, signed_log1p, AlignOptions, Alignment, Store, View};
+use super::{input, signed_expm1, signed_log1p, AlignOptions, Alignment, Lanes, Store, View, ViewData};
 use crate::error::Result;
 
 const BETA1: f64 = 0.9;
@@ -241,6 +241,56 @@ struct AdamStep {
 
 const LANES: usize = 8;
 
+/// A stored coordinate: f32, or f16 bits (u16). The loads are called only from the SIMD kernels,
+/// whose target features (AVX2 + F16C, AVX-512F) they need.
+pub(crate) trait Elem: Copy + Send + Sync + 'static {
+    fn to_f32(self) -> f32;
+    /// # Safety
+    /// 8 readable elements at `p`; the caller has AVX2 and F16C.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn load8(p: *const Self) -> std::arch::x86_64::__m256;
+    /// # Safety
+    /// 16 readable elements at `p`; the caller has AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn load16(p: *const Self) -> std::arch::x86_64::__m512;
+}
+
+impl Elem for f32 {
+    #[inline(always)]
+    fn to_f32(self) -> f32 {
+        self
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn load8(p: *const f32) -> std::arch::x86_64::__m256 {
+        unsafe { std::arch::x86_64::_mm256_loadu_ps(p) }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn load16(p: *const f32) -> std::arch::x86_64::__m512 {
+        unsafe { std::arch::x86_64::_mm512_loadu_ps(p) }
+    }
+}
+
+impl Elem for u16 {
+    #[inline(always)]
+    fn to_f32(self) -> f32 {
+        half::f16::from_bits(self).to_f32()
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn load8(p: *const u16) -> std::arch::x86_64::__m256 {
+        use std::arch::x86_64::*;
+        unsafe { _mm256_cvtph_ps(_mm_loadu_si128(p as *const __m128i)) }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn load16(p: *const u16) -> std::arch::x86_64::__m512 {
+        use std::arch::x86_64::*;
+        unsafe { _mm512_cvtph_ps(_mm256_loadu_si256(p as *const __m256i)) }
+    }
+}
+
 /// f32 lane partials of one observation over one image row:
 /// `[w‖r‖, (g xᵀ) row-major (9), g (3)]`.
 type RowSums = [[f32; LANES]; 13];
@@ -257,8 +307,8 @@ fn norm3_f64(dx: f32, dy: f32, dz: f32) -> f32 {
 /// f32 norm (callers check [`F32_NORM_SAFE`]); both forms give ‖r‖ to f32 rounding.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn obs_row_body<const F32_NORM: bool>(
-    v: &View,
+fn obs_row_body<T: Elem, const F32_NORM: bool>(
+    v: &Lanes<T>,
     q0: usize,
     t0: usize,
     n: usize,
@@ -268,15 +318,15 @@ fn obs_row_body<const F32_NORM: bool>(
     scale: f32,
 ) -> RowSums {
     let mut acc: RowSums = [[0f32; LANES]; 13];
-    obs_row_from::<F32_NORM>(v, q0, t0, n, a, b, s, scale, 0, &mut acc);
+    obs_row_from::<T, F32_NORM>(v, q0, t0, n, a, b, s, scale, 0, &mut acc);
     acc
 }
 
 /// [`obs_row_body`] from pixel `from` on (a multiple of LANES, or the tail), into `acc`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn obs_row_from<const F32_NORM: bool>(
-    v: &View,
+fn obs_row_from<T: Elem, const F32_NORM: bool>(
+    v: &Lanes<T>,
     q0: usize,
     t0: usize,
     n: usize,
@@ -299,7 +349,7 @@ fn obs_row_from<const F32_NORM: bool>(
     macro_rules! lane {
         ($k:expr, $l:expr) => {{
             let (k, l) = ($k, $l);
-            let (x, y, z, wk) = (xs[k], ys[k], zs[k], wt[k]);
+            let (x, y, z, wk) = (xs[k].to_f32(), ys[k].to_f32(), zs[k].to_f32(), wt[k].to_f32());
             let dx = px[k] - (a[0] * x + a[1] * y + a[2] * z + b[0]);
             let dy = py[k] - (a[3] * x + a[4] * y + a[5] * z + b[1]);
             let dz = pz[k] - (a[6] * x + a[7] * y + a[8] * z + b[2]);
@@ -347,10 +397,10 @@ fn obs_row_from<const F32_NORM: bool>(
 /// bounds the difference); the same bits on every AVX-512 CPU, as rsqrt14 is exactly specified.
 /// Lanes l and l + 8 are summed into partial l; the tail (< 16 pixels) is the generic code.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f")]
+#[target_feature(enable = "avx2,f16c,fma,avx512f")]
 #[allow(clippy::too_many_arguments)]
-fn obs_row_avx512<const F32_NORM: bool>(
-    v: &View,
+fn obs_row_avx512<T: Elem, const F32_NORM: bool>(
+    v: &Lanes<T>,
     q0: usize,
     t0: usize,
     n: usize,
@@ -361,7 +411,7 @@ fn obs_row_avx512<const F32_NORM: bool>(
 ) -> RowSums {
     use std::arch::x86_64::*;
     if !F32_NORM {
-        return obs_row_body::<false>(v, q0, t0, n, a, b, s, scale);
+        return obs_row_body::<T, false>(v, q0, t0, n, a, b, s, scale);
     }
     const W: usize = 16;
     let (xs, ys, zs, wt) = (
@@ -386,7 +436,8 @@ fn obs_row_avx512<const F32_NORM: bool>(
             // SAFETY: k + 16 ≤ body ≤ n = every slice's length.
             unsafe {
                 let ld = |p: &[f32]| _mm512_loadu_ps(p.as_ptr().add(k));
-                let (x, y, z, wk) = (ld(xs), ld(ys), ld(zs), ld(wt));
+                let lv = |p: &[T]| T::load16(p.as_ptr().add(k));
+                let (x, y, z, wk) = (lv(xs), lv(ys), lv(zs), lv(wt));
                 let lin = |r: usize| {
                     _mm512_fmadd_ps(
                         av[3 * r + 2],
@@ -431,7 +482,7 @@ fn obs_row_avx512<const F32_NORM: bool>(
             o[l] = t[l] + t[l + LANES];
         }
     }
-    obs_row_from::<true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
+    obs_row_from::<T, true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
     out
 }
 
@@ -439,10 +490,10 @@ fn obs_row_avx512<const F32_NORM: bool>(
 /// [`obs_row_body`]'s partials and every operation is the same IEEE op in the same order (no FMA),
 /// so both give the same bits. The rare f64-norm case stays scalar.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,f16c")]
 #[allow(clippy::too_many_arguments)]
-fn obs_row_avx2<const F32_NORM: bool>(
-    v: &View,
+fn obs_row_avx2<T: Elem, const F32_NORM: bool>(
+    v: &Lanes<T>,
     q0: usize,
     t0: usize,
     n: usize,
@@ -454,7 +505,7 @@ fn obs_row_avx2<const F32_NORM: bool>(
     use std::arch::x86_64::*;
     const { assert!(LANES == 8) };
     if !F32_NORM {
-        return obs_row_body::<false>(v, q0, t0, n, a, b, s, scale);
+        return obs_row_body::<T, false>(v, q0, t0, n, a, b, s, scale);
     }
     let (xs, ys, zs, wt) = (
         &v.xs[q0..q0 + n],
@@ -475,7 +526,8 @@ fn obs_row_avx2<const F32_NORM: bool>(
             // SAFETY: k + 8 ≤ body ≤ n = every slice's length.
             unsafe {
                 let ld = |p: &[f32]| _mm256_loadu_ps(p.as_ptr().add(k));
-                let (x, y, z, wk) = (ld(xs), ld(ys), ld(zs), ld(wt));
+                let lv = |p: &[T]| T::load8(p.as_ptr().add(k));
+                let (x, y, z, wk) = (lv(xs), lv(ys), lv(zs), lv(wt));
                 let lin = |r: usize, bb: __m256| {
                     _mm256_add_ps(
                         _mm256_add_ps(
@@ -527,7 +579,7 @@ fn obs_row_avx2<const F32_NORM: bool>(
         // SAFETY: o is 8 f32.
         unsafe { _mm256_storeu_ps(o.as_mut_ptr(), r) };
     }
-    obs_row_from::<true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
+    obs_row_from::<T, true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
     out
 }
 
@@ -546,10 +598,10 @@ impl RowKernel {
         #[cfg(target_arch = "x86_64")]
         {
             use std::arch::is_x86_feature_detected as has;
-            if has!("avx2") && has!("fma") && has!("avx512f") {
+            if has!("avx2") && has!("f16c") && has!("fma") && has!("avx512f") {
                 return RowKernel::Avx512;
             }
-            if has!("avx2") {
+            if has!("avx2") && has!("f16c") {
                 return RowKernel::Avx2;
             }
         }
@@ -570,18 +622,38 @@ impl RowKernel {
         s: &mut Scratch,
         scale: f32,
     ) -> RowSums {
+        match &v.data {
+            ViewData::F32(l) => self.run_on(f32_norm, l, q0, t0, n, a, b, s, scale),
+            ViewData::F16(l) => self.run_on(f32_norm, l, q0, t0, n, a, b, s, scale),
+        }
+    }
+
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    fn run_on<T: Elem>(
+        self,
+        f32_norm: bool,
+        v: &Lanes<T>,
+        q0: usize,
+        t0: usize,
+        n: usize,
+        a: &[f32; 9],
+        b: &[f32; 3],
+        s: &mut Scratch,
+        scale: f32,
+    ) -> RowSums {
         match (self, f32_norm) {
-            (RowKernel::Generic, true) => obs_row_body::<true>(v, q0, t0, n, a, b, s, scale),
-            (RowKernel::Generic, false) => obs_row_body::<false>(v, q0, t0, n, a, b, s, scale),
-            // SAFETY: `detect` chose Avx2 only after checking the CPU has it.
+            (RowKernel::Generic, true) => obs_row_body::<T, true>(v, q0, t0, n, a, b, s, scale),
+            (RowKernel::Generic, false) => obs_row_body::<T, false>(v, q0, t0, n, a, b, s, scale),
+            // SAFETY: `detect` chose a SIMD kernel only after checking the CPU has its features.
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx2, true) => unsafe { obs_row_avx2::<true>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx2, true) => unsafe { obs_row_avx2::<T, true>(v, q0, t0, n, a, b, s, scale) },
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx2, false) => unsafe { obs_row_avx2::<false>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx2, false) => unsafe { obs_row_avx2::<T, false>(v, q0, t0, n, a, b, s, scale) },
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx512, true) => unsafe { obs_row_avx512::<true>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx512, true) => unsafe { obs_row_avx512::<T, true>(v, q0, t0, n, a, b, s, scale) },
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx512, false) => unsafe { obs_row_avx512::<false>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx512, false) => unsafe { obs_row_avx512::<T, false>(v, q0, t0, n, a, b, s, scale) },
         }
     }
 }
@@ -616,6 +688,11 @@ fn frame_pass(
         })
         .collect();
     let rays_x: Vec<f32> = (0..w).map(|c| ((c as f64 - cx) as f32) * inv_f).collect();
+    // the affine acts on stored coordinates (× the view's power-of-two scale: exact)
+    let a_stored: Vec<[f32; 9]> = jobs
+        .iter()
+        .map(|j| j.a.map(|x| x * store.views[j.view].scale))
+        .collect();
     let mut obs = vec![ObsOut::default(); jobs.len()];
     let mut focal_sum = 0f64;
     let sum = |r: &[f32; LANES]| r.iter().map(|&x| x as f64).sum::<f64>();
@@ -653,7 +730,7 @@ fn frame_pass(
             let v = &store.views[job.view];
             let o = &mut obs[ji];
             for r in r0..r1 {
-                let acc = kernel.run(f32_norm, v, r * w, (r - r0) * w, w, &job.a, &job.b, s, scale);
+                let acc = kernel.run(f32_norm, v, r * w, (r - r0) * w, w, &a_stored[ji], &job.b, s, scale);
                 o.loss += sum(&acc[0]);
                 for d in 0..9 {
                     o.ga[d] += sum(&acc[1 + d]);
@@ -702,8 +779,13 @@ fn frame_pass(
         }
         debug_assert!(k0 + n <= h * w);
     }
-    for o in obs.iter_mut() {
+    for (o, j) in obs.iter_mut().zip(jobs) {
         o.loss *= scale as f64;
+        // Σ g xᵀ was summed over stored coordinates
+        let vs = store.views[j.view].scale as f64;
+        for g in o.ga.iter_mut() {
+            *g *= vs;
+        }
     }
     FrameOut { obs, focal_sum }
 }
@@ -929,7 +1011,13 @@ pub(crate) fn evaluate(
 }
 
 /// Runs init_from_pts3d and (unless fast mode) the Adam loop; reads out the result.
-pub(crate) fn optimize(store: &Store, opts: &AlignOptions, init: Init) -> Result<Alignment> {
+/// `progress(iteration, loss)` is called after each Adam step.
+pub(crate) fn optimize(
+    store: &Store,
+    opts: &AlignOptions,
+    init: Init,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<Alignment> {
     let mut p = init_params(store, opts, &init)?;
     let iters = if opts.fast_init_only { 0 } else { opts.iters };
     let mut m = vec![0.0; p.small.len()];
@@ -954,6 +1042,7 @@ pub(crate) fn optimize(store: &Store, opts: &AlignOptions, init: Init) -> Result
             ));
         }
         history.push(loss);
+        progress(it + 1, loss);
         let bc1 = 1.0 - BETA1.powi(step as i32);
         let bc2 = 1.0 - BETA2.powi(step as i32);
         for k in 0..p.small.len() {
@@ -1020,20 +1109,13 @@ mod tests {
             im_conf: vec![vec![2.0; h * w]; n],
         };
         for _ in 0..2 * store.edges.len() {
-            let mut v = super::super::View {
-                xs: vec![],
-                ys: vec![],
-                zs: vec![],
-                wt: vec![],
-                max_abs: 2.0,
-            };
+            let mut pts = vec![];
+            let mut conf = vec![];
             for _ in 0..h * w {
-                v.xs.push((u() - 0.5) as f32);
-                v.ys.push((u() - 0.5) as f32);
-                v.zs.push((1.0 + u()) as f32);
-                v.wt.push((0.5 + u()) as f32);
+                pts.push([(u() - 0.5) as f32, (u() - 0.5) as f32, (1.0 + u()) as f32]);
+                conf.push(((0.5 + u()) as f32).exp());
             }
-            store.views.push(v);
+            store.views.push(View::from(&pts, &conf, super::super::PointStore::F32));
         }
         for shared in [false, true] {
             let opts = AlignOptions {
@@ -1108,15 +1190,14 @@ mod tests {
 mod kernel_tests {
     use super::*;
 
-    fn row_case(n: usize, seed: u64) -> (View, Scratch) {
+    fn row_case(n: usize, seed: u64) -> (Lanes<f32>, Scratch) {
         let mut rng = super::super::SplitMix(seed);
         let mut u = || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
-        let mut v = View {
+        let mut v = Lanes {
             xs: vec![],
             ys: vec![],
             zs: vec![],
             wt: vec![],
-            max_abs: 0.0,
         };
         let mut s = Scratch::new(n);
         for k in 0..n {
@@ -1129,11 +1210,23 @@ mod kernel_tests {
             s.pz[k] = 1.0 + u();
             s.gx[k] = u();
         }
-        // exact zero residuals on some pixels (the ‖r‖ = 0 case)
+        // exact zero residuals on some pixels (the ‖r‖ = 0 case; exact in f16 too)
         for k in (3..n).step_by(7) {
+            let h = |x: f32| half::f16::from_f32(x).to_f32();
+            (v.xs[k], v.ys[k], v.zs[k]) = (h(v.xs[k]), h(v.ys[k]), h(v.zs[k]));
             (s.px[k], s.py[k], s.pz[k]) = (v.xs[k], v.ys[k], v.zs[k]);
         }
         (v, s)
+    }
+
+    fn to_f16(l: &Lanes<f32>) -> Lanes<u16> {
+        let h = |v: &[f32]| v.iter().map(|&x| half::f16::from_f32(x).to_bits()).collect();
+        Lanes {
+            xs: h(&l.xs),
+            ys: h(&l.ys),
+            zs: h(&l.zs),
+            wt: h(&l.wt),
+        }
     }
 
     fn sums(acc: &RowSums) -> Vec<f64> {
@@ -1141,7 +1234,8 @@ mod kernel_tests {
     }
 
     /// Every compiled row kernel against the generic one on odd lengths (tails of every size),
-    /// with zero residuals; AVX2 must match bit for bit, AVX-512 (rsqrt + Newton, FMA) to 1e-5.
+    /// f32 and f16 stores, with zero residuals; AVX2 must match bit for bit, AVX-512 (rsqrt +
+    /// Newton, FMA) to 1e-5; the f32 norm matches the f64 one.
     #[test]
     fn row_kernels_agree_with_the_generic_code() {
         let (a, b) = ([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], [0.0; 3]);
@@ -1160,19 +1254,27 @@ mod kernel_tests {
         }
         eprintln!("kernels under test besides the generic one: {}", kernels.len());
         for n in [1usize, 7, 8, 15, 16, 17, 33, 100, 515] {
-            for (aa, bb) in [(&a, &b), (&a2, &b2)] {
-                let (v, s0) = row_case(n, n as u64);
+            for (aa, bb, f16) in [(&a, &b, false), (&a2, &b2, false), (&a, &b, true), (&a2, &b2, true)] {
+                let (v32, s0) = row_case(n, n as u64);
+                let v16 = to_f16(&v32);
+                let run = |k: RowKernel, f32_norm: bool, s: &mut Scratch, aa: &[f32; 9], bb: &[f32; 3]| {
+                    if f16 {
+                        k.run_on(f32_norm, &v16, 0, 0, n, aa, bb, s, 0.37)
+                    } else {
+                        k.run_on(f32_norm, &v32, 0, 0, n, aa, bb, s, 0.37)
+                    }
+                };
                 let mut sg = Scratch::new(n);
                 sg.px.copy_from_slice(&s0.px);
                 sg.py.copy_from_slice(&s0.py);
                 sg.pz.copy_from_slice(&s0.pz);
                 sg.gx.copy_from_slice(&s0.gx);
-                let want = RowKernel::Generic.run(true, &v, 0, 0, n, aa, bb, &mut sg, 0.37);
+                let want = run(RowKernel::Generic, true, &mut sg, aa, bb);
                 let mut s64 = Scratch::new(n);
                 s64.px.copy_from_slice(&s0.px);
                 s64.py.copy_from_slice(&s0.py);
                 s64.pz.copy_from_slice(&s0.pz);
-                let want64 = RowKernel::Generic.run(false, &v, 0, 0, n, aa, bb, &mut s64, 0.37);
+                let want64 = run(RowKernel::Generic, false, &mut s64, aa, bb);
                 for (x, y) in sums(&want).iter().zip(sums(&want64)) {
                     assert!((x - y).abs() <= 1e-5 * (1.0 + y.abs()), "f32 vs f64 norm: {x} vs {y}");
                 }
@@ -1182,7 +1284,7 @@ mod kernel_tests {
                     sk.py.copy_from_slice(&s0.py);
                     sk.pz.copy_from_slice(&s0.pz);
                     sk.gx.copy_from_slice(&s0.gx);
-                    let got = kern.run(true, &v, 0, 0, n, aa, bb, &mut sk, 0.37);
+                    let got = run(kern, true, &mut sk, aa, bb);
                     let (gs, ws) = (sums(&got), sums(&want));
                     for (q, (x, y)) in gs.iter().zip(&ws).enumerate() {
                         assert!(x.is_finite(), "n {n} sum {q} not finite");
