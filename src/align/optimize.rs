@@ -834,69 +834,52 @@ pub(crate) fn evaluate(
     let focals: Vec<f64> = (0..n).map(|f| p.focal(f)).collect();
     let kernel = RowKernel::detect();
 
-    // split frames into contiguous blocks balanced by observation count
+    // Frames are handed out one at a time from a queue, most observations first (each frame's
+    // results depend on that frame alone, so the assignment to threads does not change any bit).
     let threads = if opts.threads == 0 {
         std::thread::available_parallelism().map(|v| v.get()).unwrap_or(1)
     } else {
         opts.threads
     }
     .clamp(1, n);
-    let total: usize = jobs.iter().map(|j| j.len()).sum();
-    let mut bounds = vec![0usize];
-    let mut acc = 0;
-    for (f, j) in jobs.iter().enumerate() {
-        acc += j.len();
-        if bounds.len() < threads && acc * threads >= total * bounds.len() && f + 1 < n {
-            bounds.push(f + 1);
-        }
-    }
-    bounds.push(n);
     let mut outs: Vec<Option<FrameOut>> = (0..n).map(|_| None).collect();
     {
-        let mut fv_rest: &mut [FrameVars] = &mut p.frames;
-        let mut out_rest: &mut [Option<FrameOut>] = &mut outs;
-        let mut grad_rest: Option<&mut [Vec<f32>]> = depth_grads.as_deref_mut().map(|g| g.as_mut_slice());
-        let jobs = &jobs;
-        let focals = &focals;
-        std::thread::scope(|sc| {
-            for t in 0..bounds.len() - 1 {
-                let (lo, hi) = (bounds[t], bounds[t + 1]);
-                let (fv, fr) = std::mem::take(&mut fv_rest).split_at_mut(hi - lo);
-                fv_rest = fr;
-                let (oc, or) = std::mem::take(&mut out_rest).split_at_mut(hi - lo);
-                out_rest = or;
-                let gchunk = match grad_rest.take() {
-                    Some(g) => {
-                        let (a, b) = g.split_at_mut(hi - lo);
-                        grad_rest = Some(b);
-                        Some(a)
-                    }
-                    None => None,
-                };
-                let work = move || {
-                    let mut s = Scratch::new(TILE_ROWS * store.w);
-                    let mut gchunk = gchunk;
-                    for (idx, f) in (lo..hi).enumerate() {
-                        let go = gchunk.as_deref_mut().map(|g| &mut g[idx]);
-                        oc[idx] = Some(frame_pass(
-                            store,
-                            &mut fv[idx],
-                            focals[f],
-                            &jobs[f],
-                            &mut s,
-                            scale,
-                            adam,
-                            go,
-                            kernel,
-                        ));
-                    }
-                };
-                if t + 2 == bounds.len() {
-                    work();
-                } else {
-                    sc.spawn(work);
-                }
+        type Item<'a> = (
+            usize,
+            &'a mut FrameVars,
+            &'a mut Option<FrameOut>,
+            Option<&'a mut Vec<f32>>,
+        );
+        let mut grads: Vec<Option<&mut Vec<f32>>> = match depth_grads.as_deref_mut() {
+            Some(g) => g.iter_mut().map(Some).collect(),
+            None => (0..n).map(|_| None).collect(),
+        };
+        let mut items: Vec<Item> = p
+            .frames
+            .iter_mut()
+            .zip(outs.iter_mut())
+            .zip(grads.iter_mut())
+            .enumerate()
+            .map(|(f, ((fv, o), g))| (f, fv, o, g.take()))
+            .collect();
+        items.sort_by_key(|it| std::cmp::Reverse(jobs[it.0].len()));
+        let queue = std::sync::Mutex::new(items.into_iter());
+        let (jobs, focals, queue) = (&jobs, &focals, &queue);
+        let work = move || {
+            let mut s = Scratch::new(TILE_ROWS * store.w);
+            loop {
+                let next = queue.lock().unwrap_or_else(|e| e.into_inner()).next();
+                let Some((f, fv, out, go)) = next else { break };
+                *out = Some(frame_pass(
+                    store, fv, focals[f], &jobs[f], &mut s, scale, adam, go, kernel,
+                ));
             }
+        };
+        std::thread::scope(|sc| {
+            for _ in 1..threads {
+                sc.spawn(work);
+            }
+            work();
         });
     }
     let outs: Vec<FrameOut> = outs.into_iter().map(|o| o.expect("every frame ran")).collect();
