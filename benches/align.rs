@@ -1,5 +1,6 @@
 //! `cargo bench --bench align [-- FRAMES H W ITERS GRAPH]`: global-alignment time on synthetic
-//! predictions (default 50 frames at 512×288, 300 iterations, swinstride-5-noncyclic, noise 0.2% of ‖point‖ per coordinate, env ALIGN_NOISE),
+//! predictions (default 50 frames at 512×288, 300 iterations, swinstride-5-noncyclic, noise 0.2% of ‖point‖ per coordinate, env ALIGN_NOISE;
+//! store precision env ALIGN_STORE = f16 (default) or f32),
 //! split into ingest (`add_pair`), MST init and Adam; prints the store size and peak RSS.
 
 use std::time::Instant;
@@ -21,8 +22,13 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(0.002);
     let sc = SynthScene::new(n, h, w, 0.8 * w.max(h) as f64, 1);
+    let store = std::env::var("ALIGN_STORE").unwrap_or_else(|_| "f16".into());
     let opts = AlignOptions {
         iters,
+        store: huprior3r::align::PointStore::parse(&store).unwrap_or_else(|e| {
+            eprintln!("{e}");
+            std::process::exit(1)
+        }),
         ..Default::default()
     };
     let threads = std::thread::available_parallelism().map(|v| v.get()).unwrap_or(1);
@@ -41,9 +47,9 @@ fn main() {
     }
     let ingest = t0.elapsed().as_secs_f64() - make;
     println!(
-        "store {:.2} GB ({} B/px/view); ingest {ingest:.2} s (synthesis {make:.1} s, not counted)",
+        "store {:.2} GB ({store}: {} B/px/view); ingest {ingest:.2} s (synthesis {make:.1} s, not counted)",
         al.store_bytes() as f64 / 1e9,
-        16
+        opts.store.bytes_per_pixel()
     );
     let t1 = Instant::now();
     let cpu0 = huprior3r::bench::process_cpu_seconds();
