@@ -148,6 +148,47 @@ fn reconstruct_bad_inputs() {
     // Priors given to a model without a prior branch.
     let r = run(&ok, &out, &["--mono-depth", ok.to_str().unwrap()]);
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("no depth-prior branch"));
+    // An unreadable frame is named.
+    let corrupt = dir.join("corrupt");
+    std::fs::create_dir_all(&corrupt).unwrap();
+    frames(&corrupt, 3, (64, 48));
+    std::fs::write(corrupt.join("frame1.png"), b"not a png").unwrap();
+    let cout = dir.join("cout");
+    let r = run(&corrupt, &cout, &[]);
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && e.contains("frame1.png"), "{e}");
+    assert!(!cout.join("summary.json").exists());
+    // A prior model whose mono-depth folder lacks one frame's file: the frame and the file are named.
+    let mono = dir.join("mono");
+    std::fs::create_dir_all(&mono).unwrap();
+    for k in [0, 2] {
+        image::ImageBuffer::<image::Luma<u16>, _>::from_fn(64, 48, |x, y| image::Luma([1000 + (x + y) as u16]))
+            .save(mono.join(format!("frame{k}.png")))
+            .unwrap();
+    }
+    let pout = dir.join("pout");
+    let three = dir.join("three");
+    std::fs::create_dir_all(&three).unwrap();
+    frames(&three, 3, (64, 48));
+    let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+        .arg("reconstruct")
+        .arg("--model")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/huprior3r_tiny_ffm"))
+        .arg("--frames")
+        .arg(&three)
+        .arg("-o")
+        .arg(&pout)
+        .arg("--mono-depth")
+        .arg(&mono)
+        .args(["--depth-scale", "0.001", "--quiet"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        !r.status.success() && e.contains("frame1.png") && e.contains("no mono depth `frame1.npy` or `frame1.png`"),
+        "{e}"
+    );
+    assert!(!pout.join("summary.json").exists());
 }
 
 #[test]
