@@ -390,8 +390,8 @@ impl Device {
             s,
             "  max_storage_buffer_binding_size   {} ({:.1} MiB){}",
             l.max_storage_buffer_binding_size,
-            mib(l.max_storage_buffer_binding_size as u64),
-            if self.inner.binding_limit < l.max_storage_buffer_binding_size as u64 {
+            mib(l.max_storage_buffer_binding_size),
+            if self.inner.binding_limit < l.max_storage_buffer_binding_size {
                 format!(", planner limited to {}", self.inner.binding_limit)
             } else {
                 String::new()

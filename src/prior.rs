@@ -929,10 +929,7 @@ fn cv_resize(src: &HostTensor, dw: usize, dh: usize, interp: Interp) -> Vec<f32>
 /// shrinks, `INTER_CUBIC` otherwise, nothing when the size is unchanged — then the same centre crop as
 /// the RGB. Returns `[h, w, C]` of the crop. Errors: not a non-empty 3-D map, or an empty crop.
 pub fn resize_points_to_network(pts: &HostTensor, size: usize) -> Result<HostTensor> {
-    if pts.shape.len() != 3
-        || pts.shape.iter().any(|&d| d == 0)
-        || pts.data.len() != pts.shape.iter().product::<usize>()
-    {
+    if pts.shape.len() != 3 || pts.shape.contains(&0) || pts.data.len() != pts.shape.iter().product::<usize>() {
         return Err(input_err(
             "point map",
             format!("expected a non-empty [H, W, C] point map, got shape {:?}", pts.shape),

@@ -850,7 +850,7 @@ pub(crate) fn evaluate(
             &'a mut Option<FrameOut>,
             Option<&'a mut Vec<f32>>,
         );
-        let mut grads: Vec<Option<&mut Vec<f32>>> = match depth_grads.as_deref_mut() {
+        let mut grads: Vec<Option<&mut Vec<f32>>> = match depth_grads.as_mut() {
             Some(g) => g.iter_mut().map(Some).collect(),
             None => (0..n).map(|_| None).collect(),
         };

@@ -113,7 +113,7 @@ impl Executable {
     pub fn compile(device: &Device, g: &Graph, opts: &ExecOptions) -> Result<Executable> {
         let t0 = Instant::now();
         let align = device.storage_alignment();
-        if opts.guard_bytes % align != 0 {
+        if !opts.guard_bytes.is_multiple_of(align) {
             return Err(Error::Other(format!(
                 "guard_bytes {} is not a multiple of the storage offset alignment {align}",
                 opts.guard_bytes

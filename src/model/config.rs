@@ -265,7 +265,7 @@ impl Config {
                     self.dec_depth
                 )));
             }
-            if p.fusion == Fusion::Ffm && self.dec_embed_dim % (4 * FFM_HEADS) != 0 {
+            if p.fusion == Fusion::Ffm && !self.dec_embed_dim.is_multiple_of(4 * FFM_HEADS) {
                 return Err(Error::Other(format!(
                     "{what}: the FFM's {FFM_HEADS}-head attention needs dec_embed_dim divisible by {}, got {}",
                     4 * FFM_HEADS,

@@ -137,7 +137,7 @@ impl Op for Attention {
         // offset is a row start (a multiple of 16 bytes; 8 for positions) modulo the storage
         // alignment, a power of two.
         debug_assert!(
-            qb % 4 == 0 && ch.out_off % 4 == 0 && c % 4 == 0 && pb % 2 == 0,
+            qb % 4 == 0 && ch.out_off.is_multiple_of(4) && c.is_multiple_of(4) && pb % 2 == 0,
             "attention: misaligned chunk offsets q {qb}, out {}, qpos {pb}",
             ch.out_off
         );

@@ -122,7 +122,7 @@ const CPU_PIX: usize = 16;
 /// Channel band of the CPU kernels: 256 (the `_wide` kernels, 8 vec4 per lane) when it divides
 /// Cout, else 128 (4 vec4 per lane), so the network's 128/384-channel maps waste no lanes.
 fn cpu_band(cout: usize) -> usize {
-    if cout % 256 == 0 {
+    if cout.is_multiple_of(256) {
         256
     } else {
         128
@@ -146,7 +146,7 @@ fn conv_kernel(file: &'static str, tuning: Tuning, dt: DType, cout: usize) -> Ke
     let k = Kernel::new(file, entry).with("W_F16", (dt == DType::F16) as u32);
     match tuning {
         // Cout % 4 == 0: the weights are also read as vectors of 4 (bindings 5 and 6).
-        Tuning::Cpu => k.with("W_VEC", (cout % 4 == 0) as u32),
+        Tuning::Cpu => k.with("W_VEC", cout.is_multiple_of(4) as u32),
         Tuning::Gpu => k,
     }
 }

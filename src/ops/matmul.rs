@@ -46,7 +46,7 @@ impl MatMul {
             Tuning::Gpu => Kernel::new("matmul", "matmul_gpu"),
         };
         k.with("W_F16", (self.w_dtype == DType::F16) as u32)
-            .with("W_VEC", (self.n % 4 == 0) as u32)
+            .with("W_VEC", self.n.is_multiple_of(4) as u32)
     }
     fn input_index(&self) -> (Option<usize>, Option<usize>) {
         let b = self.bias.then_some(2);
@@ -128,7 +128,7 @@ impl Op for MatMul {
             Tuning::Cpu => m.div_ceil(CPU_ROWS) * self.n.div_ceil(CPU_BAND),
             Tuning::Gpu => m.div_ceil(GPU_TILE) * self.n.div_ceil(GPU_TILE),
         };
-        let a_vec = self.k % 4 == 0 && off_a % 4 == 0;
+        let a_vec = self.k.is_multiple_of(4) && off_a.is_multiple_of(4);
         vec![Launch {
             kernel: self.kernel(tuning, a_vec),
             params,

@@ -169,7 +169,7 @@ impl Params {
         self
     }
     pub fn bytes(mut self) -> Vec<u8> {
-        while self.0.len() % 16 != 0 || self.0.is_empty() {
+        while !self.0.len().is_multiple_of(16) || self.0.is_empty() {
             self.0.push(0);
         }
         self.0

@@ -139,11 +139,11 @@ pub(crate) fn check_pos(g: &Graph, pos: TensorId, rows: usize) -> std::result::R
 
 /// Checks a head split `c = heads · dh` with `dh % 4 == 0`; returns dh.
 pub(crate) fn check_heads(c: usize, heads: usize) -> std::result::Result<usize, String> {
-    if heads == 0 || c % heads != 0 {
+    if heads == 0 || !c.is_multiple_of(heads) {
         return Err(format!("{c} channels do not split into {heads} heads"));
     }
     let dh = c / heads;
-    if dh % 4 != 0 {
+    if !dh.is_multiple_of(4) {
         return Err(format!(
             "head dim {dh} (= {c} channels / {heads} heads) must be a multiple of 4 for RoPE2D"
         ));
