@@ -205,6 +205,7 @@ fn exp_f32(x: f32) -> f32 {
 }
 
 /// Per-thread scratch of one tile: camera points and their gradients.
+#[derive(Clone)]
 struct Scratch {
     px: Vec<f32>,
     py: Vec<f32>,
@@ -302,47 +303,48 @@ fn norm3_f64(dx: f32, dy: f32, dz: f32) -> f32 {
     (x * x + y * y + z * z).sqrt() as f32
 }
 
+/// One row-kernel call: an observation's view pixels `q0..q0 + n` against tile pixels
+/// `t0..t0 + n`, the affine (A, b) on stored coordinates and the loss scale.
+#[derive(Clone, Copy)]
+struct RowCall {
+    q0: usize,
+    t0: usize,
+    n: usize,
+    a: [f32; 9],
+    b: [f32; 3],
+    scale: f32,
+}
+
+impl RowCall {
+    /// The view's x, y, z, w over this call's pixels.
+    #[inline(always)]
+    fn view<'v, T>(&self, v: &'v Lanes<T>) -> [&'v [T]; 4] {
+        let r = self.q0..self.q0 + self.n;
+        [&v.xs[r.clone()], &v.ys[r.clone()], &v.zs[r.clone()], &v.wt[r]]
+    }
+}
+
 /// One observation over `n` pixels: view pixels `q0..q0 + n`, tile pixels `t0..t0 + n`. Adds the
 /// residual gradient into the tile's g and returns the row's lane partials. `F32_NORM` picks the
 /// f32 norm (callers check [`F32_NORM_SAFE`]); both forms give ‖r‖ to f32 rounding.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn obs_row_body<T: Elem, const F32_NORM: bool>(
-    v: &Lanes<T>,
-    q0: usize,
-    t0: usize,
-    n: usize,
-    a: &[f32; 9],
-    b: &[f32; 3],
-    s: &mut Scratch,
-    scale: f32,
-) -> RowSums {
+fn obs_row_body<T: Elem, const F32_NORM: bool>(v: &Lanes<T>, c: RowCall, s: &mut Scratch) -> RowSums {
     let mut acc: RowSums = [[0f32; LANES]; 13];
-    obs_row_from::<T, F32_NORM>(v, q0, t0, n, a, b, s, scale, 0, &mut acc);
+    obs_row_from::<T, F32_NORM>(v, c, s, 0, &mut acc);
     acc
 }
 
 /// [`obs_row_body`] from pixel `from` on (a multiple of LANES, or the tail), into `acc`.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn obs_row_from<T: Elem, const F32_NORM: bool>(
     v: &Lanes<T>,
-    q0: usize,
-    t0: usize,
-    n: usize,
-    a: &[f32; 9],
-    b: &[f32; 3],
+    c: RowCall,
     s: &mut Scratch,
-    scale: f32,
     from: usize,
     acc: &mut RowSums,
 ) {
-    let (xs, ys, zs, wt) = (
-        &v.xs[q0..q0 + n],
-        &v.ys[q0..q0 + n],
-        &v.zs[q0..q0 + n],
-        &v.wt[q0..q0 + n],
-    );
+    let RowCall { t0, n, a, b, scale, .. } = c;
+    let [xs, ys, zs, wt] = c.view(v);
     let (px, py, pz) = (&s.px[t0..t0 + n], &s.py[t0..t0 + n], &s.pz[t0..t0 + n]);
     let (gxs, gys, gzs) = (&mut s.gx[t0..t0 + n], &mut s.gy[t0..t0 + n], &mut s.gz[t0..t0 + n]);
     // a macro, not a closure: the lane body must inline into the vectorised loop
@@ -398,28 +400,14 @@ fn obs_row_from<T: Elem, const F32_NORM: bool>(
 /// Lanes l and l + 8 are summed into partial l; the tail (< 16 pixels) is the generic code.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,f16c,fma,avx512f")]
-#[allow(clippy::too_many_arguments)]
-fn obs_row_avx512<T: Elem, const F32_NORM: bool>(
-    v: &Lanes<T>,
-    q0: usize,
-    t0: usize,
-    n: usize,
-    a: &[f32; 9],
-    b: &[f32; 3],
-    s: &mut Scratch,
-    scale: f32,
-) -> RowSums {
+fn obs_row_avx512<T: Elem, const F32_NORM: bool>(v: &Lanes<T>, c: RowCall, s: &mut Scratch) -> RowSums {
     use std::arch::x86_64::*;
     if !F32_NORM {
-        return obs_row_body::<T, false>(v, q0, t0, n, a, b, s, scale);
+        return obs_row_body::<T, false>(v, c, s);
     }
     const W: usize = 16;
-    let (xs, ys, zs, wt) = (
-        &v.xs[q0..q0 + n],
-        &v.ys[q0..q0 + n],
-        &v.zs[q0..q0 + n],
-        &v.wt[q0..q0 + n],
-    );
+    let RowCall { t0, n, a, b, scale, .. } = c;
+    let [xs, ys, zs, wt] = c.view(v);
     let (px, py, pz) = (&s.px[t0..t0 + n], &s.py[t0..t0 + n], &s.pz[t0..t0 + n]);
     let body = n / W * W;
     let mut acc = [_mm512_setzero_ps(); 13];
@@ -482,7 +470,7 @@ fn obs_row_avx512<T: Elem, const F32_NORM: bool>(
             o[l] = t[l] + t[l + LANES];
         }
     }
-    obs_row_from::<T, true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
+    obs_row_from::<T, true>(v, c, s, body, &mut out);
     out
 }
 
@@ -491,28 +479,14 @@ fn obs_row_avx512<T: Elem, const F32_NORM: bool>(
 /// so both give the same bits. The rare f64-norm case stays scalar.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,f16c")]
-#[allow(clippy::too_many_arguments)]
-fn obs_row_avx2<T: Elem, const F32_NORM: bool>(
-    v: &Lanes<T>,
-    q0: usize,
-    t0: usize,
-    n: usize,
-    a: &[f32; 9],
-    b: &[f32; 3],
-    s: &mut Scratch,
-    scale: f32,
-) -> RowSums {
+fn obs_row_avx2<T: Elem, const F32_NORM: bool>(v: &Lanes<T>, c: RowCall, s: &mut Scratch) -> RowSums {
     use std::arch::x86_64::*;
     const { assert!(LANES == 8) };
     if !F32_NORM {
-        return obs_row_body::<T, false>(v, q0, t0, n, a, b, s, scale);
+        return obs_row_body::<T, false>(v, c, s);
     }
-    let (xs, ys, zs, wt) = (
-        &v.xs[q0..q0 + n],
-        &v.ys[q0..q0 + n],
-        &v.zs[q0..q0 + n],
-        &v.wt[q0..q0 + n],
-    );
+    let RowCall { t0, n, a, b, scale, .. } = c;
+    let [xs, ys, zs, wt] = c.view(v);
     let (px, py, pz) = (&s.px[t0..t0 + n], &s.py[t0..t0 + n], &s.pz[t0..t0 + n]);
     let body = n / LANES * LANES;
     let mut acc = [_mm256_setzero_ps(); 13];
@@ -579,7 +553,7 @@ fn obs_row_avx2<T: Elem, const F32_NORM: bool>(
         // SAFETY: o is 8 f32.
         unsafe { _mm256_storeu_ps(o.as_mut_ptr(), r) };
     }
-    obs_row_from::<T, true>(v, q0, t0, n, a, b, s, scale, body, &mut out);
+    obs_row_from::<T, true>(v, c, s, body, &mut out);
     out
 }
 
@@ -609,51 +583,27 @@ impl RowKernel {
     }
 
     #[inline]
-    #[allow(clippy::too_many_arguments)]
-    fn run(
-        self,
-        f32_norm: bool,
-        v: &View,
-        q0: usize,
-        t0: usize,
-        n: usize,
-        a: &[f32; 9],
-        b: &[f32; 3],
-        s: &mut Scratch,
-        scale: f32,
-    ) -> RowSums {
+    fn run(self, f32_norm: bool, v: &View, c: RowCall, s: &mut Scratch) -> RowSums {
         match &v.data {
-            ViewData::F32(l) => self.run_on(f32_norm, l, q0, t0, n, a, b, s, scale),
-            ViewData::F16(l) => self.run_on(f32_norm, l, q0, t0, n, a, b, s, scale),
+            ViewData::F32(l) => self.run_on(f32_norm, l, c, s),
+            ViewData::F16(l) => self.run_on(f32_norm, l, c, s),
         }
     }
 
     #[inline]
-    #[allow(clippy::too_many_arguments)]
-    fn run_on<T: Elem>(
-        self,
-        f32_norm: bool,
-        v: &Lanes<T>,
-        q0: usize,
-        t0: usize,
-        n: usize,
-        a: &[f32; 9],
-        b: &[f32; 3],
-        s: &mut Scratch,
-        scale: f32,
-    ) -> RowSums {
+    fn run_on<T: Elem>(self, f32_norm: bool, v: &Lanes<T>, c: RowCall, s: &mut Scratch) -> RowSums {
         match (self, f32_norm) {
-            (RowKernel::Generic, true) => obs_row_body::<T, true>(v, q0, t0, n, a, b, s, scale),
-            (RowKernel::Generic, false) => obs_row_body::<T, false>(v, q0, t0, n, a, b, s, scale),
+            (RowKernel::Generic, true) => obs_row_body::<T, true>(v, c, s),
+            (RowKernel::Generic, false) => obs_row_body::<T, false>(v, c, s),
             // SAFETY: `detect` chose a SIMD kernel only after checking the CPU has its features.
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx2, true) => unsafe { obs_row_avx2::<T, true>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx2, true) => unsafe { obs_row_avx2::<T, true>(v, c, s) },
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx2, false) => unsafe { obs_row_avx2::<T, false>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx2, false) => unsafe { obs_row_avx2::<T, false>(v, c, s) },
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx512, true) => unsafe { obs_row_avx512::<T, true>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx512, true) => unsafe { obs_row_avx512::<T, true>(v, c, s) },
             #[cfg(target_arch = "x86_64")]
-            (RowKernel::Avx512, false) => unsafe { obs_row_avx512::<T, false>(v, q0, t0, n, a, b, s, scale) },
+            (RowKernel::Avx512, false) => unsafe { obs_row_avx512::<T, false>(v, c, s) },
         }
     }
 }
@@ -730,7 +680,15 @@ fn frame_pass(
             let v = &store.views[job.view];
             let o = &mut obs[ji];
             for r in r0..r1 {
-                let acc = kernel.run(f32_norm, v, r * w, (r - r0) * w, w, &a_stored[ji], &job.b, s, scale);
+                let call = RowCall {
+                    q0: r * w,
+                    t0: (r - r0) * w,
+                    n: w,
+                    a: a_stored[ji],
+                    b: job.b,
+                    scale,
+                };
+                let acc = kernel.run(f32_norm, v, call, s);
                 o.loss += sum(&acc[0]);
                 for d in 0..9 {
                     o.ga[d] += sum(&acc[1 + d]);
@@ -1240,34 +1198,30 @@ mod kernel_tests {
             for (aa, bb, f16) in [(&a, &b, false), (&a2, &b2, false), (&a, &b, true), (&a2, &b2, true)] {
                 let (v32, s0) = row_case(n, n as u64);
                 let v16 = to_f16(&v32);
-                let run = |k: RowKernel, f32_norm: bool, s: &mut Scratch, aa: &[f32; 9], bb: &[f32; 3]| {
+                let call = RowCall {
+                    q0: 0,
+                    t0: 0,
+                    n,
+                    a: *aa,
+                    b: *bb,
+                    scale: 0.37,
+                };
+                let run = |k: RowKernel, f32_norm: bool, s: &mut Scratch| {
                     if f16 {
-                        k.run_on(f32_norm, &v16, 0, 0, n, aa, bb, s, 0.37)
+                        k.run_on(f32_norm, &v16, call, s)
                     } else {
-                        k.run_on(f32_norm, &v32, 0, 0, n, aa, bb, s, 0.37)
+                        k.run_on(f32_norm, &v32, call, s)
                     }
                 };
-                let mut sg = Scratch::new(n);
-                sg.px.copy_from_slice(&s0.px);
-                sg.py.copy_from_slice(&s0.py);
-                sg.pz.copy_from_slice(&s0.pz);
-                sg.gx.copy_from_slice(&s0.gx);
-                let want = run(RowKernel::Generic, true, &mut sg, aa, bb);
-                let mut s64 = Scratch::new(n);
-                s64.px.copy_from_slice(&s0.px);
-                s64.py.copy_from_slice(&s0.py);
-                s64.pz.copy_from_slice(&s0.pz);
-                let want64 = run(RowKernel::Generic, false, &mut s64, aa, bb);
+                let mut sg = s0.clone();
+                let want = run(RowKernel::Generic, true, &mut sg);
+                let want64 = run(RowKernel::Generic, false, &mut s0.clone());
                 for (x, y) in sums(&want).iter().zip(sums(&want64)) {
                     assert!((x - y).abs() <= 1e-5 * (1.0 + y.abs()), "f32 vs f64 norm: {x} vs {y}");
                 }
                 for &(kern, tol) in &kernels {
-                    let mut sk = Scratch::new(n);
-                    sk.px.copy_from_slice(&s0.px);
-                    sk.py.copy_from_slice(&s0.py);
-                    sk.pz.copy_from_slice(&s0.pz);
-                    sk.gx.copy_from_slice(&s0.gx);
-                    let got = run(kern, true, &mut sk, aa, bb);
+                    let mut sk = s0.clone();
+                    let got = run(kern, true, &mut sk);
                     let (gs, ws) = (sums(&got), sums(&want));
                     for (q, (x, y)) in gs.iter().zip(&ws).enumerate() {
                         assert!(x.is_finite(), "n {n} sum {q} not finite");
