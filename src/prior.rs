@@ -396,6 +396,19 @@ pub fn fit_scale_shift_isa(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams
     Some(fit_points(&p, n_invalid, params, isa))
 }
 
+/// One RANSAC sample (huprior3r.md §2): two indices from the seeded stream, the line through them;
+/// None for a degenerate sample (same index, same x, non-finite model), which still uses its draw.
+fn sample_model(rng: &mut Rng, p: &Points, n: usize) -> Option<(f64, f64)> {
+    let i = (rng.next_u64() % n as u64) as usize;
+    let j = (rng.next_u64() % n as u64) as usize;
+    if i == j || p.x[i] == p.x[j] {
+        return None;
+    }
+    let s = (p.y[j] - p.y[i]) / (p.x[j] - p.x[i]);
+    let b = p.y[i] - s * p.x[i];
+    (s.is_finite() && b.is_finite()).then_some((s, b))
+}
+
 fn fit_points(p: &Points, n_invalid: usize, params: &RansacParams, isa: Isa) -> Fit {
     let n = p.x.len();
     let tau = params.tau;
@@ -412,14 +425,7 @@ fn fit_points(p: &Points, n_invalid: usize, params: &RansacParams, isa: Isa) -> 
     let mut rng = Rng::new(params.seed);
     let mut models: Vec<(usize, f64, f64, usize)> = Vec::with_capacity(params.iters.min(1 << 20));
     for t in 0..params.iters {
-        let i = (rng.next_u64() % n as u64) as usize;
-        let j = (rng.next_u64() % n as u64) as usize;
-        if i == j || p.x[i] == p.x[j] {
-            continue;
-        }
-        let s = (p.y[j] - p.y[i]) / (p.x[j] - p.x[i]);
-        let b = p.y[i] - s * p.x[i];
-        if s.is_finite() && b.is_finite() {
+        if let Some((s, b)) = sample_model(&mut rng, p, n) {
             models.push((t, s, b, 0));
         }
     }
@@ -528,16 +534,9 @@ pub fn fit_scale_shift_reference(d_mono: &[f32], d_smpl: &[f32], params: &Ransac
     let mut rng = Rng::new(params.seed);
     let mut best: Option<(usize, f64, f64, usize, f64)> = None;
     for t in 0..params.iters {
-        let i = (rng.next_u64() % n as u64) as usize;
-        let j = (rng.next_u64() % n as u64) as usize;
-        if i == j || p.x[i] == p.x[j] {
+        let Some((s, b)) = sample_model(&mut rng, &p, n) else {
             continue;
-        }
-        let s = (p.y[j] - p.y[i]) / (p.x[j] - p.x[i]);
-        let b = p.y[i] - s * p.x[i];
-        if !(s.is_finite() && b.is_finite()) {
-            continue;
-        }
+        };
         let c = count_exact(&p.x, &p.y, s, b, tau);
         let sum = inlier_residual_sum(&p, s, b, tau);
         if c > 0 && best.is_none_or(|bb| c > bb.3 || (c == bb.3 && sum < bb.4)) {
