@@ -3,7 +3,7 @@
 //! pair; a batched reconstruction writes the same bytes as an unbatched one and resumes.
 
 mod common;
-use common::fixture;
+use common::{fixture, scratch, write_frames};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
@@ -127,24 +127,6 @@ fn bad_batches_name_the_pair() {
     assert!(e.contains("at least one pair"), "{e}");
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("huprior3r-batch-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn frames(dir: &Path, n: usize, size: (u32, u32)) {
-    let mut rng = Rng::new(31);
-    for k in 0..n {
-        let img = image::RgbImage::from_fn(size.0, size.1, |x, y| {
-            let t = rng.range(0.0, 30.0) as u8;
-            image::Rgb([(x * 3 + k as u32 * 5) as u8 ^ t, (y * 4) as u8, (x + 2 * y) as u8])
-        });
-        img.save(dir.join(format!("frame{k}.png"))).unwrap();
-    }
-}
-
 fn run(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_huprior3r"))
         .arg("reconstruct")
@@ -186,10 +168,10 @@ fn outputs(out: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn batched_reconstruct_matches_unbatched_and_resumes() {
-    let dir = scratch("rec");
+    let dir = scratch("batch", "rec");
     let fr = dir.join("frames");
     std::fs::create_dir_all(&fr).unwrap();
-    frames(&fr, 4, (64, 48));
+    write_frames(&fr, 4, (64, 48));
     let one = dir.join("one");
     let r = run(&fr, &one, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));

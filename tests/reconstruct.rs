@@ -6,28 +6,11 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use huprior3r::reconstruct::natural_cmp;
-use huprior3r::tensor::Rng;
+mod common;
+use common::{scratch, write_frames};
 
 fn model() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("huprior3r-reconstruct-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn frames(dir: &Path, n: usize, size: (u32, u32)) {
-    let mut rng = Rng::new(31);
-    for k in 0..n {
-        let img = image::RgbImage::from_fn(size.0, size.1, |x, y| {
-            let t = rng.range(0.0, 30.0) as u8;
-            image::Rgb([(x * 3 + k as u32 * 5) as u8 ^ t, (y * 4) as u8, (x + 2 * y) as u8])
-        });
-        img.save(dir.join(format!("frame{k}.png"))).unwrap();
-    }
 }
 
 fn run(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
@@ -47,10 +30,10 @@ fn run(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
 
 #[test]
 fn frames_reconstruct_and_a_rerun_resumes_from_the_cache() {
-    let dir = scratch("ok");
+    let dir = scratch("reconstruct", "ok");
     let fr = dir.join("frames");
     std::fs::create_dir_all(&fr).unwrap();
-    frames(&fr, 4, (64, 48));
+    write_frames(&fr, 4, (64, 48));
     let out = dir.join("out");
     let r = run(&fr, &out, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
@@ -112,16 +95,16 @@ fn frames_reconstruct_and_a_rerun_resumes_from_the_cache() {
 
 #[test]
 fn reconstruct_bad_inputs() {
-    let dir = scratch("bad");
+    let dir = scratch("reconstruct", "bad");
     let one = dir.join("one");
     std::fs::create_dir_all(&one).unwrap();
-    frames(&one, 1, (64, 48));
+    write_frames(&one, 1, (64, 48));
     let out = dir.join("out");
     let r = run(&one, &out, &[]);
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("at least 2"));
     let mixed = dir.join("mixed");
     std::fs::create_dir_all(&mixed).unwrap();
-    frames(&mixed, 2, (64, 48));
+    write_frames(&mixed, 2, (64, 48));
     image::RgbImage::new(48, 64).save(mixed.join("frame9.png")).unwrap();
     let r = run(&mixed, &out, &[]);
     let e = String::from_utf8_lossy(&r.stderr);
@@ -133,7 +116,7 @@ fn reconstruct_bad_inputs() {
     std::fs::write(&file, "x").unwrap();
     let ok = dir.join("ok");
     std::fs::create_dir_all(&ok).unwrap();
-    frames(&ok, 2, (64, 48));
+    write_frames(&ok, 2, (64, 48));
     let r = run(&ok, &file, &[]);
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("not a folder"));
     // A video file: decoded with ffmpeg when it is on PATH, otherwise a clear error.
@@ -151,7 +134,7 @@ fn reconstruct_bad_inputs() {
     // An unreadable frame is named.
     let corrupt = dir.join("corrupt");
     std::fs::create_dir_all(&corrupt).unwrap();
-    frames(&corrupt, 3, (64, 48));
+    write_frames(&corrupt, 3, (64, 48));
     std::fs::write(corrupt.join("frame1.png"), b"not a png").unwrap();
     let cout = dir.join("cout");
     let r = run(&corrupt, &cout, &[]);
@@ -169,7 +152,7 @@ fn reconstruct_bad_inputs() {
     let pout = dir.join("pout");
     let three = dir.join("three");
     std::fs::create_dir_all(&three).unwrap();
-    frames(&three, 3, (64, 48));
+    write_frames(&three, 3, (64, 48));
     let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
         .arg("reconstruct")
         .arg("--model")
@@ -203,10 +186,10 @@ fn natural_sort() {
 /// name is an error naming the flag, with nothing written.
 #[test]
 fn log_levels_and_the_alignment_store() {
-    let dir = scratch("log");
+    let dir = scratch("reconstruct", "log");
     let fr = dir.join("frames");
     std::fs::create_dir_all(&fr).unwrap();
-    frames(&fr, 3, (64, 48));
+    write_frames(&fr, 3, (64, 48));
     let out = dir.join("quiet");
     let r = run(&fr, &out, &[]);
     assert!(r.status.success());

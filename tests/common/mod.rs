@@ -1,4 +1,5 @@
-//! Helpers shared by the network tests: fixture paths and the golden files' NCHW images.
+//! Helpers shared by the tests: fixture paths, the golden files' NCHW images, scratch folders and
+//! synthetic frame folders.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -20,4 +21,24 @@ pub fn nchw_to_hwc(t: &HostTensor) -> HostTensor {
         }
     }
     HostTensor::new(&[h, w, 3], d).unwrap()
+}
+
+/// A fresh empty folder `$TMP/huprior3r-<test>-<pid>-<name>`.
+pub fn scratch(test: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("huprior3r-{test}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `n` seeded noisy gradient frames `frame{k}.png` of `size` (w, h) in `dir`.
+pub fn write_frames(dir: &Path, n: usize, size: (u32, u32)) {
+    let mut rng = huprior3r::tensor::Rng::new(31);
+    for k in 0..n {
+        let img = image::RgbImage::from_fn(size.0, size.1, |x, y| {
+            let t = rng.range(0.0, 30.0) as u8;
+            image::Rgb([(x * 3 + k as u32 * 5) as u8 ^ t, (y * 4) as u8, (x + 2 * y) as u8])
+        });
+        img.save(dir.join(format!("frame{k}.png"))).unwrap();
+    }
 }
