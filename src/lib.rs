@@ -8,6 +8,7 @@
 
 pub mod align;
 pub mod bench;
+pub mod decode;
 pub mod demo;
 pub mod depth_io;
 pub mod device;

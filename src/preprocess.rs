@@ -1,7 +1,8 @@
 //! Image → network input, exactly as DUSt3R's `load_images` does it (network.md §2.1).
 //!
 //! Steps: decode (PNG/JPEG) → apply the EXIF orientation (PIL `exif_transpose`) → RGB8
-//! (PIL `convert('RGB')`: alpha is dropped, grey is replicated) → resize → centre crop →
+//! (PIL `convert('RGB')`: alpha is dropped, grey is replicated; bit-identical to Pillow, see
+//! [`crate::decode`]) → resize → centre crop →
 //! `x = (p/255 − 0.5)/0.5` per channel, channels-last `[H, W, 3]` f32 in RGB order.
 //!
 //! Resize rule (`_resize_pil_image`): with `L` the target long edge and `S = max(W, H)`,
@@ -20,17 +21,16 @@
 //! empty, under 16 px, or not a multiple of 16 px in either dimension (the patch embed needs
 //! multiples of 16). Nothing here panics on bad input.
 
-use std::io::Cursor;
 use std::path::Path;
 
 use image::imageops::FilterType;
-use image::{DynamicImage, ImageDecoder, ImageReader, RgbImage};
+use image::RgbImage;
 
 use crate::error::{Error, Result};
 use crate::tensor::HostTensor;
 
 /// Refuse resizes above this many pixels (64 Mpx, 192 MiB of RGB8) rather than allocate them.
-const MAX_RESIZED_PIXELS: usize = 1 << 26;
+const MAX_RESIZED_PIXELS: usize = crate::decode::MAX_PIXELS;
 
 /// The network input of one image.
 #[derive(Clone, Debug, PartialEq)]
@@ -219,90 +219,8 @@ pub fn load_image(path: &Path, size: usize) -> Result<Preprocessed> {
     preprocess_named(&img, size, &name)
 }
 
-/// Decode by content (not by extension), apply the EXIF orientation, convert to RGB8.
+/// Decode by content (not by extension), apply the EXIF orientation, convert to RGB8, exactly as
+/// Pillow does for `load_images` (see [`crate::decode`]).
 fn decode(bytes: &[u8], name: &str) -> Result<RgbImage> {
-    if bytes.is_empty() {
-        return Err(input_err(name, "file is empty, not an image"));
-    }
-    let reader = ImageReader::new(Cursor::new(bytes))
-        .with_guessed_format()
-        .map_err(|e| input_err(name, format!("cannot read: {e}")))?;
-    let fmt = match reader.format() {
-        Some(f @ (image::ImageFormat::Png | image::ImageFormat::Jpeg)) => f,
-        Some(f) => {
-            return Err(input_err(
-                name,
-                format!("{f:?} images are not supported (PNG or JPEG expected)"),
-            ))
-        }
-        None => return Err(input_err(name, "not a PNG or JPEG image (unrecognised file contents)")),
-    };
-    if fmt == image::ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
-        // The JPEG decoder fills a cut-off scan with grey; PIL refuses such files ("image file is truncated").
-        return Err(input_err(
-            name,
-            "JPEG file is truncated (no end-of-image marker after the last scan)",
-        ));
-    }
-    let mut decoder = reader
-        .into_decoder()
-        .map_err(|e| input_err(name, format!("cannot decode {fmt:?} image: {e}")))?;
-    // A damaged EXIF block only loses the orientation; the pixels decide success below.
-    let orientation = decoder
-        .orientation()
-        .unwrap_or(image::metadata::Orientation::NoTransforms);
-    let mut img = DynamicImage::from_decoder(decoder).map_err(|e| {
-        input_err(
-            name,
-            format!("cannot decode {fmt:?} image (damaged or truncated?): {e}"),
-        )
-    })?;
-    img.apply_orientation(orientation);
-    Ok(img.into_rgb8())
-}
-
-/// Walk the JPEG marker segments from SOI and report whether an EOI marker is reached, skipping
-/// entropy-coded data after each SOS (where `FF 00` is a stuffed byte and `FF D0..D7` are restart
-/// markers). Thumbnails inside APP segments are skipped with their segment, so their EOI does not count.
-fn jpeg_is_complete(b: &[u8]) -> bool {
-    if b.len() < 4 || b[0] != 0xFF || b[1] != 0xD8 {
-        return false;
-    }
-    let mut i = 2;
-    loop {
-        // Find the next marker (allowing fill bytes FF FF ...).
-        if i >= b.len() || b[i] != 0xFF {
-            return false;
-        }
-        while i < b.len() && b[i] == 0xFF {
-            i += 1;
-        }
-        let Some(&m) = b.get(i) else { return false };
-        i += 1;
-        match m {
-            0xD9 => return true,
-            0x01 | 0xD0..=0xD7 => continue,
-            _ => {}
-        }
-        let (Some(&hi), Some(&lo)) = (b.get(i), b.get(i + 1)) else {
-            return false;
-        };
-        let len = u16::from_be_bytes([hi, lo]) as usize;
-        if len < 2 {
-            return false;
-        }
-        i += len;
-        if m == 0xDA {
-            // Entropy-coded data runs until a marker that is neither stuffing nor a restart.
-            loop {
-                if i + 1 >= b.len() {
-                    return false;
-                }
-                if b[i] == 0xFF && b[i + 1] != 0x00 && !(0xD0..=0xD7).contains(&b[i + 1]) && b[i + 1] != 0xFF {
-                    break;
-                }
-                i += 1;
-            }
-        }
-    }
+    crate::decode::decode_image_bytes(bytes, name)
 }
