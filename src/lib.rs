@@ -8,6 +8,7 @@
 
 pub mod align;
 pub mod bench;
+pub mod cv_resize;
 pub mod decode;
 pub mod demo;
 pub mod depth_io;
@@ -20,6 +21,7 @@ pub mod npy;
 pub mod ops;
 pub mod outputs;
 pub mod pair;
+pub mod pil_resize;
 pub mod preprocess;
 pub mod prior;
 pub mod prior_job;

@@ -13,8 +13,8 @@
 //! other `size` sets `L = size` and crops `halfw = ((2·cx)//16)·8`, `halfh = ((2·cy)//16)·8`
 //! about `(cx, cy) = (W//2, H//2)`, with `halfh = 3·halfw/4` when the resized image is square.
 //!
-//! Resampling uses the `image` crate's separable filters, which are close to but not bit-identical
-//! with PIL's fixed-point resampler; only the no-resize path is bit-exact with the reference.
+//! Resampling is Pillow's own fixed-point algorithm ([`crate::pil_resize`]), so the cropped pixels
+//! are byte-identical to `load_images`' at every size; only the cropped region is computed.
 //!
 //! Errors: every failure is one [`Error::Input`] naming the file (or [`Error::Io`] when the file
 //! cannot be read): unrecognised format, undecodable or truncated data, and images whose crop is
@@ -23,10 +23,10 @@
 
 use std::path::Path;
 
-use image::imageops::FilterType;
 use image::RgbImage;
 
 use crate::error::{Error, Result};
+use crate::pil_resize::{resize_crop_rgb8, Crop, PilFilter};
 use crate::tensor::HostTensor;
 
 /// Refuse resizes above this many pixels (64 Mpx, 192 MiB of RGB8) rather than allocate them.
@@ -133,28 +133,20 @@ fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preproces
             ),
         ));
     }
-    let resized;
-    let src: &RgbImage = if (rw, rh) == (w, h) {
-        img
+    // Pillow's filter rule (`_resize_pil_image`): Lanczos when the long side shrinks.
+    let filter = if w.max(h) > long_edge(w, h, size) {
+        PilFilter::Lanczos
     } else {
-        let filter = if w.max(h) > long_edge(w, h, size) {
-            FilterType::Lanczos3
-        } else {
-            FilterType::CatmullRom
-        };
-        let (rw32, rh32) = match (u32::try_from(rw), u32::try_from(rh)) {
-            (Ok(a), Ok(b)) => (a, b),
-            _ => return Err(input_err(name, format!("resized size {rw}×{rh} is too large"))),
-        };
-        resized = image::imageops::resize(img, rw32, rh32, filter);
-        &resized
+        PilFilter::Bicubic
     };
-    let raw = src.as_raw();
-    let mut data = Vec::with_capacity(cw * ch * 3);
-    for y in t..b {
-        let row = &raw[(y * rw + l) * 3..(y * rw + r) * 3];
-        data.extend(row.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5));
-    }
+    let crop = Crop {
+        left: l,
+        top: t,
+        right: r,
+        bottom: b,
+    };
+    let pixels = resize_crop_rgb8(img.as_raw(), (w, h), (rw, rh), filter, crop)?;
+    let data = pixels.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect();
     Ok(Preprocessed {
         tensor: HostTensor::new(&[ch, cw, 3], data)?,
         true_shape: (ch, cw),
@@ -187,23 +179,25 @@ pub fn crop_resize_normalised(
             format!("box [{x0}, {y0}, {x1}, {y1}) is empty or outside the {iw}×{ih} image (target {w}×{h})"),
         ));
     }
-    let crop = image::imageops::crop_imm(img, x0 as u32, y0 as u32, (x1 - x0) as u32, (y1 - y0) as u32).to_image();
     let (cw, ch) = (x1 - x0, y1 - y0);
-    let resized = if (cw, ch) == (w, h) {
-        crop
-    } else {
-        let filter = if cw.max(ch) > w.max(h) {
-            FilterType::Lanczos3
-        } else {
-            FilterType::CatmullRom
-        };
-        image::imageops::resize(&crop, w as u32, h as u32, filter)
-    };
-    let data = resized
-        .as_raw()
-        .iter()
-        .map(|&p| (p as f32 / 255.0 - 0.5) / 0.5)
-        .collect();
+    let mut crop = Vec::with_capacity(cw * ch * 3);
+    for row in img.as_raw().chunks_exact(iw * 3).take(y1).skip(y0) {
+        crop.extend_from_slice(&row[x0 * 3..x1 * 3]);
+    }
+    // `Image.crop(box).resize((w, h), filter)`: the crop's own borders clamp the filter taps.
+    let pixels = resize_crop_rgb8(
+        &crop,
+        (cw, ch),
+        (w, h),
+        PilFilter::for_sizes((cw, ch), (w, h)),
+        Crop {
+            left: 0,
+            top: 0,
+            right: w,
+            bottom: h,
+        },
+    )?;
+    let data = pixels.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect();
     HostTensor::new(&[h, w, 3], data)
 }
 

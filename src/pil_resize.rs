@@ -1,0 +1,370 @@
+//! Pillow's `Image.resize` for 8-bit RGB, bit for bit (LANCZOS and BICUBIC, no `reducing_gap`).
+//!
+//! DUSt3R's `load_images` and the refinement crops resize frames with Pillow, so a network input only
+//! matches the official pipeline when every resized pixel is Pillow's. This mirrors
+//! `libImaging/Resample.c` (`precompute_coeffs`, `normalize_coeffs_8bpc`,
+//! `ImagingResample{Horizontal,Vertical}_8bpc`, `ImagingResampleInner`):
+//! - per axis, the filter support is scaled by the reduction factor (never below 1), the taps of output
+//!   `i` span `[trunc(c − s + 0.5), trunc(c + s + 0.5))` clamped to the image, with `c = (i + 0.5)·scale`;
+//!   the f64 weights are divided by their sum, then quantised to 22 fractional bits (round half away from
+//!   zero);
+//! - two separable passes, each rounding and clamping to 8 bits: horizontal then vertical, except that
+//!   the vertical pass goes first when the height loses more than twice as many pixels as the width
+//!   (Pillow 13's order; Pillow ≤ 12 always went horizontal first — the fixtures were made with 13);
+//! - an axis whose size does not change is not filtered at all, and an unchanged size is a plain copy.
+//!
+//! The integer sums are exact, so the SIMD build (AVX2, chosen at run time) gives the same bytes as the
+//! plain one. [`resize_crop_rgb8`] computes only the pixels of a crop of the resized image; they are the
+//! same bytes as resizing everything and cropping afterwards, since every output pixel depends only on
+//! its own taps.
+
+use std::f64::consts::PI;
+use std::ops::Range;
+
+use crate::error::{Error, Result};
+
+/// The two filters DUSt3R's `_resize_pil_image` uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PilFilter {
+    /// `Image.LANCZOS`: windowed sinc, a = 3 (used when the long side shrinks).
+    Lanczos,
+    /// `Image.BICUBIC`: cubic convolution with a = −0.5 (used when enlarging or keeping the size).
+    Bicubic,
+}
+
+impl PilFilter {
+    /// DUSt3R's choice: Lanczos when the source's long side is larger than the target's, bicubic
+    /// otherwise (network.md §2.1 step 2; the refinement crops use the same rule).
+    pub fn for_sizes((sw, sh): (usize, usize), (dw, dh): (usize, usize)) -> PilFilter {
+        if sw.max(sh) > dw.max(dh) {
+            PilFilter::Lanczos
+        } else {
+            PilFilter::Bicubic
+        }
+    }
+
+    fn support(self) -> f64 {
+        match self {
+            PilFilter::Lanczos => 3.0,
+            PilFilter::Bicubic => 2.0,
+        }
+    }
+
+    /// The filter kernel; the expressions keep Resample.c's operation order so the f64 weights are
+    /// the same bits.
+    fn weight(self, x: f64) -> f64 {
+        match self {
+            PilFilter::Lanczos => {
+                if (-3.0..3.0).contains(&x) {
+                    sinc(x) * sinc(x / 3.0)
+                } else {
+                    0.0
+                }
+            }
+            PilFilter::Bicubic => {
+                const A: f64 = -0.5;
+                let x = x.abs();
+                if x < 1.0 {
+                    ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0
+                } else if x < 2.0 {
+                    (((x - 5.0) * x + 8.0) * x - 4.0) * A
+                } else {
+                    0.0
+                }
+            }
+        }
+    }
+}
+
+fn sinc(x: f64) -> f64 {
+    if x == 0.0 {
+        return 1.0;
+    }
+    let x = x * PI;
+    x.sin() / x
+}
+
+/// Fixed-point fraction bits of the quantised weights: 32 bits minus 8 for the pixel and 2 of
+/// headroom for the lobes (Resample.c's `PRECISION_BITS`).
+const PRECISION_BITS: u32 = 22;
+
+/// The taps of one axis: output `i` reads `len[i]` source samples from `first[i]` with the weights
+/// `weights[i·ksize ..]`.
+struct Taps {
+    ksize: usize,
+    first: Vec<usize>,
+    len: Vec<usize>,
+    weights: Vec<i32>,
+}
+
+/// `precompute_coeffs` + `normalize_coeffs_8bpc` for `in_size → out_size` samples (box = whole axis).
+fn taps(in_size: usize, out_size: usize, filter: PilFilter) -> Taps {
+    let scale = in_size as f64 / out_size as f64;
+    let filterscale = scale.max(1.0);
+    let support = filter.support() * filterscale;
+    let ksize = support.ceil() as usize * 2 + 1;
+    let ss = 1.0 / filterscale;
+    let mut first = Vec::with_capacity(out_size);
+    let mut len = Vec::with_capacity(out_size);
+    let mut weights = vec![0i32; out_size * ksize];
+    let mut w = vec![0f64; ksize];
+    for i in 0..out_size {
+        let center = (i as f64 + 0.5) * scale;
+        // C's (int) cast truncates toward zero; a negative start is clamped to 0 right after.
+        let xmin = ((center - support + 0.5) as i64).max(0) as usize;
+        let xmax = ((center + support + 0.5) as i64).min(in_size as i64) as usize;
+        let n = xmax.saturating_sub(xmin).min(ksize);
+        let mut sum = 0.0;
+        for (x, wx) in w.iter_mut().enumerate().take(n) {
+            *wx = filter.weight(((x + xmin) as f64 - center + 0.5) * ss);
+            sum += *wx;
+        }
+        let row = &mut weights[i * ksize..i * ksize + n];
+        for (q, &wx) in row.iter_mut().zip(&w[..n]) {
+            let k = if sum != 0.0 { wx / sum } else { wx };
+            let f = k * f64::from(1u32 << PRECISION_BITS);
+            *q = if k < 0.0 { (-0.5 + f) as i32 } else { (0.5 + f) as i32 };
+        }
+        first.push(xmin);
+        len.push(n);
+    }
+    Taps {
+        ksize,
+        first,
+        len,
+        weights,
+    }
+}
+
+/// Resample.c's `clip8`: drop the fraction bits (arithmetic shift) and saturate to 0..=255.
+#[inline(always)]
+fn clip8(acc: i32) -> u8 {
+    (acc >> PRECISION_BITS).clamp(0, 255) as u8
+}
+
+const HALF: i32 = 1 << (PRECISION_BITS - 1);
+
+/// One horizontal-pass row: `src` is RGBX as i32 (4 lanes per pixel so each tap is one vector
+/// multiply-add) starting at source column `x_off`; `out` is RGB8 for the output columns `cols`.
+#[inline(always)]
+fn horizontal_row(src: &[i32], x_off: usize, t: &Taps, cols: Range<usize>, out: &mut [u8]) {
+    for (o, i) in out.chunks_exact_mut(3).zip(cols) {
+        let (x0, n) = (t.first[i] - x_off, t.len[i]);
+        let k = &t.weights[i * t.ksize..i * t.ksize + n];
+        let px = &src[x0 * 4..(x0 + n) * 4];
+        let mut acc = [HALF; 4];
+        for (p, &kx) in px.chunks_exact(4).zip(k) {
+            for c in 0..4 {
+                acc[c] = acc[c].wrapping_add(p[c].wrapping_mul(kx));
+            }
+        }
+        o[0] = clip8(acc[0]);
+        o[1] = clip8(acc[1]);
+        o[2] = clip8(acc[2]);
+    }
+}
+
+/// One vertical-pass row: `rows[j]` are the source rows (RGB8 slices of one length) of one output
+/// row; accumulates along the row so the loop runs over contiguous lanes.
+#[inline(always)]
+fn vertical_row(rows: &[&[u8]], k: &[i32], acc: &mut [i32], out: &mut [u8]) {
+    acc.fill(HALF);
+    for (r, &ky) in rows.iter().zip(k) {
+        for (a, &p) in acc.iter_mut().zip(r.iter()) {
+            *a = a.wrapping_add(i32::from(p).wrapping_mul(ky));
+        }
+    }
+    for (o, &a) in out.iter_mut().zip(acc.iter()) {
+        *o = clip8(a);
+    }
+}
+
+/// An RGB8 image region: `rows` rows of `width` pixels whose first row and column are the source
+/// sample `(x_off, y_off)` of the axis the next pass filters.
+struct Plane<'a> {
+    data: &'a [u8],
+    width: usize,
+    x_off: usize,
+    y_off: usize,
+}
+
+impl Plane<'_> {
+    fn row(&self, y: usize) -> &[u8] {
+        let r = y - self.y_off;
+        &self.data[r * self.width * 3..(r + 1) * self.width * 3]
+    }
+}
+
+/// Horizontal pass (or a column copy when the width is unchanged) of the plane's rows `rows`
+/// (source row numbers) to the output columns `cols`: `[rows.len(), cols.len()]` RGB8.
+fn pass_horizontal(p: &Plane, rows: Range<usize>, taps: Option<&Taps>, cols: Range<usize>) -> Vec<u8> {
+    let cw = cols.len();
+    let mut out = vec![0u8; rows.len() * cw * 3];
+    let mut row32 = vec![0i32; if taps.is_some() { p.width * 4 } else { 0 }];
+    for (y, o) in rows.zip(out.chunks_exact_mut(cw * 3)) {
+        let src = p.row(y);
+        match taps {
+            Some(t) => {
+                for (d, s) in row32.chunks_exact_mut(4).zip(src.chunks_exact(3)) {
+                    d[0] = i32::from(s[0]);
+                    d[1] = i32::from(s[1]);
+                    d[2] = i32::from(s[2]);
+                }
+                horizontal_row(&row32, p.x_off, t, cols.clone(), o);
+            }
+            None => o.copy_from_slice(&src[(cols.start - p.x_off) * 3..(cols.end - p.x_off) * 3]),
+        }
+    }
+    out
+}
+
+/// Vertical pass (or a row copy when the height is unchanged) to the output rows `rows`, over all of
+/// the plane's columns: `[rows.len(), p.width]` RGB8.
+fn pass_vertical(p: &Plane, taps: Option<&Taps>, rows: Range<usize>) -> Vec<u8> {
+    let rw = p.width * 3;
+    let mut out = vec![0u8; rows.len() * rw];
+    let mut acc = vec![0i32; if taps.is_some() { rw } else { 0 }];
+    let mut src: Vec<&[u8]> = Vec::with_capacity(taps.map_or(0, |t| t.ksize));
+    for (i, o) in rows.zip(out.chunks_exact_mut(rw)) {
+        match taps {
+            Some(t) => {
+                let (y0, n) = (t.first[i], t.len[i]);
+                src.clear();
+                src.extend((y0..y0 + n).map(|y| p.row(y)));
+                vertical_row(&src, &t.weights[i * t.ksize..i * t.ksize + n], &mut acc, o);
+            }
+            None => o.copy_from_slice(p.row(i)),
+        }
+    }
+    out
+}
+
+/// The source samples `[lo, hi)` that outputs `range` of one axis read.
+fn span(taps: Option<&Taps>, range: &Range<usize>) -> (usize, usize) {
+    match taps {
+        Some(t) => {
+            let hi = range.clone().map(|i| t.first[i] + t.len[i]).max().unwrap_or(0);
+            (t.first[range.start], hi)
+        }
+        None => (range.start, range.end),
+    }
+}
+
+/// Both passes over the cropped output region, in Pillow's order. Compiled twice (plain and with
+/// AVX2) and picked at run time; the integer maths is the same, so are the bytes.
+#[inline(always)]
+fn resample(src: &[u8], (w, h): (usize, usize), (dw, dh): (usize, usize), filter: PilFilter, crop: Crop) -> Vec<u8> {
+    let (cols, rows) = (crop.left..crop.right, crop.top..crop.bottom);
+    let ht = (dw != w).then(|| taps(w, dw, filter));
+    let vt = (dh != h).then(|| taps(h, dh, filter));
+    // Pillow 13 (ImagingResampleInner) filters the rows first when the height loses more than twice
+    // as many pixels as the width; each pass rounds to 8 bits, so the order shows in the bytes.
+    let (shrink_w, shrink_h) = (w as i64 - dw as i64, h as i64 - dh as i64);
+    let vertical_first = ht.is_some() && vt.is_some() && shrink_h > 0 && shrink_h > shrink_w * 2;
+    let whole = Plane {
+        data: src,
+        width: w,
+        x_off: 0,
+        y_off: 0,
+    };
+    if vertical_first {
+        let (x_lo, x_hi) = span(ht.as_ref(), &cols);
+        // Only the columns the horizontal pass reads.
+        let mut narrow = Vec::with_capacity(h * (x_hi - x_lo) * 3);
+        for y in 0..h {
+            narrow.extend_from_slice(&whole.row(y)[x_lo * 3..x_hi * 3]);
+        }
+        let narrow = Plane {
+            data: &narrow,
+            width: x_hi - x_lo,
+            x_off: x_lo,
+            y_off: 0,
+        };
+        let mid = pass_vertical(&narrow, vt.as_ref(), rows.clone());
+        let mid = Plane {
+            data: &mid,
+            width: x_hi - x_lo,
+            x_off: x_lo,
+            y_off: rows.start,
+        };
+        pass_horizontal(&mid, rows, ht.as_ref(), cols)
+    } else {
+        let (y_lo, y_hi) = span(vt.as_ref(), &rows);
+        let mid = pass_horizontal(&whole, y_lo..y_hi, ht.as_ref(), cols.clone());
+        let mid = Plane {
+            data: &mid,
+            width: cols.len(),
+            x_off: cols.start,
+            y_off: y_lo,
+        };
+        pass_vertical(&mid, vt.as_ref(), rows)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn resample_avx2(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Vec<u8> {
+    resample(src, wh, dwh, filter, crop)
+}
+
+fn resample_dispatch(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Vec<u8> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        return unsafe { resample_avx2(src, wh, dwh, filter, crop) };
+    }
+    resample(src, wh, dwh, filter, crop)
+}
+
+/// A crop `[left, right) × [top, bottom)` of the resized image, in resized pixels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Crop {
+    pub left: usize,
+    pub top: usize,
+    pub right: usize,
+    pub bottom: usize,
+}
+
+fn check(src: &[u8], (w, h): (usize, usize), (dw, dh): (usize, usize), crop: Crop) -> Result<()> {
+    let bad = |msg: String| Error::Input {
+        name: "resize".into(),
+        msg,
+    };
+    if w == 0 || h == 0 || dw == 0 || dh == 0 {
+        return Err(bad(format!("cannot resize {w}×{h} px to {dw}×{dh} px: empty image")));
+    }
+    if w.checked_mul(h).and_then(|n| n.checked_mul(3)) != Some(src.len()) {
+        return Err(bad(format!("{} bytes are not a {w}×{h} RGB8 image", src.len())));
+    }
+    let Crop { left, top, right, bottom } = crop;
+    if left >= right || top >= bottom || right > dw || bottom > dh {
+        return Err(bad(format!(
+            "crop [{left}, {right}) × [{top}, {bottom}) is empty or outside the {dw}×{dh} px resized image"
+        )));
+    }
+    Ok(())
+}
+
+/// `Image.resize((dw, dh), filter)` of a `w × h` RGB8 image (row-major, 3 bytes per pixel).
+pub fn resize_rgb8(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter) -> Result<Vec<u8>> {
+    let crop = Crop {
+        left: 0,
+        top: 0,
+        right: dwh.0,
+        bottom: dwh.1,
+    };
+    resize_crop_rgb8(src, wh, dwh, filter, crop)
+}
+
+/// `Image.resize((dw, dh), filter).crop(crop)`, computing only the cropped pixels.
+pub fn resize_crop_rgb8(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Result<Vec<u8>> {
+    check(src, wh, dwh, crop)?;
+    Ok(resample_dispatch(src, wh, dwh, filter, crop))
+}
+
+/// The same pixels computed by the plain (non-AVX2) build, for the test that the two agree.
+#[doc(hidden)]
+pub fn resize_crop_rgb8_generic(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Result<Vec<u8>> {
+    check(src, wh, dwh, crop)?;
+    Ok(resample(src, wh, dwh, filter, crop))
+}
