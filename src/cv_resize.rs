@@ -1,0 +1,349 @@
+//! `cv2.resize` of float32 maps, reproduced bit for bit where we could (OpenCV 5.1.0 as shipped in
+//! `opencv-python-headless`, x86-64 with AVX2/FMA), for the HuPrior3R prior maps (network.md §10.1
+//! step 4, huprior3r.md §1, §2 step 5, §4 "Crop inputs").
+//!
+//! It mirrors two implementations, because `cv::resize` picks one per call:
+//! - OpenCV's own `resizeGeneric_` (`modules/imgproc/src/resize.cpp`): `HResizeLinear`,
+//!   `HResizeCubic`, `HResizeLanczos4` (horizontal pass of each source row into a float row
+//!   buffer), then `VResizeLinear`, `VResizeCubic`, `VResizeLanczos4` with their `*Vec_32f` helpers,
+//!   coefficients from `interpolateCubic` / `interpolateLanczos4` in float, and `resizeAreaFast_`
+//!   for the `INTER_LINEAR` → `INTER_AREA` switch on an exact 2× shrink.
+//! - The Intel IPP HAL (`hal/ipp/src/resize_ipp.cpp` → `ippiResizeLinear_32f`), which the wheel
+//!   calls first for `INTER_LINEAR` (and `INTER_CUBIC`) on float maps that are at least 2×2 (4×4
+//!   for cubic). Its linear kernel was measured, not read (IPP is closed): horizontal pass then
+//!   vertical pass, each `fma(s1 − s0, t, s0)` with `t` the f64 source coordinate's fraction
+//!   rounded to f32.
+//!
+//! Not bit-identical (see `tests/fixtures/cv_resize/README.md`): `INTER_CUBIC` where IPP takes it
+//! (source ≥ 4×4) — IPP's cubic coefficients are not OpenCV's and were not recovered, so this module
+//! returns OpenCV's own cubic there, close to but not equal to IPP's.
+
+use crate::error::{Error, Result};
+
+/// The `cv2.resize` interpolation flags this module reproduces.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CvInterp {
+    /// `INTER_LINEAR`.
+    Linear,
+    /// `INTER_CUBIC` (Keys, a = −0.75).
+    Cubic,
+    /// `INTER_LANCZOS4` (8 taps).
+    Lanczos4,
+}
+
+/// Align3R's rule for the prior maps (network.md §10.1 step 4): `INTER_LANCZOS4` when the long side
+/// shrinks, `INTER_CUBIC` otherwise.
+pub fn shrink_or_enlarge((h, w): (usize, usize), (dh, dw): (usize, usize)) -> CvInterp {
+    if h.max(w) > dh.max(dw) {
+        CvInterp::Lanczos4
+    } else {
+        CvInterp::Cubic
+    }
+}
+
+/// `cv2.resize(src, (dw, dh), interpolation)` of a channels-last `[h, w, c]` f32 map (any `c ≥ 1`).
+/// Same size returns a copy, as OpenCV does. Errors: an empty source or target, or a buffer of the
+/// wrong length.
+pub fn cv_resize(
+    src: &[f32],
+    (h, w, c): (usize, usize, usize),
+    (dh, dw): (usize, usize),
+    interp: CvInterp,
+) -> Result<Vec<f32>> {
+    if h == 0 || w == 0 || c == 0 || dh == 0 || dw == 0 {
+        return Err(input_err(format!("cannot resize {w}×{h}×{c} to {dw}×{dh}: empty")));
+    }
+    if src.len() != h * w * c {
+        return Err(input_err(format!("buffer has {} values, {w}×{h}×{c} needs {}", src.len(), h * w * c)));
+    }
+    if (h, w) == (dh, dw) {
+        return Ok(src.to_vec());
+    }
+    let img = Img { data: src, h, w, c };
+    Ok(match interp {
+        // The exact 2x shrink gives OpenCV's INTER_AREA values (measured for 1 and 4 channels).
+        // Otherwise resize_ipp.cpp hands float INTER_LINEAR to IPP, which takes 1, 3 and 4
+        // channels and a source of at least 2x2; anything else runs OpenCV's own code.
+        CvInterp::Linear if is_exact_2x(h, w, dh, dw) => area_fast_2x(&img, dh, dw),
+        CvInterp::Linear if h >= 2 && w >= 2 && matches!(c, 1 | 3 | 4) => ipp_linear(&img, dh, dw),
+        _ => generic(&img, dh, dw, interp),
+    })
+}
+
+fn input_err(msg: String) -> Error {
+    Error::Input { name: "cv_resize".into(), msg }
+}
+
+struct Img<'a> {
+    data: &'a [f32],
+    h: usize,
+    w: usize,
+    c: usize,
+}
+
+/// `cv::resize`'s test for the INTER_AREA switch: `scale = 1/(dst/src)` in double equal to 2 within
+/// DBL_EPSILON on both axes.
+fn is_exact_2x(h: usize, w: usize, dh: usize, dw: usize) -> bool {
+    let sx = 1.0 / (dw as f64 / w as f64);
+    let sy = 1.0 / (dh as f64 / h as f64);
+    (sx - 2.0).abs() < f64::EPSILON && (sy - 2.0).abs() < f64::EPSILON
+}
+
+/// Source coordinate of destination index `d` as OpenCV's resizeGeneric_ computes it:
+/// `(float)((d + 0.5)·scale − 0.5)` with `scale = 1/(dst/src)` in double, then `cvFloor`.
+fn cv_coord(d: usize, scale: f64) -> (isize, f32) {
+    let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
+    let s = f.floor();
+    (s as isize, f - s)
+}
+
+/// `interpolateCubic`: all float, no FMA (the wheel's baseline is SSE3, so the compiler had none).
+fn cubic_coeffs(x: f32) -> [f32; 4] {
+    const A: f32 = -0.75;
+    let c0 = ((A * (x + 1.0) - 5.0 * A) * (x + 1.0) + 8.0 * A) * (x + 1.0) - 4.0 * A;
+    let c1 = ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0;
+    let c2 = ((A + 2.0) * (1.0 - x) - (A + 3.0)) * (1.0 - x) * (1.0 - x) + 1.0;
+    [c0, c1, c2, 1.0 - c0 - c1 - c2]
+}
+
+/// `interpolateLanczos4`: sin/cos of the first tap's angle in double, the other taps through the
+/// `cs` table (the sine recurrence), each weight rounded to float, a float running sum, and a
+/// multiply by the float reciprocal. A tap within 1e-6 of the sample takes `1e30` before the
+/// normalisation, which leaves it 1 and the others 0.
+fn lanczos4_coeffs(x: f32) -> [f32; 8] {
+    const S45: f64 = 0.707_106_781_186_547_524_400_844_362_104_85;
+    const CS: [[f64; 2]; 8] = [
+        [1.0, 0.0],
+        [-S45, -S45],
+        [0.0, 1.0],
+        [S45, -S45],
+        [-1.0, 0.0],
+        [S45, S45],
+        [0.0, -1.0],
+        [-S45, S45],
+    ];
+    let x3 = x + 3.0;
+    let y0 = f64::from(-x3) * std::f64::consts::PI * 0.25;
+    let (s0, c0) = (y0.sin(), y0.cos());
+    let mut k = [0f32; 8];
+    let mut sum = 0f32;
+    for (i, ki) in k.iter_mut().enumerate() {
+        let t = x3 - i as f32;
+        *ki = if t.abs() >= 1e-6 {
+            let y = f64::from(-t) * std::f64::consts::PI * 0.25;
+            ((CS[i][0] * s0 + CS[i][1] * c0) / (y * y)) as f32
+        } else {
+            1e30
+        };
+        sum += *ki;
+    }
+    let inv = 1.0 / sum;
+    k.map(|v| v * inv)
+}
+
+/// One axis of resizeGeneric_: per destination index the first source tap (unclamped) and the
+/// `k` weights. `clamp_linear` is the x-axis special case of INTER_LINEAR (a sample left of the
+/// first or right of the last pixel snaps to it with weight (1, 0)); the y axis has none.
+struct Axis {
+    first: Vec<isize>,
+    coeffs: Vec<f32>,
+    k: usize,
+}
+
+fn generic_axis(n: usize, dn: usize, interp: CvInterp, clamp_linear: bool) -> Axis {
+    let scale = 1.0 / (dn as f64 / n as f64);
+    let k = match interp {
+        CvInterp::Linear => 2,
+        CvInterp::Cubic => 4,
+        CvInterp::Lanczos4 => 8,
+    };
+    let mut first = Vec::with_capacity(dn);
+    let mut coeffs = Vec::with_capacity(dn * k);
+    for d in 0..dn {
+        let (mut s, mut f) = cv_coord(d, scale);
+        match interp {
+            CvInterp::Linear => {
+                if clamp_linear && s < 0 {
+                    (s, f) = (0, 0.0);
+                }
+                if clamp_linear && s >= n as isize - 1 {
+                    (s, f) = (n as isize - 1, 0.0);
+                }
+                coeffs.extend_from_slice(&[1.0 - f, f]);
+            }
+            CvInterp::Cubic => coeffs.extend_from_slice(&cubic_coeffs(f)),
+            CvInterp::Lanczos4 => coeffs.extend_from_slice(&lanczos4_coeffs(f)),
+        }
+        first.push(s - (k as isize / 2 - 1));
+    }
+    Axis { first, coeffs, k }
+}
+
+fn clampi(i: isize, n: usize) -> usize {
+    i.clamp(0, n as isize - 1) as usize
+}
+
+/// resizeGeneric_ with OpenCV's own kernels.
+fn generic(img: &Img, dh: usize, dw: usize, interp: CvInterp) -> Vec<f32> {
+    let Img { data, h, w, c } = *img;
+    let ax = generic_axis(w, dw, interp, true);
+    let ay = generic_axis(h, dh, interp, false);
+    let width = dw * c;
+    // The horizontal pass of every source row once; resizeGeneric_ caches rows the same way, so
+    // the values are those of its per-stripe row buffers.
+    let mut rows = vec![0f32; h * width];
+    for (y, out) in rows.chunks_exact_mut(width).enumerate() {
+        hresize(&data[y * w * c..(y + 1) * w * c], w, c, &ax, interp, out);
+    }
+    let mut dst = vec![0f32; dh * width];
+    let mut srows: Vec<&[f32]> = Vec::with_capacity(ay.k);
+    for (dy, out) in dst.chunks_exact_mut(width).enumerate() {
+        srows.clear();
+        for j in 0..ay.k {
+            let sy = clampi(ay.first[dy] + j as isize, h);
+            srows.push(&rows[sy * width..(sy + 1) * width]);
+        }
+        vresize(&srows, &ay.coeffs[dy * ay.k..(dy + 1) * ay.k], out);
+    }
+    dst
+}
+
+/// HResizeLinear / HResizeCubic / HResizeLanczos4 for float: a left-to-right sum of products. Taps
+/// inside the row use the plain expression; a destination pixel with a tap outside (`dx < xmin`
+/// or `dx ≥ xmax`) goes through the border loop, which starts from `0` (so `−0` becomes `+0`) and
+/// folds each outside tap onto the first/last pixel of its channel. INTER_LINEAR's right border
+/// (`sx ≥ w − 1`) is the bare pixel times 1.
+fn hresize(row: &[f32], w: usize, c: usize, ax: &Axis, interp: CvInterp, out: &mut [f32]) {
+    let k = ax.k;
+    for (dx, o) in out.chunks_exact_mut(c).enumerate() {
+        let s = ax.first[dx];
+        let a = &ax.coeffs[dx * k..(dx + 1) * k];
+        if interp == CvInterp::Linear {
+            // s is already clamped to [0, w-1] by generic_axis.
+            let s = s as usize;
+            for (ch, ov) in o.iter_mut().enumerate() {
+                *ov = if s + 1 < w {
+                    row[s * c + ch] * a[0] + row[(s + 1) * c + ch] * a[1]
+                } else {
+                    row[s * c + ch]
+                };
+            }
+            continue;
+        }
+        let inside = s >= 0 && s + k as isize <= w as isize;
+        for (ch, ov) in o.iter_mut().enumerate() {
+            *ov = if inside {
+                let base = s as usize * c + ch;
+                let mut v = row[base] * a[0];
+                for (j, &aj) in a.iter().enumerate().skip(1) {
+                    v += row[base + j * c] * aj;
+                }
+                v
+            } else {
+                let mut v = 0f32;
+                for (j, &aj) in a.iter().enumerate() {
+                    v += row[clampi(s + j as isize, w) * c + ch] * aj;
+                }
+                v
+            };
+        }
+    }
+}
+
+/// VResize*: the `*Vec_32f` helper covers the first `width − width % 4` values (the wheel's SSE3
+/// baseline: 4 lanes, `v_muladd` is a multiply then an add) and nests the products from the last
+/// row inwards, `S0·b0 + (S1·b1 + (… + S{k−1}·b{k−1}))`; the scalar tail sums left to right.
+fn vresize(srows: &[&[f32]], b: &[f32], out: &mut [f32]) {
+    let k = b.len();
+    let vec_end = out.len() - out.len() % 4;
+    for (x, ov) in out.iter_mut().enumerate() {
+        *ov = if x < vec_end {
+            let mut v = srows[k - 1][x] * b[k - 1];
+            for j in (0..k - 1).rev() {
+                v += srows[j][x] * b[j];
+            }
+            v
+        } else {
+            let mut v = srows[0][x] * b[0];
+            for j in 1..k {
+                v += srows[j][x] * b[j];
+            }
+            v
+        };
+    }
+}
+
+/// resizeAreaFast_ for scale 2: the four samples `r0[x], r0[x+1], r1[x], r1[x+1]` times 0.25. For 1
+/// and 4 channels `ResizeAreaFastVec_SIMD_32f` adds them pairwise, `((a+b) + (c+d))`, over whole
+/// vectors (4 destination values); 3 channels are pairwise for every pixel but the last (measured:
+/// a 4-lane vector per 3-channel pixel needs a lane past it); the rest, and every 2-channel value,
+/// is the scalar `0 + (((a+b)+c)+d)`.
+fn area_fast_2x(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
+    let Img { data, w, c, .. } = *img;
+    let width = dw * c;
+    let vec_end = match c {
+        1 | 4 => width - width % 4,
+        3 => width - 3,
+        _ => 0,
+    };
+    let mut dst = vec![0f32; dh * width];
+    for (dy, out) in dst.chunks_exact_mut(width).enumerate() {
+        let r0 = &data[2 * dy * w * c..(2 * dy + 1) * w * c];
+        let r1 = &data[(2 * dy + 1) * w * c..(2 * dy + 2) * w * c];
+        for (x, ov) in out.iter_mut().enumerate() {
+            let (px, ch) = (x / c, x % c);
+            let i0 = 2 * px * c + ch;
+            let (a, b2, cc, d) = (r0[i0], r0[i0 + c], r1[i0], r1[i0 + c]);
+            *ov = if x < vec_end {
+                ((a + b2) + (cc + d)) * 0.25
+            } else {
+                (0.0 + (((a + b2) + cc) + d)) * 0.25
+            };
+        }
+    }
+    dst
+}
+
+/// IPP's float linear resize as measured on the wheel: source coordinate `(d + 0.5)·src/dst − 0.5`
+/// in double, its floor, the fraction rounded to float, border samples replicated, and
+/// `fma(s1 − s0, t, s0)` per pass, the horizontal pass first. An axis whose size is unchanged is
+/// not resampled.
+fn ipp_linear(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
+    let Img { data, h, w, c } = *img;
+    let taps = |n: usize, dn: usize| -> Vec<(usize, usize, f32)> {
+        let scale = 1.0 / (dn as f64 / n as f64);
+        (0..dn)
+            .map(|d| {
+                let f = (d as f64 + 0.5) * scale - 0.5;
+                let s = f.floor();
+                let i = s as isize;
+                (clampi(i, n), clampi(i + 1, n), (f - s) as f32)
+            })
+            .collect()
+    };
+    let lerp = |s0: f32, s1: f32, t: f32| (s1 - s0).mul_add(t, s0);
+    let mid: Vec<f32> = if dw == w {
+        data.to_vec()
+    } else {
+        let tx = taps(w, dw);
+        let mut m = Vec::with_capacity(h * dw * c);
+        for row in data.chunks_exact(w * c) {
+            for &(x0, x1, t) in &tx {
+                for ch in 0..c {
+                    m.push(lerp(row[x0 * c + ch], row[x1 * c + ch], t));
+                }
+            }
+        }
+        m
+    };
+    if dh == h {
+        return mid;
+    }
+    let width = dw * c;
+    let mut dst = Vec::with_capacity(dh * width);
+    for (y0, y1, t) in taps(h, dh) {
+        let (r0, r1) = (&mid[y0 * width..(y0 + 1) * width], &mid[y1 * width..(y1 + 1) * width]);
+        dst.extend(r0.iter().zip(r1).map(|(&a, &b)| lerp(a, b, t)));
+    }
+    dst
+}
