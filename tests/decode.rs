@@ -133,3 +133,21 @@ fn non_images_and_empty_files_are_refused_by_name() {
         assert!(e.contains("x/frame_0001.jpg") && e.contains(reason), "{e}");
     }
 }
+
+/// Decode time of the 1080p JPEG (median of 20): `cargo test --release --test decode -- --ignored
+/// --nocapture`. Compare with `python3 -m timeit -s "from PIL import Image; p='…/pil_1920x1080.jpg'"
+/// "Image.open(p).convert('RGB')"`.
+#[test]
+#[ignore = "timing, run on demand in release"]
+fn time_1080p_jpeg_decode() {
+    let bytes = read("pil_1920x1080.jpg");
+    let mut t: Vec<f64> = (0..20)
+        .map(|_| {
+            let s = std::time::Instant::now();
+            std::hint::black_box(decode_image_bytes(&bytes, "pil_1920x1080.jpg").unwrap());
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    println!("1920×1080 JPEG decode: median {:.2} ms (min {:.2})", t[10], t[0]);
+}
