@@ -11,9 +11,9 @@
 //! to 0..255, 16-bit colour keeps the high byte, and 16-bit grey (Pillow mode `I;16`) clips each
 //! value to 255.
 //!
-//! The orientation is the EXIF Orientation tag (JPEG APP1 `Exif`, PNG `eXIf`), or when that tag is
-//! missing the XMP `tiff:Orientation` Pillow also reads; values other than 1–8 or damaged EXIF
-//! mean no transform. Images above [`MAX_PIXELS`] are refused from their header, before the pixel
+//! The orientation is the EXIF Orientation tag (JPEG APP1 `Exif`, PNG `eXIf` before or after the
+//! pixels), or when that tag is missing the XMP `tiff:Orientation` Pillow also reads; values other
+//! than 1–8 or damaged EXIF mean no transform. Images above [`MAX_PIXELS`] are refused from their header, before the pixel
 //! buffer is allocated. Every failure is one [`Error::Input`] naming the file.
 
 use std::io::Cursor;
@@ -254,11 +254,7 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<RgbImage> {
     // IHDR is the first chunk (the decoder above checked it): bit depth at 24, colour type at 25.
     let grey16 = bytes.get(24..26) == Some(&[16, 0]);
     // A damaged EXIF block only loses the orientation, as in Pillow.
-    let orientation = match dec.exif_metadata() {
-        Ok(Some(exif)) => exif_orientation(&exif),
-        _ => None,
-    }
-    .or_else(|| match dec.xmp_metadata() {
+    let orientation = png_exif(bytes).and_then(exif_orientation).or_else(|| match dec.xmp_metadata() {
         Ok(Some(xmp)) => xmp_orientation(&xmp),
         _ => None,
     });
@@ -266,6 +262,25 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<RgbImage> {
         .map_err(|e| input_err(name, format!("cannot decode PNG image (damaged or truncated?): {e}")))?;
     let rgb = png_to_rgb_pillow(img, grey16).map_err(|m| input_err(name, m))?;
     Ok(orient(rgb, orientation))
+}
+
+/// The last eXIf chunk before IEND. Pillow reads chunks after IDAT too when it loads the pixels
+/// (and `exif_transpose` loads first), where the `image` crate only reports those before IDAT.
+fn png_exif(bytes: &[u8]) -> Option<&[u8]> {
+    let mut exif = None;
+    let mut i = 8;
+    while let Some(head) = bytes.get(i..i + 8) {
+        let len = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
+        // A cut-off chunk ends the walk, as it ends Pillow's (the pixels decide success).
+        let Some(data) = bytes.get(i + 8..(i + 8).saturating_add(len)) else { break };
+        match &head[4..8] {
+            b"IEND" => break,
+            b"eXIf" => exif = Some(data),
+            _ => {}
+        }
+        i = i.saturating_add(12 + len);
+    }
+    exif
 }
 
 /// Pillow's `convert('RGB')` for what the PNG decoder gives (palette and sub-byte depths are

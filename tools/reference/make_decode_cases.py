@@ -8,7 +8,8 @@ images) or as the SHA-256 of the RGB8 bytes in cases.json (large ones). tests/de
 the engine against these. Content is seeded, so reruns give the same inputs for the same
 Pillow/ffmpeg versions.
 
-Usage: python3 tools/reference/make_decode_cases.py [out_dir]   (needs Pillow, numpy, ffmpeg)
+Usage: python3 tools/reference/make_decode_cases.py [out_dir]
+Needs Pillow, numpy, ffmpeg and cjpeg (Debian: apt-get install ffmpeg libjpeg-turbo-progs).
 """
 
 import hashlib
@@ -299,6 +300,33 @@ def main():
     open(os.path.join(OUT, "truncated.png"), "wb").write(png[: len(png) // 2])
     refused("truncated.png", "PNG", "first half of png_rgb8.png")
 
+    # ------------------------------------------------------------------ added later (kept last,
+    # so that the cases above keep their seeded content)
+    small16 = RNG.integers(0, 300, (23, 41, 1), dtype=np.uint16)
+    w16b = RNG.integers(0, 65536, (23, 41, 4), dtype=np.uint16)
+    write_png("png_grey16_trns.png", small16, 16, 0, trns=struct.pack(">H", int(small16[0, 0, 0])))
+    record("png_grey16_trns.png", "16-bit grey with tRNS: still I;16, clipped")
+    write_png("png_rgb16_trns.png", w16b[..., :3], 16, 2, trns=struct.pack(">HHH", *map(int, w16b[0, 0, :3])))
+    record("png_rgb16_trns.png", "16-bit RGB with tRNS: high byte")
+    short = RNG.integers(0, 256, (5, 3), dtype=np.uint8)
+    write_png("png_palette4_short.png", RNG.integers(0, 5, (23, 41, 1), dtype=np.uint8), 4, 3, plte=short)
+    record("png_palette4_short.png", "4-bit palette with a 5-entry PLTE (indices in range)")
+    # ------------------------------------------------------------------ JPEG from cjpeg
+    # Samplings and codings Pillow cannot write but decodes (through libjpeg-turbo) all the same.
+    ppm = os.path.join(os.path.dirname(src), "src.ppm")
+    Image.fromarray(content(203, 117)).save(ppm)
+    for name, args, note in [
+        ("cjpeg_440.jpg", ["-sample", "1x2"], "4:4:0 (chroma halved vertically)"),
+        ("cjpeg_411.jpg", ["-sample", "4x1"], "4:1:1"),
+        ("cjpeg_arithmetic.jpg", ["-arithmetic"], "arithmetic coding, 4:2:0"),
+        ("cjpeg_restart_progressive.jpg", ["-progressive", "-restart", "1"], "progressive with a restart every MCU row"),
+    ]:
+        subprocess.run(["cjpeg", "-quality", "90", *args, "-outfile", os.path.join(OUT, name), ppm], check=True)
+        record(name, "cjpeg " + note)
+
+    write_png("png_exif_after_idat_6.png", content(48, 32), 8, 2, exif=exif_bytes(6)[6:], exif_after_idat=True)
+    record("png_exif_after_idat_6.png", "eXIf orientation 6 after IDAT (Pillow reads it on load)")
+
     ff = subprocess.run(["ffmpeg", "-version"], capture_output=True, text=True).stdout.split("\n")[0]
     meta = {
         "pillow": PIL.__version__,
@@ -306,6 +334,7 @@ def main():
         "zlib": features.version("zlib"),
         "numpy": np.__version__,
         "ffmpeg": ff,
+        "cjpeg": subprocess.run(["cjpeg", "-version"], capture_output=True, text=True).stderr.strip(),
         "rule": "PIL.ImageOps.exif_transpose(PIL.Image.open(path)).convert('RGB')",
     }
     with open(os.path.join(OUT, "cases.json"), "w") as f:
