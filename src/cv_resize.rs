@@ -12,7 +12,7 @@
 //!   calls first for `INTER_LINEAR` (and `INTER_CUBIC`) on float maps that are at least 2×2 (4×4
 //!   for cubic). Its linear kernel was measured, not read (IPP is closed): horizontal pass then
 //!   vertical pass, each `fma(s1 − s0, t, s0)` with `t` the f64 source coordinate's fraction
-//!   rounded to f32.
+//!   rounded to f32 (scale `src/dst`); see `ipp_linear` for the borders.
 //!
 //! Not bit-identical (see `tests/fixtures/cv_resize/README.md`): `INTER_CUBIC` where IPP takes it
 //! (source ≥ 4×4) — IPP's cubic coefficients are not OpenCV's and were not recovered, so this module
@@ -304,33 +304,38 @@ fn area_fast_2x(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
     dst
 }
 
-/// IPP's float linear resize as measured on the wheel: source coordinate `(d + 0.5)·src/dst − 0.5`
+/// IPP's float linear resize as measured on the wheel: source coordinate `(d + 0.5)·(src/dst) − 0.5`
 /// in double, its floor, the fraction rounded to float, border samples replicated, and
 /// `fma(s1 − s0, t, s0)` per pass, the horizontal pass first. An axis whose size is unchanged is
 /// not resampled.
 fn ipp_linear(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
     let Img { data, h, w, c } = *img;
-    let taps = |n: usize, dn: usize| -> Vec<(usize, usize, f32)> {
-        let scale = 1.0 / (dn as f64 / n as f64);
+    let taps = |n: usize, dn: usize| -> Vec<(usize, usize, f32, bool)> {
+        // IPP's scale is src/dst, not OpenCV's 1/(dst/src): they differ in the last bit for
+        // some sizes, and that moves t.
+        let scale = n as f64 / dn as f64;
         (0..dn)
             .map(|d| {
                 let f = (d as f64 + 0.5) * scale - 0.5;
                 let s = f.floor();
                 let i = s as isize;
-                (clampi(i, n), clampi(i + 1, n), (f - s) as f32)
+                (clampi(i, n), clampi(i + 1, n), (f - s) as f32, f < 0.0)
             })
             .collect()
     };
-    let lerp = |s0: f32, s1: f32, t: f32| (s1 - s0).mul_add(t, s0);
+    // Measured at the borders: a sample left of the first column, or above the first / below the
+    // last row, is that pixel as is (an inf stays inf); right of the last column IPP still
+    // interpolates the replicated pair (inf − inf = NaN).
+    let lerp = |s0: f32, s1: f32, t: f32, before: bool| if before { s0 } else { (s1 - s0).mul_add(t, s0) };
     let mid: Vec<f32> = if dw == w {
         data.to_vec()
     } else {
         let tx = taps(w, dw);
         let mut m = Vec::with_capacity(h * dw * c);
         for row in data.chunks_exact(w * c) {
-            for &(x0, x1, t) in &tx {
+            for &(x0, x1, t, before) in &tx {
                 for ch in 0..c {
-                    m.push(lerp(row[x0 * c + ch], row[x1 * c + ch], t));
+                    m.push(lerp(row[x0 * c + ch], row[x1 * c + ch], t, before));
                 }
             }
         }
@@ -341,9 +346,9 @@ fn ipp_linear(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
     }
     let width = dw * c;
     let mut dst = Vec::with_capacity(dh * width);
-    for (y0, y1, t) in taps(h, dh) {
+    for (y0, y1, t, before) in taps(h, dh) {
         let (r0, r1) = (&mid[y0 * width..(y0 + 1) * width], &mid[y1 * width..(y1 + 1) * width]);
-        dst.extend(r0.iter().zip(r1).map(|(&a, &b)| lerp(a, b, t)));
+        dst.extend(r0.iter().zip(r1).map(|(&a, &b)| lerp(a, b, t, before || y0 == y1)));
     }
     dst
 }

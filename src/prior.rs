@@ -4,8 +4,8 @@
 //! `D_aligned = S·D_mono + B`, the unprojection of `D_aligned` and `D_smpl` with the SMPL focal
 //! (`cx = W0/2`, `cy = H0/2`), the shared per-channel min-max normalisation ([`hybrid_prior`],
 //! steps 1–4), and the resize + centre crop to the network size ([`resize_points_to_network`],
-//! step 5, OpenCV `cv2.resize` maths). [`resize_bilinear_map`] brings a depth map of another size
-//! to `H0 × W0` first (PyTorch `align_corners=False` bilinear).
+//! step 5, `cv2.resize` through [`crate::cv_resize`]). [`resize_bilinear_map`] brings a depth map
+//! of another size to `H0 × W0` first (`cv2.resize` `INTER_LINEAR`).
 //!
 //! # Choices where the spec is silent (documented behaviour)
 //! - The mask is `d_smpl > 0` (`+inf` is in it, NaN is not). A mask pixel whose mono or SMPL depth is
@@ -27,6 +27,7 @@
 
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord, clippy::useless_vec)]
 
+use crate::cv_resize::{cv_resize, shrink_or_enlarge};
 use crate::error::{Error, Result};
 use crate::preprocess::target_size;
 use crate::tensor::{HostTensor, Rng};
@@ -760,16 +761,10 @@ pub fn crop_priors(
     }
     let (cw, ch) = (x1 - x0, y1 - y0);
     let (pm, ps) = normalised_points(&aligned.data, &d_smpl.data, (w0, h0), box_orig, focal, true);
-    let interp = if cw.max(ch) > w.max(h) {
-        Interp::Lanczos4
-    } else {
-        Interp::Cubic
-    };
-    let mono = HostTensor::new(&[ch, cw, 3], pm)?;
-    let smpl = HostTensor::new(&[ch, cw, 3], ps)?;
+    let interp = shrink_or_enlarge((ch, cw), (h, w));
     Ok((
-        HostTensor::new(&[h, w, 3], cv_resize(&mono, w, h, interp))?,
-        HostTensor::new(&[h, w, 3], cv_resize(&smpl, w, h, interp))?,
+        HostTensor::new(&[h, w, 3], cv_resize(&pm, (ch, cw, 3), (h, w), interp)?)?,
+        HostTensor::new(&[h, w, 3], cv_resize(&ps, (ch, cw, 3), (h, w), interp)?)?,
     ))
 }
 
@@ -777,150 +772,16 @@ pub fn crop_priors(
 // Resampling
 // ---------------------------------------------------------------------------------------------
 
-/// Bilinear resize of a `[H, W]` map to `(h, w)` with PyTorch's `align_corners=False` mapping:
-/// `src = (dst + 0.5)·(in/out) − 0.5`, clamped below at 0, the upper neighbour clamped to the last
-/// row/column; f64 maths. Errors: the map is not 2-D/empty, or `(h, w)` has a zero.
+/// Brings a `[H, W]` depth map to `(h, w)` with `cv2.resize(d, (w, h), interpolation=INTER_LINEAR)`
+/// (huprior3r.md §1: bilinear), bit-identical to the opencv-python wheel ([`crate::cv_resize`]).
+/// Errors: the map is not 2-D/empty, or `(h, w)` has a zero.
 pub fn resize_bilinear_map(d: &HostTensor, (h, w): (usize, usize)) -> Result<HostTensor> {
     let (ih, iw) = check_map("depth map", d)?;
     if h == 0 || w == 0 {
         return Err(input_err("depth map", format!("cannot resize to an empty {w}×{h} map")));
     }
-    if (ih, iw) == (h, w) {
-        return Ok(d.clone());
-    }
-    let taps = |o: usize, i: usize| -> Vec<(usize, usize, f64)> {
-        let scale = i as f64 / o as f64;
-        (0..o)
-            .map(|k| {
-                let src = ((k as f64 + 0.5) * scale - 0.5).max(0.0);
-                let i0 = (src.floor() as usize).min(i - 1);
-                let i1 = if i0 < i - 1 { i0 + 1 } else { i0 };
-                (i0, i1, src - i0 as f64)
-            })
-            .collect()
-    };
-    let ty = taps(h, ih);
-    let tx = taps(w, iw);
-    let mut out = Vec::with_capacity(h * w);
-    for &(y0, y1, ly) in &ty {
-        let r0 = &d.data[y0 * iw..(y0 + 1) * iw];
-        let r1 = &d.data[y1 * iw..(y1 + 1) * iw];
-        for &(x0, x1, lx) in &tx {
-            let a = f64::from(r0[x0]) * (1.0 - lx) + f64::from(r0[x1]) * lx;
-            let c = f64::from(r1[x0]) * (1.0 - lx) + f64::from(r1[x1]) * lx;
-            out.push((a * (1.0 - ly) + c * ly) as f32);
-        }
-    }
+    let out = cv_resize(&d.data, (ih, iw, 1), (h, w), crate::cv_resize::CvInterp::Linear)?;
     HostTensor::new(&[h, w], out)
-}
-
-/// OpenCV's `interpolateCubic` (A = −0.75) at fractional offset `x`: weights of taps −1, 0, 1, 2.
-fn cubic_coeffs(x: f64) -> Vec<f64> {
-    const A: f64 = -0.75;
-    let c0 = ((A * (x + 1.0) - 5.0 * A) * (x + 1.0) + 8.0 * A) * (x + 1.0) - 4.0 * A;
-    let c1 = ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0;
-    let c2 = ((A + 2.0) * (1.0 - x) - (A + 3.0)) * (1.0 - x) * (1.0 - x) + 1.0;
-    vec![c0, c1, c2, 1.0 - c0 - c1 - c2]
-}
-
-/// OpenCV's `interpolateLanczos4` at fractional offset `x`: weights of taps −3 … 4, the a = 4 Lanczos
-/// window `sinc(t)·sinc(t/4)` evaluated through OpenCV's sine recurrence and normalised to sum 1; a
-/// tap at distance < FLT_EPSILON takes the whole weight.
-fn lanczos4_coeffs(x: f64) -> Vec<f64> {
-    const S45: f64 = std::f64::consts::FRAC_1_SQRT_2;
-    const CS: [[f64; 2]; 8] = [
-        [1.0, 0.0],
-        [-S45, -S45],
-        [0.0, 1.0],
-        [S45, -S45],
-        [-1.0, 0.0],
-        [S45, S45],
-        [0.0, -1.0],
-        [-S45, S45],
-    ];
-    let y0 = -(x + 3.0) * std::f64::consts::PI * 0.25;
-    let (s0, c0) = y0.sin_cos();
-    let mut k = vec![0.0; 8];
-    for (i, ki) in k.iter_mut().enumerate() {
-        let t = x + 3.0 - i as f64;
-        if t.abs() < f64::from(f32::EPSILON) {
-            let mut d = vec![0.0; 8];
-            d[i] = 1.0;
-            return d;
-        }
-        let y = -t * std::f64::consts::PI * 0.25;
-        *ki = (CS[i][0] * s0 + CS[i][1] * c0) / (y * y);
-    }
-    let sum: f64 = k.iter().sum();
-    k.iter().map(|v| v / sum).collect()
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Interp {
-    Cubic,
-    Lanczos4,
-}
-
-/// Per output index: the first source tap (may be negative) and the weights, as `cv::resize` computes
-/// them: `scale = 1/(dst/src)`, `f = (float)((d + 0.5)·scale − 0.5)`, `sx = floor(f)`, taps
-/// `sx − k/2 + 1 …`, weights of the fraction `f − sx`; taps outside the source replicate the border.
-fn resize_taps(src: usize, dst: usize, interp: Interp) -> Vec<(isize, Vec<f64>)> {
-    let scale = 1.0 / (dst as f64 / src as f64);
-    let half = match interp {
-        Interp::Cubic => 2,
-        Interp::Lanczos4 => 4,
-    };
-    (0..dst)
-        .map(|d| {
-            let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
-            let sx = f.floor();
-            let frac = f64::from(f - sx);
-            let w = match interp {
-                Interp::Cubic => cubic_coeffs(frac),
-                Interp::Lanczos4 => lanczos4_coeffs(frac),
-            };
-            (sx as isize - half + 1, w)
-        })
-        .collect()
-}
-
-/// `cv2.resize` of a `[H, W, C]` f32 map to `(dw, dh)` (separable, horizontal pass first, f64
-/// accumulation, border replicate). Same size returns a copy, as OpenCV does.
-fn cv_resize(src: &HostTensor, dw: usize, dh: usize, interp: Interp) -> Vec<f32> {
-    let (h, w, c) = (src.shape[0], src.shape[1], src.shape[2]);
-    if (dw, dh) == (w, h) {
-        return src.data.clone();
-    }
-    let clamp = |i: isize, n: usize| i.clamp(0, n as isize - 1) as usize;
-    let tx = resize_taps(w, dw, interp);
-    let ty = resize_taps(h, dh, interp);
-    // Horizontal pass: [h, dw, c] in f64.
-    let mut tmp = vec![0f64; h * dw * c];
-    for y in 0..h {
-        let row = &src.data[y * w * c..(y + 1) * w * c];
-        let out = &mut tmp[y * dw * c..(y + 1) * dw * c];
-        for (dx, (x0, wts)) in tx.iter().enumerate() {
-            for (k, &wk) in wts.iter().enumerate() {
-                let sx = clamp(x0 + k as isize, w);
-                for ch in 0..c {
-                    out[dx * c + ch] += wk * f64::from(row[sx * c + ch]);
-                }
-            }
-        }
-    }
-    // Vertical pass.
-    let mut out = vec![0f64; dh * dw * c];
-    for (dy, (y0, wts)) in ty.iter().enumerate() {
-        let o = &mut out[dy * dw * c..(dy + 1) * dw * c];
-        for (k, &wk) in wts.iter().enumerate() {
-            let sy = clamp(y0 + k as isize, h);
-            let r = &tmp[sy * dw * c..(sy + 1) * dw * c];
-            for (ov, &rv) in o.iter_mut().zip(r) {
-                *ov += wk * rv;
-            }
-        }
-    }
-    out.into_iter().map(|v| v as f32).collect()
 }
 
 /// Step 5 (network.md §10.1 step 4): resize a `[H0, W0, C]` point map to the image's target size for
@@ -945,12 +806,8 @@ pub fn resize_points_to_network(pts: &HostTensor, size: usize) -> Result<HostTen
             format!("{w}×{h} resizes to {rw}×{rh} with an empty crop for size {size}"),
         ));
     }
-    let interp = if w.max(h) > rw.max(rh) {
-        Interp::Lanczos4
-    } else {
-        Interp::Cubic
-    };
-    let resized = cv_resize(pts, rw, rh, interp);
+    let interp = shrink_or_enlarge((h, w), (rh, rw));
+    let resized = cv_resize(&pts.data, (h, w, c), (rh, rw), interp)?;
     let (cw, ch) = (r - l, b - t);
     let mut out = Vec::with_capacity(cw * ch * c);
     for y in t..b {

@@ -695,6 +695,16 @@ fn golden_prior_cases() {
                     c["net_interp"].as_str().unwrap_or("?")
                 ));
                 assert!(e <= 1e-5, "{name} {key}: {e:e}");
+                // The resize alone, on the fixture's own f32 input: cv2 INTER_LANCZOS4 is
+                // reproduced bit for bit; INTER_CUBIC here goes to IPP in the wheel, which
+                // crate::cv_resize does not reproduce (a few ULP).
+                let src_key = key.trim_end_matches("_net");
+                let alone = resize_points_to_network(&t[src_key], size as usize).unwrap();
+                let differ = alone.data.iter().zip(&t[key].data).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+                line.push_str(&format!(", {key} alone {differ} values differ"));
+                if c["net_interp"].as_str() == Some("lanczos4") {
+                    assert_eq!(differ, 0, "{name} {key}: resize of the fixture input is not bit-identical to cv2");
+                }
             }
         }
         eprintln!("{line}");

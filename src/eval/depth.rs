@@ -395,48 +395,14 @@ pub fn weighted_average(seqs: &[DepthMetrics]) -> Result<DepthMetrics> {
     })
 }
 
-/// OpenCV `cv2.resize(src, (dw, dh), interpolation=INTER_CUBIC)` of one [sh, sw] map: half-pixel
-/// centres, Keys cubic with a = −0.75, border samples replicated.
+/// `cv2.resize(src, (dw, dh), interpolation=INTER_CUBIC)` of one [sh, sw] map through
+/// [`crate::cv_resize`]: OpenCV's own float cubic (half-pixel centres, Keys a = −0.75, border
+/// replicated), bit-identical to cv2 without IPP and within a few float ULP of the default wheel
+/// (which hands sources ≥ 4×4 to IPP). Same size returns a copy. A NaN or ±inf sample reaches every
+/// output whose 4×4 footprint holds it, even with a zero weight (0·NaN = NaN, 0·inf = NaN), as in
+/// cv2; [`evaluate_sequence`] then rejects a non-finite prediction at a valid ground-truth pixel.
+/// An empty source or target gives `dh·dw` NaNs.
 pub fn resize_cubic(src: &[f32], sh: usize, sw: usize, dh: usize, dw: usize) -> Vec<f32> {
-    if sh == dh && sw == dw {
-        return src.to_vec();
-    }
-    fn weights(d: usize, src_n: usize, dst_n: usize) -> (isize, [f64; 4]) {
-        let scale = src_n as f64 / dst_n as f64;
-        let f = (d as f64 + 0.5) * scale - 0.5;
-        let i = f.floor();
-        let x = f - i;
-        const A: f64 = -0.75;
-        let w0 = ((A * (x + 1.0) - 5.0 * A) * (x + 1.0) + 8.0 * A) * (x + 1.0) - 4.0 * A;
-        let w1 = ((A + 2.0) * x - (A + 3.0)) * x * x + 1.0;
-        let w2 = ((A + 2.0) * (1.0 - x) - (A + 3.0)) * (1.0 - x) * (1.0 - x) + 1.0;
-        let w3 = 1.0 - w0 - w1 - w2;
-        (i as isize, [w0, w1, w2, w3])
-    }
-    let clamp = |v: isize, n: usize| v.clamp(0, n as isize - 1) as usize;
-    let xs: Vec<_> = (0..dw).map(|x| weights(x, sw, dw)).collect();
-    // horizontal pass
-    let mut tmp = vec![0f64; sh * dw];
-    for y in 0..sh {
-        let row = &src[y * sw..(y + 1) * sw];
-        for (x, (i0, w)) in xs.iter().enumerate() {
-            let mut acc = 0.0;
-            for k in 0..4 {
-                acc += w[k] * row[clamp(i0 - 1 + k as isize, sw)] as f64;
-            }
-            tmp[y * dw + x] = acc;
-        }
-    }
-    let mut out = vec![0f32; dh * dw];
-    for y in 0..dh {
-        let (i0, w) = weights(y, sh, dh);
-        for x in 0..dw {
-            let mut acc = 0.0;
-            for k in 0..4 {
-                acc += w[k] * tmp[clamp(i0 - 1 + k as isize, sh) * dw + x];
-            }
-            out[y * dw + x] = acc as f32;
-        }
-    }
-    out
+    crate::cv_resize::cv_resize(src, (sh, sw, 1), (dh, dw), crate::cv_resize::CvInterp::Cubic)
+        .unwrap_or_else(|_| vec![f32::NAN; dh * dw])
 }
