@@ -54,7 +54,11 @@ pub fn cv_resize(
         return Err(input_err(format!("cannot resize {w}×{h}×{c} to {dw}×{dh}: empty")));
     }
     if src.len() != h * w * c {
-        return Err(input_err(format!("buffer has {} values, {w}×{h}×{c} needs {}", src.len(), h * w * c)));
+        return Err(input_err(format!(
+            "buffer has {} values, {w}×{h}×{c} needs {}",
+            src.len(),
+            h * w * c
+        )));
     }
     if (h, w) == (dh, dw) {
         return Ok(src.to_vec());
@@ -71,7 +75,10 @@ pub fn cv_resize(
 }
 
 fn input_err(msg: String) -> Error {
-    Error::Input { name: "cv_resize".into(), msg }
+    Error::Input {
+        name: "cv_resize".into(),
+        msg,
+    }
 }
 
 struct Img<'a> {

@@ -14,8 +14,8 @@ fn fixtures() -> PathBuf {
 
 /// The generator's integer hash (make_cv_resize_cases.py `hash_u32`).
 fn hash_u32(y: u64, x: u64, c: u64) -> u32 {
-    let mut h = ((y.wrapping_mul(73856093)) ^ (x.wrapping_mul(19349663)) ^ (c.wrapping_mul(83492791)) ^ 0x9E37_79B9)
-        as u32;
+    let mut h =
+        ((y.wrapping_mul(73856093)) ^ (x.wrapping_mul(19349663)) ^ (c.wrapping_mul(83492791)) ^ 0x9E37_79B9) as u32;
     h ^= h >> 16;
     h = h.wrapping_mul(0x7FEB_352D);
     h ^= h >> 15;
@@ -75,19 +75,31 @@ fn same_bits(a: f32, b: f32) -> bool {
 
 /// First differing index and its ULP distance, or None.
 fn first_diff(got: &[f32], want: &[f32]) -> Option<(usize, f32, f32, u64)> {
-    got.iter().zip(want).enumerate().find(|(_, (g, w))| !same_bits(**g, **w)).map(|(i, (g, w))| (i, *g, *w, ulp(*g, *w)))
+    got.iter()
+        .zip(want)
+        .enumerate()
+        .find(|(_, (g, w))| !same_bits(**g, **w))
+        .map(|(i, (g, w))| (i, *g, *w, ulp(*g, *w)))
 }
 
 fn max_ulp(got: &[f32], want: &[f32]) -> (u64, usize) {
     let d: Vec<u64> = got.iter().zip(want).map(|(g, w)| ulp(*g, *w)).collect();
-    (d.iter().copied().max().unwrap_or(0), d.iter().filter(|&&u| u != 0).count())
+    (
+        d.iter().copied().max().unwrap_or(0),
+        d.iter().filter(|&&u| u != 0).count(),
+    )
 }
 
 fn load_tensor(file: &str, name: &str) -> Option<Vec<f32>> {
     let bytes = std::fs::read(fixtures().join(file)).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let t = st.tensor(name).ok()?;
-    Some(t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect())
+    Some(
+        t.data()
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect(),
+    )
 }
 
 fn le_bytes(v: &[f32]) -> Vec<u8> {
@@ -100,7 +112,12 @@ fn sample_diff(got: &[f32], sample: &Value) -> String {
         let i = s[0].as_u64().unwrap() as usize;
         let want = f32::from_bits(s[1].as_u64().unwrap() as u32);
         if !same_bits(got[i], want) {
-            return format!("first differing sample at index {i}: got {} want {} ({} ULP)", got[i], want, ulp(got[i], want));
+            return format!(
+                "first differing sample at index {i}: got {} want {} ({} ULP)",
+                got[i],
+                want,
+                ulp(got[i], want)
+            );
         }
     }
     "all strided samples agree; the difference is between samples".into()
@@ -140,11 +157,24 @@ fn every_case_matches_cv2() {
         let (cv2, want) = match cs.get("file").and_then(Value::as_str) {
             Some(f) => {
                 let cv2 = load_tensor(f, "cv2").unwrap();
-                let want = if vs_native { load_tensor(f, "native").unwrap() } else { cv2.clone() };
+                let want = if vs_native {
+                    load_tensor(f, "native").unwrap()
+                } else {
+                    cv2.clone()
+                };
                 (Some(cv2), Want::Values(want))
             }
-            None if vs_native => (None, Want::Hash(cs["native_sha256"].as_str().unwrap().into(), cs["native_sample"].clone())),
-            None => (None, Want::Hash(cs["sha256"].as_str().unwrap().into(), cs["sample"].clone())),
+            None if vs_native => (
+                None,
+                Want::Hash(
+                    cs["native_sha256"].as_str().unwrap().into(),
+                    cs["native_sample"].clone(),
+                ),
+            ),
+            None => (
+                None,
+                Want::Hash(cs["sha256"].as_str().unwrap().into(), cs["sample"].clone()),
+            ),
         };
         match want {
             Want::Values(want) => {
@@ -162,7 +192,9 @@ fn every_case_matches_cv2() {
                 if sha256_hex(&le_bytes(&got)) != hash {
                     let why = sample_diff(&got, &sample);
                     if KNOWN_IPP_C3_BORDER.contains(&id) && why.starts_with("all strided") {
-                        report.push(format!("{id}: known IPP 3-channel border difference (1 ULP, border columns); {why}"));
+                        report.push(format!(
+                            "{id}: known IPP 3-channel border difference (1 ULP, border columns); {why}"
+                        ));
                     } else {
                         failures.push(format!("{id}: SHA-256 differs; {why}"));
                     }
@@ -173,7 +205,10 @@ fn every_case_matches_cv2() {
             let line = match cv2 {
                 Some(cv2) => {
                     let (m, n) = max_ulp(&got, &cv2);
-                    format!("{id}: vs default cv2 (IPP cubic): {n}/{} values differ, max {m} ULP", got.len())
+                    format!(
+                        "{id}: vs default cv2 (IPP cubic): {n}/{} values differ, max {m} ULP",
+                        got.len()
+                    )
                 }
                 None => format!("{id}: vs default cv2 (IPP cubic): differs (hashed case)"),
             };
@@ -183,7 +218,12 @@ fn every_case_matches_cv2() {
     for l in &report {
         eprintln!("{l}");
     }
-    assert!(failures.is_empty(), "{} case(s) differ:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} case(s) differ:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }
 
 #[test]
@@ -221,8 +261,9 @@ fn sha256_hex(data: &[u8]) -> String {
         0x5b9cca4f, 0x682e6ff3, 0x748f82ee, 0x78a5636f, 0x84c87814, 0x8cc70208, 0x90befffa, 0xa4506ceb, 0xbef9a3f7,
         0xc67178f2,
     ];
-    let mut hs: [u32; 8] =
-        [0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19];
+    let mut hs: [u32; 8] = [
+        0x6a09e667, 0xbb67ae85, 0x3c6ef372, 0xa54ff53a, 0x510e527f, 0x9b05688c, 0x1f83d9ab, 0x5be0cd19,
+    ];
     let mut msg = data.to_vec();
     msg.push(0x80);
     while msg.len() % 64 != 56 {
@@ -243,11 +284,24 @@ fn sha256_hex(data: &[u8]) -> String {
         for i in 0..64 {
             let s1 = v[4].rotate_right(6) ^ v[4].rotate_right(11) ^ v[4].rotate_right(25);
             let ch = (v[4] & v[5]) ^ (!v[4] & v[6]);
-            let t1 = v[7].wrapping_add(s1).wrapping_add(ch).wrapping_add(K[i]).wrapping_add(w[i]);
+            let t1 = v[7]
+                .wrapping_add(s1)
+                .wrapping_add(ch)
+                .wrapping_add(K[i])
+                .wrapping_add(w[i]);
             let s0 = v[0].rotate_right(2) ^ v[0].rotate_right(13) ^ v[0].rotate_right(22);
             let maj = (v[0] & v[1]) ^ (v[0] & v[2]) ^ (v[1] & v[2]);
             let t2 = s0.wrapping_add(maj);
-            v = [t1.wrapping_add(t2), v[0], v[1], v[2], v[3].wrapping_add(t1), v[4], v[5], v[6]];
+            v = [
+                t1.wrapping_add(t2),
+                v[0],
+                v[1],
+                v[2],
+                v[3].wrapping_add(t1),
+                v[4],
+                v[5],
+                v[6],
+            ];
         }
         for (a, b) in hs.iter_mut().zip(v) {
             *a = a.wrapping_add(b);
@@ -258,5 +312,27 @@ fn sha256_hex(data: &[u8]) -> String {
 
 #[test]
 fn sha256_known_answer() {
-    assert_eq!(sha256_hex(b"abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+    assert_eq!(
+        sha256_hex(b"abc"),
+        "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+    );
+}
+
+/// Timing only (no assertion): `cargo test --release --test cv_resize -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn timing() {
+    for (h, w, c, dh, dw, interp) in [
+        (1080, 1920, 3, 288, 512, CvInterp::Lanczos4),
+        (294, 518, 1, 1080, 1920, CvInterp::Cubic),
+    ] {
+        let src = make_input("depth", h, w, c);
+        let mut best = f64::MAX;
+        for _ in 0..10 {
+            let t = std::time::Instant::now();
+            std::hint::black_box(cv_resize(&src, (h, w, c), (dh, dw), interp).unwrap());
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        eprintln!("{w}x{h}x{c} -> {dw}x{dh} {interp:?}: best of 10 {:.2} ms", best * 1e3);
+    }
 }
