@@ -86,7 +86,11 @@ fn decode_jpeg(bytes: &[u8], name: &str) -> Result<RgbImage> {
             turbojpeg::Error::TurboJpegError(m) => m,
             other => other.to_string(),
         };
-        let kind = if msg.contains("Premature end") { "JPEG file is truncated" } else { what };
+        let kind = if msg.contains("Premature end") {
+            "JPEG file is truncated"
+        } else {
+            what
+        };
         input_err(name, format!("{kind} (libjpeg-turbo: {msg})"))
     };
     // A fresh handle has TurboJPEG's defaults, which are Pillow's: no FASTDCT, no FASTUPSAMPLE.
@@ -96,8 +100,15 @@ fn decode_jpeg(bytes: &[u8], name: &str) -> Result<RgbImage> {
         .map_err(|e| tj_err("cannot read the JPEG header", e))?;
     let (w, h) = (header.width, header.height);
     check_size(name, w, h)?;
-    let cmyk = matches!(header.colorspace, turbojpeg::Colorspace::CMYK | turbojpeg::Colorspace::YCCK);
-    let format = if cmyk { turbojpeg::PixelFormat::CMYK } else { turbojpeg::PixelFormat::RGB };
+    let cmyk = matches!(
+        header.colorspace,
+        turbojpeg::Colorspace::CMYK | turbojpeg::Colorspace::YCCK
+    );
+    let format = if cmyk {
+        turbojpeg::PixelFormat::CMYK
+    } else {
+        turbojpeg::PixelFormat::RGB
+    };
     let bpp = format.size();
     let mut pixels = vec![0u8; w * h * bpp];
     let out = turbojpeg::Image {
@@ -254,10 +265,12 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<RgbImage> {
     // IHDR is the first chunk (the decoder above checked it): bit depth at 24, colour type at 25.
     let grey16 = bytes.get(24..26) == Some(&[16, 0]);
     // A damaged EXIF block only loses the orientation, as in Pillow.
-    let orientation = png_exif(bytes).and_then(exif_orientation).or_else(|| match dec.xmp_metadata() {
-        Ok(Some(xmp)) => xmp_orientation(&xmp),
-        _ => None,
-    });
+    let orientation = png_exif(bytes)
+        .and_then(exif_orientation)
+        .or_else(|| match dec.xmp_metadata() {
+            Ok(Some(xmp)) => xmp_orientation(&xmp),
+            _ => None,
+        });
     let img = DynamicImage::from_decoder(dec)
         .map_err(|e| input_err(name, format!("cannot decode PNG image (damaged or truncated?): {e}")))?;
     let rgb = png_to_rgb_pillow(img, grey16).map_err(|m| input_err(name, m))?;
@@ -272,7 +285,9 @@ fn png_exif(bytes: &[u8]) -> Option<&[u8]> {
     while let Some(head) = bytes.get(i..i + 8) {
         let len = u32::from_be_bytes([head[0], head[1], head[2], head[3]]) as usize;
         // A cut-off chunk ends the walk, as it ends Pillow's (the pixels decide success).
-        let Some(data) = bytes.get(i + 8..(i + 8).saturating_add(len)) else { break };
+        let Some(data) = bytes.get(i + 8..(i + 8).saturating_add(len)) else {
+            break;
+        };
         match &head[4..8] {
             b"IEND" => break,
             b"eXIf" => exif = Some(data),
@@ -297,8 +312,14 @@ fn png_to_rgb_pillow(img: DynamicImage, grey16: bool) -> std::result::Result<Rgb
         DynamicImage::ImageLumaA16(i) if grey16 => i.pixels().flat_map(|p| [p[0].min(255) as u8; 3]).collect(),
         // 16-bit grey+alpha, RGB and RGBA open with `;16B` rawmodes, which keep the high byte.
         DynamicImage::ImageLumaA16(i) => i.pixels().flat_map(|p| [(p[0] >> 8) as u8; 3]).collect(),
-        DynamicImage::ImageRgb16(i) => i.pixels().flat_map(|p| [p[0], p[1], p[2]].map(|v| (v >> 8) as u8)).collect(),
-        DynamicImage::ImageRgba16(i) => i.pixels().flat_map(|p| [p[0], p[1], p[2]].map(|v| (v >> 8) as u8)).collect(),
+        DynamicImage::ImageRgb16(i) => i
+            .pixels()
+            .flat_map(|p| [p[0], p[1], p[2]].map(|v| (v >> 8) as u8))
+            .collect(),
+        DynamicImage::ImageRgba16(i) => i
+            .pixels()
+            .flat_map(|p| [p[0], p[1], p[2]].map(|v| (v >> 8) as u8))
+            .collect(),
         other => return Err(format!("unexpected PNG pixel layout {:?}", other.color())),
     };
     RgbImage::from_raw(w, h, rgb).ok_or_else(|| "decoded PNG buffer has the wrong size".to_string())
@@ -310,9 +331,18 @@ mod tests {
 
     #[test]
     fn xmp_orientation_follows_pillows_pattern() {
-        assert_eq!(xmp_orientation(b"a tiff:Orientation=\"6\" b"), Some(Orientation::Rotate90));
-        assert_eq!(xmp_orientation(b"<tiff:Orientation>3</tiff:Orientation>"), Some(Orientation::Rotate180));
-        assert_eq!(xmp_orientation(b"tiff:Orientation x tiff:Orientation=\"8\""), Some(Orientation::Rotate270));
+        assert_eq!(
+            xmp_orientation(b"a tiff:Orientation=\"6\" b"),
+            Some(Orientation::Rotate90)
+        );
+        assert_eq!(
+            xmp_orientation(b"<tiff:Orientation>3</tiff:Orientation>"),
+            Some(Orientation::Rotate180)
+        );
+        assert_eq!(
+            xmp_orientation(b"tiff:Orientation x tiff:Orientation=\"8\""),
+            Some(Orientation::Rotate270)
+        );
         assert_eq!(xmp_orientation(b"tiff:Orientation=\"9\""), None);
         assert_eq!(xmp_orientation(b"nothing"), None);
     }

@@ -35,7 +35,10 @@ fn check(case: &Value) -> Option<String> {
         Ok(i) => i,
         Err(e) => return Some(format!("{file}: engine refused it: {e}")),
     };
-    let (w, h) = (case["width"].as_u64().unwrap() as u32, case["height"].as_u64().unwrap() as u32);
+    let (w, h) = (
+        case["width"].as_u64().unwrap() as u32,
+        case["height"].as_u64().unwrap() as u32,
+    );
     if img.dimensions() != (w, h) {
         return Some(format!("{file}: engine {:?}, Pillow {w}×{h}", img.dimensions()));
     }
@@ -71,7 +74,13 @@ fn every_decodable_case_is_byte_identical_to_pillow() {
     let decodable: Vec<&Value> = cases.iter().filter(|c| c.get("error").is_none()).collect();
     assert!(decodable.len() >= 50, "only {} decodable cases", decodable.len());
     let failures: Vec<String> = decodable.iter().filter_map(|c| check(c)).collect();
-    assert!(failures.is_empty(), "{} of {} cases differ:\n{}", failures.len(), decodable.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} of {} cases differ:\n{}",
+        failures.len(),
+        decodable.len(),
+        failures.join("\n")
+    );
 }
 
 #[test]
@@ -84,7 +93,10 @@ fn refused_cases_name_the_file_and_the_reason() {
         let reason = case["error"].as_str().unwrap();
         let name = format!("frames/{file}");
         match decode_image_bytes(&read(file), &name) {
-            Ok(i) => panic!("{file}: decoded to {:?}, expected an error containing {reason:?}", i.dimensions()),
+            Ok(i) => panic!(
+                "{file}: decoded to {:?}, expected an error containing {reason:?}",
+                i.dimensions()
+            ),
             Err(e) => {
                 let msg = e.to_string();
                 assert!(matches!(e, huprior3r::error::Error::Input { .. }), "{file}: {msg}");
@@ -100,8 +112,15 @@ fn the_large_frames_are_checked_through_decode_image() {
     // The public path the CLI uses: read the file, decode, orient.
     let path = dir().join("phone_4032x3024_exif6.jpg");
     let img = huprior3r::preprocess::decode_image(&path).unwrap();
-    assert_eq!(img.dimensions(), (3024, 4032), "EXIF 6 turns the landscape sensor frame to portrait");
-    let case = cases().into_iter().find(|c| c["file"] == "phone_4032x3024_exif6.jpg").unwrap();
+    assert_eq!(
+        img.dimensions(),
+        (3024, 4032),
+        "EXIF 6 turns the landscape sensor frame to portrait"
+    );
+    let case = cases()
+        .into_iter()
+        .find(|c| c["file"] == "phone_4032x3024_exif6.jpg")
+        .unwrap();
     assert_eq!(hex(&Sha256::digest(img.as_raw())), case["sha256"].as_str().unwrap());
     // The diagnostic crop at (1500, 2000) matches too, so a hash mismatch could be localised.
     let crop = image::load_from_memory(&read("phone_4032x3024_exif6.crop_1500_2000.rgb.png"))
@@ -113,7 +132,12 @@ fn the_large_frames_are_checked_through_decode_image() {
 
 #[test]
 fn decoding_the_same_bytes_twice_gives_the_same_bits() {
-    for file in ["pil_1920x1080.jpg", "pil_progressive_333x197.jpg", "png_rgb16.png", "pil_cmyk.jpg"] {
+    for file in [
+        "pil_1920x1080.jpg",
+        "pil_progressive_333x197.jpg",
+        "png_rgb16.png",
+        "pil_cmyk.jpg",
+    ] {
         let bytes = read(file);
         let a = decode_image_bytes(&bytes, file).unwrap();
         let b = decode_image_bytes(&bytes, file).unwrap();
