@@ -144,24 +144,113 @@ fn clip8(acc: i32) -> u8 {
 
 const HALF: i32 = 1 << (PRECISION_BITS - 1);
 
-/// One horizontal-pass row: `src` is RGBX as i32 (4 lanes per pixel so each tap is one vector
-/// multiply-add) starting at source column `x_off`; `out` is RGB8 for the output columns `cols`.
-#[inline(always)]
-fn horizontal_row(src: &[i32], x_off: usize, t: &Taps, cols: Range<usize>, out: &mut [u8]) {
-    for (o, i) in out.chunks_exact_mut(3).zip(cols) {
-        let (x0, n) = (t.first[i] - x_off, t.len[i]);
-        let k = &t.weights[i * t.ksize..i * t.ksize + n];
-        let px = &src[x0 * 4..(x0 + n) * 4];
-        let mut acc = [HALF; 4];
-        for (p, &kx) in px.chunks_exact(4).zip(k) {
-            for c in 0..4 {
-                acc[c] = acc[c].wrapping_add(p[c].wrapping_mul(kx));
+/// The horizontal weights laid out for the row kernel: each tap's weight repeated over the 4 lanes of
+/// an RGBX pixel, and each output's taps padded with zero weights to an even count, so the kernel is a
+/// plain product of two contiguous i32 runs, 8 lanes (two taps) at a time, with no remainder loop.
+struct LaneWeights {
+    stride: usize,
+    lanes: Vec<i32>,
+}
+
+impl LaneWeights {
+    fn new(t: &Taps) -> LaneWeights {
+        let stride = t.ksize.div_ceil(2) * 2 * 4;
+        let mut lanes = vec![0i32; t.len.len() * stride];
+        for (i, dst) in lanes.chunks_exact_mut(stride).enumerate() {
+            let k = &t.weights[i * t.ksize..i * t.ksize + t.len[i]];
+            for (d, &kx) in dst.chunks_exact_mut(4).zip(k) {
+                d.fill(kx);
             }
         }
-        o[0] = clip8(acc[0]);
-        o[1] = clip8(acc[1]);
-        o[2] = clip8(acc[2]);
+        LaneWeights { stride, lanes }
     }
+}
+
+/// One horizontal-pass row: `src` is RGBX as i32 starting at source column `x_off`, with one zero
+/// pixel of padding at the end (read by the padded odd tap); `out` is RGB8 for the output columns
+/// `cols`. The integer sum is exact, so accumulating two taps per vector gives Pillow's value.
+#[inline(always)]
+fn horizontal_row(src: &[i32], x_off: usize, t: &Taps, lw: &LaneWeights, cols: Range<usize>, out: &mut [u8]) {
+    for (o, i) in out.chunks_exact_mut(3).zip(cols) {
+        let (x0, n2) = (t.first[i] - x_off, t.len[i].div_ceil(2) * 2);
+        let px = &src[x0 * 4..(x0 + n2) * 4];
+        let k = &lw.lanes[i * lw.stride..i * lw.stride + n2 * 4];
+        let mut acc = [0i32; 8];
+        for (p, kk) in px.chunks_exact(8).zip(k.chunks_exact(8)) {
+            for l in 0..8 {
+                acc[l] = acc[l].wrapping_add(p[l].wrapping_mul(kk[l]));
+            }
+        }
+        for c in 0..3 {
+            o[c] = clip8(HALF.wrapping_add(acc[c]).wrapping_add(acc[c + 4]));
+        }
+    }
+}
+
+/// [`horizontal_row`] with AVX2 intrinsics: one 8-lane multiply-add per tap pair. The same exact
+/// integer sums, so the same bytes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn horizontal_row_avx2(src: &[i32], x_off: usize, t: &Taps, lw: &LaneWeights, cols: Range<usize>, out: &mut [u8]) {
+    use std::arch::x86_64::*;
+    for (o, i) in out.chunks_exact_mut(3).zip(cols) {
+        let (x0, n2) = (t.first[i] - x_off, t.len[i].div_ceil(2) * 2);
+        let px = &src[x0 * 4..(x0 + n2) * 4];
+        let k = &lw.lanes[i * lw.stride..i * lw.stride + n2 * 4];
+        let mut acc = _mm256_setzero_si256();
+        for (p, kk) in px.chunks_exact(8).zip(k.chunks_exact(8)) {
+            // SAFETY: both chunks are exactly 8 i32 long; unaligned loads.
+            let (pv, kv) = unsafe {
+                (
+                    _mm256_loadu_si256(p.as_ptr().cast()),
+                    _mm256_loadu_si256(kk.as_ptr().cast()),
+                )
+            };
+            acc = _mm256_add_epi32(acc, _mm256_mullo_epi32(pv, kv));
+        }
+        let sum = _mm_add_epi32(_mm256_castsi256_si128(acc), _mm256_extracti128_si256::<1>(acc));
+        let mut lanes = [0i32; 4];
+        // SAFETY: `lanes` is 16 bytes.
+        unsafe { _mm_storeu_si128(lanes.as_mut_ptr().cast(), sum) };
+        for c in 0..3 {
+            o[c] = clip8(HALF.wrapping_add(lanes[c]));
+        }
+    }
+}
+
+/// RGB8 → RGBX i32 for one row (`dst` holds at least `src.len() / 3` pixels).
+#[inline(always)]
+fn widen_row(src: &[u8], dst: &mut [i32]) {
+    for (d, s) in dst.chunks_exact_mut(4).zip(src.chunks_exact(3)) {
+        d[0] = i32::from(s[0]);
+        d[1] = i32::from(s[1]);
+        d[2] = i32::from(s[2]);
+    }
+}
+
+/// [`widen_row`] with AVX2: 4 pixels (12 bytes) spread to RGBX by one byte shuffle, then widened.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn widen_row_avx2(src: &[u8], dst: &mut [i32]) {
+    use std::arch::x86_64::*;
+    // Bytes 0..12 of the load as R G B 0 R G B 0 ...; 0x80 writes a zero.
+    let spread = _mm_setr_epi8(0, 1, 2, -128, 3, 4, 5, -128, 6, 7, 8, -128, 9, 10, 11, -128);
+    let px = src.len() / 3;
+    let mut x = 0;
+    // Each step reads 16 bytes (4 past the 12 it uses), so stop while 16 remain.
+    while x + 4 <= px && x * 3 + 16 <= src.len() {
+        // SAFETY: 16 bytes from x·3 are inside `src` (checked above) and 16 i32 from x·4 are inside
+        // `dst` (it holds at least `px` pixels and x + 4 ≤ px).
+        unsafe {
+            let v = _mm_shuffle_epi8(_mm_loadu_si128(src.as_ptr().add(x * 3).cast()), spread);
+            let lo = _mm256_cvtepu8_epi32(v);
+            let hi = _mm256_cvtepu8_epi32(_mm_unpackhi_epi64(v, v));
+            _mm256_storeu_si256(dst.as_mut_ptr().add(x * 4).cast(), lo);
+            _mm256_storeu_si256(dst.as_mut_ptr().add(x * 4 + 8).cast(), hi);
+        }
+        x += 4;
+    }
+    widen_row(&src[x * 3..], &mut dst[x * 4..]);
 }
 
 /// One vertical-pass row: `rows[j]` are the source rows (RGB8 slices of one length) of one output
@@ -179,6 +268,13 @@ fn vertical_row(rows: &[&[u8]], k: &[i32], acc: &mut [i32], out: &mut [u8]) {
     }
 }
 
+/// [`vertical_row`] compiled with AVX2 (8-lane multiply-adds; the loop is already vector-shaped).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn vertical_row_avx2(rows: &[&[u8]], k: &[i32], acc: &mut [i32], out: &mut [u8]) {
+    vertical_row(rows, k, acc, out)
+}
+
 /// An RGB8 image region: `rows` rows of `width` pixels whose first row and column are the source
 /// sample `(x_off, y_off)` of the axis the next pass filters.
 struct Plane<'a> {
@@ -189,6 +285,7 @@ struct Plane<'a> {
 }
 
 impl Plane<'_> {
+    #[inline(always)]
     fn row(&self, y: usize) -> &[u8] {
         let r = y - self.y_off;
         &self.data[r * self.width * 3..(r + 1) * self.width * 3]
@@ -196,46 +293,94 @@ impl Plane<'_> {
 }
 
 /// Horizontal pass (or a column copy when the width is unchanged) of the plane's rows `rows`
-/// (source row numbers) to the output columns `cols`: `[rows.len(), cols.len()]` RGB8.
-fn pass_horizontal(p: &Plane, rows: Range<usize>, taps: Option<&Taps>, cols: Range<usize>) -> Vec<u8> {
+/// (source row numbers) to the output columns `cols`: `[rows.len(), cols.len()]` RGB8. Rows are
+/// split over threads; each output byte depends only on its own row, so the split does not show.
+fn pass_horizontal<const AVX2: bool>(
+    p: &Plane,
+    rows: Range<usize>,
+    taps: Option<&Taps>,
+    cols: Range<usize>,
+) -> Vec<u8> {
     let cw = cols.len();
     let mut out = vec![0u8; rows.len() * cw * 3];
-    let mut row32 = vec![0i32; if taps.is_some() { p.width * 4 } else { 0 }];
-    for (y, o) in rows.zip(out.chunks_exact_mut(cw * 3)) {
-        let src = p.row(y);
-        match taps {
-            Some(t) => {
-                for (d, s) in row32.chunks_exact_mut(4).zip(src.chunks_exact(3)) {
-                    d[0] = i32::from(s[0]);
-                    d[1] = i32::from(s[1]);
-                    d[2] = i32::from(s[2]);
-                }
-                horizontal_row(&row32, p.x_off, t, cols.clone(), o);
-            }
-            None => o.copy_from_slice(&src[(cols.start - p.x_off) * 3..(cols.end - p.x_off) * 3]),
+    let Some(t) = taps else {
+        for (y, o) in rows.zip(out.chunks_exact_mut(cw * 3)) {
+            o.copy_from_slice(&p.row(y)[(cols.start - p.x_off) * 3..(cols.end - p.x_off) * 3]);
         }
-    }
+        return out;
+    };
+    let lw = LaneWeights::new(t);
+    let work = rows.len() * cw * t.ksize;
+    let y0 = rows.start;
+    for_row_blocks(&mut out, cw * 3, work, |first, block| {
+        // One zero pixel past the end for the padded tap of an odd tap count.
+        let mut row32 = vec![0i32; (p.width + 1) * 4];
+        for (r, o) in block.chunks_exact_mut(cw * 3).enumerate() {
+            let src = p.row(y0 + first + r);
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 {
+                // SAFETY: only instantiated with AVX2 = true after the CPU check in `resample_dispatch`.
+                unsafe {
+                    widen_row_avx2(src, &mut row32);
+                    horizontal_row_avx2(&row32, p.x_off, t, &lw, cols.clone(), o);
+                }
+                continue;
+            }
+            widen_row(src, &mut row32);
+            horizontal_row(&row32, p.x_off, t, &lw, cols.clone(), o);
+        }
+    });
     out
 }
 
+/// Runs `f(first_row, rows)` over blocks of consecutive rows of `out` (rows of `row_len` bytes) on
+/// up to 4 threads when `work` (multiply-adds) is large enough to pay for them.
+fn for_row_blocks(out: &mut [u8], row_len: usize, work: usize, f: impl Fn(usize, &mut [u8]) + Sync) {
+    let n_rows = out.len() / row_len.max(1);
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(4);
+    if threads < 2 || work < (1 << 21) || n_rows < 2 * threads {
+        f(0, out);
+        return;
+    }
+    let per = n_rows.div_ceil(threads);
+    std::thread::scope(|scope| {
+        for (b, block) in out.chunks_mut(per * row_len).enumerate() {
+            let f = &f;
+            scope.spawn(move || f(b * per, block));
+        }
+    });
+}
+
 /// Vertical pass (or a row copy when the height is unchanged) to the output rows `rows`, over all of
-/// the plane's columns: `[rows.len(), p.width]` RGB8.
-fn pass_vertical(p: &Plane, taps: Option<&Taps>, rows: Range<usize>) -> Vec<u8> {
+/// the plane's columns: `[rows.len(), p.width]` RGB8, rows split over threads as above.
+fn pass_vertical<const AVX2: bool>(p: &Plane, taps: Option<&Taps>, rows: Range<usize>) -> Vec<u8> {
     let rw = p.width * 3;
     let mut out = vec![0u8; rows.len() * rw];
-    let mut acc = vec![0i32; if taps.is_some() { rw } else { 0 }];
-    let mut src: Vec<&[u8]> = Vec::with_capacity(taps.map_or(0, |t| t.ksize));
-    for (i, o) in rows.zip(out.chunks_exact_mut(rw)) {
-        match taps {
-            Some(t) => {
-                let (y0, n) = (t.first[i], t.len[i]);
-                src.clear();
-                src.extend((y0..y0 + n).map(|y| p.row(y)));
-                vertical_row(&src, &t.weights[i * t.ksize..i * t.ksize + n], &mut acc, o);
-            }
-            None => o.copy_from_slice(p.row(i)),
+    let Some(t) = taps else {
+        for (i, o) in rows.zip(out.chunks_exact_mut(rw)) {
+            o.copy_from_slice(p.row(i));
         }
-    }
+        return out;
+    };
+    let i0 = rows.start;
+    for_row_blocks(&mut out, rw, rows.len() * rw * t.ksize, |first, block| {
+        let mut acc = vec![0i32; rw];
+        let mut src: Vec<&[u8]> = Vec::with_capacity(t.ksize);
+        for (r, o) in block.chunks_exact_mut(rw).enumerate() {
+            let i = i0 + first + r;
+            let (y0, n) = (t.first[i], t.len[i]);
+            src.clear();
+            src.extend((y0..y0 + n).map(|y| p.row(y)));
+            let k = &t.weights[i * t.ksize..i * t.ksize + n];
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 {
+                // SAFETY: only instantiated with AVX2 = true after the CPU check in `resample_dispatch`.
+                unsafe { vertical_row_avx2(&src, k, &mut acc, o) };
+                continue;
+            }
+            vertical_row(&src, k, &mut acc, o);
+        }
+    });
     out
 }
 
@@ -250,10 +395,16 @@ fn span(taps: Option<&Taps>, range: &Range<usize>) -> (usize, usize) {
     }
 }
 
-/// Both passes over the cropped output region, in Pillow's order. Compiled twice (plain and with
-/// AVX2) and picked at run time; the integer maths is the same, so are the bytes.
+/// Both passes over the cropped output region, in Pillow's order. `AVX2` picks the kernels (chosen
+/// at run time); the integer maths is the same, so are the bytes.
 #[inline(always)]
-fn resample(src: &[u8], (w, h): (usize, usize), (dw, dh): (usize, usize), filter: PilFilter, crop: Crop) -> Vec<u8> {
+fn resample<const AVX2: bool>(
+    src: &[u8],
+    (w, h): (usize, usize),
+    (dw, dh): (usize, usize),
+    filter: PilFilter,
+    crop: Crop,
+) -> Vec<u8> {
     let (cols, rows) = (crop.left..crop.right, crop.top..crop.bottom);
     let ht = (dw != w).then(|| taps(w, dw, filter));
     let vt = (dh != h).then(|| taps(h, dh, filter));
@@ -280,31 +431,31 @@ fn resample(src: &[u8], (w, h): (usize, usize), (dw, dh): (usize, usize), filter
             x_off: x_lo,
             y_off: 0,
         };
-        let mid = pass_vertical(&narrow, vt.as_ref(), rows.clone());
+        let mid = pass_vertical::<AVX2>(&narrow, vt.as_ref(), rows.clone());
         let mid = Plane {
             data: &mid,
             width: x_hi - x_lo,
             x_off: x_lo,
             y_off: rows.start,
         };
-        pass_horizontal(&mid, rows, ht.as_ref(), cols)
+        pass_horizontal::<AVX2>(&mid, rows, ht.as_ref(), cols)
     } else {
         let (y_lo, y_hi) = span(vt.as_ref(), &rows);
-        let mid = pass_horizontal(&whole, y_lo..y_hi, ht.as_ref(), cols.clone());
+        let mid = pass_horizontal::<AVX2>(&whole, y_lo..y_hi, ht.as_ref(), cols.clone());
         let mid = Plane {
             data: &mid,
             width: cols.len(),
             x_off: cols.start,
             y_off: y_lo,
         };
-        pass_vertical(&mid, vt.as_ref(), rows)
+        pass_vertical::<AVX2>(&mid, vt.as_ref(), rows)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn resample_avx2(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Vec<u8> {
-    resample(src, wh, dwh, filter, crop)
+    resample::<true>(src, wh, dwh, filter, crop)
 }
 
 fn resample_dispatch(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Vec<u8> {
@@ -313,7 +464,7 @@ fn resample_dispatch(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter
         // SAFETY: the CPU supports AVX2 (checked just above).
         return unsafe { resample_avx2(src, wh, dwh, filter, crop) };
     }
-    resample(src, wh, dwh, filter, crop)
+    resample::<false>(src, wh, dwh, filter, crop)
 }
 
 /// A crop `[left, right) × [top, bottom)` of the resized image, in resized pixels.
@@ -336,7 +487,12 @@ fn check(src: &[u8], (w, h): (usize, usize), (dw, dh): (usize, usize), crop: Cro
     if w.checked_mul(h).and_then(|n| n.checked_mul(3)) != Some(src.len()) {
         return Err(bad(format!("{} bytes are not a {w}×{h} RGB8 image", src.len())));
     }
-    let Crop { left, top, right, bottom } = crop;
+    let Crop {
+        left,
+        top,
+        right,
+        bottom,
+    } = crop;
     if left >= right || top >= bottom || right > dw || bottom > dh {
         return Err(bad(format!(
             "crop [{left}, {right}) × [{top}, {bottom}) is empty or outside the {dw}×{dh} px resized image"
@@ -357,14 +513,26 @@ pub fn resize_rgb8(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: 
 }
 
 /// `Image.resize((dw, dh), filter).crop(crop)`, computing only the cropped pixels.
-pub fn resize_crop_rgb8(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Result<Vec<u8>> {
+pub fn resize_crop_rgb8(
+    src: &[u8],
+    wh: (usize, usize),
+    dwh: (usize, usize),
+    filter: PilFilter,
+    crop: Crop,
+) -> Result<Vec<u8>> {
     check(src, wh, dwh, crop)?;
     Ok(resample_dispatch(src, wh, dwh, filter, crop))
 }
 
 /// The same pixels computed by the plain (non-AVX2) build, for the test that the two agree.
 #[doc(hidden)]
-pub fn resize_crop_rgb8_generic(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Result<Vec<u8>> {
+pub fn resize_crop_rgb8_generic(
+    src: &[u8],
+    wh: (usize, usize),
+    dwh: (usize, usize),
+    filter: PilFilter,
+    crop: Crop,
+) -> Result<Vec<u8>> {
     check(src, wh, dwh, crop)?;
-    Ok(resample(src, wh, dwh, filter, crop))
+    Ok(resample::<false>(src, wh, dwh, filter, crop))
 }
