@@ -71,7 +71,11 @@ fn assert_bytes_eq(name: &str, got: &[u8], want: &[u8], w: usize) {
     assert_eq!(got.len(), want.len(), "{name}: output size");
     let diffs: Vec<usize> = (0..got.len()).filter(|&i| got[i] != want[i]).collect();
     if let Some(&i) = diffs.first() {
-        let worst = diffs.iter().map(|&j| (got[j] as i32 - want[j] as i32).abs()).max().unwrap();
+        let worst = diffs
+            .iter()
+            .map(|&j| (got[j] as i32 - want[j] as i32).abs())
+            .max()
+            .unwrap();
         let px = i / 3;
         panic!(
             "{name}: {} of {} bytes differ from Pillow (largest by {worst}); first at pixel ({}, {}) channel {}: {} vs {}",
@@ -88,7 +92,13 @@ fn assert_bytes_eq(name: &str, got: &[u8], want: &[u8], w: usize) {
 
 fn cases(kind: &str) -> Vec<Value> {
     let m = meta();
-    let all: Vec<Value> = m["cases"].as_array().unwrap().iter().filter(|c| c["kind"] == kind).cloned().collect();
+    let all: Vec<Value> = m["cases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["kind"] == kind)
+        .cloned()
+        .collect();
     assert!(!all.is_empty(), "no {kind} cases in cases.json");
     all
 }
@@ -102,10 +112,19 @@ fn source(c: &Value) -> (Vec<u8>, (usize, usize)) {
 fn synthetic_input_matches_the_python_generator() {
     let m = meta();
     let p = &m["synth_probe"];
-    let img = synth_rgb(p["w"].as_u64().unwrap() as usize, p["h"].as_u64().unwrap() as usize, p["seed"].as_u64().unwrap());
+    let img = synth_rgb(
+        p["w"].as_u64().unwrap() as usize,
+        p["h"].as_u64().unwrap() as usize,
+        p["seed"].as_u64().unwrap(),
+    );
     let sum: u64 = img.iter().map(|&v| v as u64).sum();
     assert_eq!(sum, p["sum"].as_u64().unwrap());
-    let first: Vec<u64> = p["first"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    let first: Vec<u64> = p["first"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
     assert_eq!(img[..12].iter().map(|&v| v as u64).collect::<Vec<_>>(), first);
 }
 
@@ -117,7 +136,11 @@ fn resize_is_byte_identical_to_pillow() {
         let dwh = pair(&c["dst"]);
         let got = resize_rgb8(&src, wh, dwh, filter(&c["filter"])).unwrap();
         let want = expected(name);
-        assert_eq!((want.width() as usize, want.height() as usize), dwh, "{name}: fixture size");
+        assert_eq!(
+            (want.width() as usize, want.height() as usize),
+            dwh,
+            "{name}: fixture size"
+        );
         assert_bytes_eq(name, &got, want.as_raw(), dwh.0);
     }
 }
@@ -136,7 +159,11 @@ fn simd_and_plain_builds_agree_and_crops_match_the_full_resize() {
             right: dwh.0,
             bottom: dwh.1,
         };
-        assert_eq!(resize_crop_rgb8_generic(&src, wh, dwh, f, all).unwrap(), full, "{name}: generic build");
+        assert_eq!(
+            resize_crop_rgb8_generic(&src, wh, dwh, f, all).unwrap(),
+            full,
+            "{name}: generic build"
+        );
         // An interior crop: same bytes as cropping the full result.
         let crop = Crop {
             left: dwh.0 / 3,
@@ -188,7 +215,12 @@ fn refinement_crop_resize_is_byte_identical_to_pillow() {
         let name = c["name"].as_str().unwrap();
         let (src, (w, h)) = source(&c);
         let img = RgbImage::from_raw(w as u32, h as u32, src).unwrap();
-        let b: Vec<usize> = c["box"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap() as usize).collect();
+        let b: Vec<usize> = c["box"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap() as usize)
+            .collect();
         let dwh = pair(&c["dst"]);
         let t = crop_resize_normalised(&img, [b[0], b[1], b[2], b[3]], dwh).unwrap();
         assert_eq!(t.shape, vec![dwh.1, dwh.0, 3], "{name}: shape");
@@ -209,6 +241,8 @@ fn bad_sizes_are_errors_not_panics() {
         right: 3,
         bottom: 2,
     };
-    let e = resize_crop_rgb8(&src, (4, 3), (2, 2), PilFilter::Bicubic, outside).unwrap_err().to_string();
+    let e = resize_crop_rgb8(&src, (4, 3), (2, 2), PilFilter::Bicubic, outside)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("outside"), "{e}");
 }
