@@ -3,7 +3,7 @@
 //! Pillow timed on the same file in the same run when `python3` with Pillow is on PATH.
 //! Default FILE: the 1920×1080 JPEG of tests/fixtures/decode; default ITERS 30 (after one warm-up).
 //! Reports wall ms and process CPU ms per frame for decoding alone, preprocessing a decoded image
-//! alone, and the whole `load_image`.
+//! alone, and the whole `load_image`. CPU ms above wall ms means the resize ran on several threads.
 
 use std::path::PathBuf;
 use std::process::Command;
@@ -76,7 +76,7 @@ fn main() {
     };
     let pre = preprocess_rgb(&img, SIZE).unwrap();
     println!(
-        "{}: {}×{} → {}×{} (size {SIZE}), {iters} iterations, one thread",
+        "{}: {}×{} → {}×{} (size {SIZE}), {iters} iterations; decoding on one thread, resizing on up to 4",
         file.display(),
         img.width(),
         img.height(),

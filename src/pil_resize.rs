@@ -209,12 +209,11 @@ fn horizontal_row_avx2(src: &[i32], x_off: usize, t: &Taps, lw: &LaneWeights, co
             acc = _mm256_add_epi32(acc, _mm256_mullo_epi32(pv, kv));
         }
         let sum = _mm_add_epi32(_mm256_castsi256_si128(acc), _mm256_extracti128_si256::<1>(acc));
-        let mut lanes = [0i32; 4];
-        // SAFETY: `lanes` is 16 bytes.
-        unsafe { _mm_storeu_si128(lanes.as_mut_ptr().cast(), sum) };
-        for c in 0..3 {
-            o[c] = clip8(HALF.wrapping_add(lanes[c]));
-        }
+        // clip8 on all lanes at once: the saturating packs clamp to 0..=255 exactly as `clip8` does.
+        let shifted = _mm_srai_epi32::<22>(_mm_add_epi32(sum, _mm_set1_epi32(HALF)));
+        let bytes = _mm_packus_epi16(_mm_packs_epi32(shifted, shifted), _mm_setzero_si128());
+        let rgbx = _mm_cvtsi128_si32(bytes).to_le_bytes();
+        o.copy_from_slice(&rgbx[..3]);
     }
 }
 
