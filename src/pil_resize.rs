@@ -475,6 +475,18 @@ pub struct Crop {
     pub bottom: usize,
 }
 
+impl Crop {
+    /// The whole `w × h` image.
+    pub fn whole((w, h): (usize, usize)) -> Crop {
+        Crop {
+            left: 0,
+            top: 0,
+            right: w,
+            bottom: h,
+        }
+    }
+}
+
 fn check(src: &[u8], (w, h): (usize, usize), (dw, dh): (usize, usize), crop: Crop) -> Result<()> {
     let bad = |msg: String| Error::Input {
         name: "resize".into(),
@@ -502,13 +514,7 @@ fn check(src: &[u8], (w, h): (usize, usize), (dw, dh): (usize, usize), crop: Cro
 
 /// `Image.resize((dw, dh), filter)` of a `w × h` RGB8 image (row-major, 3 bytes per pixel).
 pub fn resize_rgb8(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter) -> Result<Vec<u8>> {
-    let crop = Crop {
-        left: 0,
-        top: 0,
-        right: dwh.0,
-        bottom: dwh.1,
-    };
-    resize_crop_rgb8(src, wh, dwh, filter, crop)
+    resize_crop_rgb8(src, wh, dwh, filter, Crop::whole(dwh))
 }
 
 /// `Image.resize((dw, dh), filter).crop(crop)`, computing only the cropped pixels.

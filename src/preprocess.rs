@@ -190,12 +190,7 @@ pub fn crop_resize_normalised(
         (cw, ch),
         (w, h),
         PilFilter::for_sizes((cw, ch), (w, h)),
-        Crop {
-            left: 0,
-            top: 0,
-            right: w,
-            bottom: h,
-        },
+        Crop::whole((w, h)),
     )?;
     let data = pixels.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect();
     HostTensor::new(&[h, w, 3], data)

@@ -153,14 +153,8 @@ fn simd_and_plain_builds_agree_and_crops_match_the_full_resize() {
         let dwh = pair(&c["dst"]);
         let f = filter(&c["filter"]);
         let full = resize_rgb8(&src, wh, dwh, f).unwrap();
-        let all = Crop {
-            left: 0,
-            top: 0,
-            right: dwh.0,
-            bottom: dwh.1,
-        };
         assert_eq!(
-            resize_crop_rgb8_generic(&src, wh, dwh, f, all).unwrap(),
+            resize_crop_rgb8_generic(&src, wh, dwh, f, Crop::whole(dwh)).unwrap(),
             full,
             "{name}: generic build"
         );
