@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use huprior3r::pil_resize::{resize_crop_rgb8, resize_crop_rgb8_generic, resize_rgb8, Crop, PilFilter};
-use huprior3r::preprocess::{crop_resize_normalised, preprocess_rgb};
+use huprior3r::preprocess::{crop_resize_normalised, load_image, preprocess_rgb};
 use image::RgbImage;
 use serde_json::Value;
 
@@ -200,6 +200,23 @@ fn load_images_rule_is_byte_identical_to_pillow() {
         assert_eq!(pre.true_shape, (dh, dw), "{name}: crop size");
         assert_eq!(pre.tensor.shape, vec![dh, dw, 3], "{name}: tensor shape");
         assert_tensor_bits(name, &pre.tensor.data, &normalised(want.as_raw()));
+    }
+}
+
+#[test]
+fn files_load_as_pillow_load_images_does() {
+    // Real JPEGs (EXIF rotation, progressive, grey, 4:2:2) decoded, rotated, resized and cropped.
+    let decode = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/decode");
+    for c in cases("load_file") {
+        let name = c["name"].as_str().unwrap();
+        let pre = load_image(
+            &decode.join(c["file"].as_str().unwrap()),
+            c["size"].as_u64().unwrap() as usize,
+        )
+        .unwrap();
+        let (dw, dh) = pair(&c["dst"]);
+        assert_eq!(pre.true_shape, (dh, dw), "{name}: crop size");
+        assert_tensor_bits(name, &pre.tensor.data, &normalised(expected(name).as_raw()));
     }
 }
 

@@ -139,6 +139,21 @@ def random_resize_cases(n=40, seed=2026):
     return out
 
 
+# Real files from tests/fixtures/decode through the whole load_images path: Pillow's decode,
+# exif_transpose, convert('RGB'), resize and crop. (file, size)
+FILES = [
+    ("phone_4032x3024_exif6.jpg", 512),  # portrait after the EXIF rotation: 384x512
+    ("phone_4032x3024_exif6.jpg", 224),
+    ("pil_1920x1080.jpg", 512),
+    ("pil_1280x720.jpg", 512),
+    ("pil_1280x720.jpg", 224),
+    ("ffmpeg_yuvj422p.jpg", 512),
+    ("pil_progressive_333x197.jpg", 64),
+    ("pil_grey_333x197.jpg", 64),
+    ("exif_le_5.jpg", 64),
+]
+
+
 def save(img: Image.Image, out: str, name: str):
     img.save(os.path.join(out, name + ".png"), optimize=True)
 
@@ -164,6 +179,13 @@ def main():
         save(crop.resize((dw, dh), f), out, name)
         cases.append(dict(kind="crop_resize", name=name, src=[w, h], seed=seed, box=list(box), dst=[dw, dh],
                           filter="lanczos" if f == Image.LANCZOS else "bicubic"))
+    from PIL import ImageOps
+    decode_dir = os.path.join(out, "..", "decode")
+    for fname, size in FILES:
+        name = f"f_{os.path.splitext(fname)[0]}_{size}"
+        img = load_images_rule(ImageOps.exif_transpose(Image.open(os.path.join(decode_dir, fname))).convert("RGB"), size)
+        save(img, out, name)
+        cases.append(dict(kind="load_file", name=name, file=fname, size=size, dst=list(img.size)))
     # A checksum of one synthetic input, so the Rust generator is checked on its own.
     probe = synth_rgb(333, 197, 8)
     meta = dict(pillow=PIL.__version__, numpy=np.__version__,
