@@ -8,15 +8,18 @@
 //!   buffer), then `VResizeLinear`, `VResizeCubic`, `VResizeLanczos4` with their `*Vec_32f` helpers,
 //!   coefficients from `interpolateCubic` / `interpolateLanczos4` in float, and `resizeAreaFast_`
 //!   for the `INTER_LINEAR` → `INTER_AREA` switch on an exact 2× shrink.
-//! - The Intel IPP HAL (`hal/ipp/src/resize_ipp.cpp` → `ippiResizeLinear_32f`), which the wheel
-//!   calls first for `INTER_LINEAR` (and `INTER_CUBIC`) on float maps that are at least 2×2 (4×4
-//!   for cubic). Its linear kernel was measured, not read (IPP is closed): horizontal pass then
-//!   vertical pass, each `fma(s1 − s0, t, s0)` with `t` the f64 source coordinate's fraction
-//!   rounded to f32 (scale `src/dst`); see `ipp_linear` for the borders.
+//! - The Intel IPP HAL (`hal/ipp/src/resize_ipp.cpp` → `ippiResizeLinear_32f` /
+//!   `ippiResizeCubic_32f`), which the wheel calls first for `INTER_LINEAR` and `INTER_CUBIC` on
+//!   float maps with 1, 3 or 4 channels that are at least 2×2 (4×4 for cubic). Its kernels were
+//!   measured, not read (IPP is closed). Linear: horizontal pass then vertical pass, each
+//!   `fma(s1 − s0, t, s0)` with `t` the f64 source coordinate's fraction rounded to f32 (scale
+//!   `src/dst`); see `ipp_linear` for the borders. Cubic: the same `t`, moved onto the 2^-23 grid
+//!   by `1 + t` in float, exact Keys (a = −0.75) weights rounded once to float, and fixed
+//!   product/FMA trees that differ between interior and border pixels and with the channel count;
+//!   see `ipp_cubic_axis` and `ipp_cubic`.
 //!
-//! Not bit-identical (see `tests/fixtures/cv_resize/README.md`): `INTER_CUBIC` where IPP takes it
-//! (source ≥ 4×4) — IPP's cubic coefficients are not OpenCV's and were not recovered, so this module
-//! returns OpenCV's own cubic there, close to but not equal to IPP's.
+//! Known difference (see `tests/fixtures/cv_resize/README.md`): one 3-channel `INTER_LINEAR`
+//! enlargement rounds a few border values 1 ULP differently.
 
 use crate::error::{Error, Result};
 
@@ -70,6 +73,8 @@ pub fn cv_resize(
         // channels and a source of at least 2x2; anything else runs OpenCV's own code.
         CvInterp::Linear if is_exact_2x(h, w, dh, dw) => area_fast_2x(&img, dh, dw),
         CvInterp::Linear if h >= 2 && w >= 2 && matches!(c, 1 | 3 | 4) => ipp_linear(&img, dh, dw),
+        // INTER_CUBIC goes to IPP for 1, 3 and 4 channels and a source of at least 4x4.
+        CvInterp::Cubic if h >= 4 && w >= 4 && matches!(c, 1 | 3 | 4) => ipp_cubic(&img, dh, dw),
         _ => generic(&img, dh, dw, interp),
     })
 }
@@ -356,6 +361,122 @@ fn ipp_linear(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
     for (y0, y1, t, before) in taps(h, dh) {
         let (r0, r1) = (&mid[y0 * width..(y0 + 1) * width], &mid[y1 * width..(y1 + 1) * width]);
         dst.extend(r0.iter().zip(r1).map(|(&a, &b)| lerp(a, b, t, before || y0 == y1)));
+    }
+    dst
+}
+
+/// One axis of IPP's cubic resize: per destination index the four (clamped) source taps, their
+/// weights, and whether all four taps lie inside the source (`fl − 1 ≥ 0` and `fl + 2 ≤ n − 1`).
+struct CubicAxis {
+    taps: Vec<[usize; 4]>,
+    w: Vec<[f32; 4]>,
+    inside: Vec<bool>,
+}
+
+/// Measured: the source coordinate `(d + 0.5)·(src/dst) − 0.5` in double, its floor `fl`, the
+/// fraction rounded to float, then `x = 1 + t` in float (so `t` lands on the 2^-23 grid), and the
+/// Keys weights (a = −0.75) of `t = x − 1` evaluated exactly and rounded once to float.
+fn ipp_cubic_axis(n: usize, dn: usize) -> CubicAxis {
+    let scale = n as f64 / dn as f64;
+    let mut ax = CubicAxis {
+        taps: Vec::with_capacity(dn),
+        w: Vec::with_capacity(dn),
+        inside: Vec::with_capacity(dn),
+    };
+    for d in 0..dn {
+        let f = (d as f64 + 0.5) * scale - 0.5;
+        let s = f.floor();
+        let i = s as isize;
+        let x = 1.0f32 + (f - s) as f32;
+        // t = m / 2^23 exactly (x is in [1, 2]).
+        let m = ((x - 1.0) as f64 * (1u64 << 23) as f64) as i128;
+        ax.taps.push([clampi(i - 1, n), clampi(i, n), clampi(i + 1, n), clampi(i + 2, n)]);
+        ax.w.push(keys_exact(m));
+        ax.inside.push(i >= 1 && i + 2 < n as isize);
+    }
+    ax
+}
+
+/// The Keys weights (a = −3/4) at `t = m / 2^23`, each the exact rational rounded once to f32:
+/// `w0 = −¾·t(1−t)²`, `w1 = 1 − (9/4)t² + (5/4)t³`, `w2 = w1(1−t)`, `w3 = −¾·t²(1−t)`. With
+/// `u = 2^23 − m` every numerator over `4·2^69` is an integer below 2^73.
+fn keys_exact(m: i128) -> [f32; 4] {
+    const S: i128 = 1 << 23;
+    let u = S - m;
+    let one = 4 * S * S * S;
+    let n0 = -3 * m * u * u;
+    let n1 = 5 * m * m * m - 9 * m * m * S + one;
+    let n2 = 5 * u * u * u - 9 * u * u * S + one;
+    let n3 = -3 * u * m * m;
+    // i128 -> f32 rounds to nearest (ties to even); the power-of-two scale is exact here.
+    let scale = 2f32.powi(-71);
+    [n0, n1, n2, n3].map(|v| v as f32 * scale)
+}
+
+/// IPP's float cubic resize as measured on the wheel (`ippiResizeCubic_32f`, AVX2 dispatch). The
+/// weights are `ipp_cubic_axis`; the sums are fixed trees of float products and FMAs that depend
+/// on where the destination pixel lies:
+/// - all 16 taps inside the source: horizontal pass per source row, 1 channel
+///   `(p0 + p1) + (p2 + p3)` (the last `k mod 4` such columns of a row, `k` their count:
+///   `(p0 + p2) + (p1 + p3)`), 3 or 4 channels `fma(s0, w0, p3) + fma(s1, w1, p2)`; vertical
+///   `fma(r0, v0, r1·v1) + fma(r2, v2, r3·v3)`;
+/// - otherwise (border, taps replicated): the horizontal value of vertical tap 0 and 3 is the chain
+///   `fma(s3, w3, fma(s2, w2, fma(s1, w1, s0·w0)))`, of taps 1 and 2 the same chain started from
+///   `s1·w1` with `s0` fused next; vertical `(q0 + q2) + (q1 + q3)`.
+fn ipp_cubic(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
+    let Img { data, h, w, c } = *img;
+    let ax = ipp_cubic_axis(w, dw);
+    let ay = ipp_cubic_axis(h, dh);
+    // The 1-channel tail: the last (count mod 4) inside columns.
+    let mut tail = vec![false; dw];
+    if c == 1 {
+        let inside: Vec<usize> = (0..dw).filter(|&d| ax.inside[d]).collect();
+        let nt = inside.len() % 4;
+        for &d in &inside[inside.len() - nt..] {
+            tail[d] = true;
+        }
+    }
+    let width = dw * c;
+    // Per source row: the interior tree, chain A (s0 first) and chain B (s1 first).
+    let mut hi = vec![0f32; h * width];
+    let mut ha = vec![0f32; h * width];
+    let mut hb = vec![0f32; h * width];
+    for y in 0..h {
+        let row = &data[y * w * c..(y + 1) * w * c];
+        for (dx, (&t, &is_tail)) in ax.taps.iter().zip(&tail).enumerate() {
+            let [w0, w1, w2, w3] = ax.w[dx];
+            for ch in 0..c {
+                let [s0, s1, s2, s3] = t.map(|i| row[i * c + ch]);
+                let o = y * width + dx * c + ch;
+                hi[o] = if c == 1 && !is_tail {
+                    (s0 * w0 + s1 * w1) + (s2 * w2 + s3 * w3)
+                } else if c == 1 {
+                    (s0 * w0 + s2 * w2) + (s1 * w1 + s3 * w3)
+                } else {
+                    s0.mul_add(w0, s3 * w3) + s1.mul_add(w1, s2 * w2)
+                };
+                ha[o] = s3.mul_add(w3, s2.mul_add(w2, s1.mul_add(w1, s0 * w0)));
+                hb[o] = s3.mul_add(w3, s2.mul_add(w2, s0.mul_add(w0, s1 * w1)));
+            }
+        }
+    }
+    let mut dst = vec![0f32; dh * width];
+    for (dy, out) in dst.chunks_exact_mut(width).enumerate() {
+        let [y0, y1, y2, y3] = ay.taps[dy];
+        let [v0, v1, v2, v3] = ay.w[dy];
+        for dx in 0..dw {
+            for ch in 0..c {
+                let x = dx * c + ch;
+                out[x] = if ay.inside[dy] && ax.inside[dx] {
+                    let r = |y: usize| hi[y * width + x];
+                    r(y0).mul_add(v0, r(y1) * v1) + r(y2).mul_add(v2, r(y3) * v3)
+                } else {
+                    let (q0, q1, q2, q3) =
+                        (ha[y0 * width + x], hb[y1 * width + x], hb[y2 * width + x], ha[y3 * width + x]);
+                    (q0 * v0 + q2 * v2) + (q1 * v1 + q3 * v3)
+                };
+            }
+        }
     }
     dst
 }

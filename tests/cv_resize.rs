@@ -1,8 +1,6 @@
 //! `huprior3r::cv_resize` against cv2.resize itself (tests/fixtures/cv_resize, written by
 //! tools/reference/make_cv_resize_cases.py). Every case must be bit-identical to the default
-//! cv2.resize (IPP on), except INTER_CUBIC where IPP takes the call: there the module returns
-//! OpenCV's own cubic, which must be bit-identical to cv2 with IPP off, and the distance to IPP's is
-//! reported.
+//! cv2.resize (IPP on), INTER_CUBIC included (NaN payloads aside).
 
 use huprior3r::cv_resize::{cv_resize, shrink_or_enlarge, CvInterp};
 use serde_json::Value;
@@ -35,6 +33,7 @@ fn make_input(pattern: &str, h: usize, w: usize, c: usize) -> Vec<f32> {
                 let val = match pattern {
                     "noise" => noise * 2f32.powi(-20),
                     "depth" => (ramp * 2f32.powi(-9) + noise * 2f32.powi(-30)) + 2.0,
+                    "unit" => (ramp * 2f32.powi(-8) + noise * 2f32.powi(-36)) + 2f32.powi(-6),
                     "big" => (noise * 2f32.powi(-3) + ramp * 16.0) - 2f32.powi(19),
                     "nonfinite" => {
                         let k = (y * 7 + x * 3 + ch) % 97;
@@ -151,30 +150,9 @@ fn every_case_matches_cv2() {
         let src = make_input(cs["pattern"].as_str().unwrap(), h, w, c);
         let got = cv_resize(&src, (h, w, c), (dh, dw), interp).unwrap();
         assert_eq!(got.len(), dh * dw * c, "{id}: output length");
-        let native_differs = !cs["native_equals_cv2"].as_bool().unwrap();
-        // Documented exception: IPP's cubic is not reproduced; OpenCV's own is.
-        let vs_native = interp == CvInterp::Cubic && native_differs;
-        let (cv2, want) = match cs.get("file").and_then(Value::as_str) {
-            Some(f) => {
-                let cv2 = load_tensor(f, "cv2").unwrap();
-                let want = if vs_native {
-                    load_tensor(f, "native").unwrap()
-                } else {
-                    cv2.clone()
-                };
-                (Some(cv2), Want::Values(want))
-            }
-            None if vs_native => (
-                None,
-                Want::Hash(
-                    cs["native_sha256"].as_str().unwrap().into(),
-                    cs["native_sample"].clone(),
-                ),
-            ),
-            None => (
-                None,
-                Want::Hash(cs["sha256"].as_str().unwrap().into(), cs["sample"].clone()),
-            ),
+        let want = match cs.get("file").and_then(Value::as_str) {
+            Some(f) => Want::Values(load_tensor(f, "cv2").unwrap()),
+            None => Want::Hash(cs["sha256"].as_str().unwrap().into(), cs["sample"].clone()),
         };
         match want {
             Want::Values(want) => {
@@ -200,19 +178,6 @@ fn every_case_matches_cv2() {
                     }
                 }
             }
-        }
-        if vs_native {
-            let line = match cv2 {
-                Some(cv2) => {
-                    let (m, n) = max_ulp(&got, &cv2);
-                    format!(
-                        "{id}: vs default cv2 (IPP cubic): {n}/{} values differ, max {m} ULP",
-                        got.len()
-                    )
-                }
-                None => format!("{id}: vs default cv2 (IPP cubic): differs (hashed case)"),
-            };
-            report.push(line);
         }
     }
     for l in &report {

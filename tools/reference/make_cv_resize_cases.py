@@ -48,6 +48,8 @@ def make_input(pattern, h, w, c):
         v = noise * f(2.0**-20)
     elif pattern == "depth":  # smooth positive depth with a little noise
         v = (ramp * f(2.0**-9) + noise * f(2.0**-30)) + f(2.0)
+    elif pattern == "unit":  # a normalised point map: smooth, in (0, 1)
+        v = (ramp * f(2.0**-8) + noise * f(2.0**-36)) + f(2.0**-6)
     elif pattern == "big":  # large magnitudes of both signs
         v = (noise * f(2.0**-3) + ramp * f(16.0)) - f(2.0**19)
     elif pattern == "nonfinite":  # depth with NaN / +inf / -inf pixels
@@ -82,6 +84,9 @@ def cases():
     add(720, 1280, 288, 512, "lanczos4")
     # The prior fixtures' sizes (48x36 -> 64x48 enlarges, 96x72 -> 64x48 shrinks).
     add(36, 48, 48, 64, "cubic")
+    # The refinement crops (3-channel normalised point maps enlarged to 64x48 with INTER_CUBIC).
+    add(45, 57, 48, 64, "cubic", "unit", chans=(1, 3, 4))
+    add(54, 45, 48, 64, "cubic", "unit", chans=(1, 3, 4))
     add(72, 96, 48, 64, "lanczos4")
     add(36, 48, 48, 64, "linear")
     add(72, 96, 48, 64, "linear")
