@@ -1,11 +1,14 @@
 //! `cargo bench --bench preprocess [FILE] [ITERS]`: one frame file → the 512-px network tensor, as
 //! `load_images` does it (decode, EXIF orientation, Pillow-exact resize, centre crop, normalise), with
 //! Pillow timed on the same file in the same run when `python3` with Pillow is on PATH.
-//! Default FILE: the 1920×1080 JPEG of tests/fixtures/decode; default ITERS 30 (after one warm-up).
+//! Default FILE: both 1920×1080 JPEGs — `benches/data/ffmpeg_testsrc2_1920x1080.jpg` (117 KB, a video
+//! frame: `ffmpeg -f lavfi -i testsrc2=size=1920x1080:rate=1 -frames:v 1 -q:v 2`) and the noise-heavy
+//! `tests/fixtures/decode/pil_1920x1080.jpg` (925 KB, a worst case for the entropy decoder); default
+//! ITERS 30 (after one warm-up).
 //! Reports wall ms and process CPU ms per frame for decoding alone, preprocessing a decoded image
 //! alone, and the whole `load_image`. CPU ms above wall ms means the resize ran on several threads.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
@@ -61,13 +64,23 @@ print("version", PIL.__version__)
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
-    let file = args
-        .first()
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/decode/pil_1920x1080.jpg"));
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let files = match args.first() {
+        Some(f) => vec![PathBuf::from(f)],
+        None => vec![
+            root.join("benches/data/ffmpeg_testsrc2_1920x1080.jpg"),
+            root.join("tests/fixtures/decode/pil_1920x1080.jpg"),
+        ],
+    };
     let iters: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(30);
     println!("CPU: {}", cpu_description());
-    let img = match decode_image(&file) {
+    for file in files {
+        bench_file(&file, iters);
+    }
+}
+
+fn bench_file(file: &Path, iters: usize) {
+    let img = match decode_image(file) {
         Ok(i) => i,
         Err(e) => {
             eprintln!("{e}");
@@ -76,7 +89,7 @@ fn main() {
     };
     let pre = preprocess_rgb(&img, SIZE).unwrap();
     println!(
-        "{}: {}×{} → {}×{} (size {SIZE}), {iters} iterations; decoding on one thread, resizing on up to 4",
+        "\n{}: {}×{} → {}×{} (size {SIZE}), {iters} iterations; decoding on one thread, resizing on up to 4",
         file.display(),
         img.width(),
         img.height(),
@@ -87,7 +100,7 @@ fn main() {
     let rows = [
         (
             "decode (libjpeg-turbo / png)",
-            time(iters, || decode_image(&file).unwrap()),
+            time(iters, || decode_image(file).unwrap()),
         ),
         (
             "resize + crop + normalise",
@@ -95,7 +108,7 @@ fn main() {
         ),
         (
             "load_image (all of it)",
-            time(iters, || load_image(&file, SIZE).unwrap()),
+            time(iters, || load_image(file, SIZE).unwrap()),
         ),
     ];
     for (name, (wall, cpu)) in rows {
@@ -103,7 +116,7 @@ fn main() {
     }
     let out = Command::new("python3")
         .args(["-c", PILLOW])
-        .arg(&file)
+        .arg(file)
         .arg(iters.to_string())
         .arg(SIZE.to_string())
         .output();
