@@ -123,7 +123,8 @@ fn cubic_coeffs(x: f32) -> [f32; 4] {
 /// multiply by the float reciprocal. A tap within 1e-6 of the sample takes `1e30` before the
 /// normalisation, which leaves it 1 and the others 0.
 fn lanczos4_coeffs(x: f32) -> [f32; 8] {
-    const S45: f64 = 0.707_106_781_186_547_524_400_844_362_104_85;
+    // OpenCV writes the literal 0.707106781186547524400844362104849; it is this same double.
+    const S45: f64 = std::f64::consts::FRAC_1_SQRT_2;
     const CS: [[f64; 2]; 8] = [
         [1.0, 0.0],
         [-S45, -S45],
