@@ -391,7 +391,8 @@ fn ipp_cubic_axis(n: usize, dn: usize) -> CubicAxis {
         let x = 1.0f32 + (f - s) as f32;
         // t = m / 2^23 exactly (x is in [1, 2]).
         let m = ((x - 1.0) as f64 * (1u64 << 23) as f64) as i128;
-        ax.taps.push([clampi(i - 1, n), clampi(i, n), clampi(i + 1, n), clampi(i + 2, n)]);
+        ax.taps
+            .push([clampi(i - 1, n), clampi(i, n), clampi(i + 1, n), clampi(i + 2, n)]);
         ax.w.push(keys_exact(m));
         ax.inside.push(i >= 1 && i + 2 < n as isize);
     }
@@ -472,8 +473,12 @@ fn ipp_cubic(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
                     let r = |y: usize| hi[y * width + x];
                     r(y0).mul_add(v0, r(y1) * v1) + r(y2).mul_add(v2, r(y3) * v3)
                 } else {
-                    let (q0, q1, q2, q3) =
-                        (ha[y0 * width + x], hb[y1 * width + x], hb[y2 * width + x], ha[y3 * width + x]);
+                    let (q0, q1, q2, q3) = (
+                        ha[y0 * width + x],
+                        hb[y1 * width + x],
+                        hb[y2 * width + x],
+                        ha[y3 * width + x],
+                    );
                     (q0 * v0 + q2 * v2) + (q1 * v1 + q3 * v3)
                 };
             }

@@ -1,5 +1,5 @@
-//! The DUSt3R network against the official PyTorch forward (golden `dust3r_tiny_linear`, copied
-//! from shared/golden into tests/fixtures) and, where no golden data exists (other sizes, the DPT
+//! The DUSt3R network against the official PyTorch forward (golden data from the official code in
+//! `tests/fixtures/dust3r_tiny_linear`) and, where no golden data exists (other sizes, the DPT
 //! head, portrait and odd grids), against the same graph run through the ops' CPU references.
 
 mod common;

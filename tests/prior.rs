@@ -700,10 +700,18 @@ fn golden_prior_cases() {
                 // crate::cv_resize does not reproduce (a few ULP).
                 let src_key = key.trim_end_matches("_net");
                 let alone = resize_points_to_network(&t[src_key], size as usize).unwrap();
-                let differ = alone.data.iter().zip(&t[key].data).filter(|(a, b)| a.to_bits() != b.to_bits()).count();
+                let differ = alone
+                    .data
+                    .iter()
+                    .zip(&t[key].data)
+                    .filter(|(a, b)| a.to_bits() != b.to_bits())
+                    .count();
                 line.push_str(&format!(", {key} alone {differ} values differ"));
                 if c["net_interp"].as_str() == Some("lanczos4") {
-                    assert_eq!(differ, 0, "{name} {key}: resize of the fixture input is not bit-identical to cv2");
+                    assert_eq!(
+                        differ, 0,
+                        "{name} {key}: resize of the fixture input is not bit-identical to cv2"
+                    );
                 }
             }
         }

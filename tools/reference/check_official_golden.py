@@ -1,6 +1,7 @@
 """Check huprior3r_ref's DUSt3R trunk against the official golden (dust3r_tiny_linear).
 
-Usage: python3 tools/reference/check_official_golden.py [golden_dir]
+Usage: python3 tools/reference/check_official_golden.py [golden_dir]  (default: tests/fixtures/dust3r_tiny_linear,
+the official golden case)
 """
 import json, math, os, sys
 
@@ -10,7 +11,8 @@ from safetensors.torch import load_file
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from huprior3r_ref import model_from_config  # noqa: E402
 
-d = sys.argv[1] if len(sys.argv) > 1 else "/work/shared/golden/dust3r_tiny_linear"
+HERE = os.path.dirname(os.path.abspath(__file__))
+d = sys.argv[1] if len(sys.argv) > 1 else os.path.join(HERE, "..", "..", "tests", "fixtures", "dust3r_tiny_linear")
 cfg = json.load(open(os.path.join(d, "config.json")))
 m = model_from_config(cfg, "dust3r").double().eval()
 sd = {k: v.double() for k, v in load_file(os.path.join(d, "model.safetensors")).items()}
