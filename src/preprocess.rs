@@ -133,12 +133,8 @@ fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preproces
             ),
         ));
     }
-    // Pillow's filter rule (`_resize_pil_image`): Lanczos when the long side shrinks.
-    let filter = if w.max(h) > long_edge(w, h, size) {
-        PilFilter::Lanczos
-    } else {
-        PilFilter::Bicubic
-    };
+    // `_resize_pil_image`: Lanczos when the long side shrinks (the resized long side is the long edge).
+    let filter = PilFilter::for_sizes((w, h), (rw, rh));
     let crop = Crop {
         left: l,
         top: t,
@@ -146,9 +142,8 @@ fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preproces
         bottom: b,
     };
     let pixels = resize_crop_rgb8(img.as_raw(), (w, h), (rw, rh), filter, crop)?;
-    let data = pixels.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect();
     Ok(Preprocessed {
-        tensor: HostTensor::new(&[ch, cw, 3], data)?,
+        tensor: HostTensor::new(&[ch, cw, 3], normalise(&pixels))?,
         true_shape: (ch, cw),
         original: (w, h),
     })
@@ -161,7 +156,12 @@ pub fn decode_image(path: &Path) -> Result<RgbImage> {
         path: name.clone(),
         source,
     })?;
-    decode(&bytes, &name)
+    crate::decode::decode_image_bytes(&bytes, &name)
+}
+
+/// `ToTensor` then `Normalize(0.5, 0.5)`: `x = (p/255 − 0.5)/0.5` in f32, as torchvision computes it.
+fn normalise(pixels: &[u8]) -> Vec<f32> {
+    pixels.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect()
 }
 
 /// The refinement crop input (huprior3r.md §4): `img[y0..y1, x0..x1]` at original resolution
@@ -192,24 +192,11 @@ pub fn crop_resize_normalised(
         PilFilter::for_sizes((cw, ch), (w, h)),
         Crop::whole((w, h)),
     )?;
-    let data = pixels.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect();
-    HostTensor::new(&[h, w, 3], data)
+    HostTensor::new(&[h, w, 3], normalise(&pixels))
 }
 
 /// Decode a PNG or JPEG file and preprocess it for a network of image size `size`.
 /// The EXIF orientation (JPEG APP1 or PNG eXIf) is applied before anything else.
 pub fn load_image(path: &Path, size: usize) -> Result<Preprocessed> {
-    let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
-        path: name.clone(),
-        source,
-    })?;
-    let img = decode(&bytes, &name)?;
-    preprocess_named(&img, size, &name)
-}
-
-/// Decode by content (not by extension), apply the EXIF orientation, convert to RGB8, exactly as
-/// Pillow does for `load_images` (see [`crate::decode`]).
-fn decode(bytes: &[u8], name: &str) -> Result<RgbImage> {
-    crate::decode::decode_image_bytes(bytes, name)
+    preprocess_named(&decode_image(path)?, size, &path.display().to_string())
 }

@@ -1,7 +1,8 @@
 """Independent PyTorch reference for DUSt3R / Align3R / HuPrior3R (inference forward only).
 
 Written from the DUSt3R / Align3R network specification and the HuPrior3R contract alone (not from the
-official code); the golden case tests/fixtures/dust3r_tiny_linear checks it (check_official_golden.py). Plain, readable, dtype-agnostic (run it in float64 for ground truth, float32 for noise studies).
+official code); the golden case tests/fixtures/dust3r_tiny_linear checks it (check_official_golden.py).
+Plain, readable, dtype-agnostic (run it in float64 for ground truth, float32 for noise studies).
 
 State-dict key names equal the checkpoint keys:
   DUSt3R trunk: patch_embed.proj.*, enc_blocks.E.*, enc_norm.*, decoder_embed.*, dec_blocks.L.*,
