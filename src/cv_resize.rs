@@ -439,6 +439,16 @@ fn ipp_cubic(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
         }
     }
     let width = dw * c;
+    // The border chains are read only for border columns and for the source rows of border output
+    // rows; everywhere else they are left at 0 and never read.
+    let mut border_row = vec![false; h];
+    for (dy, taps) in ay.taps.iter().enumerate() {
+        if !ay.inside[dy] {
+            for &y in taps {
+                border_row[y] = true;
+            }
+        }
+    }
     // Per source row: the interior tree, chain A (s0 first) and chain B (s1 first).
     let mut hi = vec![0f32; h * width];
     let mut ha = vec![0f32; h * width];
@@ -457,8 +467,10 @@ fn ipp_cubic(img: &Img, dh: usize, dw: usize) -> Vec<f32> {
                 } else {
                     s0.mul_add(w0, s3 * w3) + s1.mul_add(w1, s2 * w2)
                 };
-                ha[o] = s3.mul_add(w3, s2.mul_add(w2, s1.mul_add(w1, s0 * w0)));
-                hb[o] = s3.mul_add(w3, s2.mul_add(w2, s0.mul_add(w0, s1 * w1)));
+                if border_row[y] || !ax.inside[dx] {
+                    ha[o] = s3.mul_add(w3, s2.mul_add(w2, s1.mul_add(w1, s0 * w0)));
+                    hb[o] = s3.mul_add(w3, s2.mul_add(w2, s0.mul_add(w0, s1 * w1)));
+                }
             }
         }
     }

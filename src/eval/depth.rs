@@ -396,9 +396,8 @@ pub fn weighted_average(seqs: &[DepthMetrics]) -> Result<DepthMetrics> {
 }
 
 /// `cv2.resize(src, (dw, dh), interpolation=INTER_CUBIC)` of one [sh, sw] map through
-/// [`crate::cv_resize`]: OpenCV's own float cubic (half-pixel centres, Keys a = −0.75, border
-/// replicated), bit-identical to cv2 without IPP and within a few float ULP of the default wheel
-/// (which hands sources ≥ 4×4 to IPP). Same size returns a copy. A NaN or ±inf sample reaches every
+/// [`crate::cv_resize`] (half-pixel centres, Keys a = −0.75, border replicated), bit-identical to
+/// the opencv-python wheel, whose IPP kernel takes sources ≥ 4×4. Same size returns a copy. A NaN or ±inf sample reaches every
 /// output whose 4×4 footprint holds it, even with a zero weight (0·NaN = NaN, 0·inf = NaN), as in
 /// cv2; [`evaluate_sequence`] then rejects a non-finite prediction at a valid ground-truth pixel.
 /// An empty source or target gives `dh·dw` NaNs.
