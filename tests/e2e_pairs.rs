@@ -3,8 +3,12 @@
 //! checkpoint, against tools/reference/make_e2e.py (Pillow decode + load_images, the PyTorch reference
 //! network in float64): the network input bit-identical, every output within 1e-4 × max.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 use std::process::Command;
+
+use common::{fixture, max_err_and_ref, scratch};
 
 use huprior3r::model::weights::{SafetensorsFile, WeightSource};
 use huprior3r::preprocess::load_image;
@@ -12,9 +16,7 @@ use huprior3r::preprocess::load_image;
 const CASES: [(&str, &str); 3] = [("jpeg_320x240", "jpg"), ("png_200x150", "png"), ("jpeg_48x36", "jpg")];
 
 fn dir(case: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures/e2e_pairs")
-        .join(case)
+    fixture("e2e_pairs").join(case)
 }
 
 #[test]
@@ -42,12 +44,12 @@ fn network_inputs_are_bit_identical_to_pillow_load_images() {
 #[test]
 fn pairs_match_the_reference_end_to_end() {
     for (case, ext) in CASES {
-        let out = std::env::temp_dir().join(format!("huprior3r-e2e-pairs-{}-{case}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&out);
+        let scratch_dir = scratch("e2e-pairs", case);
+        let out = scratch_dir.join("out");
         let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
             .arg("pair")
             .arg("--model")
-            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear"))
+            .arg(fixture("dust3r_tiny_linear"))
             .args([dir(case).join(format!("a.{ext}")), dir(case).join(format!("b.{ext}"))])
             .args(["--image-size", "64", "-o"])
             .arg(&out)
@@ -67,14 +69,13 @@ fn pairs_match_the_reference_end_to_end() {
             ("view2.conf", vec![48, 64]),
         ] {
             let (a, e) = (got.get(name, &shape).unwrap(), exp.get(name, &shape).unwrap());
-            let max_ref = e.data.iter().fold(0f32, |m, x| m.max(x.abs()));
-            let err = a.data.iter().zip(&e.data).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+            let (err, max_ref) = max_err_and_ref(&a.data, &e.data);
             println!("{case} {name}: {:.2e} of max", err / max_ref);
             assert!(
                 err <= 1e-4 * max_ref,
                 "{case} {name}: max error {err:e} > 1e-4 × {max_ref:e}"
             );
         }
-        let _ = std::fs::remove_dir_all(&out);
+        let _ = std::fs::remove_dir_all(&scratch_dir);
     }
 }

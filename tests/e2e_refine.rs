@@ -4,8 +4,12 @@
 //! resize of the priors, the PyTorch reference network in float64, the refinement geometry from the
 //! spec). Each preprocessing stage must be bit-identical; every network output within 1e-4 × max.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 use std::process::Command;
+
+use common::{fixture, max_err_and_ref, scratch};
 
 use huprior3r::model::weights::{SafetensorsFile, WeightSource};
 use huprior3r::preprocess::{crop_resize_normalised, decode_image, load_image};
@@ -17,7 +21,7 @@ use serde_json::Value;
 const SIZE: usize = 64;
 
 fn case_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/e2e_refine")
+    fixture("e2e_refine")
 }
 
 fn expected() -> SafetensorsFile {
@@ -117,13 +121,13 @@ fn refinement_crop_inputs_are_bit_identical_to_the_reference_pipeline() {
 
 #[test]
 fn pair_with_priors_and_refinement_matches_the_reference_end_to_end() {
-    let out = std::env::temp_dir().join(format!("huprior3r-e2e-refine-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let dir = scratch("e2e-refine", "pair");
+    let out = dir.join("out");
     let d = case_dir();
     let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
         .arg("pair")
         .arg("--model")
-        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/huprior3r_tiny_ffm_refine"))
+        .arg(fixture("huprior3r_tiny_ffm_refine"))
         .args([image_file(1), image_file(2)])
         .arg("--mono-depth")
         .args([d.join("mono1.npy"), d.join("mono2.npy")])
@@ -144,12 +148,11 @@ fn pair_with_priors_and_refinement_matches_the_reference_end_to_end() {
     let exp = expected();
     let m = meta();
     for v in 1..=2 {
-        let b = got.get(&format!("refine.view{v}.box_net"), &[4]).unwrap();
-        let b: Vec<usize> = b.data.iter().map(|&x| x as usize).collect();
-        assert_eq!(b, ints(&m[format!("view{v}")]["box_net"]).to_vec(), "view{v} box_net");
-        let b = got.get(&format!("refine.view{v}.box_orig"), &[4]).unwrap();
-        let b: Vec<usize> = b.data.iter().map(|&x| x as usize).collect();
-        assert_eq!(b, ints(&m[format!("view{v}")]["box_orig"]).to_vec(), "view{v} box_orig");
+        for key in ["box_net", "box_orig"] {
+            let b = got.get(&format!("refine.view{v}.{key}"), &[4]).unwrap();
+            let b: Vec<usize> = b.data.iter().map(|&x| x as usize).collect();
+            assert_eq!(b, ints(&m[format!("view{v}")][key]).to_vec(), "view{v} {key}");
+        }
     }
     let names = [
         ("view1.pts3d", vec![48, 64, 3]),
@@ -169,8 +172,7 @@ fn pair_with_priors_and_refinement_matches_the_reference_end_to_end() {
     for (name, shape) in names {
         let a = got.get(name, &shape).unwrap();
         let e = exp.get(name, &shape).unwrap();
-        let max_ref = e.data.iter().fold(0f32, |m, x| m.max(x.abs()));
-        let max_err = a.data.iter().zip(&e.data).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+        let (max_err, max_ref) = max_err_and_ref(&a.data, &e.data);
         let rel = max_err / max_ref;
         report.push(format!("{name}: {rel:.2e}"));
         assert!(a.data.iter().all(|x| x.is_finite()), "{name}: non-finite output");
@@ -180,5 +182,5 @@ fn pair_with_priors_and_refinement_matches_the_reference_end_to_end() {
         );
     }
     println!("{}", report.join("\n"));
-    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -2,7 +2,11 @@
 //! output for synthetic images (tools/reference/make_resize_cases.py); every byte must match.
 //! No GPU needed.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
+
+use common::fixture;
 
 use huprior3r::pil_resize::{resize_crop_rgb8, resize_crop_rgb8_generic, resize_rgb8, Crop, PilFilter};
 use huprior3r::preprocess::{crop_resize_normalised, load_image, preprocess_rgb};
@@ -42,7 +46,7 @@ fn synth_rgb(w: usize, h: usize, seed: u64) -> Vec<u8> {
 }
 
 fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/pil_resize")
+    fixture("pil_resize")
 }
 
 fn meta() -> Value {
@@ -206,7 +210,7 @@ fn load_images_rule_is_byte_identical_to_pillow() {
 #[test]
 fn files_load_as_pillow_load_images_does() {
     // Real JPEGs (EXIF rotation, progressive, grey, 4:2:2) decoded, rotated, resized and cropped.
-    let decode = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/decode");
+    let decode = fixture("decode");
     for c in cases("load_file") {
         let name = c["name"].as_str().unwrap();
         let pre = load_image(

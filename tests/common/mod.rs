@@ -1,5 +1,5 @@
-//! Helpers shared by the tests: fixture paths, the golden files' NCHW images, scratch folders and
-//! synthetic frame folders.
+//! Helpers shared by the tests: fixture paths, the golden files' NCHW images, scratch folders,
+//! synthetic frame folders and the relative error used against references.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -41,4 +41,12 @@ pub fn write_frames(dir: &Path, n: usize, size: (u32, u32)) {
         });
         img.save(dir.join(format!("frame{k}.png"))).unwrap();
     }
+}
+
+/// `(max |got − want|, max |want|)`, the two sides of the "within k × max|ref|" checks.
+pub fn max_err_and_ref(got: &[f32], want: &[f32]) -> (f32, f32) {
+    assert_eq!(got.len(), want.len(), "compared tensors differ in length");
+    let max_ref = want.iter().fold(0f32, |m, x| m.max(x.abs()));
+    let max_err = got.iter().zip(want).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+    (max_err, max_ref)
 }
