@@ -5,8 +5,8 @@
 
 use std::time::Instant;
 
-use huprior3r::align::synth::SynthScene;
-use huprior3r::align::{AlignOptions, Aligner, PairGraph};
+use huprior3r_geometry::align::synth::SynthScene;
+use huprior3r_geometry::align::{AlignOptions, Aligner, PairGraph};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
@@ -25,7 +25,7 @@ fn main() {
     let store = std::env::var("ALIGN_STORE").unwrap_or_else(|_| "f16".into());
     let opts = AlignOptions {
         iters,
-        store: huprior3r::align::PointStore::parse(&store).unwrap_or_else(|e| {
+        store: huprior3r_geometry::align::PointStore::parse(&store).unwrap_or_else(|e| {
             eprintln!("{e}");
             std::process::exit(1)
         }),

@@ -7,7 +7,7 @@ use huprior3r::Device;
 
 fn main() {
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
-    let dev = match Device::from_env() {
+    let dev = match huprior3r_engine::ops::cases::test_device_options().and_then(|o| Device::new(&o)) {
         Ok(d) => d,
         Err(e) => {
             eprintln!("{e}");

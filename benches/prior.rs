@@ -7,11 +7,11 @@
 use std::time::Instant;
 
 use huprior3r::bench::process_cpu_seconds;
-use huprior3r::prior::{
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_geometry::prior::{
     fit_scale_shift, fit_scale_shift_isa, fit_scale_shift_reference, hybrid_prior, report_line,
     resize_points_to_network, RansacParams,
 };
-use huprior3r::tensor::{HostTensor, Rng};
 
 fn frame(w: usize, h: usize, frac: f64, seed: u64) -> (HostTensor, HostTensor) {
     let mut rng = Rng::new(seed);

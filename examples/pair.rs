@@ -7,9 +7,9 @@
 
 use std::path::PathBuf;
 
-use huprior3r::model::{Dust3r, LoadOptions};
 use huprior3r::preprocess::load_image;
 use huprior3r::{DType, Device, DeviceOptions};
+use huprior3r_model::{Dust3r, LoadOptions};
 
 fn main() -> huprior3r::Result<()> {
     let args: Vec<PathBuf> = std::env::args_os().skip(1).map(PathBuf::from).collect();
@@ -17,7 +17,7 @@ fn main() -> huprior3r::Result<()> {
         eprintln!("usage: pair MODEL IMG1 IMG2");
         std::process::exit(2);
     };
-    let device = Device::new(&DeviceOptions::from_env())?;
+    let device = Device::new(&DeviceOptions::default())?;
     // Weights are uploaded once; the host copy is dropped after upload.
     let model = Dust3r::load(
         &device,

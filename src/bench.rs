@@ -5,11 +5,11 @@
 
 use std::time::Instant;
 
-use crate::device::Device;
 use crate::error::{Error, Result};
-use crate::graph::{ExecOptions, Executable};
-use crate::ops::cases::{self, Mode, OpCase};
-use crate::tensor::HostTensor;
+use huprior3r_core::HostTensor;
+use huprior3r_engine::device::Device;
+use huprior3r_engine::graph::{ExecOptions, Executable};
+use huprior3r_engine::ops::cases::{self, Mode, OpCase};
 
 /// User + system CPU seconds of this process so far.
 pub fn process_cpu_seconds() -> f64 {

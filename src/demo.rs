@@ -12,16 +12,16 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
-use crate::align::AlignOptions;
 use crate::error::{Error, Result};
 use crate::eval::depth::{evaluate_sequence, Align, DepthOptions};
 use crate::eval::pose::{evaluate_poses, pose, read_tum, PoseOptions, Trajectory};
-use crate::model::Dust3r;
 use crate::outputs::write_npy;
-use crate::prior::RansacParams;
 use crate::prior_job::PriorOptions;
 use crate::reconstruct::{reconstruct, FramePriors, ReconstructOptions};
-use crate::tensor::{HostTensor, Rng};
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_geometry::align::AlignOptions;
+use huprior3r_geometry::prior::RansacParams;
+use huprior3r_model::Dust3r;
 
 /// One rendered frame: RGB, ground-truth depth, mono depth, SMPL depth, camera-to-world pose.
 pub struct Frame {

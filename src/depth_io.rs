@@ -16,7 +16,7 @@ use std::path::Path;
 use image::{DynamicImage, ImageReader};
 
 use crate::error::{Error, Result};
-use crate::tensor::HostTensor;
+use huprior3r_core::HostTensor;
 
 fn err(name: &str, msg: impl Into<String>) -> Error {
     Error::Input {
@@ -91,5 +91,5 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<HostTensor> {
             ))
         }
     };
-    HostTensor::new(&[h, w], data)
+    Ok(HostTensor::new(&[h, w], data)?)
 }

@@ -1,37 +1,20 @@
-//! The one error type of the engine: every failure names the thing at fault.
+//! The error type of the `huprior3r` crate: the lower layers' errors, plus the I/O and input
+//! errors of files, jobs and the CLI. Every failure names the thing at fault.
 
 use thiserror::Error;
 
 #[derive(Debug, Error)]
+#[non_exhaustive]
 pub enum Error {
-    /// No usable GPU adapter: the message says how to get lavapipe.
-    #[error("no GPU adapter found{detail}. On Debian/Ubuntu install the software Vulkan driver with `apt-get install mesa-vulkan-drivers libvulkan1` (lavapipe), or set HUPRIOR3R_ADAPTER to one of the adapters `huprior3r info` lists")]
-    NoAdapter { detail: String },
-
-    #[error("device request failed: {0}")]
-    DeviceRequest(String),
-
-    /// A shape check in an op constructor failed.
-    #[error("op `{op}` (node `{node}`): {msg}")]
-    Shape {
-        op: &'static str,
-        node: String,
-        msg: String,
-    },
-
-    /// Something exceeds what the device can do.
-    #[error("device limit exceeded: {0}")]
-    DeviceLimit(String),
-
-    /// A wgpu validation error, out-of-memory or a lost device, caught as a value.
-    #[error("GPU error during {during}: {msg}")]
-    Gpu { during: String, msg: String },
-
-    #[error("shader `{shader}`: {msg}")]
-    Shader { shader: String, msg: String },
-
-    #[error("graph: {0}")]
-    Graph(String),
+    /// The GPU engine failed (no adapter, a device limit, a kernel, a graph).
+    #[error(transparent)]
+    Engine(#[from] huprior3r_engine::Error),
+    /// The CPU geometry rejected an input (a prior map, a pair list, an alignment option).
+    #[error(transparent)]
+    Geometry(#[from] huprior3r_geometry::Error),
+    /// Loading or running a network failed (config, weights, graph ports).
+    #[error(transparent)]
+    Model(#[from] huprior3r_model::Error),
 
     #[error("input `{name}`: {msg}")]
     Input { name: String, msg: String },
@@ -51,12 +34,8 @@ impl From<String> for Error {
     }
 }
 
-impl Error {
-    pub fn shape(op: &'static str, node: &str, msg: impl Into<String>) -> Self {
-        Error::Shape {
-            op,
-            node: node.to_string(),
-            msg: msg.into(),
-        }
+impl From<huprior3r_core::TensorError> for Error {
+    fn from(e: huprior3r_core::TensorError) -> Error {
+        Error::Engine(e.into())
     }
 }

@@ -1,37 +1,32 @@
-//! huprior3r: a static-graph GPU inference engine on raw `wgpu` with hand-written WGSL kernels,
-//! built to run the HuPrior3R / Align3R / DUSt3R networks.
+//! huprior3r: monocular video with people in it → per-frame depth maps, camera poses and point
+//! clouds, with the HuPrior3R network (Align3R + a SMPL human prior) on a `wgpu` GPU engine.
 //!
-//! Layers, bottom up: [`device`] (adapter, limits, capability report) → [`graph`] (tensors, op
-//! nodes, planner, executor, profiler) → [`ops`] (one module per kernel family: shape checks,
-//! params, dispatch sizes, FLOP/byte counts, and the CPU reference of each kernel).
-//! Shaders live in `shaders/`, one file per op family; [`shaders`] registers every variant.
+//! This crate is the top layer: image I/O, the jobs (pair, prior, reconstruct, demo, eval, bench,
+//! selftest) and the CLI. The layers below are crates of their own, re-exported here:
+//! [`engine`] (device, graphs, WGSL kernels), [`geometry`] (RANSAC prior, refinement geometry,
+//! global alignment; no GPU) and [`model`] (configs, weights, the network graph builders), all on
+//! [`core`] (host tensors, the RNG, the CPU-feature probe).
 
-pub mod align;
+pub use huprior3r_core as core;
+pub use huprior3r_engine as engine;
+pub use huprior3r_geometry as geometry;
+pub use huprior3r_model as model;
+
 pub mod bench;
-pub mod cv_resize;
 pub mod decode;
 pub mod demo;
 pub mod depth_io;
-pub mod device;
 pub mod error;
 pub mod eval;
-pub mod graph;
-pub mod model;
 pub mod npy;
-pub mod ops;
 pub mod outputs;
 pub mod pair;
 pub mod pil_resize;
 pub mod preprocess;
-pub mod prior;
 pub mod prior_job;
 pub mod reconstruct;
-pub mod refine_geom;
 pub mod selftest;
-pub mod shaders;
-pub mod tensor;
 
-pub use device::{Device, DeviceOptions, Tuning};
 pub use error::{Error, Result};
-pub use graph::{ExecOptions, Executable, Graph, TensorId};
-pub use tensor::{DType, HostTensor};
+pub use huprior3r_core::{DType, HostTensor};
+pub use huprior3r_engine::{Device, DeviceOptions, Tuning};

@@ -5,13 +5,13 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use huprior3r::bench::{bench_table, BenchResult};
-use huprior3r::device::{list_adapters, Device, DeviceOptions, Tuning};
-use huprior3r::model::{Config, Dust3r, LoadOptions};
 use huprior3r::pair::{PairPriorFiles, RefineMode};
-use huprior3r::prior::RansacParams;
 use huprior3r::prior_job::{PriorOptions, ViewPriorFiles};
-use huprior3r::refine_geom::RefineParams;
 use huprior3r::{DType, Error, Result};
+use huprior3r_engine::device::{list_adapters, Device, DeviceOptions, Tuning};
+use huprior3r_geometry::prior::RansacParams;
+use huprior3r_geometry::refine_geom::RefineParams;
+use huprior3r_model::{Config, Dust3r, LoadOptions};
 
 #[derive(Parser)]
 #[command(
@@ -20,11 +20,11 @@ use huprior3r::{DType, Error, Result};
     about = "HuPrior3R reconstruction engine on wgpu (Vulkan / lavapipe)"
 )]
 struct Cli {
-    /// Adapter: an index from `huprior3r info` or a substring of its name (env HUPRIOR3R_ADAPTER).
-    #[arg(long, global = true)]
+    /// Adapter: an index from `huprior3r info` or a substring of its name.
+    #[arg(long, global = true, env = "HUPRIOR3R_ADAPTER")]
     adapter: Option<String>,
-    /// Kernel tuning: gpu or cpu (default: from the adapter's device type; env HUPRIOR3R_TUNING).
-    #[arg(long, global = true)]
+    /// Kernel tuning: gpu or lavapipe (default: from the adapter's device type).
+    #[arg(long, global = true, env = "HUPRIOR3R_TUNING")]
     tuning: Option<String>,
     /// This program's messages on stderr at or above this level: error, warn, info, debug or trace
     /// (`--quiet` lowers it to warn; dependencies log warnings only). RUST_LOG, when set, adds
@@ -244,15 +244,22 @@ impl PriorFlags {
     }
 }
 
+/// The device options the CLI maps from `--adapter` / `--tuning` (or their environment variables).
+fn device_options(cli: &Cli) -> Result<DeviceOptions> {
+    Ok(DeviceOptions {
+        adapter: cli.adapter.clone().filter(|a| !a.is_empty()),
+        tuning: cli
+            .tuning
+            .as_deref()
+            .filter(|t| !t.is_empty())
+            .map(Tuning::parse)
+            .transpose()?,
+        binding_limit: None,
+    })
+}
+
 fn device(cli: &Cli) -> Result<Device> {
-    let mut opts = DeviceOptions::from_env();
-    if let Some(a) = &cli.adapter {
-        opts.adapter = Some(a.clone());
-    }
-    if let Some(t) = &cli.tuning {
-        opts.tuning = Some(Tuning::parse(t)?);
-    }
-    Device::new(&opts)
+    Ok(Device::new(&device_options(cli)?)?)
 }
 
 fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
@@ -437,7 +444,7 @@ fn main() -> ExitCode {
         .parse_default_env()
         .init();
     let r = match &cli.cmd {
-        Cmd::Eval { cmd } => huprior3r::eval::cli::run(cmd),
+        Cmd::Eval { cmd } => device_options(&cli).and_then(|d| huprior3r::eval::cli::run(cmd, &d)),
         Cmd::Info => info(&cli),
         Cmd::BenchOps { filter, iters, json } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref()),
         Cmd::Selftest { out } => selftest(&cli, out),
@@ -535,10 +542,10 @@ fn main() -> ExitCode {
                     focals: focals.clone(),
                     opts: prior.options(),
                 }),
-                align: huprior3r::align::AlignOptions {
+                align: huprior3r_geometry::align::AlignOptions {
                     iters: *align_iters,
                     fast_init_only: *fast,
-                    store: huprior3r::align::PointStore::parse(align_store)?,
+                    store: huprior3r_geometry::align::PointStore::parse(align_store)?,
                     ..Default::default()
                 },
                 quiet: *quiet,

@@ -10,7 +10,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
-use crate::tensor::{numel, HostTensor};
+use huprior3r_core::{numel, HostTensor};
 
 fn io_err(path: &Path, source: std::io::Error) -> Error {
     Error::Io {

@@ -7,18 +7,18 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
-use crate::device::Device;
 use crate::error::{Error, Result};
-use crate::model::RefineInputs;
-use crate::model::{Config, Dust3r, LoadOptions, PairOutput, PairPriors};
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
 use crate::preprocess::{crop_resize_normalised, decode_image, load_image};
-use crate::prior::crop_priors;
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
-use crate::refine_geom::{crop_box, mask_box, network_mask, paste_back, triggers, RefineParams};
-use crate::tensor::{HostTensor, Rng};
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_engine::device::Device;
+use huprior3r_geometry::prior::crop_priors;
+use huprior3r_geometry::refine_geom::{crop_box, mask_box, network_mask, paste_back, triggers, RefineParams};
+use huprior3r_model::RefineInputs;
+use huprior3r_model::{Config, Dust3r, LoadOptions, PairOutput, PairPriors};
 
 /// The z channel of a `[H, W, 3]` point map as a `[H, W]` depth map.
 pub fn depth_of(pts: &HostTensor) -> HostTensor {
@@ -546,7 +546,7 @@ pub fn bench_pair(
         let ge = model.global_scene_executable(hw, hw)?;
         let gp = ge.profile(&inputs)?;
         let global = model.global_pass(&a, &b, priors.as_ref(), false)?;
-        let rinputs = crate::model::RefineInputs {
+        let rinputs = huprior3r_model::RefineInputs {
             img: [a.clone(), b.clone()],
             priors: priors
                 .clone()

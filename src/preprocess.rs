@@ -27,7 +27,8 @@ use image::RgbImage;
 
 use crate::error::{Error, Result};
 use crate::pil_resize::{resize_crop_rgb8, Crop, PilFilter};
-use crate::tensor::HostTensor;
+use huprior3r_core::HostTensor;
+pub use huprior3r_geometry::frame_size::target_size;
 
 /// Refuse resizes above this many pixels (64 Mpx, 192 MiB of RGB8) rather than allocate them.
 const MAX_RESIZED_PIXELS: usize = crate::decode::MAX_PIXELS;
@@ -41,46 +42,6 @@ pub struct Preprocessed {
     pub true_shape: (usize, usize),
     /// `(W, H)` of the decoded image after EXIF orientation, before resizing.
     pub original: (usize, usize),
-}
-
-/// Python's `round(x)` for the non-negative values used here (ties to even).
-fn py_round(x: f64) -> usize {
-    x.round_ties_even().max(0.0) as usize
-}
-
-/// The long edge `_resize_pil_image` is asked for.
-fn long_edge(w: usize, h: usize, size: usize) -> usize {
-    if size == 224 {
-        let (w, h) = (w as f64, h as f64);
-        py_round(224.0 * (w / h).max(h / w))
-    } else {
-        size
-    }
-}
-
-/// Resized `(W, H)` and crop box `(left, top, right, bottom)` (in resized pixels) for an image of
-/// `w × h` pixels and target `size`, per network.md §2.1. Pure arithmetic; it does not check that
-/// the result is usable (see [`preprocess_rgb`] for that). `w`, `h` must be non-zero.
-pub fn target_size(w: usize, h: usize, size: usize) -> ((usize, usize), (usize, usize, usize, usize)) {
-    let l = long_edge(w, h, size);
-    let s = w.max(h).max(1);
-    // Python: int(round(x * long_edge_size / S)) — exact integer product, correctly rounded division.
-    let rw = py_round((w * l) as f64 / s as f64);
-    let rh = py_round((h * l) as f64 / s as f64);
-    let (cx, cy) = (rw / 2, rh / 2);
-    let crop = if size == 224 {
-        let half = cx.min(cy);
-        (cx - half, cy - half, cx + half, cy + half)
-    } else {
-        let halfw = ((2 * cx) / 16) * 8;
-        let mut halfh = ((2 * cy) / 16) * 8;
-        if rw == rh {
-            // 3·halfw/4 with halfw a multiple of 8: always an integer, so PIL's box rounding is moot.
-            halfh = 3 * halfw / 4;
-        }
-        (cx - halfw, cy - halfh, cx + halfw, cy + halfh)
-    };
-    ((rw, rh), crop)
 }
 
 fn input_err(name: &str, msg: impl Into<String>) -> Error {
@@ -192,7 +153,7 @@ pub fn crop_resize_normalised(
         PilFilter::for_sizes((cw, ch), (w, h)),
         Crop::whole((w, h)),
     )?;
-    HostTensor::new(&[h, w, 3], normalise(&pixels))
+    Ok(HostTensor::new(&[h, w, 3], normalise(&pixels))?)
 }
 
 /// Decode a PNG or JPEG file and preprocess it for a network of image size `size`.

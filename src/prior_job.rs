@@ -6,8 +6,10 @@ use std::path::{Path, PathBuf};
 use crate::depth_io::load_depth;
 use crate::error::{Error, Result};
 use crate::outputs::{write_all_atomically, write_npy, FileWriter};
-use crate::prior::{hybrid_prior, resize_bilinear_map, resize_points_to_network, PriorReport, RansacParams};
-use crate::tensor::HostTensor;
+use huprior3r_core::HostTensor;
+use huprior3r_geometry::prior::{
+    hybrid_prior, resize_bilinear_map, resize_points_to_network, PriorReport, RansacParams,
+};
 
 /// Align3R's focal for Depth Anything V2 depths, used when no focal is given (huprior3r.md §2).
 pub const DEFAULT_FOCAL: f64 = 200.0;

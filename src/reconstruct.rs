@@ -20,16 +20,16 @@ use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::align::{rot_to_quat, AlignOptions, Aligner, PairGraph, PairPrediction};
 use crate::error::{Error, Result};
-use crate::model::weights::{SafetensorsFile, WeightSource};
-use crate::model::{Dust3r, PairPriors};
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
-use crate::tensor::HostTensor;
+use huprior3r_core::HostTensor;
+use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, PairGraph, PairPrediction};
+use huprior3r_model::weights::{SafetensorsFile, WeightSource};
+use huprior3r_model::{Dust3r, PairPriors};
 
 /// 16-bit depth PNGs store depth / this.
 pub const DEPTH_PNG_SCALE: f64 = 0.001;
@@ -500,12 +500,12 @@ pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> 
         .depths
         .iter()
         .map(|d| HostTensor::new(&[h, w], d.clone()))
-        .collect::<Result<_>>()?;
+        .collect::<std::result::Result<_, _>>()?;
     let confs: Vec<HostTensor> = al
         .conf
         .iter()
         .map(|c| HostTensor::new(&[h, w], c.clone()))
-        .collect::<Result<_>>()?;
+        .collect::<std::result::Result<_, _>>()?;
     let mut files: Vec<(String, FileWriter)> = Vec::new();
     for k in 0..n {
         let (d, c, cl) = (&depths[k], &confs[k], &clouds[k]);

@@ -4,12 +4,12 @@
 use std::fmt::Write;
 use std::time::Instant;
 
-use crate::device::Device;
 use crate::error::Result;
-use crate::graph::profile::Profile;
-use crate::graph::{ExecOptions, Executable, Graph, TensorId};
-use crate::ops::cases::{compare, Tol};
-use crate::tensor::{DType, HostTensor, Rng};
+use huprior3r_core::{DType, HostTensor, Rng};
+use huprior3r_engine::device::Device;
+use huprior3r_engine::graph::profile::Profile;
+use huprior3r_engine::graph::{ExecOptions, Executable, Graph, TensorId};
+use huprior3r_engine::ops::cases::{compare, Tol};
 
 pub struct Report {
     pub summary: String,
@@ -28,13 +28,13 @@ const HIDDEN: usize = 256;
 
 fn weight(g: &mut Graph, rng: &mut Rng, name: &str, shape: &[usize], fan_in: usize, dt: DType) -> Result<TensorId> {
     let s = 1.0 / (fan_in as f32).sqrt();
-    g.weight(name, &rng.tensor(shape, -s, s), dt)
+    Ok(g.weight(name, &rng.tensor(shape, -s, s), dt)?)
 }
 
 fn ln(g: &mut Graph, rng: &mut Rng, name: &str, x: TensorId) -> Result<TensorId> {
     let w = g.weight(&format!("{name}.weight"), &rng.tensor(&[C], 0.8, 1.2), DType::F32)?;
     let b = g.weight(&format!("{name}.bias"), &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
-    g.layer_norm(name, x, w, b, 1e-6)
+    Ok(g.layer_norm(name, x, w, b, 1e-6)?)
 }
 
 /// A miniature of the network: patch embeddings of an image and a point-map prior, pre-norm
@@ -65,7 +65,7 @@ fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
     )?;
     let pp_b = g.weight("patch_embed_prior.proj.bias", &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
     let pr = g.patch_embed("patch_embed_prior", prior, pp_w, pp_b, P)?;
-    let pos = g.weight("pos", &crate::ops::rope::grid_positions(h, w), DType::F32)?;
+    let pos = g.weight("pos", &huprior3r_engine::ops::rope::grid_positions(h, w), DType::F32)?;
     for l in 0..2 {
         let p = |s: &str| format!("blocks.{l}.{s}");
         let n = ln(&mut g, rng, &p("norm1"), x)?;
@@ -73,7 +73,13 @@ fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
         let qkv_b = g.weight(&p("attn.qkv.bias"), &rng.tensor(&[3 * C], -0.1, 0.1), DType::F32)?;
         let qkv = g.linear(&p("attn.qkv"), n, qkv_w, Some(qkv_b))?;
         let scale = 1.0 / ((C / HEADS) as f32).sqrt();
-        let att = g.attention_qkv(&p("attn"), qkv, HEADS, scale, Some((pos, crate::ops::rope::ROPE_BASE)))?;
+        let att = g.attention_qkv(
+            &p("attn"),
+            qkv,
+            HEADS,
+            scale,
+            Some((pos, huprior3r_engine::ops::rope::ROPE_BASE)),
+        )?;
         let pw = weight(&mut g, rng, &p("attn.proj.weight"), &[C, C], C, DType::F16)?;
         let pb = g.weight(&p("attn.proj.bias"), &rng.tensor(&[C], -0.1, 0.1), DType::F32)?;
         x = g.linear_residual(&p("attn.proj"), att, pw, Some(pb), x)?;
@@ -105,7 +111,7 @@ fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
         map,
         c1w,
         Some(c1b),
-        crate::ops::conv2d::Conv2dParams::new(3, 1, 1),
+        huprior3r_engine::ops::conv2d::Conv2dParams::new(3, 1, 1),
     )?;
     let up = g.upsample2x_bilinear("dpt.up", c1, true)?;
     let r = g.relu("dpt.relu", up)?;
@@ -115,7 +121,7 @@ fn build(rng: &mut Rng) -> Result<(Graph, Vec<(String, HostTensor)>)> {
         r,
         c2w,
         None,
-        crate::ops::conv2d::Conv2dParams::new(1, 1, 0),
+        huprior3r_engine::ops::conv2d::Conv2dParams::new(1, 1, 0),
     )?;
     let full = g.resize_bicubic("dpt.resize", c2, (H, W))?;
     g.output("dpt_out", full)?;

@@ -1,6 +1,6 @@
 //! Umeyama against the closed form, Weiszfeld focal, PnP-RANSAC with outliers.
 
-use huprior3r::align::{
+use huprior3r_geometry::align::{
     mat_vec, pnp_ransac, quat_to_rot, rotation_angle, umeyama, weiszfeld_focal, Pinhole, SplitMix, Vec3,
 };
 

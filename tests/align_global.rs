@@ -1,7 +1,7 @@
 //! Global alignment on synthetic point maps from known poses, depths and focal.
 
-use huprior3r::align::synth::SynthScene;
-use huprior3r::align::{global_align, AlignOptions, Aligner, PairGraph, PointStore, Schedule};
+use huprior3r_geometry::align::synth::SynthScene;
+use huprior3r_geometry::align::{global_align, AlignOptions, Aligner, PairGraph, PointStore, Schedule};
 
 const H: usize = 12;
 const W: usize = 16;

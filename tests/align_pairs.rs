@@ -1,6 +1,6 @@
 //! Pair-graph rules (pipeline.md §1.1–1.2) against hand-listed pairs.
 
-use huprior3r::align::PairGraph;
+use huprior3r_geometry::align::PairGraph;
 
 fn g(s: &str) -> PairGraph {
     s.parse().unwrap_or_else(|e| panic!("{s}: {e}"))

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
-use huprior3r::model::{Dust3r, LoadOptions, PairOutput, PairPriors};
-use huprior3r::ops::cases::test_device;
-use huprior3r::tensor::{HostTensor, Rng};
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_engine::ops::cases::test_device;
+use huprior3r_model::{Dust3r, LoadOptions, PairOutput, PairPriors};
 
 const HW: (usize, usize) = (48, 64);
 

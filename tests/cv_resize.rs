@@ -1,8 +1,8 @@
-//! `huprior3r::cv_resize` against cv2.resize itself (tests/fixtures/cv_resize, written by
+//! `huprior3r_geometry::cv_resize` against cv2.resize itself (tests/fixtures/cv_resize, written by
 //! tools/reference/make_cv_resize_cases.py). Every case must be bit-identical to the default
 //! cv2.resize (IPP on), INTER_CUBIC included (NaN payloads aside).
 
-use huprior3r::cv_resize::{cv_resize, shrink_or_enlarge, CvInterp};
+use huprior3r_geometry::cv_resize::{cv_resize, shrink_or_enlarge, CvInterp};
 use serde_json::Value;
 use std::path::PathBuf;
 

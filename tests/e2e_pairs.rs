@@ -10,8 +10,8 @@ use std::process::Command;
 
 use common::{fixture, max_err_and_ref, scratch};
 
-use huprior3r::model::weights::{SafetensorsFile, WeightSource};
 use huprior3r::preprocess::load_image;
+use huprior3r_model::weights::{SafetensorsFile, WeightSource};
 
 const CASES: [(&str, &str); 3] = [("jpeg_320x240", "jpg"), ("png_200x150", "png"), ("jpeg_48x36", "jpg")];
 

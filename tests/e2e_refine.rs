@@ -11,11 +11,11 @@ use std::process::Command;
 
 use common::{fixture, max_err_and_ref, scratch};
 
-use huprior3r::model::weights::{SafetensorsFile, WeightSource};
 use huprior3r::preprocess::{crop_resize_normalised, decode_image, load_image};
-use huprior3r::prior::crop_priors;
 use huprior3r::prior_job::{prepare_view, PriorOptions, ViewPriorFiles};
 use huprior3r::HostTensor;
+use huprior3r_geometry::prior::crop_priors;
+use huprior3r_model::weights::{SafetensorsFile, WeightSource};
 use serde_json::Value;
 
 const SIZE: usize = 64;

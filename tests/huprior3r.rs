@@ -8,11 +8,11 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use huprior3r::model::weights::{RandomWeights, SafetensorsFile, WeightSource};
-use huprior3r::model::{Config, Dust3r, Fusion, HeadType, LoadOptions, PairOutput, PairPriors, PriorConfig};
-use huprior3r::ops::cases::{compare, test_device};
-use huprior3r::tensor::{HostTensor, Rng};
 use huprior3r::{DType, Result};
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_engine::ops::cases::{compare, test_device};
+use huprior3r_model::weights::{RandomWeights, SafetensorsFile, WeightSource};
+use huprior3r_model::{Config, Dust3r, Fusion, HeadType, LoadOptions, PairOutput, PairPriors, PriorConfig};
 
 fn fixture(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)
@@ -148,7 +148,7 @@ struct Zeroed {
 }
 
 impl WeightSource for Zeroed {
-    fn get(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
+    fn get(&self, name: &str, shape: &[usize]) -> huprior3r_model::Result<HostTensor> {
         let t = self.inner.get(name, shape)?;
         Ok(if (self.zero)(name) {
             HostTensor::zeros(&t.shape)

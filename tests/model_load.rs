@@ -4,9 +4,9 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use huprior3r::model::{Dust3r, LoadOptions};
-use huprior3r::ops::cases::test_device;
-use huprior3r::tensor::Rng;
+use huprior3r_core::Rng;
+use huprior3r_engine::ops::cases::test_device;
+use huprior3r_model::{Dust3r, LoadOptions};
 use safetensors::tensor::TensorView;
 use safetensors::SafeTensors;
 

@@ -1,7 +1,7 @@
-//! Kernel correctness: every case of the op-case table (`huprior3r::ops::cases`) against its CPU
+//! Kernel correctness: every case of the op-case table (`huprior3r_engine::ops::cases`) against its CPU
 //! reference on the GPU adapter (lavapipe in CI). A missing adapter fails these tests.
 
-use huprior3r::ops::cases::{run_family, test_device};
+use huprior3r_engine::ops::cases::{run_family, test_device};
 
 fn family(name: &str) {
     let (_lock, dev) = test_device();

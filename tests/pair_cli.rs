@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use huprior3r::model::weights::{SafetensorsFile, WeightSource};
-use huprior3r::ops::cases::compare;
+use huprior3r_engine::ops::cases::compare;
+use huprior3r_model::weights::{SafetensorsFile, WeightSource};
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")

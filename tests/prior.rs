@@ -7,12 +7,12 @@ use std::path::{Path, PathBuf};
 use huprior3r::depth_io::load_depth;
 use huprior3r::outputs::write_npy;
 use huprior3r::preprocess::target_size;
-use huprior3r::prior::{
+use huprior3r::Error;
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_geometry::prior::{
     fit_scale_shift, fit_scale_shift_isa, fit_scale_shift_reference, hybrid_prior, report_line, resize_bilinear_map,
     resize_points_to_network, Fallback, Fit, PriorReport, RansacParams,
 };
-use huprior3r::tensor::{HostTensor, Rng};
-use huprior3r::Error;
 
 /// A `w × h` frame: mono depth in [1.5, 4.5) everywhere, SMPL = S·mono + B (+ noise) inside a centred
 /// ellipse covering about `frac` of the image, with `outliers` of the mask pixels replaced by
@@ -728,5 +728,5 @@ fn wrong_input_kind_is_input_error() {
         &RansacParams::default(),
     )
     .unwrap_err();
-    assert!(matches!(e, Error::Input { .. }), "{e}");
+    assert!(matches!(e, huprior3r_geometry::Error::Input { .. }), "{e}");
 }

@@ -4,13 +4,13 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use huprior3r::model::weights::{SafetensorsFile, WeightSource};
-use huprior3r::model::{Dust3r, LoadOptions, PairPriors};
-use huprior3r::ops::cases::test_device;
 use huprior3r::outputs::write_npy;
 use huprior3r::preprocess::load_image;
-use huprior3r::prior::{hybrid_prior, resize_points_to_network, RansacParams};
-use huprior3r::tensor::{HostTensor, Rng};
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_engine::ops::cases::test_device;
+use huprior3r_geometry::prior::{hybrid_prior, resize_points_to_network, RansacParams};
+use huprior3r_model::weights::{SafetensorsFile, WeightSource};
+use huprior3r_model::{Dust3r, LoadOptions, PairPriors};
 
 fn fixture(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)

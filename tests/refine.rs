@@ -6,10 +6,10 @@ mod common;
 use common::nchw_to_hwc;
 use std::path::{Path, PathBuf};
 
-use huprior3r::model::weights::{SafetensorsFile, WeightSource};
-use huprior3r::model::{Dust3r, LoadOptions, PairOutput, PairPriors, RefineInputs};
-use huprior3r::ops::cases::{compare, test_device};
-use huprior3r::tensor::HostTensor;
+use huprior3r_core::HostTensor;
+use huprior3r_engine::ops::cases::{compare, test_device};
+use huprior3r_model::weights::{SafetensorsFile, WeightSource};
+use huprior3r_model::{Dust3r, LoadOptions, PairOutput, PairPriors, RefineInputs};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
@@ -127,11 +127,11 @@ fn the_bicubic_kernel_matches_pytorch() {
         let (si, so) = (shape_of(&format!("case{k}.in")), shape_of(&format!("case{k}.out")));
         let x = f.get(&format!("case{k}.in"), &si).unwrap();
         let want = f.get(&format!("case{k}.out"), &so).unwrap();
-        let mut g = huprior3r::Graph::new();
+        let mut g = huprior3r_engine::Graph::new();
         let i = g.input("x", &si).unwrap();
         let r = g.resize_bicubic("bicubic", i, (so[0], so[1])).unwrap();
         g.output("y", r).unwrap();
-        let exe = huprior3r::Executable::compile(&device, &g, &Default::default()).unwrap();
+        let exe = huprior3r_engine::Executable::compile(&device, &g, &Default::default()).unwrap();
         let got = exe.run(&[("x", &x)]).unwrap();
         let r = compare("bicubic", got.get("y").unwrap(), &want);
         println!("case{k} {si:?} → {so:?}: max|Δ|/max|ref| = {:.2e}", r.max_rel());
@@ -143,14 +143,14 @@ fn the_bicubic_kernel_matches_pytorch() {
 
 /// Random weights with some tensors zeroed and the `ref.*` trunk readable under plain names.
 struct Src {
-    inner: huprior3r::model::weights::RandomWeights,
+    inner: huprior3r_model::weights::RandomWeights,
     zero: fn(&str) -> bool,
     /// Serve `decoder_embed.*`, `dec_blocks*`, `dec_norm.*`, `downstream_head*` from `ref.*`.
     plain_from_ref: bool,
 }
 
 impl WeightSource for Src {
-    fn get(&self, name: &str, shape: &[usize]) -> huprior3r::Result<HostTensor> {
+    fn get(&self, name: &str, shape: &[usize]) -> huprior3r_model::Result<HostTensor> {
         let refd = [
             "decoder_embed.",
             "dec_blocks.",
@@ -180,8 +180,8 @@ impl WeightSource for Src {
 
 #[test]
 fn zero_ref_zero_convs_make_the_refined_crop_a_plain_pass_of_ref_bit_for_bit() {
-    use huprior3r::model::{Config, Fusion, HeadType, PriorConfig};
-    use huprior3r::tensor::Rng;
+    use huprior3r_core::Rng;
+    use huprior3r_model::{Config, Fusion, HeadType, PriorConfig};
     use std::sync::Arc;
     let cfg = Config {
         enc_embed_dim: 64,
@@ -205,7 +205,7 @@ fn zero_ref_zero_convs_make_the_refined_crop_a_plain_pass_of_ref_bit_for_bit() {
     let zero: fn(&str) -> bool = |n| n.starts_with("ref.zero_convs.") || n.starts_with("ref.zero_conv_points.");
     let src = |zero, plain_from_ref| {
         Arc::new(Src {
-            inner: huprior3r::model::weights::RandomWeights { seed: 8 },
+            inner: huprior3r_model::weights::RandomWeights { seed: 8 },
             zero,
             plain_from_ref,
         })

@@ -4,9 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use huprior3r::model::weights::{SafetensorsFile, WeightSource};
 use huprior3r::outputs::write_npy;
-use huprior3r::tensor::{HostTensor, Rng};
+use huprior3r_core::{HostTensor, Rng};
+use huprior3r_model::weights::{SafetensorsFile, WeightSource};
 
 fn fixture(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)

@@ -1,7 +1,7 @@
 //! Refinement geometry (huprior3r.md §4): trigger, crop box, network mask, paste-back, bilinear.
 
 use huprior3r::preprocess::target_size;
-use huprior3r::refine_geom::{
+use huprior3r_geometry::refine_geom::{
     bilinear_resize, crop_box, frame_box, mask_box, network_mask, paste_back, triggers, RefineParams,
 };
 

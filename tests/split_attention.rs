@@ -4,20 +4,20 @@
 //! keys and values live in the same rows as its queries, so qkv is bound whole and is 3× the
 //! output): there the planner must refuse with a device-limit error, not compute garbage.
 
-use huprior3r::ops::cases::{compare, Tol};
-use huprior3r::ops::rope::{grid_positions, ROPE_BASE};
-use huprior3r::tensor::Rng;
-use huprior3r::{Device, DeviceOptions, Error, ExecOptions, Executable, Graph, HostTensor, Tuning};
+use huprior3r_core::Rng;
+use huprior3r_engine::ops::cases::{compare, Tol};
+use huprior3r_engine::ops::rope::{grid_positions, ROPE_BASE};
+use huprior3r_engine::{Device, DeviceOptions, Error, ExecOptions, Executable, Graph, HostTensor, Tuning};
 
 const LIMIT: u64 = 8192;
 
 fn devices() -> (Device, Device) {
     let small = Device::new(&DeviceOptions {
         binding_limit: Some(LIMIT),
-        ..DeviceOptions::from_env()
+        ..huprior3r_engine::ops::cases::test_device_options().unwrap()
     })
     .expect("device with a small binding limit");
-    let normal = Device::new(&DeviceOptions::from_env()).expect("device");
+    let normal = Device::new(&huprior3r_engine::ops::cases::test_device_options().unwrap()).expect("device");
     (small, normal)
 }
 
@@ -60,7 +60,7 @@ fn attention_query_rows_split() {
     // where the alignment is 256, in q and the output (144-byte rows).
     let (nq, nk, heads, dh) = (296, 20, 3, 12);
     let c = heads * dh;
-    for tuning in [Tuning::Cpu, Tuning::Gpu] {
+    for tuning in [Tuning::Lavapipe, Tuning::Gpu] {
         for rope in [false, true] {
             let mut g = Graph::new();
             let mut rng = Rng::new(7);

@@ -3,12 +3,12 @@
 //! embedding run as several row chunks, each reading a halo window of its input, and still
 //! match the CPU reference.
 
-use huprior3r::device::{Device, DeviceOptions, Tuning};
-use huprior3r::graph::{ExecOptions, Executable, Graph, TensorId};
-use huprior3r::ops::cases::{compare, test_device, Tol, CASE_GUARD_BYTES};
-use huprior3r::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams};
-use huprior3r::ops::patch_embed::patch_embed_weight_from_torch;
-use huprior3r::tensor::{DType, HostTensor, Rng};
+use huprior3r_core::{DType, HostTensor, Rng};
+use huprior3r_engine::device::{Device, DeviceOptions, Tuning};
+use huprior3r_engine::graph::{ExecOptions, Executable, Graph, TensorId};
+use huprior3r_engine::ops::cases::{compare, test_device, Tol, CASE_GUARD_BYTES};
+use huprior3r_engine::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams};
+use huprior3r_engine::ops::patch_embed::patch_embed_weight_from_torch;
 
 const LIMIT: u64 = 8192;
 
@@ -128,12 +128,12 @@ fn split_convs_match_reference() {
     ];
     let small = Device::new(&DeviceOptions {
         binding_limit: Some(LIMIT),
-        ..DeviceOptions::from_env()
+        ..huprior3r_engine::ops::cases::test_device_options().unwrap()
     })
     .expect("a GPU adapter (lavapipe) is needed");
     let mut failures = Vec::new();
     for case in &cases {
-        for tuning in [Tuning::Cpu, Tuning::Gpu] {
+        for tuning in [Tuning::Lavapipe, Tuning::Gpu] {
             for dt in [DType::F32, DType::F16] {
                 let (g, input) = build(case, tuning, dt);
                 let ins = [("x", &input)];

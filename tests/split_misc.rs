@@ -4,9 +4,9 @@
 
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
-use huprior3r::ops::cases::{compare, Tol};
-use huprior3r::tensor::Rng;
-use huprior3r::{Device, DeviceOptions, ExecOptions, Executable, Graph, HostTensor, Result, TensorId};
+use huprior3r_core::Rng;
+use huprior3r_engine::ops::cases::{compare, Tol};
+use huprior3r_engine::{Device, DeviceOptions, ExecOptions, Executable, Graph, HostTensor, Result, TensorId};
 
 const LIMIT: u64 = 4096;
 
@@ -17,7 +17,7 @@ fn split_device() -> (MutexGuard<'static, ()>, Device) {
     let dev = DEV.get_or_init(|| {
         Device::new(&DeviceOptions {
             binding_limit: Some(LIMIT),
-            ..DeviceOptions::from_env()
+            ..huprior3r_engine::ops::cases::test_device_options().unwrap()
         })
         .map_err(|e| e.to_string())
     });
@@ -72,15 +72,15 @@ fn check(what: &str, min_launches: usize, build: impl Fn(&mut Graph, &mut Rng, &
 fn layer_norm_splits() {
     check("layer_norm [64, 40]", 2, |g, rng, ins| {
         let x = input(g, rng, ins, "x", &[64, 40]);
-        let w = g.weight("w", &rng.tensor(&[40], 0.5, 1.5), huprior3r::DType::F32)?;
-        let b = g.weight("b", &rng.tensor(&[40], -0.5, 0.5), huprior3r::DType::F32)?;
+        let w = g.weight("w", &rng.tensor(&[40], 0.5, 1.5), huprior3r_engine::DType::F32)?;
+        let b = g.weight("b", &rng.tensor(&[40], -0.5, 0.5), huprior3r_engine::DType::F32)?;
         g.layer_norm("ln", x, w, b, 1e-6)
     });
     // A map: one first-dimension row holds several normalised rows.
     check("layer_norm [9, 7, 24]", 1, |g, rng, ins| {
         let x = input(g, rng, ins, "x", &[9, 7, 24]);
-        let w = g.weight("w", &rng.tensor(&[24], 0.5, 1.5), huprior3r::DType::F16)?;
-        let b = g.weight("b", &rng.tensor(&[24], -0.5, 0.5), huprior3r::DType::F16)?;
+        let w = g.weight("w", &rng.tensor(&[24], 0.5, 1.5), huprior3r_engine::DType::F16)?;
+        let b = g.weight("b", &rng.tensor(&[24], -0.5, 0.5), huprior3r_engine::DType::F16)?;
         g.layer_norm("ln", x, w, b, 1e-6)
     });
 }

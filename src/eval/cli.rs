@@ -211,7 +211,7 @@ fn pose_json(m: &super::pose::PoseMetrics) -> Value {
     json!({"ate": st(&m.ate), "rte": st(&m.rte), "rre": st(&m.rre), "scale": m.scale, "align": m.align, "poses": m.poses})
 }
 
-pub fn run(cmd: &EvalCmd) -> Result<()> {
+pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()> {
     match cmd {
         EvalCmd::Depth {
             pred,
@@ -395,6 +395,7 @@ pub fn run(cmd: &EvalCmd) -> Result<()> {
                 graph: graph.clone(),
                 max_frames: *max_frames,
                 align_iters: *align_iters,
+                device: device.clone(),
             })?;
             print!("{table}");
             if let Some(j) = json {

@@ -396,12 +396,17 @@ pub fn weighted_average(seqs: &[DepthMetrics]) -> Result<DepthMetrics> {
 }
 
 /// `cv2.resize(src, (dw, dh), interpolation=INTER_CUBIC)` of one [sh, sw] map through
-/// [`crate::cv_resize`] (half-pixel centres, Keys a = −0.75, border replicated), bit-identical to
+/// [`huprior3r_geometry::cv_resize`] (half-pixel centres, Keys a = −0.75, border replicated), bit-identical to
 /// the opencv-python wheel, whose IPP kernel takes sources ≥ 4×4. Same size returns a copy. A NaN or ±inf sample reaches every
 /// output whose 4×4 footprint holds it, even with a zero weight (0·NaN = NaN, 0·inf = NaN), as in
 /// cv2; [`evaluate_sequence`] then rejects a non-finite prediction at a valid ground-truth pixel.
 /// An empty source or target gives `dh·dw` NaNs.
 pub fn resize_cubic(src: &[f32], sh: usize, sw: usize, dh: usize, dw: usize) -> Vec<f32> {
-    crate::cv_resize::cv_resize(src, (sh, sw, 1), (dh, dw), crate::cv_resize::CvInterp::Cubic)
-        .unwrap_or_else(|_| vec![f32::NAN; dh * dw])
+    huprior3r_geometry::cv_resize::cv_resize(
+        src,
+        (sh, sw, 1),
+        (dh, dw),
+        huprior3r_geometry::cv_resize::CvInterp::Cubic,
+    )
+    .unwrap_or_else(|_| vec![f32::NAN; dh * dw])
 }

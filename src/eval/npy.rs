@@ -15,7 +15,7 @@ fn bad(what: &str, msg: impl std::fmt::Display) -> Error {
 
 /// Write a C-order `<f4` NPY of `shape` (used by tests and by `eval` outputs).
 pub fn write_npy_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
-    crate::outputs::write_npy(path, &crate::tensor::HostTensor::new(shape, data.to_vec())?)
+    crate::outputs::write_npy(path, &huprior3r_core::HostTensor::new(shape, data.to_vec())?)
 }
 
 /// Read one member `<name>.npy` of an uncompressed NPZ (zip) archive.

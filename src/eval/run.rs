@@ -13,10 +13,10 @@ use super::depth::DepthMetrics;
 use super::pose::{evaluate_poses, read_tum, PoseMetrics, PoseOptions, Trajectory};
 use super::readers::{sorted_files, DepthStack, Format, FrameSel, ReaderOptions};
 use super::{evaluate_depth_stacks, find_sequences, protocol, read_gt_depth};
-use crate::align::AlignOptions;
 use crate::error::{Error, Result};
-use crate::model::{Dust3r, LoadOptions};
 use crate::reconstruct::{reconstruct, ReconstructOptions};
+use huprior3r_geometry::align::AlignOptions;
+use huprior3r_model::{Dust3r, LoadOptions};
 
 pub struct RunOptions {
     pub model: PathBuf,
@@ -27,6 +27,8 @@ pub struct RunOptions {
     pub graph: String,
     pub max_frames: Option<usize>,
     pub align_iters: usize,
+    /// The device to reconstruct on.
+    pub device: huprior3r_engine::DeviceOptions,
 }
 
 /// One sequence's scores.
@@ -56,7 +58,7 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
         },
         ..sel
     };
-    let device = crate::device::Device::from_env()?;
+    let device = huprior3r_engine::device::Device::new(&opts.device)?;
     let model = Dust3r::load(&device, &opts.model, LoadOptions::default())?;
     let mut scores = Vec::new();
     for s in find_sequences(&p, &opts.root, &opts.seqs)? {

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use huprior3r::tensor::HostTensor;
+use huprior3r_core::HostTensor;
 
 /// `tests/fixtures/<name>`.
 pub fn fixture(name: &str) -> PathBuf {
@@ -33,7 +33,7 @@ pub fn scratch(test: &str, name: &str) -> PathBuf {
 
 /// `n` seeded noisy gradient frames `frame{k}.png` of `size` (w, h) in `dir`.
 pub fn write_frames(dir: &Path, n: usize, size: (u32, u32)) {
-    let mut rng = huprior3r::tensor::Rng::new(31);
+    let mut rng = huprior3r_core::Rng::new(31);
     for k in 0..n {
         let img = image::RgbImage::from_fn(size.0, size.1, |x, y| {
             let t = rng.range(0.0, 30.0) as u8;

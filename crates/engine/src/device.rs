@@ -1,0 +1,447 @@
+//! GPU device: adapter choice, the limits and features we request, the capability report
+//! (`huprior3r info`), and the error plumbing that turns wgpu validation errors into values.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+use crate::shaders::Kernel;
+
+/// Which kernel tuning the hot ops (matmul, attention, conv) use.
+///
+/// Both tunings are GPU kernels; they differ in what the device is good at. The CPU references of
+/// the ops are the `*_ref` functions, not a tuning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Tuning {
+    /// Workgroup tiles in shared memory: for real GPUs.
+    Gpu,
+    /// The no-shared-memory "broadcast" kernels for lavapipe (llvmpipe), where workgroup barriers
+    /// are coroutine switches and subgroup operations are SIMD lanes.
+    Lavapipe,
+}
+
+impl Tuning {
+    /// `gpu`, or `lavapipe` (also spelled `cpu`, its old name), case-insensitive.
+    pub fn parse(s: &str) -> Result<Tuning> {
+        match s.to_ascii_lowercase().as_str() {
+            "gpu" => Ok(Tuning::Gpu),
+            "lavapipe" | "cpu" => Ok(Tuning::Lavapipe),
+            other => Err(Error::input(
+                "tuning",
+                format!("unknown tuning `{other}` (expected gpu or lavapipe)"),
+            )),
+        }
+    }
+    /// The name [`Tuning::parse`] reads back.
+    pub fn name(self) -> &'static str {
+        match self {
+            Tuning::Gpu => "gpu",
+            Tuning::Lavapipe => "lavapipe",
+        }
+    }
+}
+
+/// How to pick and configure the device. Fields left `None` take the defaults: the first adapter
+/// in the order `huprior3r info` lists, and the tuning its device type suggests. The library never
+/// reads the environment; the CLI maps `HUPRIOR3R_ADAPTER` / `HUPRIOR3R_TUNING` onto these fields.
+#[derive(Clone, Debug, Default)]
+pub struct DeviceOptions {
+    /// An adapter index (as `huprior3r info` lists them) or a case-insensitive substring of its name.
+    pub adapter: Option<String>,
+    /// Force a kernel tuning instead of choosing it from the adapter's device type.
+    pub tuning: Option<Tuning>,
+    /// Plan as if `max_storage_buffer_binding_size` were this small (tests of the split planner).
+    pub binding_limit: Option<u64>,
+}
+
+static NEXT_DEVICE_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+struct Inner {
+    /// Unique per `Device::new` in this process (wgpu resource ids are not unique across
+    /// instances, so they cannot tell devices apart).
+    id: u64,
+    adapter: wgpu::Adapter,
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+    features: wgpu::Features,
+    tuning: Tuning,
+    binding_limit: u64,
+    uncaptured: Arc<Mutex<Vec<String>>>,
+    modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
+    pipelines: Mutex<HashMap<(Kernel, Vec<bool>), (wgpu::ComputePipeline, wgpu::BindGroupLayout)>>,
+}
+
+/// An open GPU device. Cheap to clone (shared handle).
+#[derive(Clone)]
+pub struct Device {
+    inner: Arc<Inner>,
+}
+
+fn type_rank(t: wgpu::DeviceType) -> u32 {
+    match t {
+        wgpu::DeviceType::DiscreteGpu => 0,
+        wgpu::DeviceType::IntegratedGpu => 1,
+        wgpu::DeviceType::VirtualGpu => 2,
+        wgpu::DeviceType::Other => 3,
+        wgpu::DeviceType::Cpu => 4,
+    }
+}
+
+fn instance() -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = wgpu::Backends::VULKAN;
+    wgpu::Instance::new(desc)
+}
+
+/// Every adapter the Vulkan loader reports, in preference order (discrete > integrated > CPU).
+pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
+    let inst = instance();
+    let mut ads: Vec<wgpu::Adapter> = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
+    ads.sort_by_key(|a| type_rank(a.get_info().device_type));
+    ads.iter().map(|a| a.get_info()).collect()
+}
+
+impl Device {
+    /// Opens the preferred adapter (or the one `opts.adapter` names).
+    pub fn new(opts: &DeviceOptions) -> Result<Device> {
+        let inst = instance();
+        let mut ads: Vec<wgpu::Adapter> = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
+        ads.sort_by_key(|a| type_rank(a.get_info().device_type));
+        if ads.is_empty() {
+            return Err(Error::NoAdapter {
+                detail: " (the Vulkan loader reported no adapter)".into(),
+            });
+        }
+        let adapter = match &opts.adapter {
+            None => ads.swap_remove(0),
+            Some(sel) => {
+                let idx = if let Ok(i) = sel.parse::<usize>() {
+                    (i < ads.len()).then_some(i)
+                } else {
+                    let s = sel.to_ascii_lowercase();
+                    ads.iter()
+                        .position(|a| a.get_info().name.to_ascii_lowercase().contains(&s))
+                };
+                match idx {
+                    Some(i) => ads.swap_remove(i),
+                    None => {
+                        let names: Vec<String> = ads.iter().map(|a| a.get_info().name).collect();
+                        return Err(Error::NoAdapter {
+                            detail: format!(" matching `{sel}` (available: {})", names.join(", ")),
+                        });
+                    }
+                }
+            }
+        };
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        // Only the features we use, and only where the adapter has them.
+        let wanted = wgpu::Features::TIMESTAMP_QUERY
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
+            | wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES
+            | wgpu::Features::SHADER_F16
+            | wgpu::Features::SUBGROUP;
+        let features = adapter.features() & wanted;
+        let desc = wgpu::DeviceDescriptor {
+            label: Some("huprior3r"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        };
+        let (device, queue) =
+            pollster::block_on(adapter.request_device(&desc)).map_err(|e| Error::DeviceRequest(e.to_string()))?;
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        let sink = uncaptured.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            sink.lock().unwrap().push(e.to_string());
+        }));
+        let tuning = opts.tuning.unwrap_or(match info.device_type {
+            wgpu::DeviceType::Cpu => Tuning::Lavapipe,
+            _ => Tuning::Gpu,
+        });
+        let hw_binding = limits.max_storage_buffer_binding_size as u64;
+        let binding_limit = opts.binding_limit.map_or(hw_binding, |b| b.min(hw_binding));
+        Ok(Device {
+            inner: Arc::new(Inner {
+                id: NEXT_DEVICE_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+                adapter,
+                device,
+                queue,
+                info,
+                limits,
+                features,
+                tuning,
+                binding_limit,
+                uncaptured,
+                modules: Mutex::new(HashMap::new()),
+                pipelines: Mutex::new(HashMap::new()),
+            }),
+        })
+    }
+
+    /// This device's identity within the process.
+    pub fn id(&self) -> u64 {
+        self.inner.id
+    }
+
+    pub fn wgpu(&self) -> &wgpu::Device {
+        &self.inner.device
+    }
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.inner.queue
+    }
+    pub fn adapter(&self) -> &wgpu::Adapter {
+        &self.inner.adapter
+    }
+    pub fn info(&self) -> &wgpu::AdapterInfo {
+        &self.inner.info
+    }
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.inner.limits
+    }
+    pub fn features(&self) -> wgpu::Features {
+        self.inner.features
+    }
+    pub fn tuning(&self) -> Tuning {
+        self.inner.tuning
+    }
+    /// The largest storage binding the planner may create (the device limit, or a lower test override).
+    pub fn binding_limit(&self) -> u64 {
+        self.inner.binding_limit
+    }
+    pub fn storage_alignment(&self) -> u64 {
+        self.inner.limits.min_storage_buffer_offset_alignment as u64
+    }
+    pub fn uniform_alignment(&self) -> u64 {
+        self.inner.limits.min_uniform_buffer_offset_alignment as u64
+    }
+    pub fn max_buffer_size(&self) -> u64 {
+        self.inner.limits.max_buffer_size
+    }
+    pub fn has_timestamps(&self) -> bool {
+        self.inner.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Blocks until all submitted work is done. Call from one thread only (engine.md: wgpu-core
+    /// 30.0.2 asserts when several threads wait with timeouts on long lavapipe kernels).
+    pub fn wait(&self) -> Result<()> {
+        self.inner
+            .device
+            .poll(wgpu::PollType::Wait {
+                submission_index: None,
+                timeout: None,
+            })
+            .map_err(|e| Error::Gpu {
+                during: "wait".into(),
+                msg: e.to_string(),
+            })?;
+        self.take_uncaptured("wait")
+    }
+
+    /// Runs `f` inside a validation + out-of-memory error scope and returns what it caught as an error.
+    pub fn scoped<T>(&self, during: &str, f: impl FnOnce() -> T) -> Result<T> {
+        let oom = self.inner.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.inner.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let v = pollster::block_on(val.pop());
+        let o = pollster::block_on(oom.pop());
+        if let Some(e) = v.or(o) {
+            return Err(Error::Gpu {
+                during: during.to_string(),
+                msg: e.to_string(),
+            });
+        }
+        self.take_uncaptured(during)?;
+        Ok(out)
+    }
+
+    fn take_uncaptured(&self, during: &str) -> Result<()> {
+        let mut errs = self.inner.uncaptured.lock().unwrap();
+        if errs.is_empty() {
+            Ok(())
+        } else {
+            let msg = errs.join("; ");
+            errs.clear();
+            Err(Error::Gpu {
+                during: during.to_string(),
+                msg,
+            })
+        }
+    }
+
+    /// The compute pipeline of `kernel` for a bind group of the uniform params at binding 0 and
+    /// storage buffers at 1.. (`read_only` per binding), with its layout. Compiled once per device;
+    /// the flag says whether this call compiled it.
+    pub fn pipeline(
+        &self,
+        kernel: &Kernel,
+        read_only: &[bool],
+    ) -> Result<((wgpu::ComputePipeline, wgpu::BindGroupLayout), bool)> {
+        let key = (kernel.clone(), read_only.to_vec());
+        if let Some(p) = self.inner.pipelines.lock().unwrap().get(&key) {
+            return Ok((p.clone(), false));
+        }
+        let dev = &self.inner.device;
+        let module = {
+            let mut modules = self.inner.modules.lock().unwrap();
+            match modules.get(kernel.file) {
+                Some(m) => m.clone(),
+                None => {
+                    let src = kernel.source()?;
+                    let m = self.scoped(&format!("compiling shader `{}`", kernel.file), || {
+                        dev.create_shader_module(wgpu::ShaderModuleDescriptor {
+                            label: Some(kernel.file),
+                            source: wgpu::ShaderSource::Wgsl(src.into()),
+                        })
+                    })?;
+                    modules.insert(kernel.file, m.clone());
+                    m
+                }
+            }
+        };
+        let buffer_entry = |binding: u32, ty: wgpu::BufferBindingType| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let mut entries = vec![buffer_entry(0, wgpu::BufferBindingType::Uniform)];
+        for (i, &ro) in read_only.iter().enumerate() {
+            entries.push(buffer_entry(
+                i as u32 + 1,
+                wgpu::BufferBindingType::Storage { read_only: ro },
+            ));
+        }
+        let label = kernel.label();
+        let made = self.scoped(&format!("creating pipeline `{label}`"), || {
+            let bgl = dev.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(&label),
+                entries: &entries,
+            });
+            let layout = dev.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(&label),
+                bind_group_layouts: &[Some(&bgl)],
+                immediate_size: 0,
+            });
+            let constants: Vec<(&str, f64)> = kernel.constants.iter().map(|(n, v)| (*n, *v as f64)).collect();
+            let pipe = dev.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&label),
+                layout: Some(&layout),
+                module: &module,
+                entry_point: Some(kernel.entry),
+                compilation_options: wgpu::PipelineCompilationOptions {
+                    constants: &constants,
+                    zero_initialize_workgroup_memory: false,
+                },
+                cache: None,
+            });
+            (pipe, bgl)
+        })?;
+        self.inner.pipelines.lock().unwrap().insert(key, made.clone());
+        Ok((made, true))
+    }
+
+    /// The adapter report printed by `huprior3r info`.
+    pub fn report(&self) -> String {
+        let i = &self.inner.info;
+        let l = &self.inner.limits;
+        let f = self.inner.features;
+        let mut s = String::new();
+        use std::fmt::Write;
+        let _ = writeln!(s, "adapter:      {}", i.name);
+        let _ = writeln!(s, "backend:      {:?}", i.backend);
+        let _ = writeln!(s, "device type:  {:?}", i.device_type);
+        let _ = writeln!(s, "driver:       {} ({})", i.driver, i.driver_info);
+        let _ = writeln!(s, "vendor/device: {:#06x}/{:#06x}", i.vendor, i.device);
+        let _ = writeln!(s, "tuning:       {}", self.inner.tuning.name());
+        let _ = writeln!(
+            s,
+            "features:     shader-f16={} timestamp-query={} timestamps-inside-passes={}",
+            f.contains(wgpu::Features::SHADER_F16),
+            f.contains(wgpu::Features::TIMESTAMP_QUERY),
+            f.contains(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES)
+        );
+        let adapter_f = self.inner.adapter.features();
+        let _ = writeln!(
+            s,
+            "adapter also: subgroup={} pipeline-statistics={}",
+            adapter_f.contains(wgpu::Features::SUBGROUP),
+            adapter_f.contains(wgpu::Features::PIPELINE_STATISTICS_QUERY)
+        );
+        let _ = writeln!(s, "limits:");
+        let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+        let _ = writeln!(
+            s,
+            "  max_storage_buffer_binding_size   {} ({:.1} MiB){}",
+            l.max_storage_buffer_binding_size,
+            mib(l.max_storage_buffer_binding_size),
+            if self.inner.binding_limit < l.max_storage_buffer_binding_size {
+                format!(", planner limited to {}", self.inner.binding_limit)
+            } else {
+                String::new()
+            }
+        );
+        let _ = writeln!(
+            s,
+            "  max_buffer_size                   {} ({:.1} MiB)",
+            l.max_buffer_size,
+            mib(l.max_buffer_size)
+        );
+        let _ = writeln!(
+            s,
+            "  max_storage_buffers_per_shader_stage {}",
+            l.max_storage_buffers_per_shader_stage
+        );
+        let _ = writeln!(
+            s,
+            "  max_uniform_buffer_binding_size   {}",
+            l.max_uniform_buffer_binding_size
+        );
+        let _ = writeln!(
+            s,
+            "  min_storage_buffer_offset_alignment {}",
+            l.min_storage_buffer_offset_alignment
+        );
+        let _ = writeln!(
+            s,
+            "  min_uniform_buffer_offset_alignment {}",
+            l.min_uniform_buffer_offset_alignment
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_workgroup_storage_size {}",
+            l.max_compute_workgroup_storage_size
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_invocations_per_workgroup {}",
+            l.max_compute_invocations_per_workgroup
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_workgroup_size        {}x{}x{}",
+            l.max_compute_workgroup_size_x, l.max_compute_workgroup_size_y, l.max_compute_workgroup_size_z
+        );
+        let _ = writeln!(
+            s,
+            "  max_compute_workgroups_per_dimension {}",
+            l.max_compute_workgroups_per_dimension
+        );
+        if f.contains(wgpu::Features::TIMESTAMP_QUERY) {
+            let _ = writeln!(
+                s,
+                "  timestamp period                  {} ns",
+                self.inner.queue.get_timestamp_period()
+            );
+        }
+        s
+    }
+}

@@ -1,0 +1,302 @@
+//! The static graph: tensors and op nodes, built once per (model, input shape).
+//!
+//! Building does no GPU work: each op constructor (in its `ops::*` module) checks shapes and
+//! appends a node. [`Executable::compile`] then plans and compiles the graph in explicit phases
+//! (see `exec.rs`), and the result is replayed for every input of the same shapes.
+
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+use crate::ops::{Op, TensorMeta};
+use huprior3r_core::{DType, HostTensor};
+
+mod exec;
+mod plan;
+pub mod profile;
+
+pub use exec::{ExecOptions, Executable, Outputs};
+pub use plan::Plan;
+
+/// Handle of a tensor in one [`Graph`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct TensorId(pub(crate) usize);
+
+/// A constant tensor (a weight). Shared by `Arc`, so every graph of one model (one per input
+/// shape) uses the same weights, and uploaded once per device: the first [`Constant::upload`]
+/// creates the GPU buffer, later graphs bind the same buffer. A model may then
+/// [`release_host`](Constant::release_host) the host bytes so no second copy of the weights
+/// stays in host memory.
+#[derive(Debug)]
+pub struct Constant {
+    pub name: String,
+    pub meta: TensorMeta,
+    /// The storage bytes (f32, or f16 packed two per u32) until released.
+    host: Mutex<Option<Arc<Vec<u8>>>>,
+    /// The buffer on the device (by [`Device::id`](crate::device::Device::id)) that uploaded it
+    /// first.
+    gpu: Mutex<Option<(u64, wgpu::Buffer)>>,
+}
+
+impl Constant {
+    /// A constant from host values, stored as `dtype`.
+    pub fn new(name: &str, t: &HostTensor, dtype: DType) -> Arc<Constant> {
+        Arc::new(Constant {
+            name: name.to_string(),
+            meta: TensorMeta {
+                shape: t.shape.clone(),
+                dtype,
+            },
+            host: Mutex::new(Some(Arc::new(t.to_bytes(dtype)))),
+            gpu: Mutex::new(None),
+        })
+    }
+
+    /// The values the GPU sees (after f16 rounding), for CPU references. Fails once the host
+    /// bytes were released.
+    pub fn values(&self) -> Result<HostTensor> {
+        let bytes = self.host_bytes()?;
+        let n = self.meta.numel();
+        let data = match self.meta.dtype {
+            DType::F32 => bytemuck::pod_collect_to_vec::<u8, f32>(&bytes[..4 * n]),
+            DType::F16 => bytemuck::pod_collect_to_vec::<u8, u16>(&bytes[..2 * n])
+                .into_iter()
+                .map(|b| half::f16::from_bits(b).to_f32())
+                .collect(),
+        };
+        Ok(HostTensor::new(&self.meta.shape, data)?)
+    }
+
+    fn host_bytes(&self) -> Result<Arc<Vec<u8>>> {
+        lock(&self.host).clone().ok_or_else(|| {
+            Error::Graph(format!(
+                "constant `{}`: its host copy was released after upload (load the model with host weights kept to run CPU references)",
+                self.name
+            ))
+        })
+    }
+
+    /// The device buffer of this constant (16-byte padded), uploading it on first use. A constant
+    /// used on a second device gets an uncached buffer there.
+    pub fn upload(&self, device: &crate::device::Device) -> Result<wgpu::Buffer> {
+        let mut gpu = lock(&self.gpu);
+        if let Some((d, b)) = gpu.as_ref() {
+            if *d == device.id() {
+                return Ok(b.clone());
+            }
+            let buf = self.create_buffer(device)?;
+            return Ok(buf);
+        }
+        let buf = self.create_buffer(device)?;
+        *gpu = Some((device.id(), buf.clone()));
+        Ok(buf)
+    }
+
+    fn create_buffer(&self, device: &crate::device::Device) -> Result<wgpu::Buffer> {
+        let bytes = self.host_bytes()?;
+        let size = (self.meta.bytes().max(4)).div_ceil(16) * 16;
+        let buf = device.scoped(&format!("upload of constant `{}`", self.name), || {
+            device.wgpu().create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&self.name),
+                size,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            })
+        })?;
+        // Storage bytes are whole u32 words (f32, or f16 packed in pairs), as write_buffer needs:
+        // no padded copy of the weights.
+        debug_assert!(bytes.len() % 4 == 0);
+        device.queue().write_buffer(&buf, 0, &bytes);
+        Ok(buf)
+    }
+
+    /// Drops the host bytes once the constant is on a device (no-op before upload).
+    pub fn release_host(&self) {
+        if lock(&self.gpu).is_some() {
+            *lock(&self.host) = None;
+        }
+    }
+
+    /// Whether the host bytes are still held.
+    pub fn has_host(&self) -> bool {
+        lock(&self.host).is_some()
+    }
+}
+
+/// Locks a mutex, ignoring poisoning (the guarded data stays consistent: every write is a single
+/// assignment).
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+#[derive(Debug, Clone)]
+pub(crate) enum Source {
+    Input(String),
+    Constant(Arc<Constant>),
+    Node(usize),
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct TensorInfo {
+    pub meta: TensorMeta,
+    pub source: Source,
+}
+
+#[derive(Debug, Clone)]
+pub struct Node {
+    pub name: String,
+    pub op: Arc<dyn Op>,
+    pub inputs: Vec<TensorId>,
+    pub output: TensorId,
+}
+
+#[derive(Debug, Default, Clone)]
+pub struct Graph {
+    pub(crate) tensors: Vec<TensorInfo>,
+    pub(crate) nodes: Vec<Node>,
+    pub(crate) outputs: Vec<(String, TensorId)>,
+}
+
+impl Graph {
+    pub fn new() -> Graph {
+        Graph::default()
+    }
+
+    /// A named f32 input, written by each run.
+    pub fn input(&mut self, name: &str, shape: &[usize]) -> Result<TensorId> {
+        if self
+            .tensors
+            .iter()
+            .any(|t| matches!(&t.source, Source::Input(n) if n == name))
+        {
+            return Err(Error::Graph(format!("input `{name}` declared twice")));
+        }
+        check_shape(name, shape)?;
+        Ok(self.push(TensorMeta::f32(shape), Source::Input(name.to_string())))
+    }
+
+    /// A constant (weight) tensor.
+    pub fn constant(&mut self, c: Arc<Constant>) -> Result<TensorId> {
+        check_shape(&c.name, &c.meta.shape)?;
+        let meta = c.meta.clone();
+        Ok(self.push(meta, Source::Constant(c)))
+    }
+
+    /// Convenience: a constant from host values in storage type `dtype`.
+    pub fn weight(&mut self, name: &str, t: &HostTensor, dtype: DType) -> Result<TensorId> {
+        self.constant(Constant::new(name, t, dtype))
+    }
+
+    /// Marks `t` as an output readable after each run.
+    pub fn output(&mut self, name: &str, t: TensorId) -> Result<()> {
+        self.check_id(t)?;
+        if self.outputs.iter().any(|(n, _)| n == name) {
+            return Err(Error::Graph(format!("output `{name}` declared twice")));
+        }
+        self.outputs.push((name.to_string(), t));
+        Ok(())
+    }
+
+    pub fn meta(&self, t: TensorId) -> &TensorMeta {
+        &self.tensors[t.0].meta
+    }
+    pub fn shape(&self, t: TensorId) -> &[usize] {
+        &self.tensors[t.0].meta.shape
+    }
+    pub fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+
+    fn check_id(&self, t: TensorId) -> Result<()> {
+        if t.0 < self.tensors.len() {
+            Ok(())
+        } else {
+            Err(Error::Graph(format!("tensor id {} does not belong to this graph", t.0)))
+        }
+    }
+
+    fn push(&mut self, meta: TensorMeta, source: Source) -> TensorId {
+        self.tensors.push(TensorInfo { meta, source });
+        TensorId(self.tensors.len() - 1)
+    }
+
+    /// Appends a node. Op constructors call this after checking shapes; `output` must be f32.
+    pub fn add_node(&mut self, name: &str, op: Arc<dyn Op>, inputs: &[TensorId], output: &[usize]) -> Result<TensorId> {
+        for &i in inputs {
+            self.check_id(i)?;
+        }
+        check_shape(name, output)?;
+        let id = TensorId(self.tensors.len());
+        self.tensors.push(TensorInfo {
+            meta: TensorMeta::f32(output),
+            source: Source::Node(self.nodes.len()),
+        });
+        self.nodes.push(Node {
+            name: name.to_string(),
+            op,
+            inputs: inputs.to_vec(),
+            output: id,
+        });
+        Ok(id)
+    }
+
+    /// Input metas of a would-be node, for op constructors.
+    pub fn metas(&self, ids: &[TensorId]) -> Result<Vec<TensorMeta>> {
+        ids.iter()
+            .map(|&i| self.check_id(i).map(|_| self.meta(i).clone()))
+            .collect()
+    }
+
+    /// Runs the whole graph with the ops' CPU references (the oracle of the engine tests).
+    pub fn run_reference(&self, inputs: &[(&str, &HostTensor)]) -> Result<Vec<(String, HostTensor)>> {
+        let mut vals: Vec<Option<HostTensor>> = vec![None; self.tensors.len()];
+        for (i, t) in self.tensors.iter().enumerate() {
+            match &t.source {
+                Source::Input(n) => {
+                    let v = inputs
+                        .iter()
+                        .find(|(k, _)| k == n)
+                        .ok_or_else(|| Error::Input {
+                            name: n.clone(),
+                            msg: "not given".into(),
+                        })?
+                        .1;
+                    if v.shape != t.meta.shape {
+                        return Err(Error::Input {
+                            name: n.clone(),
+                            msg: format!("shape {:?}, graph expects {:?}", v.shape, t.meta.shape),
+                        });
+                    }
+                    vals[i] = Some(v.clone());
+                }
+                Source::Constant(c) => vals[i] = Some(c.values()?),
+                Source::Node(_) => {}
+            }
+        }
+        for n in &self.nodes {
+            let ins: Vec<&HostTensor> = n.inputs.iter().map(|i| vals[i.0].as_ref().unwrap()).collect();
+            let out = n.op.reference(&ins, self.meta(n.output));
+            vals[n.output.0] = Some(out);
+        }
+        Ok(self
+            .outputs
+            .iter()
+            .map(|(name, t)| (name.clone(), vals[t.0].clone().unwrap()))
+            .collect())
+    }
+}
+
+fn check_shape(name: &str, shape: &[usize]) -> Result<()> {
+    if shape.is_empty() || shape.contains(&0) {
+        return Err(Error::Graph(format!("tensor `{name}` has an empty shape {shape:?}")));
+    }
+    if shape
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .is_none_or(|n| n > u32::MAX as usize)
+    {
+        return Err(Error::DeviceLimit(format!(
+            "tensor `{name}` of shape {shape:?} has more than 2^32 elements"
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,243 @@
+//! LayerNorm over the last dimension (network.md §5, §14.3): biased variance, `eps` inside the
+//! square root (the network uses 1e-6), affine weight and bias `[C]` (f32, or f16 storage).
+//! Statistics are f32 in the kernels, with a shifted two-pass scheme that stays accurate for rows
+//! with a large mean. Shader: `shaders/layer_norm.wgsl`.
+
+use std::ops::Range;
+use std::sync::Arc;
+
+use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
+use crate::device::Tuning;
+use crate::error::{Error, Result};
+use crate::graph::{Graph, TensorId};
+use crate::shaders::Kernel;
+use huprior3r_core::{DType, HostTensor};
+
+/// LayerNorm of every row (all leading indices) of a tensor over its last dimension `c`.
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    pub c: usize,
+    pub eps: f32,
+    /// Storage type of weight and bias (both the same).
+    pub w_dtype: DType,
+    /// Rank ≥ 2: a chunk of first-dimension rows is a whole number of normalised rows.
+    pub split: bool,
+    /// Force a tuning (tests of both kernels); `None` = the device's.
+    pub tuning: Option<Tuning>,
+}
+
+const CPU_WG: usize = 8;
+
+impl LayerNorm {
+    fn kernel(&self, tuning: Tuning) -> Kernel {
+        let entry = match tuning {
+            Tuning::Lavapipe => "layer_norm_cpu",
+            Tuning::Gpu => "layer_norm_gpu",
+        };
+        Kernel::new("layer_norm", entry).with("W_F16", (self.w_dtype == DType::F16) as u32)
+    }
+}
+
+pub fn all_kernels() -> Vec<Kernel> {
+    let mut v = Vec::new();
+    for t in [Tuning::Lavapipe, Tuning::Gpu] {
+        for d in [DType::F32, DType::F16] {
+            let op = LayerNorm {
+                c: 1,
+                eps: 1e-6,
+                w_dtype: d,
+                split: true,
+                tuning: None,
+            };
+            v.push(op.kernel(t));
+        }
+    }
+    v
+}
+
+/// CPU reference: f64 mean and biased variance per row of `c` values.
+pub fn layer_norm_ref(x: &[f32], c: usize, w: &[f32], b: &[f32], eps: f32) -> Vec<f32> {
+    let mut out = Vec::with_capacity(x.len());
+    for row in x.chunks(c) {
+        let mean = row.iter().map(|&v| v as f64).sum::<f64>() / c as f64;
+        let var = row.iter().map(|&v| (v as f64 - mean) * (v as f64 - mean)).sum::<f64>() / c as f64;
+        let rstd = 1.0 / (var + eps as f64).sqrt();
+        for (k, &v) in row.iter().enumerate() {
+            out.push(((v as f64 - mean) * rstd * w[k] as f64 + b[k] as f64) as f32);
+        }
+    }
+    out
+}
+
+impl Op for LayerNorm {
+    fn kind(&self) -> &'static str {
+        "layer_norm"
+    }
+    fn flops(&self, _: &[TensorMeta], out: &TensorMeta) -> u64 {
+        // Sum, shifted moments (3), normalise + affine (4) per element.
+        8 * out.numel() as u64
+    }
+    fn splittable(&self) -> bool {
+        self.split
+    }
+    fn input_rows(&self, input: usize, out: Range<usize>, _inputs: &[TensorMeta]) -> InputRows {
+        if input == 0 {
+            InputRows::Rows(out)
+        } else {
+            InputRows::Whole
+        }
+    }
+    fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
+        let tuning = self.tuning.unwrap_or(ctx.tuning);
+        let rows = if self.split {
+            ctx.chunk.out_rows * ctx.output.row_elems() / self.c
+        } else {
+            ctx.output.numel() / self.c
+        };
+        let params = Params::new()
+            .usize(rows)
+            .usize(self.c)
+            .u32(ctx.chunk.inputs[0].1)
+            .u32(ctx.chunk.out_off)
+            .f32(self.eps)
+            .u32(0)
+            .u32(0)
+            .u32(0)
+            .bytes();
+        let groups = match tuning {
+            Tuning::Lavapipe => rows.div_ceil(CPU_WG),
+            Tuning::Gpu => rows,
+        };
+        vec![Launch {
+            kernel: self.kernel(tuning),
+            params,
+            bindings: vec![Bind::Input(0), Bind::Input(1), Bind::Input(2), Bind::Output],
+            workgroups: grid_1d(groups),
+        }]
+    }
+    fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
+        HostTensor {
+            shape: output.shape.clone(),
+            data: layer_norm_ref(&inputs[0].data, self.c, &inputs[1].data, &inputs[2].data, self.eps),
+        }
+    }
+}
+
+impl Graph {
+    /// LayerNorm of `x` over its last dimension C with `weight`, `bias` of shape `[C]`.
+    pub fn layer_norm(
+        &mut self,
+        name: &str,
+        x: TensorId,
+        weight: TensorId,
+        bias: TensorId,
+        eps: f32,
+    ) -> Result<TensorId> {
+        self.layer_norm_ext(name, x, weight, bias, eps, None)
+    }
+
+    /// [`Graph::layer_norm`] with a forced kernel tuning (`None` = the device's).
+    pub fn layer_norm_ext(
+        &mut self,
+        name: &str,
+        x: TensorId,
+        weight: TensorId,
+        bias: TensorId,
+        eps: f32,
+        tuning: Option<Tuning>,
+    ) -> Result<TensorId> {
+        let err = |m: String| Error::shape("layer_norm", name, m);
+        let ms = self.metas(&[x, weight, bias])?;
+        let xs = ms[0].shape.clone();
+        if ms[0].dtype != DType::F32 {
+            return Err(err("the input must be f32".into()));
+        }
+        let c = *xs.last().unwrap();
+        for (what, m) in [("weight", &ms[1]), ("bias", &ms[2])] {
+            if m.shape != [c] {
+                return Err(err(format!(
+                    "{what} {:?} must be [C] = [{c}] for the input {xs:?}",
+                    m.shape
+                )));
+            }
+        }
+        if ms[1].dtype != ms[2].dtype {
+            return Err(err(format!(
+                "weight ({}) and bias ({}) must have the same storage type",
+                ms[1].dtype.name(),
+                ms[2].dtype.name()
+            )));
+        }
+        if !(eps.is_finite() && eps > 0.0) {
+            return Err(err(format!("eps must be finite and > 0, got {eps}")));
+        }
+        let op = LayerNorm {
+            c,
+            eps,
+            w_dtype: ms[1].dtype,
+            split: xs.len() >= 2,
+            tuning,
+        };
+        self.add_node(name, Arc::new(op), &[x, weight, bias], &xs)
+    }
+}
+
+/// Op cases: odd shapes, a map, rows with a large mean, f16 affine parameters, both tunings; the
+/// perf table has the encoder (C = 1024) and decoder (C = 768) shapes at 576 tokens.
+pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
+    use super::cases::{rand_input, Mode, OpCase, Tol, TUNINGS};
+    let mut v = Vec::new();
+    let mut push = |shape: Vec<usize>, mean: f32, dt: DType, tuning: Option<Tuning>| {
+        let name = format!(
+            "layer_norm/{}/{}/{}{}",
+            tuning.map_or("device", |t| t.name()),
+            dt.name(),
+            format!("{shape:?}").replace(' ', ""),
+            if mean != 0.0 {
+                format!("+mean{mean}")
+            } else {
+                String::new()
+            }
+        );
+        v.push(OpCase::new("layer_norm", name, Tol::F32, move |g, rng| {
+            let mut ins = Vec::new();
+            let c = *shape.last().unwrap();
+            let x = rand_input(g, rng, &mut ins, "x", &shape, -2.0, 2.0)?;
+            if mean != 0.0 {
+                // Rows around `mean` with a spread of ±2 (and a per-row offset).
+                let t = &mut ins[0].1;
+                for (r, row) in t.data.chunks_mut(c).enumerate() {
+                    for v in row {
+                        *v += mean + (r % 7) as f32;
+                    }
+                }
+            }
+            let w = g.weight("w", &rng.tensor(&[c], 0.5, 1.5), dt)?;
+            let b = g.weight("b", &rng.tensor(&[c], -0.5, 0.5), dt)?;
+            let y = g.layer_norm_ext("ln", x, w, b, 1e-6, tuning)?;
+            Ok((ins, y))
+        }));
+    };
+    match mode {
+        Mode::Test => {
+            let shapes: [&[usize]; 6] = [&[1, 1], &[7, 13], &[3, 5, 37], &[65, 129], &[9, 1024], &[1, 768]];
+            for s in shapes {
+                for t in TUNINGS {
+                    push(s.to_vec(), 0.0, DType::F32, Some(t));
+                }
+            }
+            for t in TUNINGS {
+                push(vec![17, 768], 1000.0, DType::F32, Some(t));
+                push(vec![5, 3, 33], -300.0, DType::F32, Some(t));
+                push(vec![11, 130], 0.0, DType::F16, Some(t));
+                push(vec![4, 7], 0.0, DType::F16, Some(t));
+            }
+            push(vec![6, 40], 0.0, DType::F32, None);
+        }
+        Mode::Perf => {
+            push(vec![576, 1024], 0.0, DType::F32, None);
+            push(vec![576, 768], 0.0, DType::F32, None);
+        }
+    }
+    v
+}

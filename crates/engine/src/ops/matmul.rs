@@ -1,0 +1,382 @@
+//! Matmul / linear: `out = epilogue(A · W + bias)` with optional GELU and residual-add epilogues,
+//! f32 or f16 weight storage. Shaders: `shaders/matmul.wgsl` (and `matmul_cpu.wgsl`, the lavapipe
+//! tuning, which needs `Features::SUBGROUP`). The ZeroConv add of Align3R and
+//! HuPrior3R (a per-token linear accumulated into an existing tensor) is the residual epilogue:
+//! [`Graph::zero_conv_add`].
+
+use std::ops::Range;
+use std::sync::Arc;
+
+use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
+use crate::device::Tuning;
+use crate::error::{Error, Result};
+use crate::graph::{Graph, TensorId};
+use crate::shaders::Kernel;
+use huprior3r_core::{DType, HostTensor};
+
+/// Optional epilogues of a matmul, applied in this order: bias, GELU, residual add.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Epilogue {
+    pub gelu: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct MatMul {
+    pub m: usize,
+    pub k: usize,
+    pub n: usize,
+    pub w_dtype: DType,
+    pub bias: bool,
+    pub gelu: bool,
+    pub residual: bool,
+    /// Force a tuning (tests of both kernels); `None` = the device's.
+    pub tuning: Option<Tuning>,
+}
+
+const CPU_ROWS: usize = 16;
+const CPU_BAND: usize = 128;
+const GPU_TILE: usize = 64;
+
+impl MatMul {
+    /// `a_vec`: A may be read as vec4 (K % 4 == 0 and the chunk's A offset is a multiple of 4);
+    /// only the CPU kernel reads A that way.
+    fn kernel(&self, tuning: Tuning, a_vec: bool) -> Kernel {
+        let k = match tuning {
+            Tuning::Lavapipe => Kernel::new("matmul_cpu", "matmul_cpu").with("A_VEC", a_vec as u32),
+            Tuning::Gpu => Kernel::new("matmul", "matmul_gpu"),
+        };
+        k.with("W_F16", (self.w_dtype == DType::F16) as u32)
+            .with("W_VEC", self.n.is_multiple_of(4) as u32)
+    }
+    fn input_index(&self) -> (Option<usize>, Option<usize>) {
+        let b = self.bias.then_some(2);
+        let r = self.residual.then_some(2 + self.bias as usize);
+        (b, r)
+    }
+}
+
+pub fn all_kernels() -> Vec<Kernel> {
+    let mut v = Vec::new();
+    for (t, a_vec) in [
+        (Tuning::Lavapipe, false),
+        (Tuning::Lavapipe, true),
+        (Tuning::Gpu, false),
+    ] {
+        for d in [DType::F32, DType::F16] {
+            let op = MatMul {
+                m: 1,
+                k: 1,
+                n: 1,
+                w_dtype: d,
+                bias: false,
+                gelu: false,
+                residual: false,
+                tuning: None,
+            };
+            v.push(op.kernel(t, a_vec));
+        }
+    }
+    v
+}
+
+impl Op for MatMul {
+    fn kind(&self) -> &'static str {
+        "matmul"
+    }
+    fn flops(&self, _: &[TensorMeta], _: &TensorMeta) -> u64 {
+        2 * (self.m * self.k * self.n) as u64
+    }
+    fn splittable(&self) -> bool {
+        true
+    }
+    fn input_rows(&self, input: usize, out: Range<usize>, _inputs: &[TensorMeta]) -> InputRows {
+        let (b, _) = self.input_index();
+        if input == 1 || Some(input) == b {
+            InputRows::Whole
+        } else {
+            // A and the residual share the output's leading dimension.
+            InputRows::Rows(out)
+        }
+    }
+    fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
+        let tuning = match self.tuning.unwrap_or(ctx.tuning) {
+            Tuning::Lavapipe if !ctx.subgroups => Tuning::Gpu,
+            t => t,
+        };
+        let out_rows_total = ctx.output.rows();
+        let m = self.m / out_rows_total * ctx.chunk.out_rows;
+        let (b, r) = self.input_index();
+        let mut flags = 0;
+        if b.is_some() {
+            flags |= 1;
+        }
+        if self.gelu {
+            flags |= 2;
+        }
+        if r.is_some() {
+            flags |= 4;
+        }
+        let off_a = ctx.chunk.inputs[0].1;
+        let off_r = r.map_or(0, |r| ctx.chunk.inputs[r].1);
+        let params = Params::new()
+            .usize(m)
+            .usize(self.k)
+            .usize(self.n)
+            .u32(off_a)
+            .u32(off_r)
+            .u32(ctx.chunk.out_off)
+            .u32(flags)
+            .u32(0)
+            .bytes();
+        let groups = match tuning {
+            Tuning::Lavapipe => m.div_ceil(CPU_ROWS) * self.n.div_ceil(CPU_BAND),
+            Tuning::Gpu => m.div_ceil(GPU_TILE) * self.n.div_ceil(GPU_TILE),
+        };
+        let a_vec = self.k.is_multiple_of(4) && off_a.is_multiple_of(4);
+        vec![Launch {
+            kernel: self.kernel(tuning, a_vec),
+            params,
+            bindings: vec![
+                Bind::Input(0),
+                Bind::Input(1),
+                Bind::Input(b.unwrap_or(0)),
+                Bind::Input(r.unwrap_or(0)),
+                Bind::Output,
+                Bind::Input(1),
+                Bind::Input(1),
+                // A as vectors; without A_VEC the (16-byte padded) weight stands in, since
+                // a vec4 view needs at least 16 bytes.
+                Bind::Input(if a_vec { 0 } else { 1 }),
+            ],
+            workgroups: grid_1d(groups),
+        }]
+    }
+    fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
+        let (b, r) = self.input_index();
+        let bias = b.map(|i| inputs[i]);
+        let res = r.map(|i| inputs[i]);
+        let data = matmul_ref(
+            &inputs[0].data,
+            &inputs[1].data,
+            self.m,
+            self.k,
+            self.n,
+            bias.map(|b| &b.data[..]),
+            self.gelu,
+            res.map(|r| &r.data[..]),
+        );
+        HostTensor {
+            shape: output.shape.clone(),
+            data,
+        }
+    }
+}
+
+/// CPU reference: f64 accumulation, bias, exact-erf GELU, residual.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_ref(
+    a: &[f32],
+    w: &[f32],
+    m: usize,
+    k: usize,
+    n: usize,
+    bias: Option<&[f32]>,
+    gelu: bool,
+    res: Option<&[f32]>,
+) -> Vec<f32> {
+    let mut out = vec![0f32; m * n];
+    let mut acc = vec![0f64; n];
+    for i in 0..m {
+        acc.iter_mut().for_each(|x| *x = 0.0);
+        for kk in 0..k {
+            let av = a[i * k + kk] as f64;
+            let wrow = &w[kk * n..(kk + 1) * n];
+            for (x, &wv) in acc.iter_mut().zip(wrow) {
+                *x += av * wv as f64;
+            }
+        }
+        for j in 0..n {
+            let mut v = acc[j];
+            if let Some(b) = bias {
+                v += b[j] as f64;
+            }
+            if gelu {
+                v = super::elementwise::gelu_ref(v);
+            }
+            if let Some(r) = res {
+                v += r[i * n + j] as f64;
+            }
+            out[i * n + j] = v as f32;
+        }
+    }
+    out
+}
+
+impl Graph {
+    /// `x[..., K] · w[K, N] (+ bias[N]) (→ GELU) (+ residual[..., N])`. The weight may be f16.
+    #[allow(clippy::too_many_arguments)]
+    pub fn matmul_ext(
+        &mut self,
+        name: &str,
+        x: TensorId,
+        w: TensorId,
+        bias: Option<TensorId>,
+        residual: Option<TensorId>,
+        epilogue: Epilogue,
+        tuning: Option<Tuning>,
+    ) -> Result<TensorId> {
+        let err = |m: String| Error::shape("matmul", name, m);
+        let xs = self.shape(x).to_vec();
+        let wm = self.meta(w).clone();
+        if wm.shape.len() != 2 {
+            return Err(err(format!("weight must be [K, N], got {:?}", wm.shape)));
+        }
+        let (k, n) = (wm.shape[0], wm.shape[1]);
+        if *xs.last().unwrap() != k {
+            return Err(err(format!(
+                "input {:?} has last dim {}, weight [K, N] = {:?} needs K = {k}",
+                xs,
+                xs.last().unwrap(),
+                wm.shape
+            )));
+        }
+        if self.meta(x).dtype != DType::F32 {
+            return Err(err("the input must be f32".into()));
+        }
+        let m: usize = xs[..xs.len() - 1].iter().product();
+        let mut out = xs.clone();
+        *out.last_mut().unwrap() = n;
+        let mut inputs = vec![x, w];
+        if let Some(b) = bias {
+            if self.shape(b) != [n] || self.meta(b).dtype != DType::F32 {
+                return Err(err(format!(
+                    "bias must be f32 [{n}], got {:?} {}",
+                    self.shape(b),
+                    self.meta(b).dtype.name()
+                )));
+            }
+            inputs.push(b);
+        }
+        if let Some(r) = residual {
+            if self.shape(r) != out.as_slice() {
+                return Err(err(format!(
+                    "residual {:?} must match the output {:?}",
+                    self.shape(r),
+                    out
+                )));
+            }
+            inputs.push(r);
+        }
+        let op = MatMul {
+            m,
+            k,
+            n,
+            w_dtype: wm.dtype,
+            bias: bias.is_some(),
+            gelu: epilogue.gelu,
+            residual: residual.is_some(),
+            tuning,
+        };
+        self.add_node(name, Arc::new(op), &inputs, &out)
+    }
+
+    /// Linear layer: `x · w + bias`.
+    pub fn linear(&mut self, name: &str, x: TensorId, w: TensorId, bias: Option<TensorId>) -> Result<TensorId> {
+        self.matmul_ext(name, x, w, bias, None, Epilogue::default(), None)
+    }
+
+    /// Linear layer followed by exact GELU (the MLP's fc1).
+    pub fn linear_gelu(&mut self, name: &str, x: TensorId, w: TensorId, bias: Option<TensorId>) -> Result<TensorId> {
+        self.matmul_ext(name, x, w, bias, None, Epilogue { gelu: true }, None)
+    }
+
+    /// Linear layer added to a residual stream: `residual + x · w + bias`.
+    pub fn linear_residual(
+        &mut self,
+        name: &str,
+        x: TensorId,
+        w: TensorId,
+        bias: Option<TensorId>,
+        residual: TensorId,
+    ) -> Result<TensorId> {
+        self.matmul_ext(name, x, w, bias, Some(residual), Epilogue::default(), None)
+    }
+
+    /// ZeroConv add: `acc + x · w + bias`, a per-token linear (a 1×1 Conv1d) accumulated into `acc`.
+    pub fn zero_conv_add(
+        &mut self,
+        name: &str,
+        acc: TensorId,
+        x: TensorId,
+        w: TensorId,
+        bias: Option<TensorId>,
+    ) -> Result<TensorId> {
+        self.matmul_ext(name, x, w, bias, Some(acc), Epilogue::default(), None)
+    }
+}
+
+/// Op cases (see `ops::cases`): odd shapes × both tunings × both weight types × epilogues in the
+/// test table; the ViT-L shapes (M = 576, K = 1024, N ∈ {1024, 3072, 4096}) in the perf table.
+pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
+    use super::cases::{rand_input, Mode, OpCase, Tol, TUNINGS};
+    let mut v = Vec::new();
+    let mut push =
+        |m: usize, k: usize, n: usize, dt: DType, tuning: Option<Tuning>, bias: bool, gelu: bool, res: bool| {
+            let name = format!(
+                "matmul/{}/{}/m{m}k{k}n{n}{}{}{}",
+                tuning.map_or("device", |t| t.name()),
+                dt.name(),
+                if bias { "+bias" } else { "" },
+                if gelu { "+gelu" } else { "" },
+                if res { "+res" } else { "" }
+            );
+            let tol = if dt == DType::F16 { Tol::F16 } else { Tol::F32 };
+            v.push(OpCase::new("matmul", name, tol, move |g, rng| {
+                let mut ins = Vec::new();
+                let x = rand_input(g, rng, &mut ins, "x", &[m, k], -1.0, 1.0)?;
+                let s = 1.0 / (k as f32).sqrt();
+                let w = g.weight("w", &rng.tensor(&[k, n], -s, s), dt)?;
+                let b = if bias {
+                    Some(g.weight("b", &rng.tensor(&[n], -0.5, 0.5), DType::F32)?)
+                } else {
+                    None
+                };
+                let r = if res {
+                    Some(rand_input(g, rng, &mut ins, "res", &[m, n], -1.0, 1.0)?)
+                } else {
+                    None
+                };
+                let y = g.matmul_ext("mm", x, w, b, r, Epilogue { gelu }, tuning)?;
+                Ok((ins, y))
+            }));
+        };
+    match mode {
+        Mode::Test => {
+            let shapes = [
+                (1, 1, 1),
+                (7, 13, 5),
+                (37, 45, 70),
+                (65, 33, 129),
+                (130, 96, 257),
+                (9, 128, 128),
+            ];
+            for (i, &(m, k, n)) in shapes.iter().enumerate() {
+                for t in TUNINGS {
+                    for dt in [DType::F32, DType::F16] {
+                        push(m, k, n, dt, Some(t), i % 2 == 0, i % 3 == 1, i % 3 != 0);
+                    }
+                }
+            }
+            push(37, 45, 70, DType::F32, Some(Tuning::Lavapipe), true, true, true);
+            push(37, 45, 70, DType::F32, Some(Tuning::Gpu), true, true, true);
+        }
+        Mode::Perf => {
+            for n in [1024, 3072, 4096] {
+                for dt in [DType::F32, DType::F16] {
+                    push(576, 1024, n, dt, None, true, false, false);
+                }
+            }
+        }
+    }
+    v
+}

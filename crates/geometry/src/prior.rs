@@ -1,0 +1,817 @@
+//! The HuPrior3R hybrid depth prior on the CPU (huprior3r.md §2, network.md §10.1).
+//!
+//! Per frame: a RANSAC fit of `d_smpl ≈ S·d_mono + B` ([`fit_scale_shift`]), the aligned depth
+//! `D_aligned = S·D_mono + B`, the unprojection of `D_aligned` and `D_smpl` with the SMPL focal
+//! (`cx = W0/2`, `cy = H0/2`), the shared per-channel min-max normalisation ([`hybrid_prior`],
+//! steps 1–4), and the resize + centre crop to the network size ([`resize_points_to_network`],
+//! step 5, `cv2.resize` through [`crate::cv_resize`]). [`resize_bilinear_map`] brings a depth map
+//! of another size to `H0 × W0` first (`cv2.resize` `INTER_LINEAR`).
+//!
+//! # Choices where the spec is silent (documented behaviour)
+//! - The mask is `d_smpl > 0` (`+inf` is in it, NaN is not). A mask pixel whose mono or SMPL depth is
+//!   NaN, ±inf or ≤ 0 is left out of the fit and counted in [`Fit::n_invalid`].
+//! - Two-point model: `S = (y_j − y_i)/(x_j − x_i)`, `B = y_i − S·x_i`. A sample whose `S` or `B` is not
+//!   finite (possible only for pathological inputs) has no inliers. If no sample has an inlier (or every
+//!   sample is degenerate), the median fallback is used.
+//! - Tie rule: most inliers, then the smaller summed inlier residual (a sequential f64 sum in row-major
+//!   pixel order), then the earlier iteration.
+//! - Refit: the centred OLS formula over the winner's inliers in row-major order.
+//! - `inlier_ratio` is measured under the final model, fallbacks included; 0 when `n_valid = 0`.
+//! - No valid pixel (empty mask, or every mask pixel invalid): `S = 1`, `B = 0`, [`Fallback::NoPrior`],
+//!   and the SMPL point map is all zeros.
+//! - `D_aligned` is `S·d + B` computed in f64 at every pixel and stored as f32, so a NaN mono depth
+//!   stays NaN and ±inf stays ±inf there (a finite value that overflows f32 becomes ±inf).
+//! - Normalisation: the per-channel min/max are taken over the finite values of the mono point map
+//!   only (min 0 and max 1 if none is finite). Any point that is not finite (in either map) is written
+//!   as `(0, 0, 0)` in the normalised maps, so no NaN/inf reaches the network.
+
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord, clippy::useless_vec)]
+
+use crate::cv_resize::{cv_resize, shrink_or_enlarge};
+use crate::error::{Error, Result};
+use crate::frame_size::target_size;
+use huprior3r_core::{HostTensor, Rng};
+
+/// RANSAC parameters (huprior3r.md §2 step 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RansacParams {
+    /// Number of sampled iterations (degenerate samples count). Default 1000.
+    pub iters: usize,
+    /// Inlier threshold on `|y − S·x − B|`, in SMPL depth units (metres). Default 0.001.
+    pub tau: f64,
+    /// SplitMix64 seed of the sampler. Default 0.
+    pub seed: u64,
+}
+
+impl Default for RansacParams {
+    fn default() -> Self {
+        RansacParams {
+            iters: 1000,
+            tau: 0.001,
+            seed: 0,
+        }
+    }
+}
+
+/// Which fallback produced the final `(S, B)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Fallback {
+    /// The RANSAC winner, refit by least squares.
+    None,
+    /// No valid pixel: `S = 1`, `B = 0`.
+    NoPrior,
+    /// Fewer than 2 valid pixels, every sample degenerate (or without inliers), or a final `S ≤ 0`:
+    /// `S = median(y)/median(x)`, `B = 0`.
+    Median,
+}
+
+impl Fallback {
+    /// `none`, `no_prior` or `median` (the names of the golden cases).
+    pub fn name(self) -> &'static str {
+        match self {
+            Fallback::None => "none",
+            Fallback::NoPrior => "no_prior",
+            Fallback::Median => "median",
+        }
+    }
+}
+
+/// Result of [`fit_scale_shift`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fit {
+    pub s: f64,
+    pub b: f64,
+    /// `#{|y − S·x − B| ≤ tau}/n_valid` under the final model; 0 when `n_valid = 0`.
+    pub inlier_ratio: f64,
+    /// Pixels used by the fit (mask and both depths finite and > 0).
+    pub n_valid: usize,
+    /// Mask pixels (`d_smpl > 0`) ignored because a depth is NaN, ±inf or ≤ 0.
+    pub n_invalid: usize,
+    pub fallback: Fallback,
+    /// The winning sample iteration, `None` for the fallbacks that have no winner.
+    pub best_iter: Option<usize>,
+}
+
+/// One report line: S, B, inlier ratio, fallback, valid and invalid pixel counts.
+pub fn report_line(fit: &Fit) -> String {
+    format!(
+        "S={:.6} B={:.6} inliers={:.2}% fallback={} n_valid={} n_invalid={}",
+        fit.s,
+        fit.b,
+        100.0 * fit.inlier_ratio,
+        fit.fallback.name(),
+        fit.n_valid,
+        fit.n_invalid
+    )
+}
+
+/// The per-frame prior report: the fit, the focal used, and the original size of a mono depth map
+/// that had to be resized to `H0 × W0` first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PriorReport {
+    pub fit: Fit,
+    pub focal: f64,
+    /// `(H, W)` of the mono depth map before [`resize_bilinear_map`], if it was resized.
+    pub mono_resized_from: Option<(usize, usize)>,
+}
+
+impl PriorReport {
+    pub fn line(&self) -> String {
+        let mut s = format!("{} focal={}", report_line(&self.fit), self.focal);
+        if let Some((h, w)) = self.mono_resized_from {
+            s.push_str(&format!(
+                " (mono depth resized from {w}×{h} with bilinear interpolation)"
+            ));
+        }
+        s
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// RANSAC
+// ---------------------------------------------------------------------------------------------
+
+/// The valid pixels, in row-major order: f64 for the exact maths, and the same values as f32 (the
+/// inputs are f32, so these are exact) for the filtered counting kernel.
+struct Points {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    x32: Vec<f32>,
+    y32: Vec<f32>,
+    xmax: f64,
+    ymax: f64,
+}
+
+/// Elements per block of the filtered counting kernel: a block with an undecided element is
+/// recounted exactly, so small blocks keep that rare work small.
+const BLOCK: usize = 64;
+
+/// Points per tile of the model sweep (a multiple of [`BLOCK`]): 4096 points are 32 KiB of f32 pairs.
+const TILE: usize = 4096;
+
+/// Exact inlier count in f64: `#{|y − S·x − B| ≤ tau}`, evaluated as `((y − S·x) − B)`.
+#[inline(always)]
+fn count_exact(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
+    let mut c = 0usize;
+    for (&xi, &yi) in x.iter().zip(y) {
+        c += ((yi - s * xi - b).abs() <= tau) as usize;
+    }
+    c
+}
+
+/// The filtered count. Every element is classified in f32 as surely in (`r32 ≤ lo`), surely out
+/// (`r32 > hi`) or undecided; a block holding an undecided element is recounted exactly in f64.
+/// `lo`/`hi` are `tau ∓ δ` with `δ` at least twice the bound on `|r32 − r|` (see [`Counter`]), so
+/// the count equals [`count_exact`] bit for bit.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_impl(t: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    let mut total = 0usize;
+    let mut acc = [0u32; 16];
+    let xb = t.x32.chunks_exact(BLOCK);
+    let yb = t.y32.chunks_exact(BLOCK);
+    let tail = xb.remainder().len();
+    for (k, (xs, ys)) in xb.zip(yb).enumerate() {
+        let mut n_lo = [0u32; 16];
+        let mut n_hi = [0u32; 16];
+        for (xc, yc) in xs.chunks_exact(16).zip(ys.chunks_exact(16)) {
+            for l in 0..16 {
+                let r = (yc[l] - s32 * xc[l] - b32).abs();
+                n_lo[l] += (r <= lo) as u32;
+                n_hi[l] += (r <= hi) as u32;
+            }
+        }
+        // Lane-wise: any lane with an undecided element sends the block to the exact recount.
+        let mut diff = 0u32;
+        for l in 0..16 {
+            diff |= n_lo[l] ^ n_hi[l];
+            acc[l] += n_lo[l];
+        }
+        if diff != 0 {
+            let lo_sum: u32 = n_lo.iter().sum();
+            let r = k * BLOCK..(k + 1) * BLOCK;
+            total += count_exact(&t.x[r.clone()], &t.y[r], s, b, tau);
+            total -= lo_sum as usize;
+        }
+    }
+    total += acc.iter().map(|&v| v as usize).sum::<usize>();
+    let n = t.x.len();
+    total + count_exact(&t.x[n - tail..], &t.y[n - tail..], s, b, tau)
+}
+
+/// A contiguous range of the valid points (f32 and f64 copies of the same values).
+#[derive(Clone, Copy)]
+struct Tile<'a> {
+    x32: &'a [f32],
+    y32: &'a [f32],
+    x: &'a [f64],
+    y: &'a [f64],
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_avx512(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_avx2(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
+fn count_exact_avx512(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
+    count_exact(x, y, s, b, tau)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn count_exact_avx2(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
+    count_exact(x, y, s, b, tau)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn count_filtered_generic(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Isa {
+    Generic,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+fn detect_isa() -> Isa {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::env::var_os("HUPRIOR3R_PRIOR_GENERIC").is_some() {
+            return Isa::Generic;
+        }
+        if is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512vl")
+            && is_x86_feature_detected!("avx512bw")
+            && is_x86_feature_detected!("avx512dq")
+            && is_x86_feature_detected!("avx2")
+            && is_x86_feature_detected!("fma")
+        {
+            return Isa::Avx512;
+        }
+        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+            return Isa::Avx2;
+        }
+    }
+    Isa::Generic
+}
+
+/// Counts inliers of a model over the valid points, exactly.
+struct Counter<'a> {
+    p: &'a Points,
+    tau: f64,
+    isa: Isa,
+}
+
+impl Counter<'_> {
+    /// Exact inlier count of the model over the points `range`.
+    fn count(&self, s: f64, b: f64, range: std::ops::Range<usize>) -> usize {
+        let p = self.p;
+        let tile = Tile {
+            x32: &p.x32[range.clone()],
+            y32: &p.y32[range.clone()],
+            x: &p.x[range.clone()],
+            y: &p.y[range],
+        };
+        if !(s.is_finite() && b.is_finite()) {
+            return 0;
+        }
+        // Bound on |r32 − r| for r32 = |fl32(fl32(y − fl32(ŝ·x)) − b̂)| with ŝ, b̂ the f32 roundings of
+        // S, B and x, y exact in f32 (u = 2^-24): model rounding ≤ u(|S|X + |B|) + 2^-149(X + 1), the
+        // three f32 operations ≤ u(3|ŝ|X + 2Y + |b̂|)(1 + u)^2. Both together are below
+        // 4u(|S|X + Y + |B|) + tiny, so δ = 8u(|S|X + Y + |B| + tau) + 1e-36 is at least twice that.
+        let mag = s.abs() * p.xmax + p.ymax + b.abs() + self.tau.abs();
+        let delta = 8.0 * f64::from(f32::EPSILON / 2.0) * mag + 1e-36;
+        let (lo, hi) = (self.tau - delta, self.tau + delta);
+        // Thresholds: r32 ≤ lo ⇒ r ≤ tau − δ + δ/2 + u(tau + δ) < tau − δ/4 ⇒ the f64 residual ≤ tau;
+        // r32 > hi ⇒ likewise > tau. In between the block is recounted in f64.
+        let filtered = mag < 1e30 && delta < 0.25 * self.tau;
+        let (s32, b32, lo32, hi32) = (s as f32, b as f32, lo as f32, hi as f32);
+        match (self.isa, filtered) {
+            // SAFETY: the features were detected at run time.
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx512, true) => unsafe { count_filtered_avx512(tile, s, b, self.tau, s32, b32, lo32, hi32) },
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx2, true) => unsafe { count_filtered_avx2(tile, s, b, self.tau, s32, b32, lo32, hi32) },
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx512, false) => unsafe { count_exact_avx512(tile.x, tile.y, s, b, self.tau) },
+            #[cfg(target_arch = "x86_64")]
+            (Isa::Avx2, false) => unsafe { count_exact_avx2(tile.x, tile.y, s, b, self.tau) },
+            (Isa::Generic, true) => count_filtered_generic(tile, s, b, self.tau, s32, b32, lo32, hi32),
+            (Isa::Generic, false) => count_exact(tile.x, tile.y, s, b, self.tau),
+        }
+    }
+}
+
+/// Sequential f64 sum of the inlier residuals in row-major order (the tie-break).
+fn inlier_residual_sum(p: &Points, s: f64, b: f64, tau: f64) -> f64 {
+    let mut sum = 0.0;
+    for (&xi, &yi) in p.x.iter().zip(&p.y) {
+        let r = (yi - s * xi - b).abs();
+        if r <= tau {
+            sum += r;
+        }
+    }
+    sum
+}
+
+/// Median (even count: mean of the two middle values). `v` must be non-empty; it is reordered.
+fn median(v: &mut [f64]) -> f64 {
+    let n = v.len();
+    let (_, &mut hi, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        hi
+    } else {
+        let lo = v[..n / 2].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo + hi) / 2.0
+    }
+}
+
+fn collect_points(d_mono: &[f32], d_smpl: &[f32]) -> (Points, usize) {
+    let mut n_invalid = 0usize;
+    let mut x32 = Vec::new();
+    let mut y32 = Vec::new();
+    for (&m, &s) in d_mono.iter().zip(d_smpl) {
+        if s > 0.0 {
+            if m.is_finite() && s.is_finite() && m > 0.0 {
+                x32.push(m);
+                y32.push(s);
+            } else {
+                n_invalid += 1;
+            }
+        }
+    }
+    let x: Vec<f64> = x32.iter().map(|&v| f64::from(v)).collect();
+    let y: Vec<f64> = y32.iter().map(|&v| f64::from(v)).collect();
+    let xmax = x.iter().copied().fold(0.0, f64::max);
+    let ymax = y.iter().copied().fold(0.0, f64::max);
+    (
+        Points {
+            x,
+            y,
+            x32,
+            y32,
+            xmax,
+            ymax,
+        },
+        n_invalid,
+    )
+}
+
+/// RANSAC fit of `d_smpl ≈ S·d_mono + B` over the pixels where `d_smpl > 0` and both depths are
+/// finite and > 0 (huprior3r.md §2 step 1; see the module docs for the choices). The slices are
+/// two maps of the same size in row-major order (pixels beyond the shorter one are ignored).
+/// Deterministic: the result depends only on the inputs and `params`, not on the CPU features used.
+pub fn fit_scale_shift(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams) -> Fit {
+    let (p, n_invalid) = collect_points(d_mono, d_smpl);
+    fit_points(&p, n_invalid, params, detect_isa())
+}
+
+/// [`fit_scale_shift`] with the counting kernel forced to `isa` (`generic`, `avx2` or `avx512`);
+/// `None` when this CPU lacks it. For tests that check every kernel gives the same bits.
+#[doc(hidden)]
+pub fn fit_scale_shift_isa(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams, isa: &str) -> Option<Fit> {
+    let isa = match isa {
+        "generic" => Isa::Generic,
+        #[cfg(target_arch = "x86_64")]
+        "avx2" if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") => Isa::Avx2,
+        #[cfg(target_arch = "x86_64")]
+        "avx512" if detect_isa() == Isa::Avx512 => Isa::Avx512,
+        _ => return None,
+    };
+    let (p, n_invalid) = collect_points(d_mono, d_smpl);
+    Some(fit_points(&p, n_invalid, params, isa))
+}
+
+/// One RANSAC sample (huprior3r.md §2): two indices from the seeded stream, the line through them;
+/// None for a degenerate sample (same index, same x, non-finite model), which still uses its draw.
+fn sample_model(rng: &mut Rng, p: &Points, n: usize) -> Option<(f64, f64)> {
+    let i = (rng.next_u64() % n as u64) as usize;
+    let j = (rng.next_u64() % n as u64) as usize;
+    if i == j || p.x[i] == p.x[j] {
+        return None;
+    }
+    let s = (p.y[j] - p.y[i]) / (p.x[j] - p.x[i]);
+    let b = p.y[i] - s * p.x[i];
+    (s.is_finite() && b.is_finite()).then_some((s, b))
+}
+
+fn fit_points(p: &Points, n_invalid: usize, params: &RansacParams, isa: Isa) -> Fit {
+    let n = p.x.len();
+    let tau = params.tau;
+    let counter = Counter { p, tau, isa };
+    if n == 0 {
+        return finish(p, n_invalid, tau, 1.0, 0.0, Fallback::NoPrior, None);
+    }
+    if n < 2 {
+        return median_fallback(p, n_invalid, tau);
+    }
+
+    // Pass 1: the inlier count of every non-degenerate sample. All models are known up front, so the
+    // points are swept in cache-sized tiles, each tile against every model.
+    let mut rng = Rng::new(params.seed);
+    let mut models: Vec<(usize, f64, f64, usize)> = Vec::with_capacity(params.iters.min(1 << 20));
+    for t in 0..params.iters {
+        if let Some((s, b)) = sample_model(&mut rng, p, n) {
+            models.push((t, s, b, 0));
+        }
+    }
+    let mut r0 = 0;
+    while r0 < n {
+        let r1 = (r0 + TILE).min(n);
+        for m in models.iter_mut() {
+            m.3 += counter.count(m.1, m.2, r0..r1);
+        }
+        r0 = r1;
+    }
+    let best_count = models.iter().map(|m| m.3).max().unwrap_or(0);
+    if best_count == 0 {
+        return median_fallback(p, n_invalid, tau);
+    }
+    // Pass 2: among the samples with the most inliers, the smallest summed residual, then the earliest.
+    let mut best: Option<(usize, f64, f64, f64)> = None;
+    let tied = models.iter().filter(|m| m.3 == best_count);
+    let n_tied = tied.clone().count();
+    for &(t, s, b, _) in tied {
+        let sum = if n_tied > 1 {
+            inlier_residual_sum(p, s, b, tau)
+        } else {
+            0.0
+        };
+        if best.is_none_or(|bb| sum < bb.3) {
+            best = Some((t, s, b, sum));
+        }
+    }
+    let Some((t, s0, b0, _)) = best else {
+        return median_fallback(p, n_invalid, tau);
+    };
+    refit_and_finish(p, n_invalid, tau, t, s0, b0)
+}
+
+/// The final model and its report for a frame whose fit ends in a fallback or a winner.
+fn finish(p: &Points, n_invalid: usize, tau: f64, s: f64, b: f64, fallback: Fallback, best_iter: Option<usize>) -> Fit {
+    let n = p.x.len();
+    let k = if n > 0 { count_exact(&p.x, &p.y, s, b, tau) } else { 0 };
+    Fit {
+        s,
+        b,
+        inlier_ratio: if n > 0 { k as f64 / n as f64 } else { 0.0 },
+        n_valid: n,
+        n_invalid,
+        fallback,
+        best_iter,
+    }
+}
+
+fn median_fallback(p: &Points, n_invalid: usize, tau: f64) -> Fit {
+    let mut xs = p.x.clone();
+    let mut ys = p.y.clone();
+    let s = median(&mut ys) / median(&mut xs);
+    finish(p, n_invalid, tau, s, 0.0, Fallback::Median, None)
+}
+
+/// Refit: centred OLS over the winner's inliers (row-major order); all-equal x keeps the sample's
+/// model; a final S ≤ 0 (or non-finite model) falls back to the median.
+fn refit_and_finish(p: &Points, n_invalid: usize, tau: f64, t: usize, s0: f64, b0: f64) -> Fit {
+    let (mut sx, mut sy, mut k) = (0.0f64, 0.0f64, 0usize);
+    let (mut xmin, mut xmax) = (f64::INFINITY, f64::NEG_INFINITY);
+    for (&xi, &yi) in p.x.iter().zip(&p.y) {
+        if (yi - s0 * xi - b0).abs() <= tau {
+            sx += xi;
+            sy += yi;
+            k += 1;
+            xmin = xmin.min(xi);
+            xmax = xmax.max(xi);
+        }
+    }
+    let (mut s, mut b) = (s0, b0);
+    if k >= 1 && xmin < xmax {
+        let (mx, my) = (sx / k as f64, sy / k as f64);
+        let (mut sxy, mut sxx) = (0.0f64, 0.0f64);
+        for (&xi, &yi) in p.x.iter().zip(&p.y) {
+            if (yi - s0 * xi - b0).abs() <= tau {
+                let dx = xi - mx;
+                sxy += dx * (yi - my);
+                sxx += dx * dx;
+            }
+        }
+        s = sxy / sxx;
+        b = my - s * mx;
+    }
+    if !(s > 0.0 && s.is_finite() && b.is_finite()) {
+        return median_fallback(p, n_invalid, tau);
+    }
+    finish(p, n_invalid, tau, s, b, Fallback::None, Some(t))
+}
+
+/// The plain f64 reference of [`fit_scale_shift`]: the sequential best-so-far loop exactly as the
+/// spec words it, every count and residual sum a full f64 scan. For tests that check the filtered
+/// kernel and the two-pass tie handling change nothing.
+#[doc(hidden)]
+pub fn fit_scale_shift_reference(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams) -> Fit {
+    let (p, n_invalid) = collect_points(d_mono, d_smpl);
+    let n = p.x.len();
+    let tau = params.tau;
+    if n == 0 {
+        return finish(&p, n_invalid, tau, 1.0, 0.0, Fallback::NoPrior, None);
+    }
+    if n < 2 {
+        return median_fallback(&p, n_invalid, tau);
+    }
+    let mut rng = Rng::new(params.seed);
+    let mut best: Option<(usize, f64, f64, usize, f64)> = None;
+    for t in 0..params.iters {
+        let Some((s, b)) = sample_model(&mut rng, &p, n) else {
+            continue;
+        };
+        let c = count_exact(&p.x, &p.y, s, b, tau);
+        let sum = inlier_residual_sum(&p, s, b, tau);
+        if c > 0 && best.is_none_or(|bb| c > bb.3 || (c == bb.3 && sum < bb.4)) {
+            best = Some((t, s, b, c, sum));
+        }
+    }
+    match best {
+        None => median_fallback(&p, n_invalid, tau),
+        Some((t, s, b, _, _)) => refit_and_finish(&p, n_invalid, tau, t, s, b),
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Steps 2–4
+// ---------------------------------------------------------------------------------------------
+
+/// The hybrid prior of one frame at its original resolution (steps 1–4).
+#[derive(Clone, Debug, PartialEq)]
+pub struct HybridPrior {
+    /// `[H0, W0]`: `S·D_mono + B` (f64 maths, f32 storage).
+    pub aligned: HostTensor,
+    /// `[H0, W0, 3]`: the unprojected aligned mono map, min-max normalised per channel.
+    pub pts_mono: HostTensor,
+    /// `[H0, W0, 3]`: the unprojected SMPL map, normalised with the mono min/max, zero outside the mask.
+    pub pts_smpl: HostTensor,
+    pub fit: Fit,
+    pub focal: f64,
+}
+
+fn input_err(name: &str, msg: impl Into<String>) -> Error {
+    Error::Input {
+        name: name.to_string(),
+        msg: msg.into(),
+    }
+}
+
+fn check_map(name: &str, t: &HostTensor) -> Result<(usize, usize)> {
+    if t.shape.len() != 2 {
+        return Err(input_err(
+            name,
+            format!("expected a 2-D [H, W] depth map, got shape {:?}", t.shape),
+        ));
+    }
+    let (h, w) = (t.shape[0], t.shape[1]);
+    if h == 0 || w == 0 {
+        return Err(input_err(name, format!("depth map is empty ({w}×{h})")));
+    }
+    if t.data.len() != h * w {
+        return Err(input_err(
+            name,
+            format!("shape {:?} needs {} values, holds {}", t.shape, h * w, t.data.len()),
+        ));
+    }
+    Ok((h, w))
+}
+
+/// Steps 1–4 of huprior3r.md §2 for one frame: `d_mono` and `d_smpl` are `[H0, W0]` (0 = no body in
+/// `d_smpl`), `focal` the SMPL focal in pixels at `H0 × W0`. See the module docs for the handling of
+/// non-finite and non-positive depths and of frames without a valid body pixel.
+///
+/// Errors ([`Error::Input`]): a map that is not 2-D or is empty (naming it), the two shapes differ
+/// (naming both), `focal` not finite or ≤ 0.
+pub fn hybrid_prior(
+    d_mono: &HostTensor,
+    d_smpl: &HostTensor,
+    focal: f64,
+    params: &RansacParams,
+) -> Result<HybridPrior> {
+    let (h, w) = check_map("d_mono", d_mono)?;
+    let hs = check_map("d_smpl", d_smpl)?;
+    if (h, w) != hs {
+        return Err(input_err(
+            "d_mono/d_smpl",
+            format!(
+                "mono depth is {w}×{h} but SMPL depth is {}×{} (resize the mono map with resize_bilinear_map first)",
+                hs.1, hs.0
+            ),
+        ));
+    }
+    if !(focal.is_finite() && focal > 0.0) {
+        return Err(input_err(
+            "focal",
+            format!("SMPL focal must be finite and > 0, got {focal}"),
+        ));
+    }
+    let fit = fit_scale_shift(&d_mono.data, &d_smpl.data, params);
+    let (s, b) = (fit.s, fit.b);
+
+    // Step 2, then steps 3 and 4 over the whole frame.
+    let aligned: Vec<f32> = d_mono.data.iter().map(|&d| (s * f64::from(d) + b) as f32).collect();
+    let (pm, ps) = normalised_points(
+        &aligned,
+        &d_smpl.data,
+        (w, h),
+        [0, 0, w, h],
+        focal,
+        fit.fallback != Fallback::NoPrior,
+    );
+    Ok(HybridPrior {
+        aligned: HostTensor::new(&[h, w], aligned)?,
+        pts_mono: HostTensor::new(&[h, w, 3], pm)?,
+        pts_smpl: HostTensor::new(&[h, w, 3], ps)?,
+        fit,
+        focal,
+    })
+}
+
+/// Steps 3–4 of huprior3r.md §2 inside `[x0, y0, x1, y1)` of a `(w0, h0)` frame: unproject with
+/// the full-frame intrinsics (`cx = W0/2`, `cy = H0/2`), min-max normalise each channel of the
+/// aligned mono map over the box (finite values only; a denominator under 1e-12 becomes 1;
+/// non-finite points become 0), the SMPL map with the same min/max and zero outside its mask (all
+/// zero when `with_smpl` is false). Returns the two `[y1−y0, x1−x0, 3]` maps' data.
+fn normalised_points(
+    aligned: &[f32],
+    d_smpl: &[f32],
+    (w0, h0): (usize, usize),
+    [x0, y0, x1, y1]: [usize; 4],
+    focal: f64,
+    with_smpl: bool,
+) -> (Vec<f32>, Vec<f32>) {
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    let (cx, cy) = (w0 as f64 / 2.0, h0 as f64 / 2.0);
+    let point = |u: usize, v: usize, z: f32| {
+        let z64 = f64::from(z);
+        [
+            ((u as f64 - cx) * z64 / focal) as f32,
+            ((v as f64 - cy) * z64 / focal) as f32,
+            z,
+        ]
+    };
+    let mut pm = vec![0f32; cw * ch * 3];
+    let mut mn = [f32::INFINITY; 3];
+    let mut mx = [f32::NEG_INFINITY; 3];
+    for v in y0..y1 {
+        for u in x0..x1 {
+            let p = point(u, v, aligned[v * w0 + u]);
+            let o = ((v - y0) * cw + (u - x0)) * 3;
+            for c in 0..3 {
+                pm[o + c] = p[c];
+                if p[c].is_finite() {
+                    mn[c] = mn[c].min(p[c]);
+                    mx[c] = mx[c].max(p[c]);
+                }
+            }
+        }
+    }
+    let mut den = [1f32; 3];
+    for c in 0..3 {
+        if mn[c] > mx[c] {
+            // No finite value in this channel.
+            mn[c] = 0.0;
+            mx[c] = 1.0;
+        }
+        let d = mx[c] - mn[c];
+        den[c] = if f64::from(d) < 1e-12 { 1.0 } else { d };
+    }
+    let norm = |p: f32, c: usize| {
+        let q = (p - mn[c]) / den[c];
+        if q.is_finite() {
+            q
+        } else {
+            0.0
+        }
+    };
+    for o in pm.chunks_exact_mut(3) {
+        let fin = o.iter().all(|q| q.is_finite());
+        for c in 0..3 {
+            o[c] = if fin { norm(o[c], c) } else { 0.0 };
+        }
+    }
+    let mut ps = vec![0f32; cw * ch * 3];
+    if with_smpl {
+        for v in y0..y1 {
+            for u in x0..x1 {
+                let z = d_smpl[v * w0 + u];
+                if !(z > 0.0) {
+                    continue;
+                }
+                let p = point(u, v, z);
+                if p.iter().all(|q| q.is_finite()) {
+                    let o = ((v - y0) * cw + (u - x0)) * 3;
+                    for c in 0..3 {
+                        ps[o + c] = norm(p[c], c);
+                    }
+                }
+            }
+        }
+    }
+    (pm, ps)
+}
+
+/// The refinement crop priors (huprior3r.md §4 "Crop inputs"): the full-frame points of §2 step
+/// 3 (full-frame intrinsics: `cx = W0/2`, `cy = H0/2`) inside `box_orig = [x0, y0, x1, y1)`,
+/// re-normalised per channel with the min/max of the cropped aligned mono map (SMPL zero outside
+/// the cropped mask), resized to exactly `(w, h)` with step 5's rule (Lanczos-4 when the long side
+/// shrinks, bicubic otherwise). `aligned` and `d_smpl` are the `[H0, W0]` maps of
+/// [`hybrid_prior`]. Returns `(mono, smpl)`, each `[h, w, 3]`.
+pub fn crop_priors(
+    aligned: &HostTensor,
+    d_smpl: &HostTensor,
+    focal: f64,
+    box_orig: [usize; 4],
+    (w, h): (usize, usize),
+) -> Result<(HostTensor, HostTensor)> {
+    let (h0, w0) = check_map("aligned", aligned)?;
+    if check_map("d_smpl", d_smpl)? != (h0, w0) {
+        return Err(input_err(
+            "d_smpl",
+            format!(
+                "shape {:?} differs from the aligned map {:?}",
+                d_smpl.shape, aligned.shape
+            ),
+        ));
+    }
+    let [x0, y0, x1, y1] = box_orig;
+    if x0 >= x1 || y0 >= y1 || x1 > w0 || y1 > h0 || w == 0 || h == 0 || !(focal.is_finite() && focal > 0.0) {
+        return Err(input_err(
+            "crop box",
+            format!("box [{x0}, {y0}, {x1}, {y1}) in a {w0}×{h0} frame, target {w}×{h}, focal {focal}: empty, outside or invalid"),
+        ));
+    }
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    let (pm, ps) = normalised_points(&aligned.data, &d_smpl.data, (w0, h0), box_orig, focal, true);
+    let interp = shrink_or_enlarge((ch, cw), (h, w));
+    Ok((
+        HostTensor::new(&[h, w, 3], cv_resize(&pm, (ch, cw, 3), (h, w), interp)?)?,
+        HostTensor::new(&[h, w, 3], cv_resize(&ps, (ch, cw, 3), (h, w), interp)?)?,
+    ))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Resampling
+// ---------------------------------------------------------------------------------------------
+
+/// Brings a `[H, W]` depth map to `(h, w)` with `cv2.resize(d, (w, h), interpolation=INTER_LINEAR)`
+/// (huprior3r.md §1: bilinear), bit-identical to the opencv-python wheel ([`crate::cv_resize`]).
+/// Errors: the map is not 2-D/empty, or `(h, w)` has a zero.
+pub fn resize_bilinear_map(d: &HostTensor, (h, w): (usize, usize)) -> Result<HostTensor> {
+    let (ih, iw) = check_map("depth map", d)?;
+    if h == 0 || w == 0 {
+        return Err(input_err("depth map", format!("cannot resize to an empty {w}×{h} map")));
+    }
+    let out = cv_resize(&d.data, (ih, iw, 1), (h, w), crate::cv_resize::CvInterp::Linear)?;
+    Ok(HostTensor::new(&[h, w], out)?)
+}
+
+/// Step 5 (network.md §10.1 step 4): resize a `[H0, W0, C]` point map to the image's target size for
+/// network size `size` ([`target_size`]) with `cv2.resize` maths — `INTER_LANCZOS4` when the long side
+/// shrinks, `INTER_CUBIC` otherwise, nothing when the size is unchanged — then the same centre crop as
+/// the RGB. Returns `[h, w, C]` of the crop. Errors: not a non-empty 3-D map, or an empty crop.
+pub fn resize_points_to_network(pts: &HostTensor, size: usize) -> Result<HostTensor> {
+    if pts.shape.len() != 3 || pts.shape.contains(&0) || pts.data.len() != pts.shape.iter().product::<usize>() {
+        return Err(input_err(
+            "point map",
+            format!("expected a non-empty [H, W, C] point map, got shape {:?}", pts.shape),
+        ));
+    }
+    if size == 0 {
+        return Err(input_err("point map", "network image size is 0"));
+    }
+    let (h, w, c) = (pts.shape[0], pts.shape[1], pts.shape[2]);
+    let ((rw, rh), (l, t, r, b)) = target_size(w, h, size);
+    if rw == 0 || rh == 0 || r <= l || b <= t {
+        return Err(input_err(
+            "point map",
+            format!("{w}×{h} resizes to {rw}×{rh} with an empty crop for size {size}"),
+        ));
+    }
+    let interp = shrink_or_enlarge((h, w), (rh, rw));
+    let resized = cv_resize(&pts.data, (h, w, c), (rh, rw), interp)?;
+    let (cw, ch) = (r - l, b - t);
+    let mut out = Vec::with_capacity(cw * ch * c);
+    for y in t..b {
+        out.extend_from_slice(&resized[(y * rw + l) * c..(y * rw + r) * c]);
+    }
+    Ok(HostTensor::new(&[ch, cw, c], out)?)
+}

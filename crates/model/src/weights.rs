@@ -1,0 +1,244 @@
+//! Weight sources for model constructors: a memory-mapped safetensors checkpoint with the
+//! official key names, or seeded random weights of the same shapes (benchmarks and tests).
+//!
+//! Constructors walk the module tree with a [`Vb`] (a prefix over a source, like candle's
+//! `VarBuilder`): `vb.pp("enc_blocks").pp(3).get("attn.qkv.weight", &[3 * c, c])` fetches
+//! `enc_blocks.3.attn.qkv.weight` and fails with that full dotted name and both shapes when the
+//! tensor is missing or mis-shaped.
+
+use std::collections::{BTreeSet, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use memmap2::Mmap;
+use safetensors::{Dtype, SafeTensors};
+
+use crate::error::{Error, Result};
+use huprior3r_core::{HostTensor, Rng};
+
+/// Where a model's tensors come from. Shapes are in the checkpoint's (PyTorch) layout.
+pub trait WeightSource: Send + Sync {
+    /// The tensor `name`, as f32, checked against `shape`.
+    fn get(&self, name: &str, shape: &[usize]) -> Result<HostTensor>;
+    /// Whether the source holds `name` (for aliased keys).
+    fn contains(&self, name: &str) -> bool;
+    /// What the source is, for error messages.
+    fn describe(&self) -> String;
+}
+
+/// A safetensors file, memory-mapped; tensors are read (and converted from f16/bf16) on request.
+pub struct SafetensorsFile {
+    path: PathBuf,
+    mmap: Mmap,
+    data_start: usize,
+    infos: HashMap<String, (Dtype, Vec<usize>, (usize, usize))>,
+    metadata: HashMap<String, String>,
+    used: Mutex<BTreeSet<String>>,
+}
+
+impl SafetensorsFile {
+    pub fn open(path: &Path) -> Result<SafetensorsFile> {
+        let io = |e| Error::Io {
+            path: path.display().to_string(),
+            source: e,
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        // SAFETY: the map is read-only; a checkpoint modified while mapped is outside our contract.
+        let mmap = unsafe { Mmap::map(&file) }.map_err(io)?;
+        let corrupt = |msg: String| Error::Input {
+            name: path.display().to_string(),
+            msg: format!("not a valid safetensors file ({msg})"),
+        };
+        // Full validation (header, offsets covering the data exactly: catches truncation).
+        SafeTensors::deserialize(&mmap).map_err(|e| corrupt(e.to_string()))?;
+        let (n, meta) = SafeTensors::read_metadata(&mmap).map_err(|e| corrupt(e.to_string()))?;
+        let infos = meta
+            .tensors()
+            .into_iter()
+            .map(|(k, i)| (k, (i.dtype, i.shape.clone(), i.data_offsets)))
+            .collect();
+        Ok(SafetensorsFile {
+            path: path.to_path_buf(),
+            data_start: 8 + n,
+            infos,
+            metadata: meta.metadata().clone().unwrap_or_default(),
+            mmap,
+            used: Mutex::new(BTreeSet::new()),
+        })
+    }
+
+    pub fn metadata(&self) -> &HashMap<String, String> {
+        &self.metadata
+    }
+
+    pub fn names(&self) -> BTreeSet<String> {
+        self.infos.keys().cloned().collect()
+    }
+
+    /// Keys the file holds that no constructor asked for.
+    pub fn unused(&self) -> Vec<String> {
+        let used = self.used.lock().unwrap_or_else(|e| e.into_inner());
+        self.infos
+            .keys()
+            .filter(|k| !used.contains(*k))
+            .cloned()
+            .collect::<BTreeSet<_>>()
+            .into_iter()
+            .collect()
+    }
+
+    /// Total bytes of tensor data in the file.
+    pub fn data_bytes(&self) -> usize {
+        self.mmap.len() - self.data_start
+    }
+}
+
+impl WeightSource for SafetensorsFile {
+    fn get(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
+        let (dtype, file_shape, (a, b)) = self.infos.get(name).ok_or_else(|| Error::Input {
+            name: name.to_string(),
+            msg: format!("missing from {} (expected shape {shape:?})", self.path.display()),
+        })?;
+        if file_shape != shape {
+            return Err(Error::Input {
+                name: name.to_string(),
+                msg: format!(
+                    "has shape {file_shape:?} in {}, the model config expects {shape:?}",
+                    self.path.display()
+                ),
+            });
+        }
+        let bytes = &self.mmap[self.data_start + a..self.data_start + b];
+        let data: Vec<f32> = match dtype {
+            Dtype::F32 => bytemuck::pod_collect_to_vec(bytes),
+            Dtype::F16 => bytemuck::pod_collect_to_vec::<u8, u16>(bytes)
+                .into_iter()
+                .map(|h| half::f16::from_bits(h).to_f32())
+                .collect(),
+            Dtype::BF16 => bytemuck::pod_collect_to_vec::<u8, u16>(bytes)
+                .into_iter()
+                .map(|h| half::bf16::from_bits(h).to_f32())
+                .collect(),
+            other => {
+                return Err(Error::Input {
+                    name: name.to_string(),
+                    msg: format!("has dtype {other:?}; weights must be F32, F16 or BF16"),
+                })
+            }
+        };
+        if let Some(i) = data.iter().position(|x| !x.is_finite()) {
+            return Err(Error::Input {
+                name: name.to_string(),
+                msg: format!("holds a non-finite value ({}) at flat index {i}", data[i]),
+            });
+        }
+        self.used
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .insert(name.to_string());
+        Ok(HostTensor::new(shape, data)?)
+    }
+
+    fn contains(&self, name: &str) -> bool {
+        self.infos.contains_key(name)
+    }
+
+    fn describe(&self) -> String {
+        self.path.display().to_string()
+    }
+}
+
+/// Seeded random weights of any requested shape: each tensor's values depend only on the seed and
+/// the tensor's name. Norm weights (`*norm*.weight`) are near 1; other tensors are uniform in
+/// ±1/√fan_in (fan_in = product of all dims but the first), so activations stay O(1) through
+/// deep stacks.
+pub struct RandomWeights {
+    pub seed: u64,
+}
+
+impl WeightSource for RandomWeights {
+    fn get(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
+        let h = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x100_0000_01b3)
+        });
+        let mut rng = Rng::new(self.seed ^ h);
+        let is_norm = name
+            .rsplit('.')
+            .nth(1)
+            .is_some_and(|m| m.starts_with("norm") || m.ends_with("_norm"));
+        if is_norm && name.ends_with(".weight") {
+            return Ok(rng.tensor(shape, 0.8, 1.2));
+        }
+        let fan_in: usize = if shape.len() > 1 {
+            shape[1..].iter().product()
+        } else {
+            shape[0]
+        };
+        let s = if name.ends_with(".bias") {
+            0.1
+        } else {
+            1.0 / (fan_in as f32).sqrt()
+        };
+        Ok(rng.tensor(shape, -s, s))
+    }
+
+    /// Every tensor under its canonical name; the aliases a checkpoint may use instead
+    /// (`patch_embed_point_cloud.*`, `scratch.layer_rn.*`) are absent.
+    fn contains(&self, name: &str) -> bool {
+        !name.starts_with("patch_embed_point_cloud.") && !name.contains(".scratch.layer_rn.")
+    }
+
+    fn describe(&self) -> String {
+        format!("random weights (seed {})", self.seed)
+    }
+}
+
+/// A dotted prefix over a weight source.
+#[derive(Clone)]
+pub struct Vb {
+    src: Arc<dyn WeightSource>,
+    prefix: String,
+}
+
+impl Vb {
+    pub fn new(src: Arc<dyn WeightSource>) -> Vb {
+        Vb {
+            src,
+            prefix: String::new(),
+        }
+    }
+
+    /// The sub-tree `prefix.part`.
+    pub fn pp(&self, part: impl std::fmt::Display) -> Vb {
+        Vb {
+            src: self.src.clone(),
+            prefix: self.name(&part.to_string()),
+        }
+    }
+
+    /// The full dotted name of `key` under this prefix.
+    pub fn name(&self, key: &str) -> String {
+        if self.prefix.is_empty() {
+            key.to_string()
+        } else {
+            format!("{}.{key}", self.prefix)
+        }
+    }
+
+    pub fn get(&self, key: &str, shape: &[usize]) -> Result<HostTensor> {
+        self.src.get(&self.name(key), shape)
+    }
+
+    /// The first of `keys` the source holds (aliased names of one tensor).
+    pub fn get_alias(&self, keys: &[&str], shape: &[usize]) -> Result<HostTensor> {
+        let key = keys
+            .iter()
+            .find(|k| self.src.contains(&self.name(k)))
+            .unwrap_or(&keys[0]);
+        self.get(key, shape)
+    }
+
+    pub fn contains(&self, key: &str) -> bool {
+        self.src.contains(&self.name(key))
+    }
+}
