@@ -9,7 +9,7 @@ use std::path::PathBuf;
 
 use huprior3r::preprocess::load_image;
 use huprior3r::{DType, Device, DeviceOptions};
-use huprior3r_model::{Dust3r, LoadOptions};
+use huprior3r_model::{Network, LoadOptions};
 
 fn main() -> huprior3r::Result<()> {
     let args: Vec<PathBuf> = std::env::args_os().skip(1).map(PathBuf::from).collect();
@@ -19,7 +19,7 @@ fn main() -> huprior3r::Result<()> {
     };
     let device = Device::new(&DeviceOptions::default())?;
     // Weights are uploaded once; the host copy is dropped after upload.
-    let model = Dust3r::load(
+    let model = Network::load(
         &device,
         model,
         LoadOptions {

@@ -21,7 +21,7 @@ use crate::reconstruct::{reconstruct, FramePriors, ReconstructOptions};
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_geometry::align::AlignOptions;
 use huprior3r_geometry::prior::RansacParams;
-use huprior3r_model::Dust3r;
+use huprior3r_model::Network;
 
 /// One rendered frame: RGB, ground-truth depth, mono depth, SMPL depth, camera-to-world pose.
 pub struct Frame {
@@ -128,7 +128,7 @@ pub fn render(n: usize, w: usize, h: usize, seed: u64) -> Scene {
 }
 
 /// Renders the scene into `out/inputs`, reconstructs it into `out/reconstruction`, scores it.
-pub fn run_demo(model: &Dust3r, out: &Path, n_frames: usize, align_iters: usize) -> Result<String> {
+pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize) -> Result<String> {
     let io = |p: &Path, e| Error::Io {
         path: p.display().to_string(),
         source: e,

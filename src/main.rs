@@ -11,7 +11,7 @@ use huprior3r::{DType, Error, Result};
 use huprior3r_engine::device::{list_adapters, Device, DeviceOptions, Tuning};
 use huprior3r_geometry::prior::RansacParams;
 use huprior3r_geometry::refine_geom::RefineParams;
-use huprior3r_model::{Config, Dust3r, LoadOptions};
+use huprior3r_model::{Config, Network, LoadOptions};
 
 #[derive(Parser)]
 #[command(
@@ -369,7 +369,7 @@ fn pair(
     let dtype = DType::parse(dtype)?;
     let dev = device(cli)?;
     let t = std::time::Instant::now();
-    let m = Dust3r::load(
+    let m = Network::load(
         &dev,
         model,
         LoadOptions {
@@ -489,7 +489,7 @@ fn main() -> ExitCode {
             });
             let dev = device(&cli)?;
             print!("{}", dev.report());
-            let m = Dust3r::load(&dev, &path, LoadOptions::default())?;
+            let m = Network::load(&dev, &path, LoadOptions::default())?;
             println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
             println!("{}", huprior3r::demo::run_demo(&m, out, *frames, *align_iters)?);
             Ok(())
@@ -520,7 +520,7 @@ fn main() -> ExitCode {
                 });
             }
             let dev = device(&cli)?;
-            let m = Dust3r::load(
+            let m = Network::load(
                 &dev,
                 model,
                 LoadOptions {

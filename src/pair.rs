@@ -18,7 +18,7 @@ use huprior3r_engine::device::Device;
 use huprior3r_geometry::prior::crop_priors;
 use huprior3r_geometry::refine_geom::{crop_box, mask_box, network_mask, paste_back, triggers, RefineParams};
 use huprior3r_model::RefineInputs;
-use huprior3r_model::{Config, Dust3r, LoadOptions, PairOutput, PairPriors};
+use huprior3r_model::{Config, Network, LoadOptions, PairOutput, PairPriors};
 
 /// The z channel of a `[H, W, 3]` point map as a `[H, W]` depth map.
 pub fn depth_of(pts: &HostTensor) -> HostTensor {
@@ -128,7 +128,7 @@ impl RefineMode {
 /// Loads the images at the model's resolution (or `size`), builds the priors when given, runs the
 /// pair, writes the results.
 pub fn run_pair(
-    model: &Dust3r,
+    model: &Network,
     img1: &Path,
     img2: &Path,
     priors: Option<&PairPriorFiles>,
@@ -387,7 +387,7 @@ pub fn is_prior_node(name: &str) -> bool {
 
 /// Benchmarks one pair of `(H, W)` images through `cfg` with random weights: load, compile, first
 /// and steady-state forward, the profile's `top` slowest nodes, and memory. With `batch` > 1 it
-/// also times `batch` pairs per run through the batched graph ([`Dust3r::pairs_batched`]) and
+/// also times `batch` pairs per run through the batched graph ([`Network::pairs_batched`]) and
 /// reports seconds per pair next to the single-pair number.
 #[allow(clippy::too_many_arguments)]
 pub fn bench_pair(
@@ -408,7 +408,7 @@ pub fn bench_pair(
     let mut s = String::new();
     let cpu0 = crate::bench::process_cpu_seconds();
     let t = Instant::now();
-    let model = Dust3r::random(device, cfg, 1, opts)?;
+    let model = Network::random(device, cfg, 1, opts)?;
     let load_s = t.elapsed().as_secs_f64();
     let rss_after_load = rss_bytes();
     let t = Instant::now();

@@ -29,7 +29,7 @@ use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use huprior3r_core::HostTensor;
 use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, PairGraph, PairPrediction};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
-use huprior3r_model::{Dust3r, PairPriors};
+use huprior3r_model::{Network, PairPriors};
 
 /// 16-bit depth PNGs store depth / this.
 pub const DEPTH_PNG_SCALE: f64 = 0.001;
@@ -59,7 +59,7 @@ pub struct ReconstructOptions {
     pub priors: Option<FramePriors>,
     pub align: AlignOptions,
     pub quiet: bool,
-    /// Uncached pairs run together as one batched graph ([`Dust3r::pairs_batched`]), ≥ 1; only
+    /// Uncached pairs run together as one batched graph ([`Network::pairs_batched`]), ≥ 1; only
     /// one batch of predictions is held at a time. The results do not depend on it.
     pub batch_size: usize,
 }
@@ -253,7 +253,7 @@ fn progress_bar(quiet: bool, len: usize, what: &str) -> Result<indicatif::Progre
 }
 
 /// Runs the whole job; returns the console summary.
-pub fn reconstruct(model: &Dust3r, opts: &ReconstructOptions) -> Result<String> {
+pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<String> {
     let t0 = Instant::now();
     if opts.batch_size == 0 {
         return Err(Error::Input {

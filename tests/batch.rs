@@ -1,4 +1,4 @@
-//! Batched pair inference (`Dust3r::pairs_batched`, `reconstruct --batch-size`): a batch of pairs
+//! Batched pair inference (`Network::pairs_batched`, `reconstruct --batch-size`): a batch of pairs
 //! run as one graph gives, bit for bit, what each pair gives alone; bad batches fail naming the
 //! pair; a batched reconstruction writes the same bytes as an unbatched one and resumes.
 
@@ -10,7 +10,7 @@ use std::sync::Arc;
 
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_engine::ops::cases::test_device;
-use huprior3r_model::{Dust3r, LoadOptions, PairOutput, PairPriors};
+use huprior3r_model::{Network, LoadOptions, PairOutput, PairPriors};
 
 const HW: (usize, usize) = (48, 64);
 
@@ -46,7 +46,7 @@ fn assert_same(what: &str, a: &PairOutput, b: &PairOutput) {
 fn batched_pairs_are_bit_identical_to_single_pairs() {
     let (_g, device) = test_device();
     for (case, with_priors) in [("dust3r_tiny_linear", false), ("huprior3r_tiny_ffm", true)] {
-        let model = Dust3r::load(&device, &fixture(case), LoadOptions::default()).unwrap();
+        let model = Network::load(&device, &fixture(case), LoadOptions::default()).unwrap();
         let mut rng = Rng::new(7);
         let pairs: Vec<(HostTensor, HostTensor, Option<PairPriors>)> = (0..3)
             .map(|_| {
@@ -89,7 +89,7 @@ fn batched_pairs_are_bit_identical_to_single_pairs() {
 fn bad_batches_name_the_pair() {
     let (_g, device) = test_device();
     let mut rng = Rng::new(9);
-    let model = Dust3r::load(&device, &fixture("huprior3r_tiny_ffm"), LoadOptions::default()).unwrap();
+    let model = Network::load(&device, &fixture("huprior3r_tiny_ffm"), LoadOptions::default()).unwrap();
     let small = (32, 48);
     let (a, b, c, d) = (
         image(&mut rng, HW),
@@ -117,7 +117,7 @@ fn bad_batches_name_the_pair() {
         .to_string();
     assert!(e.contains("batch pair 2") && e.contains("view1.pts_mono"), "{e}");
     // Priors to a model without a prior branch, in pair 0.
-    let plain = Dust3r::load(&device, &fixture("dust3r_tiny_linear"), LoadOptions::default()).unwrap();
+    let plain = Network::load(&device, &fixture("dust3r_tiny_linear"), LoadOptions::default()).unwrap();
     let e = plain
         .pairs_batched(&[(&a, &b, Some(&p)), (&a, &b, None)])
         .unwrap_err()

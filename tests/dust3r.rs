@@ -10,7 +10,7 @@ use huprior3r::DType;
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_engine::ops::cases::{compare, test_device, Tol};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
-use huprior3r_model::{Config, Dust3r, HeadType, LoadOptions, PairOutput};
+use huprior3r_model::{Config, Network, HeadType, LoadOptions, PairOutput};
 
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
@@ -57,7 +57,7 @@ fn golden_pairs(out: &PairOutput) -> Vec<(String, String, HostTensor)> {
 /// Runs the golden pair with weights stored as `dtype`; returns (golden name, max-abs / max|ref|).
 fn golden_errors(dtype: DType) -> Vec<(String, f64)> {
     let (_guard, device) = test_device();
-    let model = Dust3r::load(
+    let model = Network::load(
         &device,
         &fixture(),
         LoadOptions {
@@ -142,7 +142,7 @@ fn image(rng: &mut Rng, h: usize, w: usize) -> HostTensor {
 /// GPU pair vs the CPU-reference pair of the same random-weight model.
 fn check_against_reference(cfg: Config, s1: (usize, usize), s2: (usize, usize), seed: u64, dtype: DType) {
     let (_guard, device) = test_device();
-    let model = Dust3r::random(&device, cfg, seed, LoadOptions { dtype, keep_host: true }).unwrap();
+    let model = Network::random(&device, cfg, seed, LoadOptions { dtype, keep_host: true }).unwrap();
     let mut rng = Rng::new(seed);
     let (a, b) = (image(&mut rng, s1.0, s1.1), image(&mut rng, s2.0, s2.1));
     let got = model.pair(&a, &b, true).unwrap();
@@ -200,7 +200,7 @@ fn linear_head_other_sizes_match_the_cpu_reference() {
 #[test]
 fn the_plan_is_reused_for_pairs_of_the_same_shape() {
     let (_guard, device) = test_device();
-    let model = Dust3r::random(&device, tiny(HeadType::Linear), 5, LoadOptions::default()).unwrap();
+    let model = Network::random(&device, tiny(HeadType::Linear), 5, LoadOptions::default()).unwrap();
     let e1 = model.executable((48, 64), (48, 64), false).unwrap();
     let e2 = model.executable((48, 64), (48, 64), false).unwrap();
     assert!(std::sync::Arc::ptr_eq(&e1, &e2));
@@ -222,7 +222,7 @@ fn dpt_maps_over_a_small_binding_limit_are_split_and_give_the_same_answer() {
     let mut rng = Rng::new(21);
     let (a, b) = (image(&mut rng, s1.0, s1.1), image(&mut rng, s2.0, s2.1));
     let (guard, device) = test_device();
-    let model = Dust3r::random(&device, cfg.clone(), 21, LoadOptions::default()).unwrap();
+    let model = Network::random(&device, cfg.clone(), 21, LoadOptions::default()).unwrap();
     let whole = model.pair(&a, &b, false).unwrap();
     let launches = model.executable(s1, s2, false).unwrap().launch_count();
     drop((model, device, guard));
@@ -234,7 +234,7 @@ fn dpt_maps_over_a_small_binding_limit_are_split_and_give_the_same_answer() {
         ..huprior3r_engine::ops::cases::test_device_options().unwrap()
     })
     .unwrap();
-    let model = Dust3r::random(&small, cfg, 21, LoadOptions::default()).unwrap();
+    let model = Network::random(&small, cfg, 21, LoadOptions::default()).unwrap();
     let split = model.pair(&a, &b, false).unwrap();
     let split_launches = model.executable(s1, s2, false).unwrap().launch_count();
     assert!(
@@ -261,7 +261,7 @@ fn dpt_maps_over_a_small_binding_limit_are_split_and_give_the_same_answer() {
 #[ignore]
 fn vit_large_512_dpt_runs_at_512x288() {
     let (_guard, device) = test_device();
-    let model = Dust3r::random(
+    let model = Network::random(
         &device,
         Config::preset("dust3r_512_dpt").unwrap(),
         1,

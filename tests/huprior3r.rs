@@ -12,7 +12,7 @@ use huprior3r::{DType, Result};
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_engine::ops::cases::{compare, test_device};
 use huprior3r_model::weights::{RandomWeights, SafetensorsFile, WeightSource};
-use huprior3r_model::{Config, Dust3r, Fusion, HeadType, LoadOptions, PairOutput, PairPriors, PriorConfig};
+use huprior3r_model::{Config, Network, Fusion, HeadType, LoadOptions, PairOutput, PairPriors, PriorConfig};
 
 fn fixture(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)
@@ -34,7 +34,7 @@ fn all_outputs(out: &PairOutput) -> Vec<(String, HostTensor)> {
 fn golden_case(case: &str, expect: PriorConfig, dtype: DType) -> (Vec<(String, f64)>, Vec<String>) {
     let dir = fixture(case);
     let (_g, device) = test_device();
-    let model = Dust3r::load(
+    let model = Network::load(
         &device,
         &dir,
         LoadOptions {
@@ -189,7 +189,7 @@ fn run(cfg: Config, zero: fn(&str) -> bool, inputs: &(HostTensor, HostTensor, Pa
         inner: RandomWeights { seed: 77 },
         zero,
     });
-    let m = Dust3r::from_source(&device, cfg, src, LoadOptions::default()).unwrap();
+    let m = Network::from_source(&device, cfg, src, LoadOptions::default()).unwrap();
     let pr = has_prior.then_some(&inputs.2);
     m.pair_with_priors(&inputs.0, &inputs.1, pr, false).unwrap()
 }
@@ -257,7 +257,7 @@ fn zero_zero_convs_make_every_variant_equal_dust3r_bit_for_bit() {
 #[test]
 fn a_prior_model_without_priors_and_mismatched_priors_are_errors() {
     let (_g, device) = test_device();
-    let m = Dust3r::load(&device, &fixture("huprior3r_tiny_ffm"), LoadOptions::default()).unwrap();
+    let m = Network::load(&device, &fixture("huprior3r_tiny_ffm"), LoadOptions::default()).unwrap();
     let mut r = Rng::new(1);
     let img = r.tensor(&[48, 64, 3], -1.0, 1.0);
     let e = m.pair(&img, &img, false).unwrap_err().to_string();
@@ -274,7 +274,7 @@ fn a_prior_model_without_priors_and_mismatched_priors_are_errors() {
     drop((m, _g));
     // A DUSt3R model given priors says so.
     let (_g, device) = test_device();
-    let d = Dust3r::load(&device, &fixture("dust3r_tiny_linear"), LoadOptions::default()).unwrap();
+    let d = Network::load(&device, &fixture("dust3r_tiny_linear"), LoadOptions::default()).unwrap();
     let e = d
         .pair_with_priors(&img, &img, Some(&bad), false)
         .unwrap_err()

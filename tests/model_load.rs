@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use huprior3r_core::Rng;
 use huprior3r_engine::ops::cases::test_device;
-use huprior3r_model::{Dust3r, LoadOptions};
+use huprior3r_model::{Network, LoadOptions};
 use safetensors::tensor::TensorView;
 use safetensors::SafeTensors;
 
@@ -57,7 +57,7 @@ fn config() -> String {
 
 fn load_err(path: &Path) -> String {
     let (_g, device) = test_device();
-    match Dust3r::load(&device, path, LoadOptions::default()) {
+    match Network::load(&device, path, LoadOptions::default()) {
         Ok(_) => panic!("{} loaded but should not", path.display()),
         Err(e) => e.to_string(),
     }
@@ -160,8 +160,8 @@ fn a_single_file_model_with_config_metadata_equals_the_folder() {
     let file = dir.join("tiny.safetensors");
     write_tensors(&file, &tensors, Some(HashMap::from([("config".to_string(), config())])));
     let (_g, device) = test_device();
-    let a = Dust3r::load(&device, &fixture(), LoadOptions::default()).unwrap();
-    let b = Dust3r::load(&device, &file, LoadOptions::default()).unwrap();
+    let a = Network::load(&device, &fixture(), LoadOptions::default()).unwrap();
+    let b = Network::load(&device, &file, LoadOptions::default()).unwrap();
     assert_eq!(a.cfg, b.cfg);
     let mut rng = Rng::new(9);
     let (x, y) = (rng.tensor(&[48, 64, 3], -1.0, 1.0), rng.tensor(&[48, 64, 3], -1.0, 1.0));
@@ -179,7 +179,7 @@ fn a_single_file_model_with_config_metadata_equals_the_folder() {
 #[test]
 fn bad_image_shapes_are_errors() {
     let (_g, device) = test_device();
-    let m = Dust3r::load(&device, &fixture(), LoadOptions::default()).unwrap();
+    let m = Network::load(&device, &fixture(), LoadOptions::default()).unwrap();
     let mut rng = Rng::new(2);
     let ok = rng.tensor(&[48, 64, 3], -1.0, 1.0);
     let e = m

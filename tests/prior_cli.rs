@@ -10,7 +10,7 @@ use huprior3r_core::{HostTensor, Rng};
 use huprior3r_engine::ops::cases::test_device;
 use huprior3r_geometry::prior::{hybrid_prior, resize_points_to_network, RansacParams};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
-use huprior3r_model::{Dust3r, LoadOptions, PairPriors};
+use huprior3r_model::{Network, LoadOptions, PairPriors};
 
 fn fixture(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)
@@ -110,7 +110,7 @@ fn pair_with_priors_equals_the_library_step_by_step() {
     );
     // The same through the library.
     let (_g, device) = test_device();
-    let m = Dust3r::load(&device, &model, LoadOptions::default()).unwrap();
+    let m = Network::load(&device, &model, LoadOptions::default()).unwrap();
     let load = |p: &Path| {
         let f = std::fs::read(p).unwrap();
         let n = u16::from_le_bytes([f[8], f[9]]) as usize;

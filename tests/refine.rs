@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use huprior3r_core::HostTensor;
 use huprior3r_engine::ops::cases::{compare, test_device};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
-use huprior3r_model::{Dust3r, LoadOptions, PairOutput, PairPriors, RefineInputs};
+use huprior3r_model::{Network, LoadOptions, PairOutput, PairPriors, RefineInputs};
 
 fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
@@ -34,7 +34,7 @@ fn outputs(prefix: &str, out: &PairOutput, crop: bool) -> Vec<(String, HostTenso
 fn refinement_matches_the_reference() {
     let dir = fixture("huprior3r_tiny_ffm_refine");
     let (_g, device) = test_device();
-    let model = Dust3r::load(&device, &dir, LoadOptions::default()).unwrap();
+    let model = Network::load(&device, &dir, LoadOptions::default()).unwrap();
     assert!(model.has_refine());
     let inp = SafetensorsFile::open(&dir.join("inputs.safetensors")).unwrap();
     let gold = SafetensorsFile::open(&dir.join("outputs.safetensors")).unwrap();
@@ -210,13 +210,13 @@ fn zero_ref_zero_convs_make_the_refined_crop_a_plain_pass_of_ref_bit_for_bit() {
             plain_from_ref,
         })
     };
-    let full = Dust3r::from_source(&device, cfg.clone(), src(zero, false), LoadOptions::default()).unwrap();
+    let full = Network::from_source(&device, cfg.clone(), src(zero, false), LoadOptions::default()).unwrap();
     let plain_cfg = Config {
         prior: None,
         refine: false,
         ..cfg
     };
-    let plain = Dust3r::from_source(&device, plain_cfg, src(|_| false, true), LoadOptions::default()).unwrap();
+    let plain = Network::from_source(&device, plain_cfg, src(|_| false, true), LoadOptions::default()).unwrap();
     let mut r = Rng::new(4);
     let (s1, s2) = ([48, 64, 3], [64, 48, 3]);
     let priors = |r: &mut Rng| PairPriors {

@@ -16,7 +16,7 @@ use super::{evaluate_depth_stacks, find_sequences, protocol, read_gt_depth};
 use crate::error::{Error, Result};
 use crate::reconstruct::{reconstruct, ReconstructOptions};
 use huprior3r_geometry::align::AlignOptions;
-use huprior3r_model::{Dust3r, LoadOptions};
+use huprior3r_model::{Network, LoadOptions};
 
 pub struct RunOptions {
     pub model: PathBuf,
@@ -59,7 +59,7 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
         ..sel
     };
     let device = huprior3r_engine::device::Device::new(&opts.device)?;
-    let model = Dust3r::load(&device, &opts.model, LoadOptions::default())?;
+    let model = Network::load(&device, &opts.model, LoadOptions::default())?;
     let mut scores = Vec::new();
     for s in find_sequences(&p, &opts.root, &opts.seqs)? {
         let rgb = sel.apply(&sorted_files(&s.dir.join("rgb"), |n| {

@@ -4,8 +4,8 @@
 //! `decoder_embed`, `dec_blocks.L` / `dec_blocks2.L`, `dec_norm`, `downstream_head{1,2}`.
 //! Loading converts every tensor to the engine layout (linear weights `[K, N]`, conv weights
 //! `[k·k·Cin, Cout]`), uploads it once and (unless asked to keep it) drops the host copy.
-//! [`Dust3r::build_pair`] emits the static graph of one image pair; [`Dust3r::pair`] compiles it
-//! once per pair of shapes and replays it; [`Dust3r::pairs_batched`] runs several pairs of one
+//! [`Network::build_pair`] emits the static graph of one image pair; [`Network::pair`] compiles it
+//! once per pair of shapes and replays it; [`Network::pairs_batched`] runs several pairs of one
 //! shape as one graph of independent copies (compiled once per shapes and batch size).
 
 use std::collections::HashMap;
@@ -627,7 +627,7 @@ pub struct RefineBranch {
 
 /// The refinement pass's own inputs per view: the crop's image and priors (graph inputs
 /// `crop.view{V}.img`, `.pts_mono`, `.pts_smpl`) and the global points resampled to the crop
-/// (`crop.view{V}.pts_point`, see [`Dust3r::point_guide`]), all `[H, W, 3]`, plus the global pass's
+/// (`crop.view{V}.pts_point`, see [`Network::point_guide`]), all `[H, W, 3]`, plus the global pass's
 /// scene tokens ([`GlobalPass::scene`]).
 #[derive(Clone, Debug)]
 pub struct RefineInputs {
@@ -812,7 +812,7 @@ impl DptHead {
 }
 
 /// A loaded DUSt3R-family model.
-pub struct Dust3r {
+pub struct Network {
     pub cfg: Config,
     device: Device,
     patch_embed: Conv,
@@ -872,10 +872,10 @@ pub struct PairOutput {
     pub intermediates: Vec<(String, HostTensor)>,
 }
 
-impl Dust3r {
+impl Network {
     /// Loads a model: a folder with `config.json` and `model.safetensors` (the Hugging Face
     /// layout), or a single `.safetensors` whose metadata holds the config JSON under `config`.
-    pub fn load(device: &Device, path: &Path, opts: LoadOptions) -> Result<Dust3r> {
+    pub fn load(device: &Device, path: &Path, opts: LoadOptions) -> Result<Network> {
         let (mut cfg, file) = open_model(path)?;
         let detected = detect_prior(&file.names());
         match (cfg.prior, detected) {
@@ -901,7 +901,7 @@ impl Dust3r {
         }
         cfg.refine = file.names().iter().any(|n| n.starts_with("ref."));
         let file = Arc::new(file);
-        let model = Dust3r::from_source(device, cfg, file.clone(), opts)?;
+        let model = Network::from_source(device, cfg, file.clone(), opts)?;
         let unexpected: Vec<String> = file.unused().into_iter().filter(|k| !expected_unused(k)).collect();
         if !unexpected.is_empty() {
             return Err(Error::Input {
@@ -919,12 +919,12 @@ impl Dust3r {
     }
 
     /// A model of `cfg` with seeded random weights (benchmarks, tests).
-    pub fn random(device: &Device, cfg: Config, seed: u64, opts: LoadOptions) -> Result<Dust3r> {
-        Dust3r::from_source(device, cfg, Arc::new(RandomWeights { seed }), opts)
+    pub fn random(device: &Device, cfg: Config, seed: u64, opts: LoadOptions) -> Result<Network> {
+        Network::from_source(device, cfg, Arc::new(RandomWeights { seed }), opts)
     }
 
     /// Builds the module tree from any weight source.
-    pub fn from_source(device: &Device, cfg: Config, src: Arc<dyn WeightSource>, opts: LoadOptions) -> Result<Dust3r> {
+    pub fn from_source(device: &Device, cfg: Config, src: Arc<dyn WeightSource>, opts: LoadOptions) -> Result<Network> {
         cfg.validate("model config")?;
         let vb = Vb::new(src);
         let mut l = Loader {
@@ -1009,7 +1009,7 @@ impl Dust3r {
         };
         // Weight uploads were queued; finish them so upload errors surface at load.
         device.wait()?;
-        Ok(Dust3r {
+        Ok(Network {
             weight_bytes: l.weight_bytes,
             opts,
             cfg,
@@ -1378,7 +1378,7 @@ impl Dust3r {
     /// The global graph of `batch` independent pairs of the shapes `s1` / `s2` (no dumps): slot k
     /// is the pair network with every name prefixed by [`batch_prefix`] (`b{k}.view1.img`, …,
     /// `b{k}.view2.out`), all slots reading the same weight constants. One slot is exactly the
-    /// graph of [`Dust3r::build_pair`], names unprefixed.
+    /// graph of [`Network::build_pair`], names unprefixed.
     pub fn build_batched(&self, s1: (usize, usize), s2: (usize, usize), batch: usize) -> Result<Graph> {
         if batch == 0 {
             return Err(Error::Input {
@@ -1393,8 +1393,8 @@ impl Dust3r {
         Ok(graph)
     }
 
-    /// The compiled graph of [`Dust3r::build_batched`], compiled once per (shapes, batch) and
-    /// cached; batch 1 is the same executable as [`Dust3r::executable`] without dumps.
+    /// The compiled graph of [`Network::build_batched`], compiled once per (shapes, batch) and
+    /// cached; batch 1 is the same executable as [`Network::executable`] without dumps.
     pub fn batched_executable(&self, s1: (usize, usize), s2: (usize, usize), batch: usize) -> Result<Arc<Executable>> {
         if batch == 0 {
             return Err(Error::Input {
@@ -1412,7 +1412,7 @@ impl Dust3r {
     }
 
     /// Checks every pair of a batch (errors name the pair's index) and that all pairs share one
-    /// pair of shapes; the named inputs of [`Dust3r::batched_executable`].
+    /// pair of shapes; the named inputs of [`Network::batched_executable`].
     #[allow(clippy::type_complexity)]
     pub fn batched_inputs<'a>(
         &self,
@@ -1459,7 +1459,7 @@ impl Dust3r {
     }
 
     /// Runs several independent pairs of one pair of shapes as one graph (the global pass, no
-    /// dumps); `priors` as in [`Dust3r::pair_with_priors`]. The outputs are in the pairs' order
+    /// dumps); `priors` as in [`Network::pair_with_priors`]. The outputs are in the pairs' order
     /// and equal, bit for bit, what each pair gives alone.
     pub fn pairs_batched(&self, pairs: &[(&HostTensor, &HostTensor, Option<&PairPriors>)]) -> Result<Vec<PairOutput>> {
         let (s1, s2, named) = self.batched_inputs(pairs)?;
@@ -1744,7 +1744,7 @@ impl Dust3r {
     }
 
     /// Checks images and priors against the model; the named graph inputs (also what a profile
-    /// of [`Dust3r::executable`] needs).
+    /// of [`Network::executable`] needs).
     #[allow(clippy::type_complexity)]
     pub fn pair_inputs<'a>(
         &self,

@@ -8,5 +8,5 @@ pub mod error;
 pub mod weights;
 
 pub use config::{Config, Fusion, HeadType, PriorConfig};
-pub use dust3r::{batch_prefix, Dust3r, GlobalPass, LoadOptions, PairOutput, PairPriors, RefineInputs};
+pub use dust3r::{batch_prefix, Network, GlobalPass, LoadOptions, PairOutput, PairPriors, RefineInputs};
 pub use error::{Error, Result};
