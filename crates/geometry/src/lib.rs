@@ -8,6 +8,8 @@
 //!   are pasted back;
 //! - [`align`]: pair graphs and global alignment of the pairwise point maps into one scene.
 
+#![warn(missing_docs)]
+
 pub mod align;
 pub mod cv_resize;
 pub mod error;

@@ -248,22 +248,16 @@ enum Isa {
     Avx512,
 }
 
+/// The widest counting kernel this CPU runs. Every kernel gives the same bits; to force one
+/// (tests, benchmarks) call [`fit_scale_shift_isa`].
 fn detect_isa() -> Isa {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::env::var_os("HUPRIOR3R_PRIOR_GENERIC").is_some() {
-            return Isa::Generic;
-        }
-        if is_x86_feature_detected!("avx512f")
-            && is_x86_feature_detected!("avx512vl")
-            && is_x86_feature_detected!("avx512bw")
-            && is_x86_feature_detected!("avx512dq")
-            && is_x86_feature_detected!("avx2")
-            && is_x86_feature_detected!("fma")
-        {
+        let f = huprior3r_core::cpu::features();
+        if f.avx512_full() {
             return Isa::Avx512;
         }
-        if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        if f.avx2 && f.fma {
             return Isa::Avx2;
         }
     }
@@ -388,7 +382,7 @@ pub fn fit_scale_shift_isa(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams
     let isa = match isa {
         "generic" => Isa::Generic,
         #[cfg(target_arch = "x86_64")]
-        "avx2" if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") => Isa::Avx2,
+        "avx2" if huprior3r_core::cpu::features().avx2 && huprior3r_core::cpu::features().fma => Isa::Avx2,
         #[cfg(target_arch = "x86_64")]
         "avx512" if detect_isa() == Isa::Avx512 => Isa::Avx512,
         _ => return None,

@@ -3,6 +3,7 @@
 //! `estimate_focal_knowing_depth`), PnP-RANSAC (DLT-6 hypotheses + Gauss-Newton refinement on the
 //! inliers, standing in for OpenCV's SQPnP RANSAC), and rotation/quaternion helpers.
 
+use huprior3r_core::Rng;
 use nalgebra::{DMatrix, Matrix3, Matrix6, Vector3, Vector6};
 
 pub type Mat3 = [[f64; 3]; 3];
@@ -276,22 +277,6 @@ pub fn weiszfeld_focal(pts: &[[f32; 3]], h: usize, w: usize, pp: (f64, f64)) -> 
     f
 }
 
-/// A small deterministic generator (SplitMix64) for RANSAC sampling.
-pub struct SplitMix(pub u64);
-
-impl SplitMix {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    pub fn below(&mut self, n: usize) -> usize {
-        (self.next_u64() % n as u64) as usize
-    }
-}
-
 /// A world-to-camera pose `x_c = R x_w + t`.
 #[derive(Clone, Copy, Debug)]
 pub struct W2c {
@@ -502,7 +487,7 @@ pub fn pnp_ransac(
     if n < 6 {
         return None;
     }
-    let mut rng = SplitMix(seed);
+    let mut rng = Rng::new(seed);
     let mut best: Option<(W2c, usize)> = None;
     let count = |p: &W2c| (0..n).filter(|&i| reproj_err(p, k, world[i], uv[i]) <= thresh).count();
     let local_opt = |mut p: W2c, mut c: usize| -> (W2c, usize) {

@@ -54,7 +54,7 @@ pub mod synth;
 
 pub use geometry::{
     mat_mul, mat_vec, nearest_rotation, pnp_ransac, quat_to_rot, rot_to_quat, rotation_angle, transpose, umeyama,
-    weiszfeld_focal, Mat3, Pinhole, Sim3, SplitMix, Vec3, W2c,
+    weiszfeld_focal, Mat3, Pinhole, Sim3, Vec3, W2c,
 };
 pub use pairs::PairGraph;
 

@@ -571,11 +571,11 @@ impl RowKernel {
     fn detect() -> RowKernel {
         #[cfg(target_arch = "x86_64")]
         {
-            use std::arch::is_x86_feature_detected as has;
-            if has!("avx2") && has!("f16c") && has!("fma") && has!("avx512f") {
+            let f = huprior3r_core::cpu::features();
+            if f.avx2 && f.f16c && f.fma && f.avx512f {
                 return RowKernel::Avx512;
             }
-            if has!("avx2") && has!("f16c") {
+            if f.avx2 && f.f16c {
                 return RowKernel::Avx2;
             }
         }
@@ -1038,8 +1038,8 @@ mod tests {
     #[test]
     fn gradients_match_finite_differences() {
         let (h, w, n) = (4usize, 5usize, 3usize);
-        let mut rng = super::super::SplitMix(7);
-        let mut u = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut rng = huprior3r_core::Rng::new(7);
+        let mut u = || rng.uniform_f64();
         let mut store = Store {
             n_frames: n,
             h,
@@ -1132,8 +1132,8 @@ mod kernel_tests {
     use super::*;
 
     fn row_case(n: usize, seed: u64) -> (Lanes<f32>, Scratch) {
-        let mut rng = super::super::SplitMix(seed);
-        let mut u = || (rng.next_u64() >> 40) as f32 / (1u64 << 24) as f32;
+        let mut rng = huprior3r_core::Rng::new(seed);
+        let mut u = || rng.uniform();
         let mut v = Lanes {
             xs: vec![],
             ys: vec![],
@@ -1186,7 +1186,7 @@ mod kernel_tests {
         let mut kernels = vec![];
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") {
+            if huprior3r_core::cpu::features().avx2 {
                 kernels.push((RowKernel::Avx2, 0.0));
             }
             if matches!(RowKernel::detect(), RowKernel::Avx512) {

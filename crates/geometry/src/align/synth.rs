@@ -1,8 +1,9 @@
 //! Synthetic pair predictions from known poses, depths and focal (tests and the alignment
 //! benchmark), and the error of an [`Alignment`] against them after the Sim(3) gauge is removed.
 
-use super::geometry::{mat_mul, mat_vec, rotation_angle, transpose, umeyama, Mat3, SplitMix};
+use super::geometry::{mat_mul, mat_vec, rotation_angle, transpose, umeyama, Mat3};
 use super::{Alignment, PairPrediction};
+use huprior3r_core::Rng;
 
 /// Ground truth: OpenCV cameras, shared focal, principal point (W/2, H/2), integer pixel grid.
 #[derive(Clone, Debug)]
@@ -29,8 +30,8 @@ impl SynthScene {
     /// A camera moving sideways and forward while panning, looking at smooth depth maps
     /// (1.5..2.9 units).
     pub fn new(n: usize, h: usize, w: usize, focal: f64, seed: u64) -> Self {
-        let mut rng = SplitMix(seed);
-        let mut u = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut rng = Rng::new(seed);
+        let mut u = move || rng.uniform_f64();
         let phase: Vec<f64> = (0..4).map(|_| 6.0 * u()).collect();
         let mut poses = Vec::new();
         let mut depths = Vec::new();
@@ -85,8 +86,8 @@ impl SynthScene {
     }
 
     pub fn prediction(&self, i: usize, j: usize, noise: f64, seed: u64) -> PairPrediction {
-        let mut rng = SplitMix(seed ^ 0xA5A5_5A5A);
-        let mut u = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut rng = Rng::new(seed ^ 0xA5A5_5A5A);
+        let mut u = move || rng.uniform_f64();
         let s = (u() - 0.5).exp();
         let (ri, ti) = &self.poses_c2w[i];
         let rit = transpose(ri);
