@@ -124,7 +124,10 @@ pub fn bench_table(
         if filter.is_some_and(|f| !case.name.contains(f)) {
             continue;
         }
-        let r = bench_case(device, &case, iters).map_err(|e| Error::Other(format!("{}: {e}", case.name)))?;
+        let r = bench_case(device, &case, iters).map_err(|e| Error::Check {
+            job: case.name.to_string(),
+            msg: e.to_string(),
+        })?;
         on_result(&r);
         results.push(r);
     }

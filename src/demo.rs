@@ -25,17 +25,27 @@ use huprior3r_model::Network;
 
 /// One rendered frame: RGB, ground-truth depth, mono depth, SMPL depth, camera-to-world pose.
 pub struct Frame {
+    /// The image.
     pub rgb: image::RgbImage,
+    /// Ground-truth depth (camera z), row-major.
     pub depth: Vec<f32>,
+    /// The mono depth: an affine, noisy distortion of the ground truth.
     pub mono: Vec<f32>,
+    /// The body's depth, 0 elsewhere.
     pub smpl: Vec<f32>,
+    /// Camera-to-world pose, OpenCV axes.
     pub c2w: Matrix4<f64>,
 }
 
+/// The rendered sequence.
 pub struct Scene {
+    /// Frame width, pixels.
     pub w: usize,
+    /// Frame height, pixels.
     pub h: usize,
+    /// The focal, pixels.
     pub focal: f64,
+    /// The frames, in time order.
     pub frames: Vec<Frame>,
 }
 
@@ -134,9 +144,7 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
         source: e,
     };
     if model.prior_config().is_none() {
-        return Err(Error::Other(
-            "the demo needs a HuPrior3R model (with a prior branch)".into(),
-        ));
+        return Err(Error::input("--model", "the demo needs a HuPrior3R model (with a prior branch)"));
     }
     let size = model.cfg.img_size.0;
     let (w, h) = (2 * size, 2 * size * 3 / 4);
@@ -155,7 +163,7 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
         let p = dirs[0].join(format!("{name}.png"));
         f.rgb
             .save(&p)
-            .map_err(|e| Error::Other(format!("{}: {e}", p.display())))?;
+            .map_err(|e| Error::output(&p, e))?;
         write_npy(
             &dirs[1].join(format!("{name}.npy")),
             &HostTensor::new(&[h, w], f.mono.clone())?,
@@ -201,7 +209,7 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
         quiet: true,
         batch_size: 1,
     };
-    let text = reconstruct(model, &opts)?;
+    let text = reconstruct(model, &opts)?.summary();
     // Depth: ground truth downsampled to the network resolution (the demo's frames are 2× it,
     // no crop), median-scaled over the sequence.
     let (nw, nh) = (w / 2, h / 2);
@@ -210,10 +218,10 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
     for (k, f) in scene.frames.iter().enumerate() {
         let d = crate::depth_io::load_depth(&rec.join(format!("depth_{k:04}.npy")), None)?;
         if d.shape != [nh, nw] {
-            return Err(Error::Other(format!(
-                "depth_{k:04}.npy is {:?}, expected [{nh}, {nw}]",
-                d.shape
-            )));
+            return Err(Error::Check {
+                job: "demo".into(),
+                msg: format!("depth_{k:04}.npy is {:?}, expected [{nh}, {nw}]", d.shape),
+            });
         }
         pred.extend_from_slice(&d.data);
         for y in 0..nh {

@@ -5,9 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use huprior3r::bench::{bench_table, BenchResult};
-use huprior3r::pair::{PairPriorFiles, RefineMode};
-use huprior3r::prior_job::{PriorOptions, ViewPriorFiles};
-use huprior3r::{DType, Error, Result};
+use huprior3r::{DType, Error, PairOptions, PriorOptions, RefineMode, Result, ViewPriorFiles};
 use huprior3r_engine::device::{list_adapters, Device, DeviceOptions, Tuning};
 use huprior3r_geometry::prior::RansacParams;
 use huprior3r_geometry::refine_geom::RefineParams;
@@ -301,7 +299,10 @@ fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBu
     println!("{}", BenchResult::header());
     let results = bench_table(&dev, filter, iters, |r| println!("{}", r.row()))?;
     if let Some(p) = json {
-        let s = serde_json::to_string_pretty(&results).map_err(|e| Error::Other(e.to_string()))?;
+        let s = serde_json::to_string_pretty(&results).map_err(|e| Error::Output {
+            path: p.display().to_string(),
+            msg: e.to_string(),
+        })?;
         write_atomic(p, s.as_bytes())?;
     }
     Ok(())
@@ -318,7 +319,10 @@ fn selftest(cli: &Cli, out: &std::path::Path) -> Result<()> {
     write_atomic(&trace, report.profile.chrome_trace().as_bytes())?;
     println!("chrome trace: {}", trace.display());
     if let Some(e) = report.failure {
-        return Err(Error::Other(e));
+        return Err(Error::Check {
+            job: "selftest".into(),
+            msg: e,
+        });
     }
     Ok(())
 }
@@ -328,11 +332,13 @@ fn pair_priors(
     mono: &Option<Vec<PathBuf>>,
     smpl: &Option<Vec<PathBuf>>,
     focal: &Option<Vec<f64>>,
-    flags: &PriorFlags,
-) -> Result<Option<PairPriorFiles>> {
+) -> Result<Option<[ViewPriorFiles; 2]>> {
     let Some(mono) = mono else {
         if smpl.is_some() || focal.is_some() {
-            return Err(Error::Other("--smpl-depth / --focal need --mono-depth".into()));
+            return Err(Error::Input {
+                name: "--smpl-depth / --focal".into(),
+                msg: "need --mono-depth".into(),
+            });
         }
         return Ok(None);
     };
@@ -341,30 +347,33 @@ fn pair_priors(
         smpl: smpl.as_ref().map(|s| s[v].clone()),
         focal: focal.as_ref().map(|f| f[v]),
     };
-    Ok(Some(PairPriorFiles {
-        views: [view(0), view(1)],
-        opts: flags.options(),
-        refine: RefineMode::parse(&flags.refine)?,
-        refine_params: RefineParams {
+    Ok(Some([view(0), view(1)]))
+}
+
+/// The pair options from the flags.
+fn pair_options(dump: bool, image_size: Option<usize>, flags: &PriorFlags) -> Result<PairOptions> {
+    let mut o = PairOptions::default()
+        .dump_intermediates(dump)
+        .refine(RefineMode::parse(&flags.refine)?)
+        .refine_params(RefineParams {
             area_frac: flags.refine_area_frac,
             margin: flags.refine_margin,
             dilate: flags.refine_dilate,
             ..RefineParams::default()
-        },
-    }))
+        })
+        .prior(flags.options());
+    o.image_size = image_size;
+    Ok(o)
 }
 
-#[allow(clippy::too_many_arguments)]
 fn pair(
     cli: &Cli,
     model: &std::path::Path,
-    img1: &std::path::Path,
-    img2: &std::path::Path,
+    [img1, img2]: [&std::path::Path; 2],
     out: &std::path::Path,
-    dump: bool,
     dtype: &str,
-    image_size: Option<usize>,
-    priors: Option<&PairPriorFiles>,
+    priors: Option<&[ViewPriorFiles; 2]>,
+    opts: &PairOptions,
 ) -> Result<()> {
     let dtype = DType::parse(dtype)?;
     let dev = device(cli)?;
@@ -386,8 +395,10 @@ fn pair(
         t.elapsed().as_secs_f64(),
         dev.info().name
     );
-    let r = huprior3r::pair::run_pair(&m, img1, img2, priors, out, dump, image_size)?;
-    print!("{}", r.text);
+    let r = huprior3r::pair_files(&m, img1, img2, priors, opts)?;
+    r.write(out)?;
+    print!("{}", r.summary());
+    println!("wrote {}", out.display());
     Ok(())
 }
 
@@ -403,7 +414,10 @@ fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, to
     let (w, h) = size
         .split_once('x')
         .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
-        .ok_or_else(|| Error::Other(format!("--size `{size}`: expected WxH, e.g. 512x288")))?;
+        .ok_or_else(|| Error::Input {
+            name: "--size".into(),
+            msg: format!("`{size}`: expected WxH, e.g. 512x288"),
+        })?;
     let dev = device(cli)?;
     println!(
         "adapter: {} ({:?}), tuning {}; preset {preset}",
@@ -460,18 +474,9 @@ fn main() -> ExitCode {
             smpl_depth,
             focal,
             prior,
-        } => pair_priors(mono_depth, smpl_depth, focal, prior).and_then(|p| {
-            pair(
-                &cli,
-                model,
-                img1,
-                img2,
-                out,
-                *dump_intermediates,
-                dtype,
-                *image_size,
-                p.as_ref(),
-            )
+        } => pair_priors(mono_depth, smpl_depth, focal).and_then(|p| {
+            let opts = pair_options(*dump_intermediates, *image_size, prior)?;
+            pair(&cli, model, [img1, img2], out, dtype, p.as_ref(), &opts)
         }),
         Cmd::Demo {
             model,
@@ -528,30 +533,26 @@ fn main() -> ExitCode {
                     keep_host: false,
                 },
             )?;
-            let opts = huprior3r::reconstruct::ReconstructOptions {
-                frames: frames.clone(),
-                frame_list: None,
-                out: out.clone(),
-                graph: graph.clone(),
-                stride: *stride,
-                max_frames: *max_frames,
-                image_size: *image_size,
-                priors: mono_depth.as_ref().map(|d| huprior3r::reconstruct::FramePriors {
-                    mono_dir: d.clone(),
-                    smpl_dir: smpl_depth.clone(),
-                    focals: focals.clone(),
-                    opts: prior.options(),
-                }),
-                align: huprior3r_geometry::align::AlignOptions {
+            let mut opts = huprior3r::ReconstructOptions::new(frames, out)
+                .graph(graph.clone())
+                .align(huprior3r_geometry::align::AlignOptions {
                     iters: *align_iters,
                     fast_init_only: *fast,
                     store: huprior3r_geometry::align::PointStore::parse(align_store)?,
                     ..Default::default()
-                },
-                quiet: *quiet,
-                batch_size: *batch_size,
-            };
-            println!("{}", huprior3r::reconstruct::reconstruct(&m, &opts)?);
+                })
+                .quiet(*quiet)
+                .batch_size(*batch_size);
+            opts.stride = *stride;
+            opts.max_frames = *max_frames;
+            opts.image_size = *image_size;
+            opts.priors = mono_depth.as_ref().map(|d| huprior3r::FramePriors {
+                mono_dir: d.clone(),
+                smpl_dir: smpl_depth.clone(),
+                focals: focals.clone(),
+                opts: prior.options(),
+            });
+            println!("{}", huprior3r::reconstruct(&m, &opts)?.summary());
             Ok(())
         })(),
         Cmd::Prior {

@@ -21,12 +21,15 @@ fn io_err(path: &Path, source: std::io::Error) -> Error {
 
 fn check_tensor(what: &str, t: &HostTensor) -> Result<()> {
     if numel(&t.shape) != t.data.len() {
-        return Err(Error::Other(format!(
-            "{what}: tensor of shape {:?} holds {} values, expected {}",
-            t.shape,
-            t.data.len(),
-            numel(&t.shape)
-        )));
+        return Err(Error::Output {
+            path: what.to_string(),
+            msg: format!(
+                "tensor of shape {:?} holds {} values, expected {}",
+                t.shape,
+                t.data.len(),
+                numel(&t.shape)
+            ),
+        });
     }
     Ok(())
 }
@@ -36,7 +39,7 @@ fn check_tensor(what: &str, t: &HostTensor) -> Result<()> {
 fn write_via_temp(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let file_name = path
         .file_name()
-        .ok_or_else(|| Error::Other(format!("output path {} has no file name", path.display())))?;
+        .ok_or_else(|| Error::output(path, "the path has no file name"))?;
     let tmp = path.with_file_name(format!(".{}.tmp-{}", file_name.to_string_lossy(), std::process::id()));
     let result = write(&tmp).and_then(|()| fs::rename(&tmp, path).map_err(|e| io_err(path, e)));
     if result.is_err() {
@@ -72,11 +75,7 @@ pub fn write_npy(path: &Path, t: &HostTensor) -> Result<()> {
     check_tensor(&path.display().to_string(), t)?;
     let header = npy_header(&t.shape);
     if header.len() - 10 > u16::MAX as usize {
-        return Err(Error::Other(format!(
-            "{}: shape {:?} too long for NPY v1.0",
-            path.display(),
-            t.shape
-        )));
+        return Err(Error::output(path, format!("shape {:?} too long for NPY v1.0", t.shape)));
     }
     write_via_temp(path, |tmp| {
         let f = fs::File::create(tmp).map_err(|e| io_err(tmp, e))?;
@@ -103,12 +102,12 @@ pub fn write_safetensors(
     let mut views = Vec::with_capacity(tensors.len());
     for ((name, t), b) in tensors.iter().zip(&bytes) {
         let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, t.shape.clone(), b)
-            .map_err(|e| Error::Other(format!("{}: tensor `{name}`: {e}", path.display())))?;
+            .map_err(|e| Error::output(path, format!("tensor `{name}`: {e}")))?;
         views.push((name.to_string(), view));
     }
     write_via_temp(path, |tmp| {
         safetensors::serialize_to_file(views, metadata, tmp)
-            .map_err(|e| Error::Other(format!("writing {}: {e}", tmp.display())))
+            .map_err(|e| Error::output(tmp, e))
     })
 }
 
@@ -173,26 +172,22 @@ fn map_hw(what: &str, path: &Path, t: &HostTensor) -> Result<(u32, u32)> {
     match t.shape[..] {
         [h, w] if h > 0 && w > 0 => match (u32::try_from(w), u32::try_from(h)) {
             (Ok(w), Ok(h)) => Ok((w, h)),
-            _ => Err(Error::Other(format!(
-                "{}: {what} map {h}×{w} too large",
-                path.display()
-            ))),
+            _ => Err(Error::output(path, format!("{what} map {h}×{w} too large"))),
         },
-        _ => Err(Error::Other(format!(
-            "{}: {what} preview needs a non-empty [H, W] map, got shape {:?}",
-            path.display(),
-            t.shape
-        ))),
+        _ => Err(Error::output(
+            path,
+            format!("{what} preview needs a non-empty [H, W] map, got shape {:?}", t.shape),
+        )),
     }
 }
 
 fn write_colour_png(path: &Path, w: u32, h: u32, unit: Vec<Option<f64>>) -> Result<()> {
     let rgb: Vec<u8> = unit.into_iter().flat_map(viridis).collect();
     let img = image::RgbImage::from_raw(w, h, rgb)
-        .ok_or_else(|| Error::Other(format!("{}: preview buffer size mismatch", path.display())))?;
+        .ok_or_else(|| Error::output(path, "preview buffer size mismatch"))?;
     write_via_temp(path, |tmp| {
         img.save_with_format(tmp, image::ImageFormat::Png)
-            .map_err(|e| Error::Other(format!("writing {}: {e}", tmp.display())))
+            .map_err(|e| Error::output(tmp, e))
     })
 }
 
@@ -253,12 +248,10 @@ pub fn write_all_atomically(out_dir: &Path, files: Vec<(String, FileWriter<'_>)>
             && !name.contains('\\')
             && Path::new(name).file_name().map(|f| f == name.as_str()) == Some(true);
         if !plain {
-            return Err(Error::Other(format!(
-                "output file name `{name}` must be a plain file name"
-            )));
+            return Err(Error::output(&out_dir.join(name), "an output file name must be a plain file name"));
         }
         if !seen.insert(name.as_str()) {
-            return Err(Error::Other(format!("output file name `{name}` given twice")));
+            return Err(Error::output(&out_dir.join(name), "output file name given twice"));
         }
     }
     let created_dir = !out_dir.exists();
@@ -284,10 +277,7 @@ pub fn write_all_atomically(out_dir: &Path, files: Vec<(String, FileWriter<'_>)>
             if target.is_file() {
                 Ok(())
             } else {
-                Err(Error::Other(format!(
-                    "writer for `{name}` did not create {}",
-                    target.display()
-                )))
+                Err(Error::output(&target, format!("the writer for `{name}` did not create it")))
             }
         });
         if let Err(e) = res {

@@ -1,24 +1,151 @@
-//! The `huprior3r pair` job: two image files → one DUSt3R forward → `OUT/pair.safetensors`, the
-//! same tensors as `.npy` files, and depth / confidence previews, written all-or-nothing.
-//! Also the pair benchmark (`huprior3r bench-pair`): seconds per pair with random weights,
-//! the profiler's slowest nodes, device and host memory.
+//! One image pair through the network: two [`View`]s (a decoded [`Frame`] and, for models with
+//! a prior branch, its [`ViewPrior`]) → one forward (or the global pass plus the human-centric
+//! refinement, huprior3r.md §4) → a [`PairResult`], which [`PairResult::write`] stores as
+//! `OUT/pair.safetensors`, the same tensors as `.npy` files and depth / confidence previews,
+//! all-or-nothing. Data flows one way: each file is read once, each prior computed once.
 
+use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
 
-use crate::error::{Error, Result};
+use crate::error::{to_json, Error, Result};
+use crate::frame::Frame;
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
-use crate::preprocess::{crop_resize_normalised, decode_image, load_image};
-use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
-use huprior3r_core::{HostTensor, Rng};
-use huprior3r_engine::device::Device;
-use huprior3r_geometry::prior::crop_priors;
-use huprior3r_geometry::refine_geom::{crop_box, mask_box, network_mask, paste_back, triggers, RefineParams};
-use huprior3r_model::RefineInputs;
-use huprior3r_model::{Config, Network, LoadOptions, PairOutput, PairPriors};
+use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPrior, ViewPriorFiles};
+use crate::refine::{refine_pair, RefinedView};
+use huprior3r_core::{DType, HostTensor};
+use huprior3r_geometry::align::PairPrediction;
+use huprior3r_geometry::prior::PriorReport;
+use huprior3r_geometry::refine_geom::RefineParams;
+use huprior3r_model::{Network, PairOutput, PairPriors};
+
+#[doc(hidden)]
+pub use crate::bench_pair::{bench_pair, is_prior_node, peak_rss_bytes, rss_bytes};
+
+/// `--refine`: the trigger of huprior3r.md §4, forced, or off.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum RefineMode {
+    /// Refine when both views trigger (mask box area fraction and pixel count).
+    #[default]
+    Auto,
+    /// Always refine (a view without a body is an error).
+    On,
+    /// Never refine.
+    Off,
+}
+
+impl RefineMode {
+    /// `auto`, `on` or `off`.
+    pub fn parse(s: &str) -> Result<RefineMode> {
+        match s {
+            "auto" => Ok(RefineMode::Auto),
+            "on" => Ok(RefineMode::On),
+            "off" => Ok(RefineMode::Off),
+            o => Err(Error::input("--refine", format!("`{o}`: expected auto, on or off"))),
+        }
+    }
+}
+
+/// How a pair runs. `Default` is the CLI's default; set fields or use the builder methods.
+#[derive(Clone, Debug, Default)]
+#[non_exhaustive]
+pub struct PairOptions {
+    /// Also return (and write) the encoder output and every decoder layer's output of both views.
+    pub dump_intermediates: bool,
+    /// Preprocessing size; `None`: the model's `img_size` (224 selects the square-crop rule).
+    pub image_size: Option<usize>,
+    /// Whether the human-centric refinement runs (models with a refinement network, with priors).
+    pub refine: RefineMode,
+    /// The refinement's trigger, crop margin and paste-back dilation.
+    pub refine_params: RefineParams,
+    /// How depth files are read and aligned into priors.
+    pub prior: PriorOptions,
+}
+
+impl PairOptions {
+    /// Sets [`PairOptions::dump_intermediates`].
+    pub fn dump_intermediates(mut self, on: bool) -> Self {
+        self.dump_intermediates = on;
+        self
+    }
+    /// Sets [`PairOptions::image_size`].
+    pub fn image_size(mut self, size: usize) -> Self {
+        self.image_size = Some(size);
+        self
+    }
+    /// Sets [`PairOptions::refine`].
+    pub fn refine(mut self, mode: RefineMode) -> Self {
+        self.refine = mode;
+        self
+    }
+    /// Sets [`PairOptions::refine_params`].
+    pub fn refine_params(mut self, p: RefineParams) -> Self {
+        self.refine_params = p;
+        self
+    }
+    /// Sets [`PairOptions::prior`].
+    pub fn prior(mut self, p: PriorOptions) -> Self {
+        self.prior = p;
+        self
+    }
+    /// The preprocessing size for `model`.
+    pub fn size_for(&self, model: &Network) -> usize {
+        self.image_size.unwrap_or(model.cfg.img_size.0)
+    }
+}
+
+/// One side of a pair: the decoded frame and, for models with a prior branch, its prior.
+pub struct View {
+    /// The image.
+    pub frame: Frame,
+    /// Its depth prior (huprior3r.md §2), at the frame's original and network resolutions.
+    pub prior: Option<ViewPrior>,
+}
+
+/// What one view of a [`PairResult`] was made from.
+#[derive(Clone, Debug)]
+pub struct ViewSummary {
+    /// The frame's name (its path as given).
+    pub name: String,
+    /// `(W, H)` of the original image.
+    pub original: (usize, usize),
+    /// `(H, W)` at network resolution.
+    pub true_shape: (usize, usize),
+    /// The prior's fit and whether its focal was the default (models with a prior branch).
+    pub prior: Option<(PriorReport, bool)>,
+}
+
+/// Wall-clock times of a pair, milliseconds.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PairTimings {
+    /// Reading and preprocessing the images and building the priors ([`pair_files`]; 0 when the
+    /// views were given).
+    pub images_ms: f64,
+    /// Planning and compiling the pair's graph (cached after the first pair of a shape).
+    pub compile_ms: f64,
+    /// The forward pass(es), refinement included.
+    pub forward_ms: f64,
+    /// Kernel launches of the plain pair graph.
+    pub launches: usize,
+}
+
+/// A pair's predictions and how they were made.
+pub struct PairResult {
+    /// The network's tensors: view 1's points and confidence, view 2's points in view 1's frame
+    /// and confidence, then the intermediates (dumped layers, refinement crops and boxes).
+    pub output: PairOutput,
+    /// The two views.
+    pub views: [ViewSummary; 2],
+    /// The refinement boxes, when the pair was refined.
+    pub refined: Option<[RefinedView; 2]>,
+    /// The device weights' dtype.
+    pub weights_dtype: DType,
+    /// Where the time went.
+    pub timings: PairTimings,
+}
 
 /// The z channel of a `[H, W, 3]` point map as a `[H, W]` depth map.
 pub fn depth_of(pts: &HostTensor) -> HostTensor {
@@ -41,12 +168,103 @@ pub fn result_tensors(out: &PairOutput) -> Vec<(String, HostTensor)> {
     v
 }
 
+/// A pair's prediction as the global aligner takes it, for the directed pair `(i, j)`.
+pub fn prediction(i: usize, j: usize, pts_i: &HostTensor, conf_i: Vec<f32>, pts_j: &HostTensor, conf_j: Vec<f32>) -> PairPrediction {
+    let pts = |t: &HostTensor| t.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    PairPrediction {
+        i,
+        j,
+        h: pts_i.shape[0],
+        w: pts_i.shape[1],
+        pts_i: pts(pts_i),
+        conf_i,
+        pts_j: pts(pts_j),
+        conf_j,
+    }
+}
+
+impl PairResult {
+    /// The prediction as the global aligner takes it, for the directed pair `(i, j)` (frame `i`
+    /// was view 1); the intermediates are dropped.
+    pub fn into_prediction(self, i: usize, j: usize) -> PairPrediction {
+        let o = self.output;
+        prediction(i, j, &o.pts3d, o.conf.data, &o.pts3d_in_other_view, o.conf2.data)
+    }
+
+    /// The console report: the priors' fits, the refinement boxes, the sizes and the timings.
+    pub fn summary(&self) -> String {
+        let mut text = String::new();
+        for (v, s) in self.views.iter().enumerate() {
+            if let Some((report, defaulted)) = &s.prior {
+                let note = if *defaulted { " (no --focal: default 200)" } else { "" };
+                let _ = writeln!(text, "view{} prior: {}{note}", v + 1, report.line());
+            }
+        }
+        if let Some([a, b]) = &self.refined {
+            let _ = writeln!(
+                text,
+                "refined: view1 box {:?} (net {:?}), view2 box {:?} (net {:?})",
+                a.crop.orig, a.crop.net, b.crop.orig, b.crop.net
+            );
+        }
+        let [a, b] = &self.views;
+        let _ = writeln!(
+            text,
+            "view1 {} {}×{} → {}×{}; view2 {} {}×{} → {}×{} (W×H)",
+            a.name, a.original.0, a.original.1, a.true_shape.1, a.true_shape.0, b.name, b.original.0,
+            b.original.1, b.true_shape.1, b.true_shape.0
+        );
+        let t = &self.timings;
+        let _ = writeln!(
+            text,
+            "images {:.0} ms, compile {:.0} ms ({} launches), forward {:.0} ms",
+            t.images_ms, t.compile_ms, t.launches, t.forward_ms
+        );
+        text
+    }
+
+    /// Writes `pair.safetensors` (with the views and priors as metadata), one `.npy` per tensor,
+    /// `view{1,2}_depth.png`, `view{1,2}_conf.png` and, for a refined pair, `refine_boxes.json`
+    /// into `out_dir`; nothing is written unless everything is.
+    pub fn write(&self, out_dir: &Path) -> Result<()> {
+        let mut meta = HashMap::from([("weights_dtype".to_string(), self.weights_dtype.name().to_string())]);
+        for (v, s) in self.views.iter().enumerate() {
+            let vn = v + 1;
+            meta.insert(format!("view{vn}.image"), s.name.clone());
+            meta.insert(format!("view{vn}.true_shape"), format!("{:?}", s.true_shape));
+            if let Some((report, defaulted)) = &s.prior {
+                meta.insert(format!("view{vn}.prior"), report_json(report, *defaulted).to_string());
+            }
+        }
+        let boxes = match &self.refined {
+            Some(views) => {
+                let v: Vec<serde_json::Value> = views
+                    .iter()
+                    .enumerate()
+                    .map(|(v, r)| {
+                        serde_json::json!({
+                            "view": v + 1,
+                            "triggered": r.triggered,
+                            "box_net": r.crop.net,
+                            "box_orig": r.crop.orig,
+                        })
+                    })
+                    .collect();
+                let doc = serde_json::json!({ "refined": true, "views": v });
+                Some(("refine_boxes.json", to_json("refine_boxes.json", &doc)?))
+            }
+            None => None,
+        };
+        write_pair(out_dir, &self.output, meta, boxes)
+    }
+}
+
 /// Writes `pair.safetensors`, one `.npy` per tensor, `view{1,2}_depth.png` and
 /// `view{1,2}_conf.png` into `out_dir`; nothing is written unless everything is.
 pub fn write_pair(
     out_dir: &Path,
     out: &PairOutput,
-    metadata: std::collections::HashMap<String, String>,
+    metadata: HashMap<String, String>,
     extra_json: Option<(&str, String)>,
 ) -> Result<()> {
     let tensors = result_tensors(out);
@@ -57,12 +275,7 @@ pub fn write_pair(
     if let Some((name, text)) = extra_json {
         files.push((
             name.to_string(),
-            Box::new(move |p: &Path| {
-                std::fs::write(p, text.as_bytes()).map_err(|e| Error::Io {
-                    path: p.display().to_string(),
-                    source: e,
-                })
-            }),
+            Box::new(move |p: &Path| std::fs::write(p, text.as_bytes()).map_err(|e| Error::io(p, e))),
         ));
     }
     files.push((
@@ -72,511 +285,98 @@ pub fn write_pair(
     for (name, t) in &tensors {
         files.push((format!("{name}.npy"), Box::new(move |p: &Path| write_npy(p, t))));
     }
-    files.push((
-        "view1_depth.png".into(),
-        Box::new(|p: &Path| depth_preview_png(p, &depth1)),
-    ));
-    files.push((
-        "view2_depth.png".into(),
-        Box::new(|p: &Path| depth_preview_png(p, &depth2)),
-    ));
-    files.push((
-        "view1_conf.png".into(),
-        Box::new(|p: &Path| conf_preview_png(p, &out.conf)),
-    ));
-    files.push((
-        "view2_conf.png".into(),
-        Box::new(|p: &Path| conf_preview_png(p, &out.conf2)),
-    ));
+    files.push(("view1_depth.png".into(), Box::new(|p: &Path| depth_preview_png(p, &depth1))));
+    files.push(("view2_depth.png".into(), Box::new(|p: &Path| depth_preview_png(p, &depth2))));
+    files.push(("view1_conf.png".into(), Box::new(|p: &Path| conf_preview_png(p, &out.conf))));
+    files.push(("view2_conf.png".into(), Box::new(|p: &Path| conf_preview_png(p, &out.conf2))));
     write_all_atomically(out_dir, files)
 }
 
-/// What `run_pair` did, for the console.
-pub struct PairReport {
-    pub text: String,
-}
-
-/// The depth priors of a pair (models with a prior branch).
-pub struct PairPriorFiles {
-    pub views: [ViewPriorFiles; 2],
-    pub opts: PriorOptions,
-    pub refine: RefineMode,
-    pub refine_params: RefineParams,
-}
-
-/// `--refine`: the trigger of huprior3r.md §4, forced, or off.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum RefineMode {
-    /// Refine when both views trigger (mask box area fraction and pixel count).
-    Auto,
-    /// Always refine (a view without a body is an error).
-    On,
-    Off,
-}
-
-impl RefineMode {
-    pub fn parse(s: &str) -> Result<RefineMode> {
-        match s {
-            "auto" => Ok(RefineMode::Auto),
-            "on" => Ok(RefineMode::On),
-            "off" => Ok(RefineMode::Off),
-            o => Err(Error::Other(format!("--refine `{o}`: expected auto, on or off"))),
-        }
-    }
-}
-
-/// Loads the images at the model's resolution (or `size`), builds the priors when given, runs the
-/// pair, writes the results.
-pub fn run_pair(
+/// Reads both images (and their prior files, when given) once, then runs the pair: the CLI's
+/// `huprior3r pair`. Priors are required exactly when the model has a prior branch.
+///
+/// ```
+/// # fn main() -> huprior3r::Result<()> {
+/// use huprior3r::{pair_files, Device, DeviceOptions, LoadOptions, Network, PairOptions};
+/// let dir = std::path::Path::new("tests/fixtures/dust3r_tiny_linear");
+/// let device = Device::new(&DeviceOptions::default())?;
+/// let model = Network::load(&device, dir, LoadOptions::default())?;
+/// let r = pair_files(&model, &dir.join("imgA.png"), &dir.join("imgB.png"), None, &PairOptions::default())?;
+/// assert_eq!(r.output.conf.shape.len(), 2);
+/// let aligner_input = r.into_prediction(0, 1);
+/// assert_eq!(aligner_input.pts_i.len(), aligner_input.h * aligner_input.w);
+/// # Ok(())
+/// # }
+/// ```
+pub fn pair_files(
     model: &Network,
     img1: &Path,
     img2: &Path,
-    priors: Option<&PairPriorFiles>,
-    out_dir: &Path,
-    dump: bool,
-    size: Option<usize>,
-) -> Result<PairReport> {
-    let size = size.unwrap_or(model.cfg.img_size.0);
+    priors: Option<&[ViewPriorFiles; 2]>,
+    opts: &PairOptions,
+) -> Result<PairResult> {
+    let size = opts.size_for(model);
     let t = Instant::now();
-    let a = load_image(img1, size)?;
-    let b = load_image(img2, size)?;
-    let mut prior_lines = Vec::new();
-    let mut prior_json = Vec::new();
-    let mut view_priors = Vec::new();
-    let pair_priors = match priors {
-        None => None,
-        Some(pf) => {
-            let mut maps = Vec::new();
-            for (v, img) in [&a, &b].into_iter().enumerate() {
-                let mut vp = prepare_view(&pf.views[v], img.original, size, &pf.opts)?;
-                prior_lines.push(format!(
-                    "view{} prior: {}{}",
-                    v + 1,
-                    vp.report.line(),
-                    if vp.focal_defaulted {
-                        " (no --focal: default 200)"
-                    } else {
-                        ""
-                    }
-                ));
-                prior_json.push(report_json(&vp.report, vp.focal_defaulted));
-                let m = std::mem::replace(&mut vp.pts_mono_net, HostTensor::zeros(&[1]));
-                let sm = std::mem::replace(&mut vp.pts_smpl_net, HostTensor::zeros(&[1]));
-                maps.push((m, sm));
-                view_priors.push(vp);
-            }
-            let (m2, s2) = maps.pop().unwrap();
-            let (m1, s1) = maps.pop().unwrap();
-            Some(PairPriors {
-                pts_mono: [m1, m2],
-                pts_smpl: [s1, s2],
-            })
+    let frames = [Frame::open(img1, size)?, Frame::open(img2, size)?];
+    let views = match priors {
+        None => frames.map(|frame| View { frame, prior: None }),
+        Some(files) => {
+            let [a, b] = frames;
+            let pa = prepare_view(&files[0], a.original(), size, &opts.prior)?;
+            let pb = prepare_view(&files[1], b.original(), size, &opts.prior)?;
+            [View { frame: a, prior: Some(pa) }, View { frame: b, prior: Some(pb) }]
         }
     };
-    let load_ms = t.elapsed().as_secs_f64() * 1e3;
+    let images_ms = t.elapsed().as_secs_f64() * 1e3;
+    let [a, b] = &views;
+    let mut r = run_pair(model, [a, b], opts)?;
+    r.timings.images_ms = images_ms;
+    Ok(r)
+}
+
+/// Runs one pair on views already decoded (and their priors built): the plain forward, or with
+/// priors and [`RefineMode`] allowing it, the global pass and the refinement. The views are only
+/// read, so one view can take part in many pairs.
+pub fn run_pair(model: &Network, [a, b]: [&View; 2], opts: &PairOptions) -> Result<PairResult> {
+    let dump = opts.dump_intermediates;
+    let (sa, sb) = (a.frame.true_shape(), b.frame.true_shape());
     let t = Instant::now();
-    let exe = model.executable(a.true_shape, b.true_shape, dump)?;
+    let exe = model.executable(sa, sb, dump)?;
     let compile_ms = t.elapsed().as_secs_f64() * 1e3;
+    let launches = exe.launch_count();
     let t = Instant::now();
-    let refine = match priors {
-        Some(pf) if pf.refine != RefineMode::Off => {
-            let masks: Vec<Vec<bool>> = view_priors
-                .iter()
-                .map(|vp| vp.d_smpl.data.iter().map(|&d| d > 0.0).collect())
-                .collect();
-            let mut trig = Vec::new();
-            for (v, img) in [&a, &b].into_iter().enumerate() {
-                trig.push(triggers(&masks[v], img.original.0, img.original.1, &pf.refine_params)?);
-            }
-            let go = match pf.refine {
-                RefineMode::On => {
-                    for (v, m) in masks.iter().enumerate() {
-                        if !m.iter().any(|&x| x) {
-                            return Err(Error::Input {
-                                name: format!("view{} SMPL depth", v + 1),
-                                msg: "--refine on, but this view has no body (empty mask)".into(),
-                            });
-                        }
-                    }
-                    true
-                }
-                _ => trig[0] && trig[1],
+    let (output, refined) = match (&a.prior, &b.prior) {
+        (Some(pa), Some(pb)) => {
+            // The network takes the prior maps at its resolution; the rest of each prior is for
+            // the refinement and the report.
+            let pp = PairPriors {
+                pts_mono: [pa.pts_mono_net.clone(), pb.pts_mono_net.clone()],
+                pts_smpl: [pa.pts_smpl_net.clone(), pb.pts_smpl_net.clone()],
             };
-            if pf.refine == RefineMode::On && !model.has_refine() {
-                return Err(Error::Input {
-                    name: "--refine on".into(),
-                    msg: "this checkpoint has no refinement network (no ref.* tensors)".into(),
-                });
+            match refine_pair(model, [(&a.frame, pa), (&b.frame, pb)], &pp, opts)? {
+                Some((out, boxes)) => (out, Some(boxes)),
+                None => (model.pair_with_priors(a.frame.tensor(), b.frame.tensor(), Some(&pp), dump)?, None),
             }
-            (go && model.has_refine()).then_some((pf, masks, trig))
         }
-        _ => None,
+        _ => (model.pair_with_priors(a.frame.tensor(), b.frame.tensor(), None, dump)?, None),
     };
-    let mut extra_json = None;
-    let out = match (&refine, &pair_priors) {
-        (Some((pf, masks, trig)), Some(pp)) => {
-            let global = model.global_pass(&a.tensor, &b.tensor, Some(pp), dump)?;
-            let rgb = [decode_image(img1)?, decode_image(img2)?];
-            let mut boxes = Vec::new();
-            let mut imgs = Vec::new();
-            let mut monos = Vec::new();
-            let mut smpls = Vec::new();
-            let mut guides = Vec::new();
-            for (v, img) in [&a, &b].into_iter().enumerate() {
-                let (w0, h0) = img.original;
-                let (nh, nw) = img.true_shape;
-                let mb = mask_box(&masks[v], w0, h0)?.ok_or_else(|| Error::Input {
-                    name: format!("view{} SMPL depth", v + 1),
-                    msg: "no body pixel to refine around".into(),
-                })?;
-                let cb = crop_box(mb, (w0, h0), size, (nw, nh), &pf.refine_params)?;
-                imgs.push(crop_resize_normalised(&rgb[v], cb.orig, (nw, nh))?);
-                let vp = &view_priors[v];
-                let (m, s) = crop_priors(&vp.aligned, &vp.d_smpl, vp.report.focal, cb.orig, (nw, nh))?;
-                monos.push(m);
-                smpls.push(s);
-                let pts = if v == 0 {
-                    &global.out.pts3d
-                } else {
-                    &global.out.pts3d_in_other_view
-                };
-                guides.push(model.point_guide(pts, cb.net, (nh, nw))?);
-                boxes.push(cb);
-            }
-            let (g2, g1) = (guides.pop().unwrap(), guides.pop().unwrap());
-            let (i2, i1) = (imgs.pop().unwrap(), imgs.pop().unwrap());
-            let (m2, m1) = (monos.pop().unwrap(), monos.pop().unwrap());
-            let (s2, s1) = (smpls.pop().unwrap(), smpls.pop().unwrap());
-            let inputs = RefineInputs {
-                img: [i1, i2],
-                priors: PairPriors {
-                    pts_mono: [m1, m2],
-                    pts_smpl: [s1, s2],
-                },
-                pts_point: [g1, g2],
-            };
-            let refined = model.refine_pair(&global, &inputs, false)?;
-            let mut out = global.out;
-            let crops = [
-                (&refined.pts3d, &refined.conf, "view1.pts3d", "view1.conf"),
-                (
-                    &refined.pts3d_in_other_view,
-                    &refined.conf2,
-                    "view2.pts3d_in_other_view",
-                    "view2.conf",
-                ),
-            ];
-            let mut box_json = Vec::new();
-            for (v, img) in [&a, &b].into_iter().enumerate() {
-                let (nh, nw) = img.true_shape;
-                let (mut pts, mut conf) = if v == 0 {
-                    (out.pts3d.clone(), out.conf.clone())
-                } else {
-                    (out.pts3d_in_other_view.clone(), out.conf2.clone())
-                };
-                let mnet = network_mask(&masks[v], img.original, size, (nw, nh), pf.refine_params.dilate)?;
-                let (cp, cc, pn, cn) = crops[v];
-                paste_back(
-                    &mut pts.data,
-                    &mut conf.data,
-                    (nw, nh),
-                    boxes[v].net,
-                    &cp.data,
-                    &cc.data,
-                    (nw, nh),
-                    &mnet,
-                )?;
-                let vn = v + 1;
-                out.intermediates.push((format!("{pn}_pasted"), pts));
-                out.intermediates.push((format!("{cn}_pasted"), conf));
-                out.intermediates.push((format!("refine.{pn}_crop"), cp.clone()));
-                out.intermediates.push((format!("refine.{cn}_crop"), cc.clone()));
-                let as_t = |b: [usize; 4]| HostTensor::new(&[4], b.iter().map(|&x| x as f32).collect());
-                out.intermediates
-                    .push((format!("refine.view{vn}.box_net"), as_t(boxes[v].net)?));
-                out.intermediates
-                    .push((format!("refine.view{vn}.box_orig"), as_t(boxes[v].orig)?));
-                box_json.push(serde_json::json!({
-                    "view": vn,
-                    "triggered": trig[v],
-                    "box_net": boxes[v].net,
-                    "box_orig": boxes[v].orig,
-                }));
-            }
-            extra_json = Some((
-                "refine_boxes.json",
-                serde_json::to_string_pretty(&serde_json::json!({ "refined": true, "views": box_json }))
-                    .map_err(|e| Error::Other(e.to_string()))?,
-            ));
-            prior_lines.push(format!(
-                "refined: view1 box {:?} (net {:?}), view2 box {:?} (net {:?})",
-                boxes[0].orig, boxes[0].net, boxes[1].orig, boxes[1].net
-            ));
-            out
-        }
-        _ => model.pair_with_priors(&a.tensor, &b.tensor, pair_priors.as_ref(), dump)?,
+    let forward_ms = t.elapsed().as_secs_f64() * 1e3;
+    let summary = |v: &View| ViewSummary {
+        name: v.frame.name.clone(),
+        original: v.frame.original(),
+        true_shape: v.frame.true_shape(),
+        prior: v.prior.as_ref().map(|p| (p.report.clone(), p.focal_defaulted)),
     };
-    let run_ms = t.elapsed().as_secs_f64() * 1e3;
-    let mut meta = std::collections::HashMap::from([
-        ("view1.image".to_string(), img1.display().to_string()),
-        ("view2.image".to_string(), img2.display().to_string()),
-        ("view1.true_shape".to_string(), format!("{:?}", a.true_shape)),
-        ("view2.true_shape".to_string(), format!("{:?}", b.true_shape)),
-        ("weights_dtype".to_string(), model.dtype().name().to_string()),
-    ]);
-    for (v, j) in prior_json.iter().enumerate() {
-        meta.insert(format!("view{}.prior", v + 1), j.to_string());
-    }
-    write_pair(out_dir, &out, meta, extra_json)?;
-    let mut text = String::new();
-    for l in &prior_lines {
-        let _ = writeln!(text, "{l}");
-    }
-    let _ = writeln!(
-        text,
-        "view1 {} {}×{} → {}×{}; view2 {} {}×{} → {}×{} (W×H)",
-        img1.display(),
-        a.original.0,
-        a.original.1,
-        a.true_shape.1,
-        a.true_shape.0,
-        img2.display(),
-        b.original.0,
-        b.original.1,
-        b.true_shape.1,
-        b.true_shape.0
-    );
-    let _ = writeln!(
-        text,
-        "images {load_ms:.0} ms, compile {compile_ms:.0} ms ({} launches), forward {run_ms:.0} ms",
-        exe.launch_count()
-    );
-    let _ = writeln!(text, "wrote {}", out_dir.display());
-    Ok(PairReport { text })
-}
-
-/// Peak resident set of this process (VmHWM), bytes; 0 where /proc is unavailable.
-pub fn peak_rss_bytes() -> u64 {
-    proc_status_bytes("VmHWM:")
-}
-
-/// Current resident set (VmRSS), bytes.
-pub fn rss_bytes() -> u64 {
-    proc_status_bytes("VmRSS:")
-}
-
-/// A `kB` field of /proc/self/status, in bytes.
-fn proc_status_bytes(key: &str) -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with(key))
-                .and_then(|l| l.split_whitespace().nth(1).and_then(|k| k.parse::<u64>().ok()))
-        })
-        .map_or(0, |kb| kb * 1024)
-}
-
-/// Whether a graph node belongs to the depth / human prior branch (by its checkpoint-mirroring
-/// name).
-pub fn is_prior_node(name: &str) -> bool {
-    [".pm_mono", ".pm_smpl", ".ffm", ".dec_blocks_pc", ".zero_convs"]
-        .iter()
-        .any(|k| name.contains(k))
-}
-
-/// Benchmarks one pair of `(H, W)` images through `cfg` with random weights: load, compile, first
-/// and steady-state forward, the profile's `top` slowest nodes, and memory. With `batch` > 1 it
-/// also times `batch` pairs per run through the batched graph ([`Network::pairs_batched`]) and
-/// reports seconds per pair next to the single-pair number.
-#[allow(clippy::too_many_arguments)]
-pub fn bench_pair(
-    device: &Device,
-    cfg: Config,
-    hw: (usize, usize),
-    opts: LoadOptions,
-    iters: usize,
-    top: usize,
-    batch: usize,
-) -> Result<String> {
-    if batch == 0 {
-        return Err(Error::Input {
-            name: "--batch".into(),
-            msg: "must be at least 1".into(),
-        });
-    }
-    let mut s = String::new();
-    let cpu0 = crate::bench::process_cpu_seconds();
-    let t = Instant::now();
-    let model = Network::random(device, cfg, 1, opts)?;
-    let load_s = t.elapsed().as_secs_f64();
-    let rss_after_load = rss_bytes();
-    let t = Instant::now();
-    let exe = model.executable(hw, hw, false)?;
-    let compile_s = t.elapsed().as_secs_f64();
-    let mut rng = Rng::new(2);
-    let a = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
-    let b = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
-    let map = |rng: &mut Rng| rng.tensor(&[hw.0, hw.1, 3], 0.0, 1.0);
-    let priors = model.prior_config().map(|_| PairPriors {
-        pts_mono: [map(&mut rng), map(&mut rng)],
-        pts_smpl: [map(&mut rng), map(&mut rng)],
-    });
-    let (_, _, inputs) = model.pair_inputs(&a, &b, priors.as_ref())?;
-    let t = Instant::now();
-    let first = model.pair_with_priors(&a, &b, priors.as_ref(), false)?;
-    let first_s = t.elapsed().as_secs_f64();
-    if first.pts3d.data.iter().chain(&first.conf.data).any(|x| !x.is_finite()) {
-        return Err(Error::Other(
-            "bench-pair: the forward produced non-finite values".into(),
-        ));
-    }
-    let flops: u64 = exe.nodes().iter().map(|n| n.flops).sum();
-    let cpu1 = crate::bench::process_cpu_seconds();
-    let t = Instant::now();
-    for _ in 0..iters {
-        model.pair_with_priors(&a, &b, priors.as_ref(), false)?;
-    }
-    let steady_s = t.elapsed().as_secs_f64() / iters.max(1) as f64;
-    let cpu_per_pair = (crate::bench::process_cpu_seconds() - cpu1) / iters.max(1) as f64;
-    let batched = if batch > 1 {
-        // Slot 0 is the pair timed above (its outputs must match bit for bit), the others random.
-        let mut pairs = vec![(a.clone(), b.clone(), priors.clone())];
-        for _ in 1..batch {
-            let x = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
-            let y = rng.tensor(&[hw.0, hw.1, 3], -1.0, 1.0);
-            let p = model.prior_config().map(|_| PairPriors {
-                pts_mono: [map(&mut rng), map(&mut rng)],
-                pts_smpl: [map(&mut rng), map(&mut rng)],
-            });
-            pairs.push((x, y, p));
-        }
-        let refs: Vec<(&HostTensor, &HostTensor, Option<&PairPriors>)> =
-            pairs.iter().map(|(x, y, p)| (x, y, p.as_ref())).collect();
-        let t = Instant::now();
-        let bexe = model.batched_executable(hw, hw, batch)?;
-        let compile_s = t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        let outs = model.pairs_batched(&refs)?;
-        let first_s = t.elapsed().as_secs_f64();
-        if outs[0].pts3d.data != first.pts3d.data || outs[0].conf2.data != first.conf2.data {
-            return Err(Error::Other(
-                "bench-pair: the batched graph's slot 0 differs from the same pair run alone".into(),
-            ));
-        }
-        let cpu1 = crate::bench::process_cpu_seconds();
-        let t = Instant::now();
-        for _ in 0..iters {
-            model.pairs_batched(&refs)?;
-        }
-        let run_s = t.elapsed().as_secs_f64() / iters.max(1) as f64;
-        let cpu_s = (crate::bench::process_cpu_seconds() - cpu1) / iters.max(1) as f64;
-        Some(format!(
-            "batched: {batch} pairs per run, {} launches, compile {compile_s:.2} s, first run {first_s:.2} s; steady state {run_s:.3} s per run = {:.3} s per pair ({:.2} CPU-s per pair) vs {steady_s:.3} s per pair alone: {:.3}× the single-pair throughput; activations/inputs/outputs {:.1} MB (pool {:.1} MB)",
-            bexe.launch_count(),
-            run_s / batch as f64,
-            cpu_s / batch as f64,
-            steady_s * batch as f64 / run_s.max(1e-12),
-            bexe.plan().activation_bytes() as f64 / 1e6,
-            bexe.plan().pool_bytes as f64 / 1e6,
-        ))
-    } else {
-        None
-    };
-    let profile = exe.profile(&inputs)?;
-    let _ = writeln!(
-        s,
-        "model {} {}×{} (W×H), weights {} ({:.1} MB on device), {} launches",
-        model.cfg.head_type.name(),
-        hw.1,
-        hw.0,
-        opts.dtype.name(),
-        model.weight_bytes as f64 / 1e6,
-        exe.launch_count()
-    );
-    let _ = writeln!(
-        s,
-        "load {load_s:.2} s, compile {compile_s:.2} s ({} pipelines, {} new), first pair {first_s:.2} s",
-        exe.compile_times.pipelines, exe.compile_times.new_pipelines
-    );
-    let _ = writeln!(
-        s,
-        "steady state: {steady_s:.3} s per pair ({iters} runs), {:.1} GFLOP per pair, {:.2} GFLOP/s, {:.2} GFLOP per CPU-second ({cpu_per_pair:.2} CPU-s per pair)",
-        flops as f64 / 1e9,
-        flops as f64 / 1e9 / steady_s,
-        flops as f64 / 1e9 / cpu_per_pair.max(1e-9)
-    );
-    if let Some(line) = &batched {
-        let _ = writeln!(s, "{line}");
-    }
-    let _ = writeln!(
-        s,
-        "device memory: weights {:.1} MB + activations/inputs/outputs {:.1} MB (pool {:.1} MB) = {:.1} MB",
-        model.weight_bytes as f64 / 1e6,
-        exe.plan().activation_bytes() as f64 / 1e6,
-        exe.plan().pool_bytes as f64 / 1e6,
-        (model.weight_bytes + exe.plan().activation_bytes()) as f64 / 1e6
-    );
-    let _ = writeln!(
-        s,
-        "host: RSS after load {:.1} MB, peak RSS {:.1} MB; process CPU {:.1} s",
-        rss_after_load as f64 / 1e6,
-        peak_rss_bytes() as f64 / 1e6,
-        crate::bench::process_cpu_seconds() - cpu0
-    );
-    if model.prior_config().is_some() {
-        let prior_ns: f64 = profile
-            .nodes
-            .iter()
-            .filter(|n| is_prior_node(&n.name))
-            .map(|n| n.ns)
-            .sum();
-        let total = profile.total_ns();
-        let _ = writeln!(
-            s,
-            "prior branch (pm_mono, pm_smpl, ffm, dec_blocks_pc*, zero_convs*): {:.2} s of {:.2} s profiled = {:.1}%; whole / trunk-only = {:.3}",
-            prior_ns / 1e9,
-            total / 1e9,
-            100.0 * prior_ns / total.max(1.0),
-            total / (total - prior_ns).max(1.0)
-        );
-    }
-    if model.has_refine() {
-        // A refined pair = the global pass keeping its scene tokens + the refinement pass.
-        let ge = model.global_scene_executable(hw, hw)?;
-        let gp = ge.profile(&inputs)?;
-        let global = model.global_pass(&a, &b, priors.as_ref(), false)?;
-        let rinputs = huprior3r_model::RefineInputs {
-            img: [a.clone(), b.clone()],
-            priors: priors
-                .clone()
-                .ok_or_else(|| Error::Other("refinement needs priors".into()))?,
-            pts_point: [global.out.pts3d.clone(), global.out.pts3d_in_other_view.clone()],
-        };
-        let re = model.refine_executable(hw, hw)?;
-        let (_, _, named) = model.refine_inputs(&global, &rinputs)?;
-        let refs: Vec<(&str, &HostTensor)> = named.iter().map(|(n, t)| (n.as_str(), *t)).collect();
-        let t = Instant::now();
-        model.refine_pair(&global, &rinputs, false)?;
-        let refine_wall = t.elapsed().as_secs_f64();
-        let rp = re.profile(&refs)?;
-        let (gt, rt, plain) = (gp.total_ns(), rp.total_ns(), profile.total_ns());
-        let _ = writeln!(
-            s,
-            "refinement: global pass with scene tokens {:.2} s + refinement pass {:.2} s (wall {refine_wall:.2} s) = {:.2} s profiled; refined / unrefined pair = {:.3}",
-            gt / 1e9,
-            rt / 1e9,
-            (gt + rt) / 1e9,
-            (gt + rt) / plain.max(1.0)
-        );
-        let _ = writeln!(s, "refinement pass, slowest {top} nodes:\n{}", rp.table_top_nodes(top));
-    }
-    let _ = writeln!(
-        s,
-        "\nslowest {top} nodes ({}):\n{}",
-        profile.source,
-        profile.table_top_nodes(top)
-    );
-    let _ = writeln!(s, "by op:\n{}", profile.table_by_op());
-    Ok(s)
+    Ok(PairResult {
+        output,
+        views: [summary(a), summary(b)],
+        refined,
+        weights_dtype: model.dtype(),
+        timings: PairTimings {
+            images_ms: 0.0,
+            compile_ms,
+            forward_ms,
+            launches,
+        },
+    })
 }

@@ -56,7 +56,7 @@ pub fn preprocess_rgb(img: &RgbImage, size: usize) -> Result<Preprocessed> {
     preprocess_named(img, size, "image")
 }
 
-fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preprocessed> {
+pub(crate) fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preprocessed> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     if size < 16 {
         return Err(input_err(

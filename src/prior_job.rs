@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::depth_io::load_depth;
-use crate::error::{Error, Result};
+use crate::error::{to_json, Error, Result};
 use crate::outputs::{write_all_atomically, write_npy, FileWriter};
 use huprior3r_core::HostTensor;
 use huprior3r_geometry::prior::{
@@ -14,20 +14,23 @@ use huprior3r_geometry::prior::{
 /// Align3R's focal for Depth Anything V2 depths, used when no focal is given (huprior3r.md §2).
 pub const DEFAULT_FOCAL: f64 = 200.0;
 
-/// How depth files are read and aligned.
-#[derive(Clone, Debug)]
+/// How depth files are read and aligned. `Default`: NPY values as stored, no resizing, the
+/// default RANSAC (1000 iterations, τ = 0.001, seed 0).
+#[derive(Clone, Debug, Default)]
 pub struct PriorOptions {
     /// Multiplier for PNG depth values (required for PNG) and NPY values (default 1).
     pub depth_scale: Option<f64>,
     /// Resize depth maps of another size than their image with bilinear interpolation instead
     /// of failing.
     pub resize_priors: bool,
+    /// The RANSAC scale-and-shift fit of the mono depth to the SMPL depth.
     pub ransac: RansacParams,
 }
 
 /// The prior files of one view.
 #[derive(Clone, Debug)]
 pub struct ViewPriorFiles {
+    /// The mono depth map (`.npy`, or a 16-bit PNG with a depth scale).
     pub mono: PathBuf,
     /// `None`: no human prior (an all-zero SMPL depth: no body, S = 1, B = 0).
     pub smpl: Option<PathBuf>,
@@ -39,12 +42,19 @@ pub struct ViewPriorFiles {
 pub struct ViewPrior {
     /// The SMPL depth at the image's resolution (0 = no body): the refinement mask.
     pub d_smpl: HostTensor,
+    /// The mono depth after the scale-and-shift fit, at the image's resolution.
     pub aligned: HostTensor,
+    /// The mono prior's point map at the image's resolution, `[H0, W0, 3]`.
     pub pts_mono: HostTensor,
+    /// The SMPL prior's point map at the image's resolution, `[H0, W0, 3]`.
     pub pts_smpl: HostTensor,
+    /// The mono point map resized to the network, `[H, W, 3]`.
     pub pts_mono_net: HostTensor,
+    /// The SMPL point map resized to the network, `[H, W, 3]`.
     pub pts_smpl_net: HostTensor,
+    /// The fit, the focal and any resizing.
     pub report: PriorReport,
+    /// Whether the focal was [`DEFAULT_FOCAL`] because none was given.
     pub focal_defaulted: bool,
 }
 
@@ -141,7 +151,7 @@ pub fn run_prior_job(
     let mut rep = report_json(&vp.report, vp.focal_defaulted);
     rep["image"] = serde_json::json!(image.display().to_string());
     rep["network_hw"] = serde_json::json!([img.true_shape.0, img.true_shape.1]);
-    let json = serde_json::to_string_pretty(&rep).map_err(|e| Error::Other(e.to_string()))?;
+    let json = to_json("prior.json", &rep)?;
     let files: Vec<(String, FileWriter)> = vec![
         (
             "aligned_depth.npy".into(),
@@ -159,12 +169,7 @@ pub fn run_prior_job(
         ),
         (
             "prior.json".into(),
-            Box::new(move |p: &Path| {
-                std::fs::write(p, json.as_bytes()).map_err(|e| Error::Io {
-                    path: p.display().to_string(),
-                    source: e,
-                })
-            }),
+            Box::new(move |p: &Path| std::fs::write(p, json.as_bytes()).map_err(|e| Error::io(p, e))),
         ),
     ];
     write_all_atomically(out, files)?;

@@ -20,14 +20,15 @@ use std::cmp::Ordering;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::error::{Error, Result};
+use crate::error::{to_json, Error, Result};
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use huprior3r_core::HostTensor;
-use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, PairGraph, PairPrediction};
+use crate::pair::prediction;
+use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, PairGraph};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
 use huprior3r_model::{Network, PairPriors};
 
@@ -38,30 +39,182 @@ pub const DEPTH_PNG_SCALE: f64 = 0.001;
 /// `{ "<stem>": focal, … }` (a frame without an entry uses the default focal).
 #[derive(Clone, Debug)]
 pub struct FramePriors {
+    /// The folder of mono depths.
     pub mono_dir: PathBuf,
+    /// The folder of SMPL depths; `None`: no human prior.
     pub smpl_dir: Option<PathBuf>,
+    /// The JSON object of SMPL focals; `None`: [`crate::DEFAULT_FOCAL`] for every frame.
     pub focals: Option<PathBuf>,
+    /// How the depth files are read and aligned.
     pub opts: PriorOptions,
 }
 
+impl FramePriors {
+    /// Mono depths from `mono_dir`, no SMPL depths, default focals and options.
+    pub fn new(mono_dir: impl Into<PathBuf>) -> FramePriors {
+        FramePriors {
+            mono_dir: mono_dir.into(),
+            smpl_dir: None,
+            focals: None,
+            opts: PriorOptions::default(),
+        }
+    }
+}
+
+/// What to reconstruct and how. [`ReconstructOptions::new`] gives the CLI's defaults; set fields
+/// or use the builder methods.
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub struct ReconstructOptions {
     /// A folder of frames, or a video file (decoded with `ffmpeg` into `OUT/video_frames`).
     pub frames: PathBuf,
     /// Explicit frame files (used instead of listing `frames`; stride and max-frames still apply).
     pub frame_list: Option<Vec<PathBuf>>,
+    /// The output folder (created; its `cache/` makes a re-run resume).
     pub out: PathBuf,
     /// Pair graph (pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
     pub graph: String,
+    /// Every `stride`-th frame.
     pub stride: usize,
+    /// At most this many frames (after the stride).
     pub max_frames: Option<usize>,
+    /// Preprocessing size; `None`: the model's `img_size`.
     pub image_size: Option<usize>,
+    /// Per-frame depth priors (required exactly when the model has a prior branch).
     pub priors: Option<FramePriors>,
+    /// The global alignment's options.
     pub align: AlignOptions,
+    /// No progress bars.
     pub quiet: bool,
     /// Uncached pairs run together as one batched graph ([`Network::pairs_batched`]), ≥ 1; only
     /// one batch of predictions is held at a time. The results do not depend on it.
     pub batch_size: usize,
+}
+
+impl ReconstructOptions {
+    /// The frames of `frames` (a folder or a video) into `out`, with the CLI's defaults: pair graph
+    /// `swinstride-5-noncyclic`, every frame, the model's image size, no priors, the default
+    /// alignment, progress bars, batch size 1.
+    pub fn new(frames: impl Into<PathBuf>, out: impl Into<PathBuf>) -> ReconstructOptions {
+        ReconstructOptions {
+            frames: frames.into(),
+            frame_list: None,
+            out: out.into(),
+            graph: "swinstride-5-noncyclic".into(),
+            stride: 1,
+            max_frames: None,
+            image_size: None,
+            priors: None,
+            align: AlignOptions::default(),
+            quiet: false,
+            batch_size: 1,
+        }
+    }
+    /// Sets [`ReconstructOptions::graph`].
+    pub fn graph(mut self, graph: impl Into<String>) -> Self {
+        self.graph = graph.into();
+        self
+    }
+    /// Sets [`ReconstructOptions::image_size`].
+    pub fn image_size(mut self, size: usize) -> Self {
+        self.image_size = Some(size);
+        self
+    }
+    /// Sets [`ReconstructOptions::priors`].
+    pub fn priors(mut self, priors: FramePriors) -> Self {
+        self.priors = Some(priors);
+        self
+    }
+    /// Sets [`ReconstructOptions::align`].
+    pub fn align(mut self, align: AlignOptions) -> Self {
+        self.align = align;
+        self
+    }
+    /// Sets [`ReconstructOptions::quiet`].
+    pub fn quiet(mut self, quiet: bool) -> Self {
+        self.quiet = quiet;
+        self
+    }
+    /// Sets [`ReconstructOptions::batch_size`].
+    pub fn batch_size(mut self, n: usize) -> Self {
+        self.batch_size = n;
+        self
+    }
+}
+
+/// A coloured point of a cloud: world position and RGB.
+pub type CloudPoint = ([f32; 3], [u8; 3]);
+
+/// Wall-clock seconds of a reconstruction's phases.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ReconstructTimings {
+    /// Pairwise predictions (cache reads included).
+    pub inference_s: f64,
+    /// The global alignment.
+    pub alignment_s: f64,
+    /// Writing the outputs.
+    pub output_s: f64,
+    /// Everything, image reading and priors included.
+    pub total_s: f64,
+}
+
+/// A finished reconstruction: per-frame results (frame k = the k-th frame after sort, stride and
+/// max-frames), how it ran, and what it wrote.
+#[derive(Clone, Debug)]
+#[non_exhaustive]
+pub struct Reconstruction {
+    /// The frame files.
+    pub frames: Vec<PathBuf>,
+    /// `(H, W)` at network resolution (every result map's size).
+    pub network_hw: (usize, usize),
+    /// Directed pairs of the pair graph.
+    pub pairs: usize,
+    /// Pairs run through the network.
+    pub pairs_computed: usize,
+    /// Pairs read from `OUT/cache`.
+    pub pairs_cached: usize,
+    /// Depth maps `[H, W]`, alignment units.
+    pub depths: Vec<HostTensor>,
+    /// The alignment's per-pixel confidence `[H, W]`.
+    pub confidences: Vec<HostTensor>,
+    /// Camera-to-world, OpenCV camera axes, row-major 4×4.
+    pub poses_c2w: Vec<[[f64; 4]; 4]>,
+    /// Intrinsics K at network resolution.
+    pub intrinsics: Vec<[[f64; 3]; 3]>,
+    /// Per frame, the world points whose confidence exceeds the alignment's threshold.
+    pub clouds: Vec<Vec<CloudPoint>>,
+    /// The alignment's loss at its initialisation and after its last iteration.
+    pub loss: (f64, f64),
+    /// Where the time went.
+    pub timings: ReconstructTimings,
+    /// Peak resident set of the process at the end, bytes.
+    pub peak_rss_bytes: u64,
+    /// The output folder.
+    pub out: PathBuf,
+    /// The files written into it (the pair cache aside).
+    pub files: Vec<PathBuf>,
+}
+
+impl Reconstruction {
+    /// The console summary: sizes, pair counts, timings, memory, and where the results are.
+    pub fn summary(&self) -> String {
+        let (h, w) = self.network_hw;
+        let n = self.frames.len();
+        let t = &self.timings;
+        format!(
+            "{n} frames {w}×{h}, {} pairs ({} computed, {} cached): inference {:.2} s, alignment {:.2} s, output {:.2} s, total {:.2} s ({:.3} s per frame), peak RSS {:.1} MB\nwrote {}",
+            self.pairs,
+            self.pairs_computed,
+            self.pairs_cached,
+            t.inference_s,
+            t.alignment_s,
+            t.output_s,
+            t.total_s,
+            t.total_s / n as f64,
+            self.peak_rss_bytes as f64 / 1e6,
+            self.out.display()
+        )
+    }
 }
 
 /// Natural order: digit runs compare as numbers (`f2` < `f10`).
@@ -209,10 +362,6 @@ fn cache_name(i: usize, j: usize) -> String {
 /// and confidence.
 type Prediction = [HostTensor; 4];
 
-fn to_pts(t: &HostTensor) -> Vec<[f32; 3]> {
-    t.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
-}
-
 /// A binary PLY of coloured points.
 fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])]) -> Result<()> {
     let mut b = format!(
@@ -247,13 +396,33 @@ fn progress_bar(quiet: bool, len: usize, what: &str) -> Result<indicatif::Progre
         indicatif::ProgressStyle::with_template(&format!(
             "{what:>5} {{bar:30}} {{pos}}/{{len}} {{msg}} [{{elapsed_precise}} < {{eta}}]"
         ))
-        .map_err(|e| Error::Other(e.to_string()))?,
+        .map_err(|e| Error::input("progress bar template", e.to_string()))?,
     );
     Ok(bar)
 }
 
-/// Runs the whole job; returns the console summary.
-pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<String> {
+/// Runs the whole job: reads each frame once, builds the priors once per frame, runs (or reads
+/// from the cache) every pair, aligns, writes the outputs into `opts.out` and returns them.
+///
+/// ```
+/// # fn main() -> huprior3r::Result<()> {
+/// use huprior3r::reconstruct::{reconstruct, ReconstructOptions};
+/// use huprior3r::{Device, DeviceOptions, LoadOptions, Network};
+/// let fx = std::path::Path::new("tests/fixtures/dust3r_tiny_linear");
+/// let model = Network::load(&Device::new(&DeviceOptions::default())?, fx, LoadOptions::default())?;
+/// let out = std::env::temp_dir().join(format!("huprior3r-doc-reconstruct-{}", std::process::id()));
+/// let mut opts = ReconstructOptions::new(fx, &out).graph("complete").image_size(64).quiet(true);
+/// opts.frame_list = Some(vec![fx.join("imgA.png"), fx.join("imgB.png")]);
+/// opts.align.iters = 5;
+/// let r = reconstruct(&model, &opts)?;
+/// assert_eq!(r.depths.len(), 2);
+/// assert_eq!(r.poses_c2w.len(), 2);
+/// println!("{}", r.summary());
+/// # std::fs::remove_dir_all(&out).ok();
+/// # Ok(())
+/// # }
+/// ```
+pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconstruction> {
     let t0 = Instant::now();
     if opts.batch_size == 0 {
         return Err(Error::Input {
@@ -433,16 +602,7 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<String>
             }
         }
         for ((i, j), [p1, c1, p2, c2]) in ready {
-            aligner.add_pair(&PairPrediction {
-                i,
-                j,
-                h,
-                w,
-                pts_i: to_pts(&p1),
-                conf_i: c1.data,
-                pts_j: to_pts(&p2),
-                conf_j: c2.data,
-            })?;
+            aligner.add_pair(&prediction(i, j, &p1, c1.data, &p2, c2.data))?;
             added += 1;
             bar.set_position(added);
             bar.set_message(format!("{computed} computed, {cached} cached"));
@@ -525,9 +685,9 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<String>
                     })
                     .collect();
                 let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, px)
-                    .ok_or_else(|| Error::Other("depth PNG buffer".into()))?;
+                    .ok_or_else(|| Error::output(p, "depth PNG buffer size mismatch"))?;
                 img.save_with_format(p, image::ImageFormat::Png)
-                    .map_err(|e| Error::Other(format!("{}: {e}", p.display())))
+                    .map_err(|e| Error::output(p, e))
             }),
         ));
         files.push((
@@ -552,7 +712,7 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<String>
     files.push(("poses_tum.txt".into(), text(tum)));
     files.push((
         "intrinsics.json".into(),
-        text(serde_json::to_string_pretty(&intr).map_err(|e| Error::Other(e.to_string()))?),
+        text(to_json("intrinsics.json", &intr)?),
     ));
     let fused_ref = &fused;
     files.push(("fused.ply".into(), Box::new(move |p: &Path| write_ply(p, fused_ref))));
@@ -582,16 +742,34 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<String>
     });
     files.push((
         "summary.json".into(),
-        text(serde_json::to_string_pretty(&summary).map_err(|e| Error::Other(e.to_string()))?),
+        text(to_json("summary.json", &summary)?),
     ));
+    let names: Vec<PathBuf> = files.iter().map(|(name, _)| opts.out.join(name)).collect();
     write_all_atomically(&opts.out, files)?;
     let io_s = t_io.elapsed().as_secs_f64();
     let total = t0.elapsed().as_secs_f64();
-    Ok(format!(
-        "{n} frames {w}×{h}, {} pairs ({computed} computed, {cached} cached): inference {inference_s:.2} s, alignment {align_s:.2} s, output {io_s:.2} s, total {total:.2} s ({:.3} s per frame), peak RSS {:.1} MB\nwrote {}",
-        pairs.len(),
-        total / n as f64,
-        crate::pair::peak_rss_bytes() as f64 / 1e6,
-        opts.out.display()
-    ))
+    let poses_c2w = al.poses_c2w.clone();
+    let intrinsics = (0..n).map(|k| al.intrinsics(k)).collect();
+    Ok(Reconstruction {
+        frames,
+        network_hw: (h, w),
+        pairs: pairs.len(),
+        pairs_computed: computed,
+        pairs_cached: cached,
+        depths,
+        confidences: confs,
+        poses_c2w,
+        intrinsics,
+        clouds,
+        loss: (al.init_loss, al.loss_history.last().copied().unwrap_or(al.init_loss)),
+        timings: ReconstructTimings {
+            inference_s,
+            alignment_s: align_s,
+            output_s: io_s,
+            total_s: total,
+        },
+        peak_rss_bytes: crate::pair::peak_rss_bytes(),
+        out: opts.out.clone(),
+        files: names,
+    })
 }

@@ -99,7 +99,7 @@ fn refused_cases_name_the_file_and_the_reason() {
             ),
             Err(e) => {
                 let msg = e.to_string();
-                assert!(matches!(e, huprior3r::error::Error::Input { .. }), "{file}: {msg}");
+                assert!(matches!(e, huprior3r::Error::Input { .. }), "{file}: {msg}");
                 assert!(msg.contains(&name), "{file}: error does not name the file: {msg}");
                 assert!(msg.contains(reason), "{file}: error lacks {reason:?}: {msg}");
             }

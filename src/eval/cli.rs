@@ -132,7 +132,7 @@ pub enum EvalCmd {
 }
 
 fn other(m: impl Into<String>) -> Error {
-    Error::Other(m.into())
+    Error::Eval(m.into())
 }
 
 fn write_json(path: &PathBuf, v: &Value) -> Result<()> {
@@ -405,7 +405,7 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
                     .collect();
                 std::fs::write(
                     j,
-                    serde_json::to_string_pretty(&v).map_err(|e| crate::Error::Other(e.to_string()))?,
+                    serde_json::to_string_pretty(&v).map_err(|e| crate::Error::Eval(e.to_string()))?,
                 )
                 .map_err(|e| crate::Error::Io {
                     path: j.display().to_string(),

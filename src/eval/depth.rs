@@ -30,7 +30,7 @@ impl Align {
             "monst3r" | "lad2" => Align::Monst3r,
             "none" => Align::None,
             _ => {
-                return Err(Error::Other(format!(
+                return Err(Error::Eval(format!(
                     "unknown alignment `{s}` (want median, lstsq, l1, monst3r or none)"
                 )))
             }
@@ -104,10 +104,10 @@ pub fn lower_median(v: &[f64]) -> Option<f64> {
 
 /// Median scale s = median(gt)/median(pred) (torch's lower median).
 pub fn align_median(pred: &[f64], gt: &[f64]) -> Result<f64> {
-    let mp = lower_median(pred).ok_or_else(|| Error::Other("no valid pixel".into()))?;
-    let mg = lower_median(gt).ok_or_else(|| Error::Other("no valid pixel".into()))?;
+    let mp = lower_median(pred).ok_or_else(|| Error::Eval("no valid pixel".into()))?;
+    let mg = lower_median(gt).ok_or_else(|| Error::Eval("no valid pixel".into()))?;
     if mp == 0.0 || !mp.is_finite() {
-        return Err(Error::Other(format!(
+        return Err(Error::Eval(format!(
             "median of the prediction over the valid pixels is {mp}: median scaling undefined"
         )));
     }
@@ -125,7 +125,7 @@ pub fn align_lstsq(x: &[f64], y: &[f64]) -> Result<(f64, f64)> {
         sxy += (a - mx) * (b - my);
     }
     if sxx <= 0.0 || !sxx.is_finite() {
-        return Err(Error::Other(
+        return Err(Error::Eval(
             "prediction is constant over the valid pixels: least-squares scale & shift undefined".into(),
         ));
     }
@@ -161,11 +161,11 @@ fn weighted_median(items: &mut [(f64, f64)]) -> f64 {
 pub fn align_l1(x: &[f64], y: &[f64]) -> Result<(f64, f64)> {
     let n = x.len();
     if n == 0 {
-        return Err(Error::Other("no valid pixel".into()));
+        return Err(Error::Eval("no valid pixel".into()));
     }
     let x0 = x[0];
     if x.iter().all(|&v| v == x0) {
-        return Err(Error::Other(
+        return Err(Error::Eval(
             "prediction is constant over the valid pixels: L1 scale & shift undefined".into(),
         ));
     }
@@ -298,7 +298,7 @@ pub fn align_lad2(x: &[f32], y: &[f64], s_init: f32, f32_loss: bool) -> (f32, f3
 /// Evaluate one sequence: `pred` and `gt` are [T, H, W] stacks of the same shape (resize first).
 pub fn evaluate_sequence(pred: &[f32], gt: &[f32], opts: &DepthOptions) -> Result<DepthMetrics> {
     if pred.len() != gt.len() {
-        return Err(Error::Other(format!(
+        return Err(Error::Eval(format!(
             "prediction has {} values but ground truth {}: resize to the ground-truth resolution first",
             pred.len(),
             gt.len()
@@ -310,7 +310,7 @@ pub fn evaluate_sequence(pred: &[f32], gt: &[f32], opts: &DepthOptions) -> Resul
         let b = b as f64;
         if b > opts.min_depth && opts.max_depth.is_none_or(|m| b < m) && b.is_finite() {
             if !a.is_finite() {
-                return Err(Error::Other(format!(
+                return Err(Error::Eval(format!(
                     "prediction has a non-finite value ({a}) at a valid ground-truth pixel"
                 )));
             }
@@ -319,7 +319,7 @@ pub fn evaluate_sequence(pred: &[f32], gt: &[f32], opts: &DepthOptions) -> Resul
         }
     }
     if g.is_empty() {
-        return Err(Error::Other(format!(
+        return Err(Error::Eval(format!(
             "ground truth has no valid pixel ({} < gt < {})",
             opts.min_depth,
             opts.max_depth.map(|m| m.to_string()).unwrap_or("inf".into())
@@ -378,7 +378,7 @@ pub fn evaluate_sequence(pred: &[f32], gt: &[f32], opts: &DepthOptions) -> Resul
 pub fn weighted_average(seqs: &[DepthMetrics]) -> Result<DepthMetrics> {
     let w: u64 = seqs.iter().map(|m| m.valid_pixels).sum();
     if w == 0 {
-        return Err(Error::Other("no sequence with a valid pixel to average".into()));
+        return Err(Error::Eval("no sequence with a valid pixel to average".into()));
     }
     let avg = |f: fn(&DepthMetrics) -> f64| seqs.iter().map(|m| f(m) * m.valid_pixels as f64).sum::<f64>() / w as f64;
     Ok(DepthMetrics {

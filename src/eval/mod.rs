@@ -186,7 +186,7 @@ pub fn protocols() -> Vec<Protocol> {
 
 pub fn protocol(name: &str) -> Result<Protocol> {
     protocols().into_iter().find(|p| p.name == name).ok_or_else(|| {
-        Error::Other(format!(
+        Error::Eval(format!(
             "unknown protocol `{name}` (known: {})",
             protocols().iter().map(|p| p.name).collect::<Vec<_>>().join(", ")
         ))
@@ -218,7 +218,7 @@ fn looks_like_sequence(format: Format, dir: &Path) -> bool {
 /// overrides the protocol's list. A listed sequence that is missing is an error.
 pub fn find_sequences(p: &Protocol, root: &Path, only: &[String]) -> Result<Vec<SeqRef>> {
     if !root.is_dir() {
-        return Err(Error::Other(format!("{}: not a folder", root.display())));
+        return Err(Error::Eval(format!("{}: not a folder", root.display())));
     }
     if p.format != Format::Bedlam && looks_like_sequence(p.format, root) {
         let name = root
@@ -254,7 +254,7 @@ pub fn find_sequences(p: &Protocol, root: &Path, only: &[String]) -> Result<Vec<
         v
     };
     if names.is_empty() {
-        return Err(Error::Other(format!(
+        return Err(Error::Eval(format!(
             "{}: no {:?} sequence found",
             root.display(),
             p.format
@@ -264,7 +264,7 @@ pub fn find_sequences(p: &Protocol, root: &Path, only: &[String]) -> Result<Vec<
     for n in names {
         if p.format == Format::Bedlam {
             if !root.join("depth").join(&n).is_dir() {
-                return Err(Error::Other(format!("{}: no depth/{n}", root.display())));
+                return Err(Error::Eval(format!("{}: no depth/{n}", root.display())));
             }
             out.push(SeqRef {
                 name: n,
@@ -274,7 +274,7 @@ pub fn find_sequences(p: &Protocol, root: &Path, only: &[String]) -> Result<Vec<
         }
         let cands = [root.join(format!("{}{n}", p.dir_prefix)), root.join(&n)];
         let dir = cands.iter().find(|d| d.is_dir()).ok_or_else(|| {
-            Error::Other(format!(
+            Error::Eval(format!(
                 "sequence `{n}` not found under {} (looked for {})",
                 root.display(),
                 cands[0].display()
@@ -305,10 +305,10 @@ pub fn read_gt_poses(format: Format, s: &SeqRef, sel: PoseSel) -> Result<pose::T
         (Format::Tum | Format::Bonn, PoseSel::Frames(f)) => readers::read_tum_pose_gt(&s.dir, TumPoseSel::Lines(f)),
         (Format::GtaIm, PoseSel::Frames(f)) => readers::read_gta_poses(&s.dir, f),
         (Format::Bedlam, PoseSel::Frames(f)) => readers::read_bedlam_poses(&s.dir, &s.name, f),
-        (Format::Behave, _) => Err(Error::Other(
+        (Format::Behave, _) => Err(Error::Eval(
             "BEHAVE cameras are static: camera-pose metrics are undefined (Umeyama is degenerate)".into(),
         )),
-        (f, s) => Err(Error::Other(format!("pose selection {s:?} does not apply to {f:?}"))),
+        (f, s) => Err(Error::Eval(format!("pose selection {s:?} does not apply to {f:?}"))),
     }
 }
 
@@ -316,7 +316,7 @@ pub fn read_gt_poses(format: Format, s: &SeqRef, sel: PoseSel) -> Result<pose::T
 /// Different frame counts are an error.
 pub fn evaluate_depth_stacks(pred: &DepthStack, gt: &DepthStack, opts: &DepthOptions) -> Result<DepthMetrics> {
     if pred.t != gt.t {
-        return Err(Error::Other(format!(
+        return Err(Error::Eval(format!(
             "prediction has {} frames but the ground truth {}",
             pred.t, gt.t
         )));
@@ -347,7 +347,7 @@ pub fn find_prediction(pred_root: &Path, s: &SeqRef, single: bool) -> Result<Pat
     if single || pred_root.is_file() {
         return Ok(pred_root.to_path_buf());
     }
-    Err(Error::Other(format!(
+    Err(Error::Eval(format!(
         "no prediction for sequence `{}` under {} (looked for {}/, {}.npy)",
         s.name,
         pred_root.display(),

@@ -10,7 +10,10 @@ use crate::{Error, Result};
 pub use crate::npy::{parse_npy, read_npy, NpyArray};
 
 fn bad(what: &str, msg: impl std::fmt::Display) -> Error {
-    Error::Other(format!("{what}: {msg}"))
+    Error::Format {
+        path: what.to_string(),
+        msg: msg.to_string(),
+    }
 }
 
 /// Write a C-order `<f4` NPY of `shape` (used by tests and by `eval` outputs).

@@ -19,7 +19,7 @@ pub struct Trajectory {
 }
 
 fn err(msg: impl Into<String>) -> Error {
-    Error::Other(msg.into())
+    Error::Eval(msg.into())
 }
 
 /// Build a 4×4 pose from a rotation and a translation.

@@ -11,7 +11,7 @@ use super::pose::{associate_unique, pose, Trajectory};
 use crate::{Error, Result};
 
 fn err(msg: impl Into<String>) -> Error {
-    Error::Other(msg.into())
+    Error::Eval(msg.into())
 }
 
 fn io(path: &Path, e: std::io::Error) -> Error {

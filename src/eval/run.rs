@@ -43,14 +43,14 @@ pub struct SeqScore {
 pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
     let p = protocol(&opts.protocol)?;
     if !matches!(p.format, Format::Tum | Format::Bonn) {
-        return Err(Error::Other(format!(
+        return Err(Error::Eval(format!(
             "eval run supports the TUM RGB-D / Bonn layouts; protocol `{}` is {:?}",
             p.name, p.format
         )));
     }
     let (sel, depth_opts) = p
         .depth
-        .ok_or_else(|| Error::Other(format!("protocol `{}` has no depth part", p.name)))?;
+        .ok_or_else(|| Error::Eval(format!("protocol `{}` has no depth part", p.name)))?;
     let sel = FrameSel {
         max: match (sel.max, opts.max_frames) {
             (Some(a), Some(b)) => Some(a.min(b)),
@@ -97,7 +97,7 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
         let pred = DepthStack::from_frames(frames)?;
         let gt = read_gt_depth(p.format, &s, sel, &ReaderOptions::default())?;
         let depth =
-            evaluate_depth_stacks(&pred, &gt, &depth_opts).map_err(|e| Error::Other(format!("{}: {e}", s.name)))?;
+            evaluate_depth_stacks(&pred, &gt, &depth_opts).map_err(|e| Error::Eval(format!("{}: {e}", s.name)))?;
         let est = read_tum(&out.join("poses_tum.txt"))?;
         let stamps: Vec<f64> = rgb
             .iter()
@@ -110,7 +110,7 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
         };
         let gtp = read_tum(&s.dir.join("groundtruth.txt"))?;
         let pose = evaluate_poses(&gtp, &est, &PoseOptions::default())
-            .map_err(|e| Error::Other(format!("{}: {e}", s.name)))?;
+            .map_err(|e| Error::Eval(format!("{}: {e}", s.name)))?;
         // Trajectory plot: estimate after alignment vs ground truth.
         let svg = out.join("trajectory.svg");
         let plot = super::plot::trajectory_svg(&pose.gt, &pose.aligned_est, &s.name);
