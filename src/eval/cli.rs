@@ -1,5 +1,8 @@
 //! `huprior3r eval depth|pose|gt-traj` command lines.
 
+// The argument docs are clap's `--help` text, written for the terminal, not as rustdoc markdown.
+#![allow(rustdoc::broken_intra_doc_links, rustdoc::invalid_html_tags)]
+
 use std::fmt::Write as _;
 use std::fs;
 use std::path::PathBuf;

@@ -230,7 +230,7 @@ pub enum TumPoseSel {
     /// Lines of groundtruth.txt by index (MonST3R Bonn, Align3R).
     Lines(FrameSel),
     /// Associate rgb.txt ↔ groundtruth.txt (greedy unique, max_diff) and select the matched frames
-    /// by index (MonST3R TUM: 0.02 s, [::3][:90]). Stamps are the rgb timestamps.
+    /// by index (MonST3R TUM: 0.02 s, `[::3][:90]`). Stamps are the rgb timestamps.
     Associated { max_diff: f64, sel: FrameSel },
 }
 
@@ -343,8 +343,8 @@ pub fn read_gta_depth(seq: &Path, sel: FrameSel, o: &ReaderOptions) -> Result<De
     DepthStack::from_frames(frames)
 }
 
-/// GTA-IM camera-to-world poses from `info_frames.npz` `world2cam_trans` [N,4,4] (row-vector
-/// convention): c2w = inv(world2cam_trans[i])ᵀ. Stamps are frame indices.
+/// GTA-IM camera-to-world poses from `info_frames.npz` `world2cam_trans` `[N,4,4]` (row-vector
+/// convention): c2w = `inv(world2cam_trans[i])ᵀ`. Stamps are frame indices.
 pub fn read_gta_poses(seq: &Path, sel: FrameSel) -> Result<Trajectory> {
     let a = read_npz_member(&seq.join("info_frames.npz"), "world2cam_trans")?;
     if a.shape.len() != 3 || a.shape[1] != 4 || a.shape[2] != 4 {
@@ -388,7 +388,7 @@ pub fn read_behave_depth(seq: &Path, sel: FrameSel, o: &ReaderOptions) -> Result
 }
 
 /// BEDLAM depth: `<scene>/depth/<seq>/*_depth.npy` (EXR is not decoded here: convert it to .npy,
-/// [H,W] float), × `bedlam_depth_scale` to metres.
+/// `[H,W]` float), × `bedlam_depth_scale` to metres.
 pub fn read_bedlam_depth(scene: &Path, seq: &str, sel: FrameSel, o: &ReaderOptions) -> Result<DepthStack> {
     let dir = scene.join("depth").join(seq);
     let files = sorted_files(&dir, |n| n.ends_with("_depth.npy"))?;
@@ -423,7 +423,7 @@ pub fn read_bedlam_depth(scene: &Path, seq: &str, sel: FrameSel, o: &ReaderOptio
 }
 
 /// BEDLAM Unreal → OpenCV camera-to-world from one camera-CSV row (CUT3R's preprocess_bedlam):
-/// R_u = R_roll·R_pitch·R_yaw (yaw left-handed), R_cv = C·R_u·Cᵀ with C = [[0,1,0],[0,0,−1],[1,0,0]],
+/// R_u = R_roll·R_pitch·R_yaw (yaw left-handed), R_cv = C·R_u·Cᵀ with C = `[[0,1,0],[0,0,−1],[1,0,0]]`,
 /// t_cv = (y, −z, x)/100; w2c = [R_cv | −R_cv·t_cv], so c2w = [R_cvᵀ | t_cv].
 pub fn bedlam_c2w(x: f64, y: f64, z: f64, yaw: f64, pitch: f64, roll: f64) -> Matrix4<f64> {
     let (yw, p, r) = (yaw.to_radians(), pitch.to_radians(), roll.to_radians());
@@ -500,8 +500,8 @@ pub fn read_bedlam_poses(scene: &Path, seq: &str, sel: FrameSel) -> Result<Traje
     Ok(tr.reduce_to_ids(&ids))
 }
 
-/// A prediction: a folder of per-frame `.npy` maps (MonST3R `frame_%04d.npy`, sorted by name; [H,W]
-/// or [1,H,W]) or one `.npy` stack [T,H,W].
+/// A prediction: a folder of per-frame `.npy` maps (MonST3R `frame_%04d.npy`, sorted by name; `[H,W]`
+/// or `[1,H,W]`) or one `.npy` stack `[T,H,W]`.
 pub fn read_prediction(path: &Path) -> Result<DepthStack> {
     if path.is_file() {
         return read_npy_stack(path);
@@ -529,7 +529,7 @@ pub fn read_prediction(path: &Path) -> Result<DepthStack> {
     DepthStack::from_frames(frames)
 }
 
-/// A [T,H,W] (or [H,W]) `.npy` stack.
+/// A `[T,H,W]` (or `[H,W]`) `.npy` stack.
 pub fn read_npy_stack(path: &Path) -> Result<DepthStack> {
     let a = read_npy(path)?;
     let (t, h, w) = match a.shape[..] {
