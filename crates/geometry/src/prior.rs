@@ -79,7 +79,9 @@ impl Fallback {
 /// Result of [`fit_scale_shift`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fit {
+    /// Scale S of `d_smpl ≈ S·d_mono + B`.
     pub s: f64,
+    /// Shift B.
     pub b: f64,
     /// `#{|y − S·x − B| ≤ tau}/n_valid` under the final model; 0 when `n_valid = 0`.
     pub inlier_ratio: f64,
@@ -87,6 +89,7 @@ pub struct Fit {
     pub n_valid: usize,
     /// Mask pixels (`d_smpl > 0`) ignored because a depth is NaN, ±inf or ≤ 0.
     pub n_invalid: usize,
+    /// Which fallback, if any, produced the model.
     pub fallback: Fallback,
     /// The winning sample iteration, `None` for the fallbacks that have no winner.
     pub best_iter: Option<usize>,
@@ -109,13 +112,16 @@ pub fn report_line(fit: &Fit) -> String {
 /// that had to be resized to `H0 × W0` first.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PriorReport {
+    /// The RANSAC fit.
     pub fit: Fit,
+    /// The focal used to unproject, in pixels.
     pub focal: f64,
     /// `(H, W)` of the mono depth map before [`resize_bilinear_map`], if it was resized.
     pub mono_resized_from: Option<(usize, usize)>,
 }
 
 impl PriorReport {
+    /// The report line (see [`report_line`]), plus the resize note.
     pub fn line(&self) -> String {
         let mut s = format!("{} focal={}", report_line(&self.fit), self.focal);
         if let Some((h, w)) = self.mono_resized_from {
@@ -557,7 +563,9 @@ pub struct HybridPrior {
     pub pts_mono: HostTensor,
     /// `[H0, W0, 3]`: the unprojected SMPL map, normalised with the mono min/max, zero outside the mask.
     pub pts_smpl: HostTensor,
+    /// The RANSAC fit of the SMPL depth to the mono depth.
     pub fit: Fit,
+    /// The focal used to unproject, in pixels.
     pub focal: f64,
 }
 

@@ -6,18 +6,24 @@
 use huprior3r_core::Rng;
 use nalgebra::{DMatrix, Matrix3, Matrix6, Vector3, Vector6};
 
+/// A row-major 3×3 matrix.
 pub type Mat3 = [[f64; 3]; 3];
+/// A 3-vector.
 pub type Vec3 = [f64; 3];
 
 /// A similarity: `y = s·R·x + t`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sim3 {
+    /// Scale.
     pub s: f64,
+    /// Rotation.
     pub r: Mat3,
+    /// Translation.
     pub t: Vec3,
 }
 
 impl Sim3 {
+    /// Scale 1, no rotation, no translation.
     pub fn identity() -> Self {
         Sim3 {
             s: 1.0,
@@ -25,6 +31,7 @@ impl Sim3 {
             t: [0.0; 3],
         }
     }
+    /// `s·R·x + t`.
     pub fn apply(&self, x: Vec3) -> Vec3 {
         let y = mat_vec(&self.r, x);
         [
@@ -37,6 +44,7 @@ impl Sim3 {
 
 pub const IDENTITY: Mat3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
+/// `m·x`.
 pub fn mat_vec(m: &Mat3, x: Vec3) -> Vec3 {
     [
         m[0][0] * x[0] + m[0][1] * x[1] + m[0][2] * x[2],
@@ -45,6 +53,7 @@ pub fn mat_vec(m: &Mat3, x: Vec3) -> Vec3 {
     ]
 }
 
+/// `a·b`.
 pub fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
     let mut c = [[0.0; 3]; 3];
     for i in 0..3 {
@@ -55,6 +64,7 @@ pub fn mat_mul(a: &Mat3, b: &Mat3) -> Mat3 {
     c
 }
 
+/// `aᵀ`.
 pub fn transpose(a: &Mat3) -> Mat3 {
     let mut c = [[0.0; 3]; 3];
     for i in 0..3 {
@@ -280,7 +290,9 @@ pub fn weiszfeld_focal(pts: &[[f32; 3]], h: usize, w: usize, pp: (f64, f64)) -> 
 /// A world-to-camera pose `x_c = R x_w + t`.
 #[derive(Clone, Copy, Debug)]
 pub struct W2c {
+    /// Rotation world → camera.
     pub r: Mat3,
+    /// Translation (the world origin in camera coordinates).
     pub t: Vec3,
 }
 
@@ -301,8 +313,11 @@ impl W2c {
 /// Pinhole intrinsics with square pixels.
 #[derive(Clone, Copy, Debug)]
 pub struct Pinhole {
+    /// Focal length, in pixels.
     pub f: f64,
+    /// Principal point x, in pixels.
     pub cx: f64,
+    /// Principal point y, in pixels.
     pub cy: f64,
 }
 

@@ -63,9 +63,13 @@ use crate::error::{Error, Result};
 /// One directed pair's network output (DUSt3R `view1.pts3d`, `view2.pts3d_in_other_view`).
 #[derive(Clone, Debug)]
 pub struct PairPrediction {
+    /// First view (frame index).
     pub i: usize,
+    /// Second view (frame index).
     pub j: usize,
+    /// Rows of each map.
     pub h: usize,
+    /// Columns of each map.
     pub w: usize,
     /// View i's points in camera i, row-major `h·w`.
     pub pts_i: Vec<[f32; 3]>,
@@ -73,17 +77,21 @@ pub struct PairPrediction {
     pub conf_i: Vec<f32>,
     /// View j's points in camera i.
     pub pts_j: Vec<[f32; 3]>,
+    /// Raw confidence of view j (≥ 1).
     pub conf_j: Vec<f32>,
 }
 
 /// Learning-rate schedule (DUSt3R `cosine_schedule` / `linear_schedule`, t = it / niter).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Schedule {
+    /// Linear from `lr0` to `lr_min`.
     Linear,
+    /// Half a cosine from `lr0` down to `lr_min`.
     Cosine,
 }
 
 impl Schedule {
+    /// The learning rate at progress `t` in [0, 1].
     pub fn lr(&self, t: f64, lr0: f64, lr_min: f64) -> f64 {
         match self {
             Schedule::Linear => lr0 + (lr_min - lr0) * t,
@@ -92,12 +100,16 @@ impl Schedule {
     }
 }
 
+/// Options of the global alignment (DUSt3R `global_aligner` / MonST3R `PointCloudOptimizer` settings).
 #[derive(Clone, Debug)]
 pub struct AlignOptions {
     /// Adam iterations (niter).
     pub iters: usize,
+    /// Initial Adam learning rate.
     pub lr: f64,
+    /// Final learning rate of the schedule.
     pub lr_min: f64,
+    /// How the learning rate goes from `lr` to `lr_min`.
     pub schedule: Schedule,
     /// Raw-confidence threshold of the PnP mask (and of [`Alignment::mask`]).
     pub min_conf_thr: f64,
@@ -115,6 +127,7 @@ pub struct AlignOptions {
     pub niter_pnp: usize,
     /// PnP inlier threshold in pixels.
     pub pnp_reproj_px: f64,
+    /// Seed of the PnP-RANSAC sampler ([`huprior3r_core::Rng`]).
     pub seed: u64,
     /// Worker threads (0 = available parallelism).
     pub threads: usize,
@@ -160,10 +173,13 @@ impl AlignOptions {
 /// The result of [`Aligner::run`]. All values at processing resolution, in the arbitrary GA scale.
 #[derive(Clone, Debug)]
 pub struct Alignment {
+    /// Rows of every map.
     pub h: usize,
+    /// Columns of every map.
     pub w: usize,
     /// Camera-to-world, OpenCV camera (x right, y down, z forward), row-major 4×4.
     pub poses_c2w: Vec<[[f64; 4]; 4]>,
+    /// Focal per frame, in pixels.
     pub focals: Vec<f64>,
     /// (cx, cy) = (W/2, H/2) (not optimised).
     pub principal_points: Vec<(f64, f64)>,
@@ -184,10 +200,13 @@ pub struct Alignment {
     /// Frames posed by PnP-RANSAC (those the tree walk left unposed), and frames PnP failed on
     /// (identity).
     pub pnp_frames: Vec<usize>,
+    /// Frames PnP-RANSAC failed on (left at the identity pose).
     pub pnp_failed: Vec<usize>,
+    /// The raw-confidence threshold the masks use.
     pub min_conf_thr: f64,
     /// Wall seconds of the MST initialisation (incl. PnP) and of the Adam loop (incl. reading out).
     pub init_s: f64,
+    /// Wall seconds of the Adam loop (incl. reading out).
     pub optimize_s: f64,
 }
 
@@ -239,6 +258,7 @@ pub enum PointStore {
 }
 
 impl PointStore {
+    /// `f16` or `f32`.
     pub fn parse(s: &str) -> Result<PointStore> {
         match s {
             "f16" => Ok(PointStore::F16),
@@ -246,6 +266,7 @@ impl PointStore {
             _ => Err(input("--align-store", format!("`{s}`: expected f16 or f32"))),
         }
     }
+    /// Bytes one pixel of one view takes in the store (points and confidence).
     pub fn bytes_per_pixel(self) -> usize {
         match self {
             PointStore::F16 => 8,
@@ -362,6 +383,7 @@ pub struct Aligner {
 }
 
 impl Aligner {
+    /// An aligner for `n_frames` frames of `h × w`; fails on fewer than 2 frames or an invalid option.
     pub fn new(n_frames: usize, h: usize, w: usize, opts: AlignOptions) -> Result<Self> {
         if n_frames < 2 {
             return Err(input(

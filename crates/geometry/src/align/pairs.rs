@@ -18,17 +18,33 @@
 
 use crate::error::{Error, Result};
 
+/// Which directed image pairs the network runs on (DUSt3R/MonST3R `make_pairs` scene graphs).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PairGraph {
     /// All unordered pairs.
     Complete,
     /// Sliding window with offsets `1, 1+stride, …` (`k` offsets); stride 1 = `swin`,
     /// 2 = `swinstride`, 3 = `swin2stride`.
-    Swin { k: usize, stride: usize, noncyclic: bool },
+    Swin {
+        /// Number of offsets.
+        k: usize,
+        /// Step between offsets after the first.
+        stride: usize,
+        /// No wrap-around past the last frame.
+        noncyclic: bool,
+    },
     /// Offsets ±2^0 .. ±2^(k−1).
-    Logwin { k: usize, noncyclic: bool },
+    Logwin {
+        /// Number of powers of two.
+        k: usize,
+        /// No wrap-around past the last frame.
+        noncyclic: bool,
+    },
     /// (r, j) for every j ≠ r.
-    OneRef { r: usize },
+    OneRef {
+        /// The reference frame.
+        r: usize,
+    },
     /// (N/2, j) for every j ≠ N/2.
     OneRefMid,
 }

@@ -8,11 +8,17 @@ use huprior3r_core::Rng;
 /// Ground truth: OpenCV cameras, shared focal, principal point (W/2, H/2), integer pixel grid.
 #[derive(Clone, Debug)]
 pub struct SynthScene {
+    /// Frames.
     pub n: usize,
+    /// Rows of each depth map.
     pub h: usize,
+    /// Columns of each depth map.
     pub w: usize,
+    /// Focal length, in pixels.
     pub focal: f64,
+    /// Per frame, camera-to-world rotation and camera centre.
     pub poses_c2w: Vec<(Mat3, [f64; 3])>,
+    /// Per frame, the true depth map, row-major `h·w`.
     pub depths: Vec<Vec<f64>>,
 }
 
@@ -68,6 +74,7 @@ impl SynthScene {
         ]
     }
 
+    /// World coordinates of pixel `p` of frame `n`.
     pub fn world_point(&self, n: usize, p: usize) -> [f64; 3] {
         let (r, t) = &self.poses_c2w[n];
         let x = mat_vec(r, self.cam_point(n, p));
@@ -85,6 +92,7 @@ impl SynthScene {
             .collect()
     }
 
+    /// The prediction of one directed pair `(i, j)` (see [`SynthScene::predictions`]).
     pub fn prediction(&self, i: usize, j: usize, noise: f64, seed: u64) -> PairPrediction {
         let mut rng = Rng::new(seed ^ 0xA5A5_5A5A);
         let mut u = move || rng.uniform_f64();
@@ -180,7 +188,9 @@ pub struct SynthErrors {
     pub trans_rel: f64,
     /// |f / f_gt − 1|.
     pub focal_rel: f64,
+    /// Largest per-pixel relative depth error, after removing the gauge scale.
     pub depth_rel_max: f64,
+    /// Mean per-pixel relative depth error, after removing the gauge scale.
     pub depth_rel_mean: f64,
     /// Scale of the gauge (estimated world units per ground-truth unit).
     pub gauge_scale: f64,
