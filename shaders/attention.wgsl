@@ -22,10 +22,10 @@
 // pairs with j + D/2, θ_j = base^(−2j/D) (f32). With NQ = dh/4 = D/2 a head's dims fall in four
 // quarters [0,NQ) [NQ,2NQ) [2NQ,3NQ) [3NQ,4NQ), pairs (j, NQ + j) and (2NQ + j, 3NQ + j). The
 // "quarter layout" holds a head as NQ vec4s (e_j, e_{NQ+j}, e_{2NQ+j}, e_{3NQ+j}), each the two
-// rotated pairs of index j (attention_cpu_loop, attention_gpu, and attention_cpu when NQ % 4 != 0);
-// attention_cpu otherwise uses the contiguous layout described at its section.
+// rotated pairs of index j (attention_lavapipe_loop, attention_gpu, and attention_lavapipe when NQ % 4 != 0);
+// attention_lavapipe otherwise uses the contiguous layout described at its section.
 // Overrides: NQ = dh/4 (1…64), so every head-dim loop has a constant trip count; ROPE.
-// Entry points: attention_cpu (lavapipe tuning, dh ≤ 64), attention_cpu_loop (lavapipe tuning, any
+// Entry points: attention_lavapipe (lavapipe tuning, dh ≤ 64), attention_lavapipe_loop (lavapipe tuning, any
 // dh), attention_gpu (shared-memory key/value tiles, any dh).
 
 struct Params {
@@ -112,7 +112,7 @@ fn store4(base: u32, j: u32, t: vec4<f32>) {
     out[e3 / 4u][e3 % 4u] = t.w;
 }
 
-// ---- CPU-device (lavapipe) tuning, dh ≤ 64 (NQ ≤ 16): attention_cpu -------------------------------
+// ---- CPU-device (lavapipe) tuning, dh ≤ 64 (NQ ≤ 16): attention_lavapipe -------------------------------
 // A workgroup is 8 lanes = 96 queries of one head; lane l owns queries q0 + l + 8i (i < 12), holding
 // their rotated, pre-scaled q (qv) and output accumulators (av) in registers. Every lane reads the
 // same key and value, so each loaded element feeds 12 queries per lane. Keys go in blocks of 8: the
@@ -545,7 +545,7 @@ fn out_u(u: u32, b4: u32, inv: f32) {
 }
 
 @compute @workgroup_size(8)
-fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn attention_lavapipe(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lane: u32) {
     let qblocks = (p.nq + CQ - 1u) / CQ;
     let flat = flat_workgroup(wid, nwg);
@@ -684,14 +684,14 @@ fn attention_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
     }
 }
 
-// ---- CPU-device tuning, dh > 64: attention_cpu_loop ------------------------------------------------
+// ---- CPU-device tuning, dh > 64: attention_lavapipe_loop ------------------------------------------------
 // The same scheme with loops (2 queries per lane, 16 per workgroup): correct for every head dim,
 // fast only where the driver unrolls the head-dim loops.
 const QL: u32 = 2u;
 const KB: u32 = 8u;
 
 @compute @workgroup_size(8)
-fn attention_cpu_loop(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn attention_lavapipe_loop(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lane: u32) {
     let qblocks = (p.nq + 8u * QL - 1u) / (8u * QL);
     let flat = flat_workgroup(wid, nwg);

@@ -15,7 +15,7 @@
 //                          channels-last: element (q, co) at off_o + (q − pix0)·Cout + co
 //   5 (unused) input 0 again, so the weight views sit at 6 and 7 as in matmul
 //   6, 7       the weight buffer's vector views (weights.wgsl; W_VEC when Cout % 4 == 0)
-// Entry points: conv2d_cpu and conv2d_cpu_wide (lavapipe tuning, broadcast; _wide when
+// Entry points: conv2d_lavapipe and conv2d_lavapipe_wide (lavapipe tuning, broadcast; _wide when
 // Cout % 256 == 0), conv2d_gpu (shared-memory tiles; ignores bindings 5 to 7).
 
 struct Params {
@@ -55,7 +55,7 @@ fn store(q_local: u32, co: u32, acc: f32) {
 // index, so small Wo wastes nothing) × a band of 32·J channels: lane l holds 16 pixels × J vec4
 // at channels band·32J + j·32 + l·4 (j < J), so each j is one contiguous weight load across the
 // lanes, and every lane reads the same input value (pixels come from the workgroup id only).
-// conv2d_cpu has J = 4 (128 channels), conv2d_cpu_wide J = 8 (256 channels, for Cout % 256 == 0).
+// conv2d_lavapipe has J = 4 (128 channels), conv2d_lavapipe_wide J = 8 (256 channels, for Cout % 256 == 0).
 // On llvmpipe every storage load is a loop over the lanes with a bounds check each (a vec4 load:
 // one such loop for four values), which costs far more than an FMA; so each weight vec4 feeds 16
 // pixels and each input value 4·J channels. The 16·J accumulators and the per-pixel offsets are
@@ -65,7 +65,8 @@ fn store(q_local: u32, co: u32, acc: f32) {
 // p = 0, e.g. the patch embedding), the (kx, ci) taps are one contiguous run of k·Cin values in
 // both x and W; border blocks take a per-tap path with zero padding. Workgroups walk down the
 // pixel blocks of one channel band before moving on, which keeps that band of W in cache.
-// The two kernels are the same code unrolled for J = 4 and J = 8; edit them together.
+// The two kernels are the same code unrolled for J = 4 and J = 8, generated from one template
+// (shaders/conv2d_lavapipe.wgsl.in, tools/gen_conv_lavapipe.py): edit the template, not this block.
 
 const CPU_PIX: u32 = 16u;
 
@@ -79,8 +80,9 @@ fn store4(q: u32, c: u32, v: vec4<f32>) {
     }
 }
 
+// ---- begin generated: tools/gen_conv_lavapipe.py conv2d_lavapipe.wgsl.in conv2d_lavapipe=4 conv2d_lavapipe_wide=8 (do not edit by hand) ----
 @compute @workgroup_size(8)
-fn conv2d_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn conv2d_lavapipe(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lane: u32) {
     let blocks = (p.npix + CPU_PIX - 1u) / CPU_PIX;
     let bands = (p.cout + 128u - 1u) / 128u;
@@ -481,7 +483,7 @@ fn conv2d_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nw
 }
 
 @compute @workgroup_size(8)
-fn conv2d_cpu_wide(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn conv2d_lavapipe_wide(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lane: u32) {
     let blocks = (p.npix + CPU_PIX - 1u) / CPU_PIX;
     let bands = (p.cout + 256u - 1u) / 256u;
@@ -952,6 +954,7 @@ fn conv2d_cpu_wide(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
         store4(q0 + 15u, c0 + 224u, acc15_7);
     }
 }
+// ---- end generated ----
 
 // ---- GPU tuning: implicit GEMM, 64 pixels × 64 channels per workgroup, 16×16 threads of 4×4
 // outputs, the flat tap index t = (ky·k + kx)·Cin + ci in steps of 16 ------------------------

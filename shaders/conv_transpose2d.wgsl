@@ -16,7 +16,7 @@
 //   5 (unused) input 0 again, so the weight views sit at 6 and 7 as in matmul
 //   6, 7       the weight buffer's vector views (weights.wgsl; W_VEC when Cout % 4 == 0)
 // `ny` = ⌈out_rows / k⌉ bounds the input rows one phase row i reads in the chunk.
-// Entry points: conv_transpose2d_cpu and conv_transpose2d_cpu_wide (lavapipe tuning, broadcast;
+// Entry points: conv_transpose2d_lavapipe and conv_transpose2d_lavapipe_wide (lavapipe tuning, broadcast;
 // _wide when Cout % 256 == 0), conv_transpose2d_gpu (tiles; ignores bindings 5 to 7).
 
 struct Params {
@@ -65,12 +65,13 @@ fn store(y: u32, xx: u32, i: u32, j: u32, co: u32, acc: f32) {
 
 // ---- CPU-device (lavapipe) tuning: broadcast kernels -----------------------------------------
 // A workgroup is 8 lanes along the output channels and owns one phase (i, j), 16 consecutive
-// input pixels of it and a band of 32·J output channels (conv_transpose2d_cpu: J = 4,
-// conv_transpose2d_cpu_wide: J = 8, for Cout % 256 == 0); lane l holds 16 pixels × J vec4 at
+// input pixels of it and a band of 32·J output channels (conv_transpose2d_lavapipe: J = 4,
+// conv_transpose2d_lavapipe_wide: J = 8, for Cout % 256 == 0); lane l holds 16 pixels × J vec4 at
 // channels band·32J + j'·32 + l·4, so weight loads are contiguous across lanes and every lane
 // reads the same input value. As in conv2d.wgsl: named accumulators (no indexed local arrays),
 // each loaded weight vec4 reused by 16 pixels, clamped weight indices for a ragged last band.
-// The two kernels are the same code unrolled for J = 4 and J = 8; edit them together.
+// The two kernels are the same code unrolled for J = 4 and J = 8, generated from one template
+// (shaders/conv_transpose2d_lavapipe.wgsl.in, tools/gen_conv_lavapipe.py): edit the template, not this block.
 
 const CPU_PIX: u32 = 16u;
 
@@ -90,8 +91,9 @@ fn store4(y: u32, xx: u32, i: u32, j: u32, c: u32, v: vec4<f32>) {
     }
 }
 
+// ---- begin generated: tools/gen_conv_lavapipe.py conv_transpose2d_lavapipe.wgsl.in conv_transpose2d_lavapipe=4 conv_transpose2d_lavapipe_wide=8 (do not edit by hand) ----
 @compute @workgroup_size(8)
-fn conv_transpose2d_cpu(@builtin(workgroup_id) wid: vec3<u32>,
+fn conv_transpose2d_lavapipe(@builtin(workgroup_id) wid: vec3<u32>,
                         @builtin(num_workgroups) nwg: vec3<u32>,
                         @builtin(local_invocation_index) lane: u32) {
     let phases = p.k * p.k;
@@ -304,7 +306,7 @@ fn conv_transpose2d_cpu(@builtin(workgroup_id) wid: vec3<u32>,
 }
 
 @compute @workgroup_size(8)
-fn conv_transpose2d_cpu_wide(@builtin(workgroup_id) wid: vec3<u32>,
+fn conv_transpose2d_lavapipe_wide(@builtin(workgroup_id) wid: vec3<u32>,
                         @builtin(num_workgroups) nwg: vec3<u32>,
                         @builtin(local_invocation_index) lane: u32) {
     let phases = p.k * p.k;
@@ -583,6 +585,7 @@ fn conv_transpose2d_cpu_wide(@builtin(workgroup_id) wid: vec3<u32>,
         store4(px.x, px.y, pi, pj, c0 + 224u, acc15_7);
     }
 }
+// ---- end generated ----
 
 // ---- GPU tuning: per phase, 64 input pixels × 64 channels per workgroup, 16×16 threads of
 // 4×4 outputs, Cin in steps of 16 through shared memory ---------------------------------------

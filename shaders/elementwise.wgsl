@@ -1,7 +1,8 @@
 // elementwise.wgsl — per-element ops over flat f32 tensors.
 //
 // Bindings (group 0), the same for every entry point; an entry point ignores the inputs it lacks
-// (the op binds input 0 there):
+// (the op binds input 0 there; in2 is unused here, kept so the block matches
+// model_elementwise.wgsl):
 //   0 params  uniform Params
 //   1 in0     array<f32>  first input
 //   2 in1     array<f32>  second input
@@ -11,15 +12,15 @@
 //   unary          out = f(in0), f by override UNARY_OP (0 GELU exact erf, 1 sigmoid, 2 ReLU, 3 copy)
 //   binary         out = in0 op in1, op by BINARY_OP (0 add, 1 mul); in1 has len_b elements and is
 //                  repeated along the flat index (len_b == n, or the last dim to broadcast a row)
-//   gated_fusion   out = in0 + sigmoid(in1) ⊙ in2
-//   dust3r_post    in0 [P,4] = (x,y,z,c) → out [P,4] = (v/max(‖v‖,1e-8)·expm1(‖v‖), 1 + exp(c))
-// Element i of binding X is at X[off_X + i]; `n` counts the elements (post: pixels) of this launch.
+// Element i of binding X is at X[off_X + i]; `n` counts the elements of this launch.
+// The model-specific elementwise kernels (gated fusion, DUSt3R post-processing) are
+// model_elementwise.wgsl, registered by the model crate.
 
 struct Params {
     n: u32,
     off0: u32,   // first input
-    off1: u32,   // second input (binary b, gated g)
-    off2: u32,   // third input (gated b)
+    off1: u32,   // second input (binary b)
+    off2: u32,   // third input (unused)
     off_out: u32,
     len_b: u32,  // binary: elements of b (== n, or the last dim when broadcasting)
     _pad0: u32,
@@ -73,32 +74,4 @@ fn binary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
         default: { y = a + b; }
     }
     out[p.off_out + i] = y;
-}
-
-@compute @workgroup_size(256)
-fn gated_fusion(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                @builtin(local_invocation_index) lid: u32) {
-    let i = index(wid, nwg, lid);
-    if (i >= p.n) {
-        return;
-    }
-    out[p.off_out + i] = in0[p.off0 + i] + sigmoid_f32(in1[p.off1 + i]) * in2[p.off2 + i];
-}
-
-@compute @workgroup_size(256)
-fn dust3r_post(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-               @builtin(local_invocation_index) lid: u32) {
-    let i = index(wid, nwg, lid);
-    if (i >= p.n) {
-        return;
-    }
-    let s = p.off0 + 4u * i;
-    let v = vec3<f32>(in0[s], in0[s + 1u], in0[s + 2u]);
-    let d = length(v);
-    let scale = expm1_f32(d) / max(d, 1e-8);
-    let o = p.off_out + 4u * i;
-    out[o] = v.x * scale;
-    out[o + 1u] = v.y * scale;
-    out[o + 2u] = v.z * scale;
-    out[o + 3u] = 1.0 + exp(in0[s + 3u]);
 }

@@ -15,7 +15,7 @@
 // cancellation; the output uses (x − m0) − dm. Partial sums are kept in several accumulators.
 //
 // Entry points:
-//   layer_norm_cpu  lavapipe tuning: one row per invocation, 8 invocations per workgroup, no
+//   layer_norm_lavapipe  lavapipe tuning: one row per invocation, 8 invocations per workgroup, no
 //                   shared memory or barriers.
 //   layer_norm_gpu  one row per workgroup of 64 invocations, tree reductions in shared memory.
 
@@ -58,7 +58,7 @@ fn load_bias(i: u32) -> f32 {
 const CPU_WG: u32 = 8u;
 
 @compute @workgroup_size(8)
-fn layer_norm_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn layer_norm_lavapipe(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lane: u32) {
     let r = flat_workgroup(wid, nwg) * CPU_WG + lane;
     if (r >= p.rows) {

@@ -11,8 +11,8 @@
 // Epilogue: v = acc (+ bias) ; v = gelu(v) if flags & 2 ; v += res if flags & 4.
 //   Linear+residual is also the ZeroConv add of Align3R/HuPrior3R (a per-token linear accumulated
 //   into an existing tensor).
-// Entry points: matmul_gpu (shared-memory tiles) here; the lavapipe tuning matmul_cpu is
-// shaders/matmul_cpu.wgsl, which is compiled with this file prepended.
+// Entry points: matmul_gpu (shared-memory tiles) here; the lavapipe tuning matmul_lavapipe is
+// shaders/matmul_lavapipe.wgsl, which is compiled with this file prepended.
 
 struct Params {
     m: u32,

@@ -12,7 +12,7 @@
 // out = exp(x − max) / sum. Partial (max, sum) pairs merge as (M, s_a·e^(m_a−M) + s_b·e^(m_b−M)).
 //
 // Entry points:
-//   softmax_cpu  lavapipe tuning: one row per invocation, 8 invocations per workgroup, no shared
+//   softmax_lavapipe  lavapipe tuning: one row per invocation, 8 invocations per workgroup, no shared
 //                memory or barriers.
 //   softmax_gpu  one row per workgroup of 64 invocations, a tree merge in shared memory.
 
@@ -31,7 +31,7 @@ struct Params {
 const CPU_WG: u32 = 8u;
 
 @compute @workgroup_size(8)
-fn softmax_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn softmax_lavapipe(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lane: u32) {
     let r = flat_workgroup(wid, nwg) * CPU_WG + lane;
     if (r >= p.rows) {

@@ -10,6 +10,7 @@ use huprior3r_engine::device::Device;
 use huprior3r_engine::graph::profile::Profile;
 use huprior3r_engine::graph::{ExecOptions, Executable, Graph, TensorId};
 use huprior3r_engine::ops::cases::{compare, Tol};
+use huprior3r_model::kernels::ModelKernels;
 
 pub struct Report {
     pub summary: String,

@@ -1,110 +1,34 @@
-//! The WGSL kernel library: every shader file of `shaders/`, and the pipeline variants
-//! (file, entry point, override constants) that the ops select from.
+//! The WGSL side of the kernel contract, checked without a device: naga validation of every
+//! pipeline variant, and reflection of every shader module against its Rust declarations.
 //!
 //! Variants are expressed with WGSL `override` constants, never by editing shader text, so each
 //! file stays plain WGSL that naga (and any editor) can read. [`validate`] checks one variant the
 //! way a driver would see it: parse, validate, substitute the overrides, validate again, and emit
-//! SPIR-V. It needs no device; a unit test runs it over [`crate::ops::all_kernels`].
+//! SPIR-V. [`check_contract`] parses a [`KernelFamily`]'s module and compares each declared
+//! [`EntryPoint`](crate::kernel::EntryPoint) with what naga reflects: the params struct's fields
+//! (names, offsets, scalar types) and size, the bindings the entry point uses (index, uniform /
+//! storage read / read_write), the workgroup size, and the declared module constants. Unit tests
+//! run both over the engine's families; the model crate runs them over its own.
+
+use std::collections::BTreeMap;
 
 use crate::error::{Error, Result};
+use crate::kernel::{Access, Kernel, KernelFamily, Scalar};
 
-/// One `.wgsl` file of `shaders/`, with its preludes prepended, since WGSL has no includes:
-/// `shaders/common.wgsl` (erf, GELU, expm1, grid helpers) always, and `shaders/weights.wgsl`
-/// (the f32/f16 weight bindings and loaders) for the files with weights; a `with_base` file also
-/// gets its base file (e.g. `matmul_cpu` = the subgroup kernel on top of `matmul`'s bindings).
-pub struct ShaderFile {
-    pub name: &'static str,
-    pub source: &'static str,
-}
-
-macro_rules! shader_files {
-    (plain: [$($name:literal),* $(,)?], with_weights: [$($wname:literal),* $(,)?],
-     with_base: [$(($xname:literal, $xbase:literal)),* $(,)?] $(,)?) => {
-        pub const FILES: &[ShaderFile] = &[
-            $(ShaderFile {
-                name: $name,
-                source: concat!(
-                    include_str!("../../../shaders/common.wgsl"),
-                    "\n",
-                    include_str!(concat!("../../../shaders/", $name, ".wgsl"))
-                ),
-            },)*
-            $(ShaderFile {
-                name: $wname,
-                source: concat!(
-                    include_str!("../../../shaders/common.wgsl"),
-                    "\n",
-                    include_str!("../../../shaders/weights.wgsl"),
-                    "\n",
-                    include_str!(concat!("../../../shaders/", $wname, ".wgsl"))
-                ),
-            },)*
-            $(ShaderFile {
-                name: $xname,
-                source: concat!(
-                    include_str!("../../../shaders/common.wgsl"),
-                    "\n",
-                    include_str!("../../../shaders/weights.wgsl"),
-                    "\n",
-                    include_str!(concat!("../../../shaders/", $xbase, ".wgsl")),
-                    "\n",
-                    include_str!(concat!("../../../shaders/", $xname, ".wgsl"))
-                ),
-            },)*
-        ];
+/// The complete source of a shader module: the named files of `shaders/` (without `.wgsl`)
+/// concatenated in order, since WGSL has no includes. Preludes come first: `common` (erf, GELU,
+/// expm1, grid helpers) always, `weights` (the f32/f16 weight bindings and loaders) for the
+/// modules with weights, and a base file where a module builds on another (e.g.
+/// `matmul_lavapipe` = the subgroup kernel on top of `matmul`'s bindings). Paths are resolved
+/// from the calling crate's manifest, two levels below the repository root.
+#[macro_export]
+macro_rules! wgsl_source {
+    ($first:literal $(, $file:literal)* $(,)?) => {
+        concat!(
+            include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shaders/", $first, ".wgsl"))
+            $(, "\n", include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../shaders/", $file, ".wgsl")))*
+        )
     };
-}
-
-shader_files! {
-    plain: ["elementwise", "layer_norm", "softmax", "resize", "layout", "attention", "rope"],
-    with_weights: ["matmul", "conv2d", "conv_transpose2d"],
-    with_base: [("matmul_cpu", "matmul")],
-}
-
-/// A compute pipeline variant: one entry point of one file with its override constants.
-#[derive(Clone, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Kernel {
-    pub file: &'static str,
-    pub entry: &'static str,
-    /// Override constants (bools as 0/1).
-    pub constants: Vec<(&'static str, u32)>,
-}
-
-impl Kernel {
-    pub fn new(file: &'static str, entry: &'static str) -> Kernel {
-        Kernel {
-            file,
-            entry,
-            constants: Vec::new(),
-        }
-    }
-    pub fn with(mut self, name: &'static str, value: u32) -> Kernel {
-        self.constants.push((name, value));
-        self
-    }
-    pub fn source(&self) -> Result<&'static str> {
-        source(self.file)
-    }
-    /// A short label, e.g. `matmul.matmul_cpu[W_F16=1]`.
-    pub fn label(&self) -> String {
-        let mut s = format!("{}.{}", self.file, self.entry);
-        if !self.constants.is_empty() {
-            let c: Vec<String> = self.constants.iter().map(|(k, v)| format!("{k}={v}")).collect();
-            s.push_str(&format!("[{}]", c.join(",")));
-        }
-        s
-    }
-}
-
-pub fn source(file: &str) -> Result<&'static str> {
-    FILES
-        .iter()
-        .find(|f| f.name == file)
-        .map(|f| f.source)
-        .ok_or_else(|| Error::Shader {
-            shader: file.to_string(),
-            msg: "no such shader file".into(),
-        })
 }
 
 /// Validates one variant without a device (see the module docs).
@@ -113,7 +37,7 @@ pub fn validate(kernel: &Kernel) -> Result<()> {
         shader: kernel.label(),
         msg,
     };
-    let src = kernel.source()?;
+    let src = kernel.source();
     let module = naga::front::wgsl::parse_str(src).map_err(|e| err(e.emit_to_string(src)))?;
     let mut validator =
         naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
@@ -144,62 +68,280 @@ pub fn validate(kernel: &Kernel) -> Result<()> {
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
+/// What the contract check covered (for reports and a lower bound in tests).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Coverage {
+    /// Shader modules reflected.
+    pub modules: usize,
+    /// Entry points compared.
+    pub entry_points: usize,
+    /// Params structs compared (one per entry point).
+    pub params_structs: usize,
+    /// Params fields compared.
+    pub params_fields: usize,
+    /// Bindings compared.
+    pub bindings: usize,
+    /// Module constants compared.
+    pub constants: usize,
+}
 
-    /// Every variant the ops can select passes naga (parse, validate, overrides, SPIR-V).
-    #[test]
-    fn every_kernel_variant_validates() {
-        let kernels = crate::ops::all_kernels();
-        assert!(kernels.len() >= 10, "too few kernels registered: {}", kernels.len());
-        let mut failures = Vec::new();
-        for k in &kernels {
-            if let Err(e) = validate(k) {
-                failures.push(e.to_string());
+impl std::ops::AddAssign for Coverage {
+    fn add_assign(&mut self, o: Coverage) {
+        self.modules += o.modules;
+        self.entry_points += o.entry_points;
+        self.params_structs += o.params_structs;
+        self.params_fields += o.params_fields;
+        self.bindings += o.bindings;
+        self.constants += o.constants;
+    }
+}
+
+fn scalar_name(s: Scalar) -> &'static str {
+    match s {
+        Scalar::U32 => "u32",
+        Scalar::I32 => "i32",
+        Scalar::F32 => "f32",
+    }
+}
+
+fn wgsl_scalar(module: &naga::Module, ty: naga::Handle<naga::Type>) -> Option<Scalar> {
+    match module.types[ty].inner {
+        naga::TypeInner::Scalar(naga::Scalar { kind, width: 4 }) => match kind {
+            naga::ScalarKind::Uint => Some(Scalar::U32),
+            naga::ScalarKind::Sint => Some(Scalar::I32),
+            naga::ScalarKind::Float => Some(Scalar::F32),
+            _ => None,
+        },
+        _ => None,
+    }
+}
+
+fn literal_u32(module: &naga::Module, e: naga::Handle<naga::Expression>) -> Option<u32> {
+    match module.global_expressions[e] {
+        naga::Expression::Literal(naga::Literal::U32(v)) => Some(v),
+        naga::Expression::Literal(naga::Literal::I32(v)) => u32::try_from(v).ok(),
+        naga::Expression::Literal(naga::Literal::AbstractInt(v)) => u32::try_from(v).ok(),
+        _ => None,
+    }
+}
+
+/// Reflects `family`'s WGSL with naga and compares it with the Rust declarations; returns one
+/// message per disagreement, each naming the module, entry point and field or binding.
+pub fn check_contract(family: &KernelFamily) -> std::result::Result<Coverage, Vec<String>> {
+    let name = family.name;
+    let src = family.source;
+    let module = naga::front::wgsl::parse_str(src).map_err(|e| vec![format!("{name}: {}", e.emit_to_string(src))])?;
+    let mut validator =
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all());
+    let info = validator
+        .validate(&module)
+        .map_err(|e| vec![format!("{name}: {}", e.emit_to_string(src))])?;
+    let mut errs = Vec::new();
+    let mut cov = Coverage {
+        modules: 1,
+        ..Coverage::default()
+    };
+    for ep in family.entries {
+        let at = format!("{name}.{}", ep.name);
+        let Some(i) = module.entry_points.iter().position(|e| e.name == ep.name) else {
+            errs.push(format!("{at}: no such entry point in the WGSL"));
+            continue;
+        };
+        cov.entry_points += 1;
+        let wep = &module.entry_points[i];
+        if wep.workgroup_size != ep.workgroup_size || wep.workgroup_size_overrides.is_some() {
+            errs.push(format!(
+                "{at}: workgroup size is {:?} in the WGSL, {:?} on the Rust side",
+                wep.workgroup_size, ep.workgroup_size
+            ));
+        }
+        // The bindings this entry point uses, as naga's analysis sees them (callees included).
+        let fi = info.get_entry_point(i);
+        let mut used = BTreeMap::new();
+        for (h, gv) in module.global_variables.iter() {
+            let Some(rb) = &gv.binding else { continue };
+            if fi[h].is_empty() {
+                continue;
             }
-        }
-        assert!(failures.is_empty(), "{}", failures.join("\n"));
-    }
-
-    /// Every shader file is used by at least one registered variant, and every file parses alone.
-    #[test]
-    fn every_file_is_used_and_parses() {
-        let kernels = crate::ops::all_kernels();
-        for f in FILES {
-            assert!(
-                kernels.iter().any(|k| k.file == f.name),
-                "shader file `{}` has no registered variant",
-                f.name
-            );
-            naga::front::wgsl::parse_str(f.source)
-                .unwrap_or_else(|e| panic!("{}: {}", f.name, e.emit_to_string(f.source)));
-        }
-    }
-
-    /// Every `.wgsl` file in `shaders/` is registered (an unregistered file would go untested).
-    #[test]
-    fn every_shader_file_on_disk_is_registered() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let name = e.unwrap().file_name().into_string().unwrap();
-            if let Some(stem) = name.strip_suffix(".wgsl") {
-                if stem != "common" && stem != "weights" {
-                    assert!(
-                        FILES.iter().any(|f| f.name == stem),
-                        "shaders/{name} is not in shader_files!"
-                    );
+            let access = match gv.space {
+                naga::AddressSpace::Uniform => Access::Uniform,
+                naga::AddressSpace::Storage { access } if access.contains(naga::StorageAccess::STORE) => {
+                    Access::ReadWrite
                 }
+                naga::AddressSpace::Storage { .. } => Access::Read,
+                _ => continue,
+            };
+            if rb.group != 0 {
+                errs.push(format!(
+                    "{at}: `{}` is in group {}, the engine binds group 0 only",
+                    gv.name.as_deref().unwrap_or("?"),
+                    rb.group
+                ));
+            }
+            used.insert(rb.binding, (access, gv.name.clone().unwrap_or_default(), h));
+        }
+        let mut declared = BTreeMap::new();
+        for b in ep.bindings {
+            if declared.insert(b.index, b.access).is_some() {
+                errs.push(format!("{at}: binding {} declared twice", b.index));
+            }
+        }
+        for (&idx, &(access, ref var, _)) in &used {
+            match declared.get(&idx) {
+                None => errs.push(format!(
+                    "{at}: binding {idx} (`{var}`, {access:?}) is used by the WGSL but not declared"
+                )),
+                Some(&d) if d != access => errs.push(format!(
+                    "{at}: binding {idx} (`{var}`) is {access:?} in the WGSL, declared {d:?}"
+                )),
+                Some(_) => cov.bindings += 1,
+            }
+        }
+        for &idx in declared.keys() {
+            if !used.contains_key(&idx) {
+                errs.push(format!(
+                    "{at}: binding {idx} is declared but the WGSL entry point does not use it"
+                ));
+            }
+        }
+        // The params struct: the uniform at binding 0.
+        let p = &ep.params;
+        let Some(&(Access::Uniform, ref var, h)) = used.get(&0) else {
+            errs.push(format!("{at}: no uniform params at binding 0 in the WGSL"));
+            continue;
+        };
+        let ty = module.global_variables[h].ty;
+        let naga::TypeInner::Struct { ref members, span } = module.types[ty].inner else {
+            errs.push(format!("{at}: params `{var}` is not a struct"));
+            continue;
+        };
+        cov.params_structs += 1;
+        let wname = module.types[ty].name.clone().unwrap_or_default();
+        let pre = format!("{at}: params {} (WGSL `{wname}`)", p.name);
+        if span as usize != p.size {
+            errs.push(format!("{pre}: size is {span} bytes in the WGSL, {} in Rust", p.size));
+        }
+        for (k, m) in members.iter().enumerate() {
+            let mname = m.name.as_deref().unwrap_or("?");
+            let Some(f) = p.fields.get(k) else {
+                errs.push(format!("{pre}: WGSL field `{mname}` (#{k}) has no Rust field"));
+                continue;
+            };
+            cov.params_fields += 1;
+            if f.name != mname {
+                errs.push(format!(
+                    "{pre}: field #{k} is `{mname}` in the WGSL, `{}` in Rust",
+                    f.name
+                ));
+            }
+            if f.offset != m.offset as usize {
+                errs.push(format!(
+                    "{pre}: field `{}` is at offset {} in the WGSL, {} in Rust",
+                    f.name, m.offset, f.offset
+                ));
+            }
+            match wgsl_scalar(&module, m.ty) {
+                Some(s) if s == f.ty => {}
+                s => errs.push(format!(
+                    "{pre}: field `{}` is {} in the WGSL, {} in Rust",
+                    f.name,
+                    s.map_or("not a 4-byte scalar", scalar_name),
+                    scalar_name(f.ty)
+                )),
+            }
+        }
+        for f in p.fields.iter().skip(members.len()) {
+            errs.push(format!("{pre}: Rust field `{}` has no WGSL field", f.name));
+        }
+    }
+    for c in family.constants {
+        let wgsl = module
+            .constants
+            .iter()
+            .find(|(_, k)| k.name.as_deref() == Some(c.name))
+            .map(|(_, k)| literal_u32(&module, k.init))
+            .or_else(|| {
+                module
+                    .overrides
+                    .iter()
+                    .find(|(_, o)| o.name.as_deref() == Some(c.name))
+                    .map(|(_, o)| o.init.and_then(|e| literal_u32(&module, e)))
+            });
+        match wgsl {
+            None => errs.push(format!("{name}: constant `{}` is not in the WGSL", c.name)),
+            Some(None) => errs.push(format!(
+                "{name}: constant `{}` is not an integer literal in the WGSL",
+                c.name
+            )),
+            Some(Some(v)) if v != c.value => errs.push(format!(
+                "{name}: constant `{}` is {v} in the WGSL, {} on the Rust side",
+                c.name, c.value
+            )),
+            Some(Some(_)) => cov.constants += 1,
+        }
+    }
+    if errs.is_empty() {
+        Ok(cov)
+    } else {
+        Err(errs)
+    }
+}
+
+/// The device-free checks of a family table: every shader module's contract, every variant
+/// declared by its module and valid under naga, every declared entry point selected by some
+/// variant. Returns the coverage, or one message per failure.
+pub fn check_modules(
+    modules: &[&'static KernelFamily],
+    variants: &[Kernel],
+) -> std::result::Result<Coverage, Vec<String>> {
+    let mut cov = Coverage::default();
+    let mut errs = Vec::new();
+    for m in modules {
+        match check_contract(m) {
+            Ok(c) => cov += c,
+            Err(e) => errs.extend(e),
+        }
+        for ep in m.entries {
+            if !variants
+                .iter()
+                .any(|k| std::ptr::eq(k.family, *m) && k.entry == ep.name)
+            {
+                errs.push(format!("{}.{}: declared but no variant selects it", m.name, ep.name));
             }
         }
     }
-
-    #[test]
-    fn a_broken_override_is_reported() {
-        let k = Kernel::new("matmul_cpu", "matmul_cpu").with("NO_SUCH_CONSTANT", 1);
-        let e = validate(&k).unwrap_err().to_string();
-        assert!(e.contains("NO_SUCH_CONSTANT"), "{e}");
-        let k = Kernel::new("matmul", "no_such_entry");
-        assert!(validate(&k).unwrap_err().to_string().contains("no_such_entry"));
+    for k in variants {
+        if !modules.iter().any(|m| std::ptr::eq(k.family, *m)) {
+            errs.push(format!("{}: its module is not in the table", k.label()));
+        }
+        if k.family.entry(k.entry).is_none() {
+            errs.push(format!("{}: entry point not declared by its module", k.label()));
+        }
+        if let Err(e) = validate(k) {
+            errs.push(e.to_string());
+        }
     }
+    if errs.is_empty() {
+        Ok(cov)
+    } else {
+        Err(errs)
+    }
+}
+
+/// The `.wgsl` files of `shaders/` that no module of `modules` includes (an unincluded file
+/// would go untested). A module includes a file when the file's text is part of its source.
+pub fn unused_shader_files(modules: &[&'static KernelFamily]) -> Vec<String> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(&dir).expect("shaders/") {
+        let name = e.expect("shaders/ entry").file_name().into_string().unwrap_or_default();
+        if name.ends_with(".wgsl") {
+            let text = std::fs::read_to_string(dir.join(&name)).unwrap_or_default();
+            if !modules.iter().any(|m| m.source.contains(text.as_str())) {
+                out.push(name);
+            }
+        }
+    }
+    out.sort();
+    out
 }

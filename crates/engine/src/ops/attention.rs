@@ -8,14 +8,14 @@
 //!
 //! Channels are head-major (`h·dh + d`) in and out, so the output feeds `attn.proj` directly.
 //! Shader: `shaders/attention.wgsl`, three entry points:
-//! - `attention_cpu` (`Tuning::Lavapipe`, dh ≤ 64): 8 lanes × 12 queries of one head per workgroup,
+//! - `attention_lavapipe` (`Tuning::Lavapipe`, dh ≤ 64): 8 lanes × 12 queries of one head per workgroup,
 //!   q and accumulators in registers, keys/values read once per workgroup as vec4 broadcasts, keys
 //!   in blocks of 8 with one rescale per block, RoPE of q at load and of each key once per
 //!   workgroup (polynomial sin/cos). On lavapipe (Mesa 22.3) a storage load is a per-lane loop
 //!   unless its address is a compile-time constant, so the speed is set by how many queries share
 //!   each loaded key element; and registers stay registers only with literal indices (the kernel
 //!   spells its loops out, see the shader).
-//! - `attention_cpu_loop` (`Tuning::Lavapipe`, 64 < dh ≤ 256): the same scheme with loops; correct,
+//! - `attention_lavapipe_loop` (`Tuning::Lavapipe`, 64 < dh ≤ 256): the same scheme with loops; correct,
 //!   slow on lavapipe.
 //! - `attention_gpu` (`Tuning::Gpu`): one query per thread, 64 per workgroup, key/value tiles in
 //!   shared memory, keys rotated while the tile loads.
@@ -31,12 +31,108 @@ use std::sync::Arc;
 
 use super::cases::{Mode, OpCase};
 use super::rope::{check_heads, check_pos, rope_head_ref};
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/attention.wgsl`.
+    pub struct AttentionParams {
+        /// `nq`.
+        pub nq: u32,
+        /// `nk`.
+        pub nk: u32,
+        /// `heads`.
+        pub heads: u32,
+        /// `q_base`.
+        pub q_base: u32,
+        /// `q_stride`.
+        pub q_stride: u32,
+        /// `k_base`.
+        pub k_base: u32,
+        /// `k_stride`.
+        pub k_stride: u32,
+        /// `v_base`.
+        pub v_base: u32,
+        /// `v_stride`.
+        pub v_stride: u32,
+        /// `qpos_base`.
+        pub qpos_base: u32,
+        /// `kpos_base`.
+        pub kpos_base: u32,
+        /// `o_base`.
+        pub o_base: u32,
+        /// `o_stride`.
+        pub o_stride: u32,
+        /// `scale`.
+        pub scale: f32,
+        /// `log2_base`.
+        pub log2_base: f32,
+        /// Padding to 16 bytes.
+        pub _pad: u32,
+    }
+}
+
+/// `shaders/attention.wgsl`.
+pub static ATTENTION: KernelFamily = KernelFamily {
+    name: "attention",
+    source: crate::wgsl_source!("common", "attention"),
+    entries: &[
+        EntryPoint {
+            name: "attention_lavapipe",
+            params: AttentionParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read(3),
+                Binding::read(4),
+                Binding::read(5),
+                Binding::read_write(6),
+            ],
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "attention_lavapipe_loop",
+            params: AttentionParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read(3),
+                Binding::read(4),
+                Binding::read(5),
+                Binding::read_write(6),
+            ],
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "attention_gpu",
+            params: AttentionParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read(3),
+                Binding::read(4),
+                Binding::read(5),
+                Binding::read_write(6),
+            ],
+            workgroup_size: [64, 1, 1],
+        },
+    ],
+    constants: &[
+        WgslConst { name: "CQ", value: 96 },
+        WgslConst { name: "QL", value: 2 },
+        WgslConst { name: "GQ", value: 64 },
+    ],
+};
 
 /// Largest head dim the kernels hold in registers (`NQ = dh/4 ≤ 64`).
 pub const MAX_HEAD_DIM: usize = 256;
@@ -56,26 +152,28 @@ pub struct Attention {
     pub tuning: Option<Tuning>,
 }
 
-/// Head dims up to this use the unrolled lavapipe kernel (`attention_cpu`, NQ ≤ 16).
+/// Head dims up to this use the unrolled lavapipe kernel (`attention_lavapipe`, NQ ≤ 16).
 const CPU_UNROLLED_MAX_DH: usize = 64;
 
 fn kernel(tuning: Tuning, dh: usize, rope: bool) -> Kernel {
     let entry = match tuning {
-        Tuning::Lavapipe if dh <= CPU_UNROLLED_MAX_DH => "attention_cpu",
-        Tuning::Lavapipe => "attention_cpu_loop",
+        Tuning::Lavapipe if dh <= CPU_UNROLLED_MAX_DH => "attention_lavapipe",
+        Tuning::Lavapipe => "attention_lavapipe_loop",
         Tuning::Gpu => "attention_gpu",
     };
-    Kernel::new("attention", entry)
+    Kernel::new(&ATTENTION, entry)
         .with("NQ", (dh / 4) as u32)
         .with("ROPE", rope as u32)
 }
 
-/// Queries per workgroup of each entry point (attention.wgsl: CQ, 8 lanes × QL, GQ).
-fn queries_per_workgroup(entry: &str) -> usize {
-    match entry {
-        "attention_cpu" => 96,
-        "attention_cpu_loop" => 16,
-        _ => 64,
+/// Queries per workgroup of each entry point (attention.wgsl: CQ, 8 lanes × QL, GQ), from the
+/// declared constants the contract test checks against the shader.
+fn queries_per_workgroup(kernel: &Kernel) -> usize {
+    let c = |name| ATTENTION.constant(name) as usize;
+    match kernel.entry {
+        "attention_lavapipe" => c("CQ"),
+        "attention_lavapipe_loop" => kernel.entry_point().workgroup_size[0] as usize * c("QL"),
+        _ => c("GQ"),
     }
 }
 
@@ -142,24 +240,24 @@ impl Op for Attention {
             ch.out_off
         );
         let log2_base = self.rope.map_or(0.0, |b| (b as f64).log2() as f32);
-        let params = Params::new()
-            .usize(rows)
-            .usize(self.nk)
-            .usize(self.heads)
-            .usize(qb)
-            .usize(qs)
-            .usize(kb)
-            .usize(ks)
-            .usize(vb)
-            .usize(vs)
-            .usize(pb)
-            .u32(0)
-            .u32(ch.out_off)
-            .usize(c)
-            .f32((self.scale as f64 * std::f64::consts::LOG2_E) as f32)
-            .f32(log2_base)
-            .u32(0)
-            .bytes();
+        let params = AttentionParams {
+            nq: u32_of(rows),
+            nk: u32_of(self.nk),
+            heads: u32_of(self.heads),
+            q_base: u32_of(qb),
+            q_stride: u32_of(qs),
+            k_base: u32_of(kb),
+            k_stride: u32_of(ks),
+            v_base: u32_of(vb),
+            v_stride: u32_of(vs),
+            qpos_base: u32_of(pb),
+            kpos_base: 0,
+            o_base: ch.out_off,
+            o_stride: u32_of(c),
+            scale: (self.scale as f64 * std::f64::consts::LOG2_E) as f32,
+            log2_base,
+            _pad: 0,
+        };
         let bindings = if self.fused {
             let pos = if rope { 1 } else { 0 };
             vec![
@@ -182,13 +280,13 @@ impl Op for Attention {
             ]
         };
         let kernel = kernel(tuning, self.dh, rope);
-        let per = queries_per_workgroup(kernel.entry);
-        vec![Launch {
+        let per = queries_per_workgroup(&kernel);
+        vec![Launch::new(
             kernel,
-            params,
+            &params,
             bindings,
-            workgroups: grid_1d(rows.div_ceil(per) * self.heads),
-        }]
+            grid_1d(rows.div_ceil(per) * self.heads),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let c = self.c();

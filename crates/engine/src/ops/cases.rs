@@ -1,28 +1,42 @@
 //! The op-case table: one list of (op, shapes, dtype, tolerance) cases that drives both the
 //! kernel correctness tests (`tests/ops.rs`) and the kernel benchmark (`huprior3r bench-ops`),
 //! in the manner of ggml's test-backend-ops. Each op family contributes its cases from its own
-//! module (`cases(Mode)`); [`run_case`] checks one case against the op's CPU reference: NMSE,
-//! max-abs error relative to the reference's max magnitude, NaN/Inf in the output, and the guard
-//! bands around every output.
+//! module (the `cases` fn of its [`OpFamily`] row); [`run_case`] checks one case against the op's
+//! CPU reference: NMSE, max-abs error relative to the reference's max magnitude, NaN/Inf in the
+//! output, and the guard bands around every output.
+//!
+//! This harness names no op: the family tables (`ops::FAMILIES` in the engine, the model crate's
+//! own) do. The device runner ([`run_case`], [`run_family`], [`test_device`]) is behind the
+//! `op-cases` feature.
 
+#[cfg(feature = "op-cases")]
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
-use crate::device::{Device, DeviceOptions, Tuning};
+use crate::device::Tuning;
+#[cfg(feature = "op-cases")]
+use crate::device::{Device, DeviceOptions};
 use crate::error::Result;
-use crate::graph::{ExecOptions, Executable, Graph, TensorId};
+#[cfg(feature = "op-cases")]
+use crate::graph::{ExecOptions, Executable};
+use crate::graph::{Graph, TensorId};
+use crate::kernel::{Kernel, KernelFamily};
 use huprior3r_core::{HostTensor, Rng};
 
 /// Which table to build: small, odd shapes for tests, or the network's shapes for benchmarks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
+    /// Small, odd shapes (tests).
     Test,
+    /// The network's shapes (benchmarks).
     Perf,
 }
 
 /// Tolerances: normalised MSE `Σ(g−r)²/Σr²`, and max |g−r| divided by max |r|.
 #[derive(Clone, Copy, Debug)]
 pub struct Tol {
+    /// Bound on `Σ(g−r)²/Σr²`.
     pub nmse: f64,
+    /// Bound on max |g−r| / max |r|.
     pub max_rel: f64,
 }
 
@@ -43,16 +57,20 @@ impl Tol {
 /// the tensor to check.
 pub type Build = Box<dyn Fn(&mut Graph, &mut Rng) -> Result<(Vec<(String, HostTensor)>, TensorId)> + Send + Sync>;
 
+/// One case of the table.
 pub struct OpCase {
     /// Op family (`matmul`, `attention`, …): tests and benchmarks select by it.
     pub family: &'static str,
     /// Unique, descriptive: family, variant and shapes.
     pub name: String,
+    /// Its tolerance.
     pub tol: Tol,
+    /// Its graph builder.
     pub build: Build,
 }
 
 impl OpCase {
+    /// A case of `family` named `name`.
     pub fn new(
         family: &'static str,
         name: impl Into<String>,
@@ -77,39 +95,59 @@ impl OpCase {
     }
 }
 
-/// Every case of every family.
+/// One row of a family table: an op family, the shader modules its kernels come from, every
+/// pipeline variant it can select (all validated by naga) and its op cases. Adding an op is one
+/// op file plus one row.
+pub struct OpFamily {
+    /// Family name: `OpCase::family` of its cases, the selector of tests and benchmarks.
+    pub name: &'static str,
+    /// The shader modules its kernels use (each checked against its WGSL by the contract test).
+    pub shaders: &'static [&'static KernelFamily],
+    /// Every pipeline variant the family's ops can select.
+    pub variants: fn() -> Vec<Kernel>,
+    /// Its cases.
+    pub cases: fn(Mode) -> Vec<OpCase>,
+}
+
+/// Every case of the engine's families (`ops::FAMILIES`); see [`all_in`] for other tables.
 pub fn all(mode: Mode) -> Vec<OpCase> {
-    let mut v = Vec::new();
-    v.extend(super::matmul::cases(mode));
-    v.extend(super::elementwise::cases(mode));
-    v.extend(super::layer_norm::cases(mode));
-    v.extend(super::softmax::cases(mode));
-    v.extend(super::attention::cases(mode));
-    v.extend(super::rope::cases(mode));
-    v.extend(super::conv2d::cases(mode));
-    v.extend(super::patch_embed::cases(mode));
-    v.extend(super::resize::cases(mode));
-    v.extend(super::layout::cases(mode));
-    v
+    all_in(crate::ops::FAMILIES, mode)
+}
+
+/// Every case of every family of `families`.
+pub fn all_in<'a>(families: impl IntoIterator<Item = &'a OpFamily>, mode: Mode) -> Vec<OpCase> {
+    families.into_iter().flat_map(|f| (f.cases)(mode)).collect()
 }
 
 /// The cases of one family.
-pub fn family(mode: Mode, family: &str) -> Vec<OpCase> {
-    all(mode).into_iter().filter(|c| c.family == family).collect()
+pub fn family(mode: Mode, family: &OpFamily) -> Vec<OpCase> {
+    (family.cases)(mode)
+        .into_iter()
+        .filter(|c| c.family == family.name)
+        .collect()
 }
 
+/// The measured errors of one case.
 #[derive(Clone, Debug)]
 pub struct CaseResult {
+    /// The case's name.
     pub name: String,
+    /// `Σ(g−r)²/Σr²`.
     pub nmse: f64,
+    /// max |g−r|.
     pub max_abs: f64,
+    /// max |r|.
     pub max_ref: f64,
+    /// NaN/Inf outputs (a shape mismatch counts as at least one).
     pub nonfinite: usize,
+    /// The guard-band check.
     pub guard: std::result::Result<(), String>,
+    /// Dispatches of the compiled case.
     pub launches: usize,
 }
 
 impl CaseResult {
+    /// max |g−r| / max |r|.
     pub fn max_rel(&self) -> f64 {
         self.max_abs / self.max_ref.max(1e-30)
     }
@@ -168,6 +206,7 @@ pub fn compare(name: &str, gpu: &HostTensor, reference: &HostTensor) -> CaseResu
 /// Guard band used by the case runner (bytes on each side of every buffer).
 pub const CASE_GUARD_BYTES: u64 = 1024;
 
+#[cfg(feature = "op-cases")]
 /// Runs one case on `device` and against its CPU reference.
 pub fn run_case(device: &Device, case: &OpCase, seed: u64) -> Result<CaseResult> {
     let (g, inputs) = case.instantiate(seed)?;
@@ -188,11 +227,12 @@ pub fn run_case(device: &Device, case: &OpCase, seed: u64) -> Result<CaseResult>
 
 /// Runs every case of `family` and returns one message per failure (empty = all passed). Prints a
 /// line per case so a test log shows the measured errors.
-pub fn run_family(device: &Device, family_name: &str) -> Vec<String> {
+#[cfg(feature = "op-cases")]
+pub fn run_family(device: &Device, family_row: &OpFamily) -> Vec<String> {
     let mut failures = Vec::new();
-    let cases = family(Mode::Test, family_name);
+    let cases = family(Mode::Test, family_row);
     if cases.is_empty() {
-        failures.push(format!("no cases for family `{family_name}`"));
+        failures.push(format!("no cases for family `{}`", family_row.name));
     }
     for (i, c) in cases.iter().enumerate() {
         let t = std::time::Instant::now();
@@ -220,6 +260,7 @@ pub fn run_family(device: &Device, family_name: &str) -> Vec<String> {
 /// substring) and `HUPRIOR3R_TUNING` (`gpu` / `lavapipe`), the variables the CLI reads too. This
 /// harness is the only place outside the CLI that reads the environment; the library's defaults
 /// never do.
+#[cfg(feature = "op-cases")]
 pub fn test_device_options() -> Result<DeviceOptions> {
     let adapter = std::env::var("HUPRIOR3R_ADAPTER").ok().filter(|s| !s.is_empty());
     let tuning = match std::env::var("HUPRIOR3R_TUNING") {
@@ -236,6 +277,7 @@ pub fn test_device_options() -> Result<DeviceOptions> {
 /// A process-wide device for tests, opened once with [`test_device_options`]; the guard
 /// serialises GPU work between test threads (one waiter per device). A missing adapter panics
 /// with the install hint: tests fail, never skip.
+#[cfg(feature = "op-cases")]
 pub fn test_device() -> (MutexGuard<'static, ()>, Device) {
     static DEV: OnceLock<std::result::Result<Device, String>> = OnceLock::new();
     static LOCK: Mutex<()> = Mutex::new(());

@@ -17,12 +17,171 @@ use std::sync::Arc;
 
 use super::cases::{Mode, OpCase};
 use super::matmul::Epilogue;
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/conv2d.wgsl`.
+    pub struct ConvParams {
+        /// `h`.
+        pub h: u32,
+        /// `w`.
+        pub w: u32,
+        /// `cin`.
+        pub cin: u32,
+        /// `cout`.
+        pub cout: u32,
+        /// `wo`.
+        pub wo: u32,
+        /// `k`.
+        pub k: u32,
+        /// `stride`.
+        pub stride: u32,
+        /// `pad`.
+        pub pad: u32,
+        /// `pix0`.
+        pub pix0: u32,
+        /// `npix`.
+        pub npix: u32,
+        /// `in_row0`.
+        pub in_row0: u32,
+        /// `off_x`.
+        pub off_x: u32,
+        /// `off_o`.
+        pub off_o: u32,
+        /// `flags`.
+        pub flags: u32,
+        /// Padding to 16 bytes.
+        pub _pad0: u32,
+        /// Padding to 16 bytes.
+        pub _pad1: u32,
+    }
+}
+
+kernel_params! {
+    /// `Params` of `shaders/conv_transpose2d.wgsl`.
+    pub struct ConvTransposeParams {
+        /// `h`.
+        pub h: u32,
+        /// `w`.
+        pub w: u32,
+        /// `cin`.
+        pub cin: u32,
+        /// `cout`.
+        pub cout: u32,
+        /// `k`.
+        pub k: u32,
+        /// `out_row0`.
+        pub out_row0: u32,
+        /// `out_rows`.
+        pub out_rows: u32,
+        /// `in_row0`.
+        pub in_row0: u32,
+        /// `off_x`.
+        pub off_x: u32,
+        /// `off_o`.
+        pub off_o: u32,
+        /// `flags`.
+        pub flags: u32,
+        /// `ny`.
+        pub ny: u32,
+    }
+}
+
+/// Bindings of the lavapipe conv kernels: params, x, W, bias, out, and the weight's vector
+/// views at 6 and 7 (binding 5 is unused, so the views sit where matmul has them).
+const LAVAPIPE_BINDINGS: [Binding; 7] = [
+    Binding::PARAMS,
+    Binding::read(1),
+    Binding::read(2),
+    Binding::read(3),
+    Binding::read_write(4),
+    Binding::read(6),
+    Binding::read(7),
+];
+/// Bindings of the GPU conv kernels (no vector views).
+const GPU_BINDINGS: [Binding; 5] = [
+    Binding::PARAMS,
+    Binding::read(1),
+    Binding::read(2),
+    Binding::read(3),
+    Binding::read_write(4),
+];
+
+/// `shaders/conv2d.wgsl`.
+pub static CONV2D: KernelFamily = KernelFamily {
+    name: "conv2d",
+    source: crate::wgsl_source!("common", "weights", "conv2d"),
+    entries: &[
+        EntryPoint {
+            name: "conv2d_lavapipe",
+            params: ConvParams::LAYOUT,
+            bindings: &LAVAPIPE_BINDINGS,
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "conv2d_lavapipe_wide",
+            params: ConvParams::LAYOUT,
+            bindings: &LAVAPIPE_BINDINGS,
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "conv2d_gpu",
+            params: ConvParams::LAYOUT,
+            bindings: &GPU_BINDINGS,
+            workgroup_size: [16, 16, 1],
+        },
+    ],
+    constants: &[
+        WgslConst {
+            name: "CPU_PIX",
+            value: 16,
+        },
+        WgslConst { name: "TM", value: 64 },
+        WgslConst { name: "TN", value: 64 },
+    ],
+};
+
+/// `shaders/conv_transpose2d.wgsl`.
+pub static CONV_TRANSPOSE2D: KernelFamily = KernelFamily {
+    name: "conv_transpose2d",
+    source: crate::wgsl_source!("common", "weights", "conv_transpose2d"),
+    entries: &[
+        EntryPoint {
+            name: "conv_transpose2d_lavapipe",
+            params: ConvTransposeParams::LAYOUT,
+            bindings: &LAVAPIPE_BINDINGS,
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "conv_transpose2d_lavapipe_wide",
+            params: ConvTransposeParams::LAYOUT,
+            bindings: &LAVAPIPE_BINDINGS,
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "conv_transpose2d_gpu",
+            params: ConvTransposeParams::LAYOUT,
+            bindings: &GPU_BINDINGS,
+            workgroup_size: [16, 16, 1],
+        },
+    ],
+    constants: &[
+        WgslConst {
+            name: "CPU_PIX",
+            value: 16,
+        },
+        WgslConst { name: "TM", value: 64 },
+        WgslConst { name: "TN", value: 64 },
+    ],
+};
 
 /// Geometry of a conv2d: square `kernel`, `stride`, symmetric zero `padding`; `tuning` forces a
 /// kernel tuning (tests of both), `None` = the device's.
@@ -115,10 +274,11 @@ pub struct Conv2d {
     pub pix_per_row: usize,
 }
 
-const GPU_TILE: usize = 64;
+/// The GPU tile (TM = TN, both convs).
+const GPU_TILE: usize = CONV2D.constant("TM") as usize;
 
 /// Output pixels per workgroup of the CPU kernels.
-const CPU_PIX: usize = 16;
+const CPU_PIX: usize = CONV2D.constant("CPU_PIX") as usize;
 
 /// Channel band of the CPU kernels: 256 (the `_wide` kernels, 8 vec4 per lane) when it divides
 /// Cout, else 128 (4 vec4 per lane), so the network's 128/384-channel maps waste no lanes.
@@ -134,14 +294,15 @@ fn cpu_groups(pixels: usize, cout: usize) -> usize {
     pixels.div_ceil(CPU_PIX) * cout.div_ceil(cpu_band(cout))
 }
 
-fn conv_kernel(file: &'static str, tuning: Tuning, dt: DType, cout: usize) -> Kernel {
+fn conv_kernel(file: &'static KernelFamily, tuning: Tuning, dt: DType, cout: usize) -> Kernel {
     let wide = cpu_band(cout) == 256;
-    let entry = match (file, tuning, wide) {
-        ("conv2d", Tuning::Lavapipe, false) => "conv2d_cpu",
-        ("conv2d", Tuning::Lavapipe, true) => "conv2d_cpu_wide",
-        ("conv2d", Tuning::Gpu, _) => "conv2d_gpu",
-        (_, Tuning::Lavapipe, false) => "conv_transpose2d_cpu",
-        (_, Tuning::Lavapipe, true) => "conv_transpose2d_cpu_wide",
+    let conv = std::ptr::eq(file, &CONV2D);
+    let entry = match (conv, tuning, wide) {
+        (true, Tuning::Lavapipe, false) => "conv2d_lavapipe",
+        (true, Tuning::Lavapipe, true) => "conv2d_lavapipe_wide",
+        (true, Tuning::Gpu, _) => "conv2d_gpu",
+        (_, Tuning::Lavapipe, false) => "conv_transpose2d_lavapipe",
+        (_, Tuning::Lavapipe, true) => "conv_transpose2d_lavapipe_wide",
         (_, Tuning::Gpu, _) => "conv_transpose2d_gpu",
     };
     let k = Kernel::new(file, entry).with("W_F16", (dt == DType::F16) as u32);
@@ -154,7 +315,7 @@ fn conv_kernel(file: &'static str, tuning: Tuning, dt: DType, cout: usize) -> Ke
 
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
-    for file in ["conv2d", "conv_transpose2d"] {
+    for file in [&CONV2D, &CONV_TRANSPOSE2D] {
         for t in [Tuning::Lavapipe, Tuning::Gpu] {
             for d in [DType::F32, DType::F16] {
                 for cout in [3, 4, 256] {
@@ -199,32 +360,32 @@ impl Conv2d {
         let pix0 = ctx.chunk.out_row0 * self.pix_per_row;
         let npix = ctx.chunk.out_rows * self.pix_per_row;
         let (in_row0, off_x) = ctx.chunk.inputs[0];
-        let params = Params::new()
-            .usize(self.h)
-            .usize(self.w)
-            .usize(self.cin)
-            .usize(self.cout)
-            .usize(self.wo())
-            .usize(self.k)
-            .usize(self.stride)
-            .usize(self.pad)
-            .usize(pix0)
-            .usize(npix)
-            .usize(in_row0)
-            .u32(off_x)
-            .u32(ctx.chunk.out_off)
-            .u32(self.bias as u32)
-            .u32(0)
-            .u32(0)
-            .bytes();
+        let params = ConvParams {
+            h: u32_of(self.h),
+            w: u32_of(self.w),
+            cin: u32_of(self.cin),
+            cout: u32_of(self.cout),
+            wo: u32_of(self.wo()),
+            k: u32_of(self.k),
+            stride: u32_of(self.stride),
+            pad: u32_of(self.pad),
+            pix0: u32_of(pix0),
+            npix: u32_of(npix),
+            in_row0: u32_of(in_row0),
+            off_x,
+            off_o: ctx.chunk.out_off,
+            flags: self.bias as u32,
+            _pad0: 0,
+            _pad1: 0,
+        };
         let groups = match tuning {
             Tuning::Lavapipe => cpu_groups(npix, self.cout),
             Tuning::Gpu => npix.div_ceil(GPU_TILE) * self.cout.div_ceil(GPU_TILE),
         };
-        vec![Launch {
-            kernel: conv_kernel("conv2d", tuning, self.w_dtype, self.cout),
-            params,
-            bindings: vec![
+        vec![Launch::new(
+            conv_kernel(&CONV2D, tuning, self.w_dtype, self.cout),
+            &params,
+            vec![
                 Bind::Input(0),
                 Bind::Input(1),
                 Bind::Input(if self.bias { 2 } else { 0 }),
@@ -233,8 +394,8 @@ impl Conv2d {
                 Bind::Input(1),
                 Bind::Input(1),
             ],
-            workgroups: grid_1d(groups),
-        }]
+            grid_1d(groups),
+        )]
     }
 }
 
@@ -355,29 +516,29 @@ impl Op for ConvTranspose2d {
         let (in_row0, off_x) = ctx.chunk.inputs[0];
         let rows = ctx.chunk.out_rows;
         let ny = rows.div_ceil(self.k);
-        let params = Params::new()
-            .usize(self.h)
-            .usize(self.w)
-            .usize(self.cin)
-            .usize(self.cout)
-            .usize(self.k)
-            .usize(ctx.chunk.out_row0)
-            .usize(rows)
-            .usize(in_row0)
-            .u32(off_x)
-            .u32(ctx.chunk.out_off)
-            .u32(self.bias as u32)
-            .usize(ny)
-            .bytes();
+        let params = ConvTransposeParams {
+            h: u32_of(self.h),
+            w: u32_of(self.w),
+            cin: u32_of(self.cin),
+            cout: u32_of(self.cout),
+            k: u32_of(self.k),
+            out_row0: u32_of(ctx.chunk.out_row0),
+            out_rows: u32_of(rows),
+            in_row0: u32_of(in_row0),
+            off_x,
+            off_o: ctx.chunk.out_off,
+            flags: self.bias as u32,
+            ny: u32_of(ny),
+        };
         let phases = self.k * self.k;
         let groups = match tuning {
             Tuning::Lavapipe => cpu_groups(ny * self.w, self.cout) * phases,
             Tuning::Gpu => (ny * self.w).div_ceil(GPU_TILE) * phases * self.cout.div_ceil(GPU_TILE),
         };
-        vec![Launch {
-            kernel: conv_kernel("conv_transpose2d", tuning, self.w_dtype, self.cout),
-            params,
-            bindings: vec![
+        vec![Launch::new(
+            conv_kernel(&CONV_TRANSPOSE2D, tuning, self.w_dtype, self.cout),
+            &params,
+            vec![
                 Bind::Input(0),
                 Bind::Input(1),
                 Bind::Input(if self.bias { 2 } else { 0 }),
@@ -386,8 +547,8 @@ impl Op for ConvTranspose2d {
                 Bind::Input(1),
                 Bind::Input(1),
             ],
-            workgroups: grid_1d(groups),
-        }]
+            grid_1d(groups),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let bias = self.bias.then(|| &inputs[2].data[..]);

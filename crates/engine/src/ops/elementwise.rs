@@ -1,15 +1,68 @@
-//! Elementwise ops: GELU / sigmoid / ReLU / copy, add / mul (with row broadcast), the gated fusion
-//! `a + sigmoid(g) ⊙ b` of HuPrior3R's FFM as one kernel, and the DUSt3R output post-processing
-//! (network.md §8). Shader: `shaders/elementwise.wgsl`.
+//! Elementwise ops: GELU / sigmoid / ReLU / copy, and add / mul (with row broadcast). Shader:
+//! `shaders/elementwise.wgsl`. The model-specific elementwise kernels (HuPrior3R's gated fusion,
+//! DUSt3R's output post-processing) live in the model crate; the references here
+//! ([`sigmoid_ref`], [`erf`]) are shared with them.
 
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
+use super::cases::{Mode, OpCase};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/elementwise.wgsl`.
+    pub struct ElementwiseParams {
+        /// `n`.
+        pub n: u32,
+        /// First input.
+        pub off0: u32,
+        /// Second input (binary b, gated g).
+        pub off1: u32,
+        /// Third input (gated b).
+        pub off2: u32,
+        /// `off_out`.
+        pub off_out: u32,
+        /// Binary: elements of b (== n, or the last dim when broadcasting).
+        pub len_b: u32,
+        /// Padding to 16 bytes.
+        pub _pad0: u32,
+        /// Padding to 16 bytes.
+        pub _pad1: u32,
+    }
+}
+
+/// `shaders/elementwise.wgsl`.
+pub static ELEMENTWISE: KernelFamily = KernelFamily {
+    name: "elementwise",
+    source: crate::wgsl_source!("common", "elementwise"),
+    entries: &[
+        EntryPoint {
+            name: "unary",
+            params: ElementwiseParams::LAYOUT,
+            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
+            workgroup_size: [256, 1, 1],
+        },
+        EntryPoint {
+            name: "binary",
+            params: ElementwiseParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read_write(4),
+            ],
+            workgroup_size: [256, 1, 1],
+        },
+    ],
+    constants: &[WgslConst { name: "WG", value: 256 }],
+};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Unary {
@@ -33,23 +86,19 @@ pub enum Elementwise {
         op: Binary,
         len_b: usize,
     },
-    GatedFusion,
-    /// DUSt3R post-processing over `[..., 4]` maps (exp depth mode, 1 + exp confidence).
-    Dust3rPost,
 }
 
-const WG: usize = 256;
+/// Threads per workgroup (one element each).
+const WG: usize = ELEMENTWISE.constant("WG") as usize;
 
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v: Vec<Kernel> = [Unary::Gelu, Unary::Sigmoid, Unary::Relu, Unary::Copy]
         .iter()
-        .map(|&u| Kernel::new("elementwise", "unary").with("UNARY_OP", u as u32))
+        .map(|&u| Kernel::new(&ELEMENTWISE, "unary").with("UNARY_OP", u as u32))
         .collect();
     for b in [Binary::Add, Binary::Mul] {
-        v.push(Kernel::new("elementwise", "binary").with("BINARY_OP", b as u32));
+        v.push(Kernel::new(&ELEMENTWISE, "binary").with("BINARY_OP", b as u32));
     }
-    v.push(Kernel::new("elementwise", "gated_fusion"));
-    v.push(Kernel::new("elementwise", "dust3r_post"));
     v
 }
 
@@ -147,13 +196,6 @@ pub fn erf(x: f64) -> f64 {
     }
 }
 
-/// DUSt3R post-processing of one pixel (x, y, z, c), in f64.
-pub fn dust3r_post_ref(v: [f64; 4]) -> [f64; 4] {
-    let d = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let s = d.exp_m1() / d.max(1e-8);
-    [v[0] * s, v[1] * s, v[2] * s, 1.0 + v[3].exp()]
-}
-
 impl Op for Elementwise {
     fn kind(&self) -> &'static str {
         match self {
@@ -163,8 +205,6 @@ impl Op for Elementwise {
             Elementwise::Unary(Unary::Copy) => "copy",
             Elementwise::Binary { op: Binary::Add, .. } => "add",
             Elementwise::Binary { op: Binary::Mul, .. } => "mul",
-            Elementwise::GatedFusion => "gated_fusion",
-            Elementwise::Dust3rPost => "dust3r_post",
         }
     }
     fn flops(&self, _: &[TensorMeta], out: &TensorMeta) -> u64 {
@@ -172,8 +212,6 @@ impl Op for Elementwise {
         match self {
             Elementwise::Unary(Unary::Gelu) => 20 * n,
             Elementwise::Unary(_) | Elementwise::Binary { .. } => n,
-            Elementwise::GatedFusion => 4 * n,
-            Elementwise::Dust3rPost => 5 * n,
         }
     }
     fn splittable(&self) -> bool {
@@ -187,11 +225,11 @@ impl Op for Elementwise {
     }
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
         let c = &ctx.chunk;
-        let mut n = c.out_rows * ctx.output.row_elems();
+        let n = c.out_rows * ctx.output.row_elems();
         let off = |i: usize| c.inputs.get(i).map_or(0, |x| x.1);
         let (kernel, bindings, len_b) = match self {
             Elementwise::Unary(u) => (
-                Kernel::new("elementwise", "unary").with("UNARY_OP", *u as u32),
+                Kernel::new(&ELEMENTWISE, "unary").with("UNARY_OP", *u as u32),
                 vec![Bind::Input(0), Bind::Input(0), Bind::Input(0), Bind::Output],
                 0,
             ),
@@ -199,41 +237,23 @@ impl Op for Elementwise {
                 // A split broadcast operand restarts at element 0 of each row block; the row
                 // length divides the chunk's start, so the modulo stays aligned.
                 (
-                    Kernel::new("elementwise", "binary").with("BINARY_OP", *op as u32),
+                    Kernel::new(&ELEMENTWISE, "binary").with("BINARY_OP", *op as u32),
                     vec![Bind::Input(0), Bind::Input(1), Bind::Input(0), Bind::Output],
                     if *len_b == ctx.inputs[0].numel() { n } else { *len_b },
                 )
             }
-            Elementwise::GatedFusion => (
-                Kernel::new("elementwise", "gated_fusion"),
-                vec![Bind::Input(0), Bind::Input(1), Bind::Input(2), Bind::Output],
-                0,
-            ),
-            Elementwise::Dust3rPost => {
-                n /= 4;
-                (
-                    Kernel::new("elementwise", "dust3r_post"),
-                    vec![Bind::Input(0), Bind::Input(0), Bind::Input(0), Bind::Output],
-                    0,
-                )
-            }
         };
-        let params = Params::new()
-            .usize(n)
-            .u32(off(0))
-            .u32(off(1))
-            .u32(off(2))
-            .u32(c.out_off)
-            .usize(len_b)
-            .u32(0)
-            .u32(0)
-            .bytes();
-        vec![Launch {
-            kernel,
-            params,
-            bindings,
-            workgroups: grid_1d(n.div_ceil(WG)),
-        }]
+        let params = ElementwiseParams {
+            n: u32_of(n),
+            off0: off(0),
+            off1: off(1),
+            off2: off(2),
+            off_out: c.out_off,
+            len_b: u32_of(len_b),
+            _pad0: 0,
+            _pad1: 0,
+        };
+        vec![Launch::new(kernel, &params, bindings, grid_1d(n.div_ceil(WG)))]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let x = &inputs[0].data;
@@ -260,16 +280,6 @@ impl Op for Elementwise {
                     })
                     .collect()
             }
-            Elementwise::GatedFusion => {
-                let (g, b) = (&inputs[1].data, &inputs[2].data);
-                (0..x.len())
-                    .map(|i| (x[i] as f64 + sigmoid_ref(g[i] as f64) * b[i] as f64) as f32)
-                    .collect()
-            }
-            Elementwise::Dust3rPost => x
-                .chunks(4)
-                .flat_map(|p| dust3r_post_ref([p[0] as f64, p[1] as f64, p[2] as f64, p[3] as f64]).map(|v| v as f32))
-                .collect(),
         };
         HostTensor {
             shape: output.shape.clone(),
@@ -328,41 +338,11 @@ impl Graph {
     pub fn mul(&mut self, name: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
         self.binary(name, Binary::Mul, a, b)
     }
-
-    /// Gated fusion `a + sigmoid(g) ⊙ b` (HuPrior3R FFM: F_fused = F_mono + G ⊙ F_cross).
-    pub fn gated_fusion(&mut self, name: &str, a: TensorId, g: TensorId, b: TensorId) -> Result<TensorId> {
-        self.check_f32("gated_fusion", name, &[a, g, b])?;
-        let s = self.shape(a).to_vec();
-        for (what, t) in [("gate", g), ("b", b)] {
-            if self.shape(t) != s.as_slice() {
-                return Err(Error::shape(
-                    "gated_fusion",
-                    name,
-                    format!("{what} {:?} differs from a {s:?}", self.shape(t)),
-                ));
-            }
-        }
-        self.add_node(name, Arc::new(Elementwise::GatedFusion), &[a, g, b], &s)
-    }
-
-    /// DUSt3R output post-processing of a `[..., 4]` head output (x, y, z, conf).
-    pub fn dust3r_post(&mut self, name: &str, x: TensorId) -> Result<TensorId> {
-        self.check_f32("dust3r_post", name, &[x])?;
-        let s = self.shape(x).to_vec();
-        if *s.last().unwrap() != 4 {
-            return Err(Error::shape(
-                "dust3r_post",
-                name,
-                format!("last dim must be 4 (x, y, z, conf), got {s:?}"),
-            ));
-        }
-        self.add_node(name, Arc::new(Elementwise::Dust3rPost), &[x], &s)
-    }
 }
 
 /// Op cases (see `ops::cases`).
-pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
-    use super::cases::{rand_input, Mode, OpCase, Tol};
+pub fn cases(mode: Mode) -> Vec<OpCase> {
+    use super::cases::{rand_input, Tol};
     let shapes: Vec<Vec<usize>> = match mode {
         Mode::Test => vec![vec![1], vec![7, 13], vec![3, 5, 37], vec![257, 3]],
         Mode::Perf => vec![vec![576, 4096]],
@@ -398,37 +378,6 @@ pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
                 }));
             }
         }
-        let s2 = s.clone();
-        v.push(OpCase::new(
-            "elementwise",
-            format!("gated_fusion/{tag}"),
-            Tol::F32,
-            move |g, rng| {
-                let mut ins = Vec::new();
-                let a = rand_input(g, rng, &mut ins, "a", &s2, -2.0, 2.0)?;
-                let gt = rand_input(g, rng, &mut ins, "g", &s2, -8.0, 8.0)?;
-                let b = rand_input(g, rng, &mut ins, "b", &s2, -2.0, 2.0)?;
-                Ok((ins, g.gated_fusion("op", a, gt, b)?))
-            },
-        ));
-    }
-    let post_shapes: Vec<Vec<usize>> = match mode {
-        Mode::Test => vec![vec![3, 5, 4], vec![48, 64, 4]],
-        Mode::Perf => vec![vec![288, 512, 4]],
-    };
-    for s in post_shapes {
-        let tag = format!("{s:?}").replace(' ', "");
-        v.push(OpCase::new(
-            "elementwise",
-            format!("dust3r_post/{tag}"),
-            Tol::F32,
-            move |g, rng| {
-                let mut ins = Vec::new();
-                // Norms from ~0 (the expm1 cancellation region) up to ~5 (points ~150 away).
-                let x = rand_input(g, rng, &mut ins, "x", &s, -3.0, 3.0)?;
-                Ok((ins, g.dust3r_post("op", x)?))
-            },
-        ));
     }
     v
 }

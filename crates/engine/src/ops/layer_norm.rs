@@ -6,12 +6,73 @@
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/layer_norm.wgsl`.
+    pub struct LayerNormParams {
+        /// `rows`.
+        pub rows: u32,
+        /// `c`.
+        pub c: u32,
+        /// `off_x`.
+        pub off_x: u32,
+        /// `off_o`.
+        pub off_o: u32,
+        /// `eps`.
+        pub eps: f32,
+        /// Padding to 16 bytes.
+        pub _pad0: u32,
+        /// Padding to 16 bytes.
+        pub _pad1: u32,
+        /// Padding to 16 bytes.
+        pub _pad2: u32,
+    }
+}
+
+/// `shaders/layer_norm.wgsl`.
+pub static LAYER_NORM: KernelFamily = KernelFamily {
+    name: "layer_norm",
+    source: crate::wgsl_source!("common", "layer_norm"),
+    entries: &[
+        EntryPoint {
+            name: "layer_norm_lavapipe",
+            params: LayerNormParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read(3),
+                Binding::read_write(4),
+            ],
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "layer_norm_gpu",
+            params: LayerNormParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read(3),
+                Binding::read_write(4),
+            ],
+            workgroup_size: [64, 1, 1],
+        },
+    ],
+    constants: &[WgslConst {
+        name: "CPU_WG",
+        value: 8,
+    }],
+};
 
 /// LayerNorm of every row (all leading indices) of a tensor over its last dimension `c`.
 #[derive(Debug, Clone)]
@@ -26,15 +87,16 @@ pub struct LayerNorm {
     pub tuning: Option<Tuning>,
 }
 
-const CPU_WG: usize = 8;
+/// Rows per lavapipe workgroup (one per lane).
+const CPU_WG: usize = LAYER_NORM.constant("CPU_WG") as usize;
 
 impl LayerNorm {
     fn kernel(&self, tuning: Tuning) -> Kernel {
         let entry = match tuning {
-            Tuning::Lavapipe => "layer_norm_cpu",
+            Tuning::Lavapipe => "layer_norm_lavapipe",
             Tuning::Gpu => "layer_norm_gpu",
         };
-        Kernel::new("layer_norm", entry).with("W_F16", (self.w_dtype == DType::F16) as u32)
+        Kernel::new(&LAYER_NORM, entry).with("W_F16", (self.w_dtype == DType::F16) as u32)
     }
 }
 
@@ -94,26 +156,26 @@ impl Op for LayerNorm {
         } else {
             ctx.output.numel() / self.c
         };
-        let params = Params::new()
-            .usize(rows)
-            .usize(self.c)
-            .u32(ctx.chunk.inputs[0].1)
-            .u32(ctx.chunk.out_off)
-            .f32(self.eps)
-            .u32(0)
-            .u32(0)
-            .u32(0)
-            .bytes();
+        let params = LayerNormParams {
+            rows: u32_of(rows),
+            c: u32_of(self.c),
+            off_x: ctx.chunk.inputs[0].1,
+            off_o: ctx.chunk.out_off,
+            eps: self.eps,
+            _pad0: 0,
+            _pad1: 0,
+            _pad2: 0,
+        };
         let groups = match tuning {
             Tuning::Lavapipe => rows.div_ceil(CPU_WG),
             Tuning::Gpu => rows,
         };
-        vec![Launch {
-            kernel: self.kernel(tuning),
-            params,
-            bindings: vec![Bind::Input(0), Bind::Input(1), Bind::Input(2), Bind::Output],
-            workgroups: grid_1d(groups),
-        }]
+        vec![Launch::new(
+            self.kernel(tuning),
+            &params,
+            vec![Bind::Input(0), Bind::Input(1), Bind::Input(2), Bind::Output],
+            grid_1d(groups),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         HostTensor {

@@ -9,11 +9,118 @@
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/layout.wgsl`.
+    pub struct LayoutParams {
+        /// Output elements of this launch.
+        pub n: u32,
+        /// `off0`.
+        pub off0: u32,
+        /// `off1`.
+        pub off1: u32,
+        /// `off2`.
+        pub off2: u32,
+        /// `off_o`.
+        pub off_o: u32,
+        /// Output channels (last dimension).
+        pub c: u32,
+        /// Output width (maps).
+        pub wo: u32,
+        /// Row length of in0 (channels; pixel shuffle: C·p²).
+        pub ca: u32,
+        /// Channels of in1 (concat).
+        pub cb: u32,
+        /// First channel (slice).
+        pub c0: u32,
+        /// Patch size (pixel shuffle).
+        pub p: u32,
+        /// Width of in0 (pixel shuffle: token grid width; crop: input width).
+        pub w0: u32,
+        /// Patch width (paste).
+        pub w1: u32,
+        /// Patch height (paste).
+        pub h1: u32,
+        /// Box origin: crop in the input, paste in the output.
+        pub y0: u32,
+        /// `x0`.
+        pub x0: u32,
+        /// Global first output row of this launch.
+        pub row0: u32,
+        /// Global first row of each input's bound window.
+        pub in_row0: u32,
+        /// `in_row1`.
+        pub in_row1: u32,
+        /// `in_row2`.
+        pub in_row2: u32,
+        /// Paste: 1 = masked.
+        pub flags: u32,
+        /// Padding to 16 bytes.
+        pub _pad0: u32,
+        /// Padding to 16 bytes.
+        pub _pad1: u32,
+        /// Padding to 16 bytes.
+        pub _pad2: u32,
+    }
+}
+
+/// `shaders/layout.wgsl`.
+pub static LAYOUT: KernelFamily = KernelFamily {
+    name: "layout",
+    source: crate::wgsl_source!("common", "layout"),
+    entries: &[
+        EntryPoint {
+            name: "pixel_shuffle",
+            params: LayoutParams::LAYOUT,
+            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
+            workgroup_size: [256, 1, 1],
+        },
+        EntryPoint {
+            name: "concat_channels",
+            params: LayoutParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read_write(4),
+            ],
+            workgroup_size: [256, 1, 1],
+        },
+        EntryPoint {
+            name: "slice_channels",
+            params: LayoutParams::LAYOUT,
+            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
+            workgroup_size: [256, 1, 1],
+        },
+        EntryPoint {
+            name: "crop2d",
+            params: LayoutParams::LAYOUT,
+            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
+            workgroup_size: [256, 1, 1],
+        },
+        EntryPoint {
+            name: "paste2d",
+            params: LayoutParams::LAYOUT,
+            bindings: &[
+                Binding::PARAMS,
+                Binding::read(1),
+                Binding::read(2),
+                Binding::read(3),
+                Binding::read_write(4),
+            ],
+            workgroup_size: [256, 1, 1],
+        },
+    ],
+    constants: &[WgslConst { name: "WG", value: 256 }],
+};
 
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Layout {
@@ -51,7 +158,8 @@ pub enum Layout {
     },
 }
 
-const WG: usize = 256;
+/// Threads per workgroup (one output element each).
+const WG: usize = LAYOUT.constant("WG") as usize;
 const ENTRIES: [&str; 5] = [
     "pixel_shuffle",
     "concat_channels",
@@ -61,60 +169,7 @@ const ENTRIES: [&str; 5] = [
 ];
 
 pub fn all_kernels() -> Vec<Kernel> {
-    ENTRIES.iter().map(|e| Kernel::new("layout", e)).collect()
-}
-
-/// The uniform block of `layout.wgsl` (field order = the WGSL `Params`).
-#[derive(Default)]
-struct LayoutParams {
-    n: usize,
-    off: [u32; 3],
-    off_o: u32,
-    c: usize,
-    wo: usize,
-    ca: usize,
-    cb: usize,
-    c0: usize,
-    p: usize,
-    w0: usize,
-    w1: usize,
-    h1: usize,
-    y0: usize,
-    x0: usize,
-    row0: usize,
-    in_row: [usize; 3],
-    flags: u32,
-}
-
-impl LayoutParams {
-    fn bytes(&self) -> Vec<u8> {
-        Params::new()
-            .usize(self.n)
-            .u32(self.off[0])
-            .u32(self.off[1])
-            .u32(self.off[2])
-            .u32(self.off_o)
-            .usize(self.c)
-            .usize(self.wo)
-            .usize(self.ca)
-            .usize(self.cb)
-            .usize(self.c0)
-            .usize(self.p)
-            .usize(self.w0)
-            .usize(self.w1)
-            .usize(self.h1)
-            .usize(self.y0)
-            .usize(self.x0)
-            .usize(self.row0)
-            .usize(self.in_row[0])
-            .usize(self.in_row[1])
-            .usize(self.in_row[2])
-            .u32(self.flags)
-            .u32(0)
-            .u32(0)
-            .u32(0)
-            .bytes()
-    }
+    ENTRIES.iter().map(|e| Kernel::new(&LAYOUT, e)).collect()
 }
 
 /// A window of patch rows for output rows `out` of a paste: the box rows they cover, or (when
@@ -171,45 +226,49 @@ impl Op for Layout {
         let ch = &ctx.chunk;
         let n = ch.out_rows * ctx.output.row_elems();
         let mut lp = LayoutParams {
-            n,
+            n: u32_of(n),
             off_o: ch.out_off,
-            row0: ch.out_row0,
+            row0: u32_of(ch.out_row0),
             ..LayoutParams::default()
         };
-        for (k, &(row, off)) in ch.inputs.iter().enumerate() {
-            lp.in_row[k] = row;
-            lp.off[k] = off;
+        let mut in_row = [0; 3];
+        let mut off = [0; 3];
+        for (k, &(row, o)) in ch.inputs.iter().enumerate() {
+            in_row[k] = u32_of(row);
+            off[k] = o;
         }
+        [lp.in_row0, lp.in_row1, lp.in_row2] = in_row;
+        [lp.off0, lp.off1, lp.off2] = off;
         let mut bindings = vec![Bind::Input(0), Bind::Input(0), Bind::Input(0), Bind::Output];
         let entry = match *self {
             Layout::PixelShuffle { w, p, c, .. } => {
-                lp.c = c;
-                lp.wo = w * p;
-                lp.ca = c * p * p;
-                lp.p = p;
-                lp.w0 = w;
+                lp.c = u32_of(c);
+                lp.wo = u32_of(w * p);
+                lp.ca = u32_of(c * p * p);
+                lp.p = u32_of(p);
+                lp.w0 = u32_of(w);
                 "pixel_shuffle"
             }
             Layout::Concat { ca, cb, .. } => {
-                lp.c = ca + cb;
-                lp.ca = ca;
-                lp.cb = cb;
+                lp.c = u32_of(ca + cb);
+                lp.ca = u32_of(ca);
+                lp.cb = u32_of(cb);
                 bindings[1] = Bind::Input(1);
                 "concat_channels"
             }
             Layout::Slice { cin, c0, c1, .. } => {
-                lp.c = c1 - c0;
-                lp.ca = cin;
-                lp.c0 = c0;
+                lp.c = u32_of(c1 - c0);
+                lp.ca = u32_of(cin);
+                lp.c0 = u32_of(c0);
                 "slice_channels"
             }
             Layout::Crop { w, c, y0, x0, wo, .. } => {
-                lp.c = c;
-                lp.wo = wo;
-                lp.ca = c;
-                lp.w0 = w;
-                lp.y0 = y0;
-                lp.x0 = x0;
+                lp.c = u32_of(c);
+                lp.wo = u32_of(wo);
+                lp.ca = u32_of(c);
+                lp.w0 = u32_of(w);
+                lp.y0 = u32_of(y0);
+                lp.x0 = u32_of(x0);
                 "crop2d"
             }
             Layout::Paste {
@@ -222,14 +281,14 @@ impl Op for Layout {
                 mask,
                 ..
             } => {
-                lp.c = c;
-                lp.wo = w;
-                lp.ca = c;
-                lp.w0 = w;
-                lp.w1 = pw;
-                lp.h1 = ph;
-                lp.y0 = y0;
-                lp.x0 = x0;
+                lp.c = u32_of(c);
+                lp.wo = u32_of(w);
+                lp.ca = u32_of(c);
+                lp.w0 = u32_of(w);
+                lp.w1 = u32_of(pw);
+                lp.h1 = u32_of(ph);
+                lp.y0 = u32_of(y0);
+                lp.x0 = u32_of(x0);
                 lp.flags = mask as u32;
                 bindings[1] = Bind::Input(1);
                 if mask {
@@ -238,12 +297,12 @@ impl Op for Layout {
                 "paste2d"
             }
         };
-        vec![Launch {
-            kernel: Kernel::new("layout", entry),
-            params: lp.bytes(),
+        vec![Launch::new(
+            Kernel::new(&LAYOUT, entry),
+            &lp,
             bindings,
-            workgroups: grid_1d(n.div_ceil(WG)),
-        }]
+            grid_1d(n.div_ceil(WG)),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let x = &inputs[0].data;

@@ -1,5 +1,5 @@
 //! Matmul / linear: `out = epilogue(A · W + bias)` with optional GELU and residual-add epilogues,
-//! f32 or f16 weight storage. Shaders: `shaders/matmul.wgsl` (and `matmul_cpu.wgsl`, the lavapipe
+//! f32 or f16 weight storage. Shaders: `shaders/matmul.wgsl` (and `matmul_lavapipe.wgsl`, the lavapipe
 //! tuning, which needs `Features::SUBGROUP`). The ZeroConv add of Align3R and
 //! HuPrior3R (a per-token linear accumulated into an existing tensor) is the residual epilogue:
 //! [`Graph::zero_conv_add`].
@@ -7,12 +7,93 @@
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
+use super::cases::{Mode, OpCase};
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/matmul.wgsl` (both tunings).
+    pub struct MatmulParams {
+        /// Rows of A and out in this launch.
+        pub m: u32,
+        /// Inner dimension.
+        pub k: u32,
+        /// Output columns.
+        pub n: u32,
+        /// Element offset of A's first row in its binding.
+        pub off_a: u32,
+        /// Element offset of the residual's first row.
+        pub off_r: u32,
+        /// Element offset of the output's first row.
+        pub off_o: u32,
+        /// 1 = bias, 2 = GELU, 4 = residual.
+        pub flags: u32,
+        /// Padding to 16 bytes.
+        pub _pad: u32,
+    }
+}
+
+/// `shaders/matmul.wgsl`: the GPU tuning (shared-memory tiles).
+pub static MATMUL: KernelFamily = KernelFamily {
+    name: "matmul",
+    source: crate::wgsl_source!("common", "weights", "matmul"),
+    entries: &[EntryPoint {
+        name: "matmul_gpu",
+        params: MatmulParams::LAYOUT,
+        // params, A, W, bias, residual, out (the weight's vector views 6 and 7 are unused).
+        bindings: &[
+            Binding::PARAMS,
+            Binding::read(1),
+            Binding::read(2),
+            Binding::read(3),
+            Binding::read(4),
+            Binding::read_write(5),
+        ],
+        workgroup_size: [16, 16, 1],
+    }],
+    constants: &[WgslConst { name: "TM", value: 64 }, WgslConst { name: "TN", value: 64 }],
+};
+
+/// `shaders/matmul_lavapipe.wgsl` on top of `matmul.wgsl`: the lavapipe tuning (subgroups). It
+/// binds params, A, W, bias, residual, out, the weight's f32 and f16 vector views (6, 7) and A
+/// as vectors (8).
+pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
+    name: "matmul_lavapipe",
+    source: crate::wgsl_source!("common", "weights", "matmul", "matmul_lavapipe"),
+    entries: &[EntryPoint {
+        name: "matmul_lavapipe",
+        params: MatmulParams::LAYOUT,
+        bindings: &[
+            Binding::PARAMS,
+            Binding::read(1),
+            Binding::read(2),
+            Binding::read(3),
+            Binding::read(4),
+            Binding::read_write(5),
+            Binding::read(6),
+            Binding::read(7),
+            Binding::read(8),
+        ],
+        workgroup_size: [8, 1, 1],
+    }],
+    constants: &[
+        WgslConst {
+            name: "CPU_ROWS",
+            value: 16,
+        },
+        WgslConst {
+            name: "CPU_BAND",
+            value: 128,
+        },
+    ],
+};
 
 /// Optional epilogues of a matmul, applied in this order: bias, GELU, residual add.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -33,17 +114,19 @@ pub struct MatMul {
     pub tuning: Option<Tuning>,
 }
 
-const CPU_ROWS: usize = 16;
-const CPU_BAND: usize = 128;
-const GPU_TILE: usize = 64;
+/// Rows × columns of one lavapipe workgroup (written by `tools/gen_matmul_lavapipe.py`).
+const CPU_ROWS: usize = MATMUL_LAVAPIPE.constant("CPU_ROWS") as usize;
+const CPU_BAND: usize = MATMUL_LAVAPIPE.constant("CPU_BAND") as usize;
+/// The GPU tile (TM = TN).
+const GPU_TILE: usize = MATMUL.constant("TM") as usize;
 
 impl MatMul {
     /// `a_vec`: A may be read as vec4 (K % 4 == 0 and the chunk's A offset is a multiple of 4);
     /// only the CPU kernel reads A that way.
     fn kernel(&self, tuning: Tuning, a_vec: bool) -> Kernel {
         let k = match tuning {
-            Tuning::Lavapipe => Kernel::new("matmul_cpu", "matmul_cpu").with("A_VEC", a_vec as u32),
-            Tuning::Gpu => Kernel::new("matmul", "matmul_gpu"),
+            Tuning::Lavapipe => Kernel::new(&MATMUL_LAVAPIPE, "matmul_lavapipe").with("A_VEC", a_vec as u32),
+            Tuning::Gpu => Kernel::new(&MATMUL, "matmul_gpu"),
         };
         k.with("W_F16", (self.w_dtype == DType::F16) as u32)
             .with("W_VEC", self.n.is_multiple_of(4) as u32)
@@ -118,25 +201,25 @@ impl Op for MatMul {
         }
         let off_a = ctx.chunk.inputs[0].1;
         let off_r = r.map_or(0, |r| ctx.chunk.inputs[r].1);
-        let params = Params::new()
-            .usize(m)
-            .usize(self.k)
-            .usize(self.n)
-            .u32(off_a)
-            .u32(off_r)
-            .u32(ctx.chunk.out_off)
-            .u32(flags)
-            .u32(0)
-            .bytes();
+        let params = MatmulParams {
+            m: u32_of(m),
+            k: u32_of(self.k),
+            n: u32_of(self.n),
+            off_a,
+            off_r,
+            off_o: ctx.chunk.out_off,
+            flags,
+            _pad: 0,
+        };
         let groups = match tuning {
             Tuning::Lavapipe => m.div_ceil(CPU_ROWS) * self.n.div_ceil(CPU_BAND),
             Tuning::Gpu => m.div_ceil(GPU_TILE) * self.n.div_ceil(GPU_TILE),
         };
         let a_vec = self.k.is_multiple_of(4) && off_a.is_multiple_of(4);
-        vec![Launch {
-            kernel: self.kernel(tuning, a_vec),
-            params,
-            bindings: vec![
+        vec![Launch::new(
+            self.kernel(tuning, a_vec),
+            &params,
+            vec![
                 Bind::Input(0),
                 Bind::Input(1),
                 Bind::Input(b.unwrap_or(0)),
@@ -148,8 +231,8 @@ impl Op for MatMul {
                 // a vec4 view needs at least 16 bytes.
                 Bind::Input(if a_vec { 0 } else { 1 }),
             ],
-            workgroups: grid_1d(groups),
-        }]
+            grid_1d(groups),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let (b, r) = self.input_index();
@@ -317,8 +400,8 @@ impl Graph {
 
 /// Op cases (see `ops::cases`): odd shapes × both tunings × both weight types × epilogues in the
 /// test table; the ViT-L shapes (M = 576, K = 1024, N ∈ {1024, 3072, 4096}) in the perf table.
-pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
-    use super::cases::{rand_input, Mode, OpCase, Tol, TUNINGS};
+pub fn cases(mode: Mode) -> Vec<OpCase> {
+    use super::cases::{rand_input, Tol, TUNINGS};
     let mut v = Vec::new();
     let mut push =
         |m: usize, k: usize, n: usize, dt: DType, tuning: Option<Tuning>, bias: bool, gelu: bool, res: bool| {

@@ -14,11 +14,10 @@ use std::sync::Arc;
 
 use super::cases::{Mode, OpCase};
 use super::conv2d::{check_weight, conv_weight_from_torch, Conv2d};
-use super::{InputRows, Launch, LaunchCtx, Op, TensorMeta};
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{InputRows, Kernel, Launch, LaunchCtx, Op, TensorMeta};
 use huprior3r_core::{DType, HostTensor};
 
 /// PyTorch `proj.weight` `[C, Cin, P, P]` (flattened (c, ky, kx) per output channel) → the GPU

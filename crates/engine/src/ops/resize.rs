@@ -16,11 +16,57 @@
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/resize.wgsl`.
+    pub struct ResizeParams {
+        /// `h`.
+        pub h: u32,
+        /// `w`.
+        pub w: u32,
+        /// `c`.
+        pub c: u32,
+        /// `ho`.
+        pub ho: u32,
+        /// `wo`.
+        pub wo: u32,
+        /// Output rows of this launch.
+        pub rows: u32,
+        /// Global index of its first output row.
+        pub out_row0: u32,
+        /// Global index of the first input row of the bound window.
+        pub in_row0: u32,
+        /// `off_in`.
+        pub off_in: u32,
+        /// `off_out`.
+        pub off_out: u32,
+        /// Align_corners.
+        pub align: u32,
+        /// Padding to 16 bytes.
+        pub _pad: u32,
+    }
+}
+
+/// `shaders/resize.wgsl`.
+pub static RESIZE: KernelFamily = KernelFamily {
+    name: "resize",
+    source: crate::wgsl_source!("common", "resize"),
+    entries: &[EntryPoint {
+        name: "resize",
+        params: ResizeParams::LAYOUT,
+        bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(2)],
+        workgroup_size: [64, 1, 1],
+    }],
+    constants: &[WgslConst { name: "WG", value: 64 }],
+};
 
 /// Interpolation kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,13 +88,14 @@ pub struct Resize {
     pub wo: usize,
 }
 
-const WG: usize = 64;
+/// Threads per workgroup.
+const WG: usize = RESIZE.constant("WG") as usize;
 
 /// Cubic convolution constant of PyTorch's bicubic.
 pub const CUBIC_A: f64 = -0.75;
 
 fn kernel(bicubic: bool, ch_lanes: u32) -> Kernel {
-    Kernel::new("resize", "resize")
+    Kernel::new(&RESIZE, "resize")
         .with("BICUBIC", bicubic as u32)
         .with("CH_LANES", ch_lanes)
 }
@@ -202,28 +249,28 @@ impl Op for Resize {
             Interp::Bilinear { align_corners } => (false, align_corners),
             Interp::Bicubic => (true, false),
         };
-        let params = Params::new()
-            .usize(self.h)
-            .usize(self.w)
-            .usize(self.c)
-            .usize(self.ho)
-            .usize(self.wo)
-            .usize(c.out_rows)
-            .usize(c.out_row0)
-            .usize(c.inputs[0].0)
-            .u32(c.inputs[0].1)
-            .u32(c.out_off)
-            .u32(align as u32)
-            .u32(0)
-            .bytes();
+        let params = ResizeParams {
+            h: u32_of(self.h),
+            w: u32_of(self.w),
+            c: u32_of(self.c),
+            ho: u32_of(self.ho),
+            wo: u32_of(self.wo),
+            rows: u32_of(c.out_rows),
+            out_row0: u32_of(c.out_row0),
+            in_row0: u32_of(c.inputs[0].0),
+            off_in: c.inputs[0].1,
+            off_out: c.out_off,
+            align: align as u32,
+            _pad: 0,
+        };
         let px_per_wg = WG / lanes as usize;
         let groups = c.out_rows * self.wo.div_ceil(px_per_wg);
-        vec![Launch {
-            kernel: kernel(bicubic, lanes),
-            params,
-            bindings: vec![Bind::Input(0), Bind::Output],
-            workgroups: grid_1d(groups),
-        }]
+        vec![Launch::new(
+            kernel(bicubic, lanes),
+            &params,
+            vec![Bind::Input(0), Bind::Output],
+            grid_1d(groups),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         HostTensor {

@@ -7,11 +7,54 @@ use std::ops::Range;
 use std::sync::Arc;
 
 use super::cases::{Mode, OpCase};
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/rope.wgsl`.
+    pub struct RopeParams {
+        /// `rows`.
+        pub rows: u32,
+        /// `c`.
+        pub c: u32,
+        /// `dh`.
+        pub dh: u32,
+        /// `off_x`.
+        pub off_x: u32,
+        /// `off_p`.
+        pub off_p: u32,
+        /// `off_o`.
+        pub off_o: u32,
+        /// `log2_base`.
+        pub log2_base: f32,
+        /// Padding to 16 bytes.
+        pub _pad: u32,
+    }
+}
+
+/// `shaders/rope.wgsl`.
+pub static ROPE: KernelFamily = KernelFamily {
+    name: "rope",
+    source: crate::wgsl_source!("common", "rope"),
+    entries: &[EntryPoint {
+        name: "rope2d",
+        params: RopeParams::LAYOUT,
+        bindings: &[
+            Binding::PARAMS,
+            Binding::read(1),
+            Binding::read(2),
+            Binding::read_write(3),
+        ],
+        workgroup_size: [64, 1, 1],
+    }],
+    constants: &[WgslConst { name: "WG", value: 64 }],
+};
 
 /// The RoPE base of every DUSt3R / CroCo attention ("RoPE100").
 pub const ROPE_BASE: f32 = 100.0;
@@ -24,10 +67,11 @@ pub struct Rope2d {
     pub base: f32,
 }
 
-const WG: usize = 64;
+/// Threads per workgroup (one rotation pair each).
+const WG: usize = ROPE.constant("WG") as usize;
 
 pub fn all_kernels() -> Vec<Kernel> {
-    vec![Kernel::new("rope", "rope2d")]
+    vec![Kernel::new(&ROPE, "rope2d")]
 }
 
 /// Token positions of an `h × w` patch grid: `pos[n = y·w + x] = (y, x)` (network.md §3).
@@ -99,22 +143,22 @@ impl Op for Rope2d {
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
         let rows = ctx.chunk.out_rows;
         let c = self.heads * self.dh;
-        let params = Params::new()
-            .usize(rows)
-            .usize(c)
-            .usize(self.dh)
-            .u32(ctx.chunk.inputs[0].1)
-            .u32(ctx.chunk.inputs[1].1)
-            .u32(ctx.chunk.out_off)
-            .f32((self.base as f64).log2() as f32)
-            .u32(0)
-            .bytes();
-        vec![Launch {
-            kernel: Kernel::new("rope", "rope2d"),
-            params,
-            bindings: vec![Bind::Input(0), Bind::Input(1), Bind::Output],
-            workgroups: grid_1d((rows * c / 2).div_ceil(WG)),
-        }]
+        let params = RopeParams {
+            rows: u32_of(rows),
+            c: u32_of(c),
+            dh: u32_of(self.dh),
+            off_x: ctx.chunk.inputs[0].1,
+            off_p: ctx.chunk.inputs[1].1,
+            off_o: ctx.chunk.out_off,
+            log2_base: (self.base as f64).log2() as f32,
+            _pad: 0,
+        };
+        vec![Launch::new(
+            Kernel::new(&ROPE, "rope2d"),
+            &params,
+            vec![Bind::Input(0), Bind::Input(1), Bind::Output],
+            grid_1d((rows * c / 2).div_ceil(WG)),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         HostTensor {

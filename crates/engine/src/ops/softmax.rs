@@ -4,12 +4,53 @@
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::{grid_1d, Bind, InputRows, Launch, LaunchCtx, Op, Params, TensorMeta};
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
-use crate::shaders::Kernel;
+use crate::kernel::{
+    grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
+    TensorMeta, WgslConst,
+};
+use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
+
+kernel_params! {
+    /// `Params` of `shaders/softmax.wgsl`.
+    pub struct SoftmaxParams {
+        /// `rows`.
+        pub rows: u32,
+        /// `c`.
+        pub c: u32,
+        /// `off_x`.
+        pub off_x: u32,
+        /// `off_o`.
+        pub off_o: u32,
+    }
+}
+
+/// `shaders/softmax.wgsl`.
+pub static SOFTMAX: KernelFamily = KernelFamily {
+    name: "softmax",
+    source: crate::wgsl_source!("common", "softmax"),
+    entries: &[
+        EntryPoint {
+            name: "softmax_lavapipe",
+            params: SoftmaxParams::LAYOUT,
+            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(2)],
+            workgroup_size: [8, 1, 1],
+        },
+        EntryPoint {
+            name: "softmax_gpu",
+            params: SoftmaxParams::LAYOUT,
+            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(2)],
+            workgroup_size: [64, 1, 1],
+        },
+    ],
+    constants: &[WgslConst {
+        name: "CPU_WG",
+        value: 8,
+    }],
+};
 
 /// Softmax of every row (all leading indices) of a tensor over its last dimension `c`.
 #[derive(Debug, Clone)]
@@ -21,12 +62,13 @@ pub struct Softmax {
     pub tuning: Option<Tuning>,
 }
 
-const CPU_WG: usize = 8;
+/// Rows per lavapipe workgroup (one per lane).
+const CPU_WG: usize = SOFTMAX.constant("CPU_WG") as usize;
 
 fn kernel(tuning: Tuning) -> Kernel {
     match tuning {
-        Tuning::Lavapipe => Kernel::new("softmax", "softmax_cpu"),
-        Tuning::Gpu => Kernel::new("softmax", "softmax_gpu"),
+        Tuning::Lavapipe => Kernel::new(&SOFTMAX, "softmax_lavapipe"),
+        Tuning::Gpu => Kernel::new(&SOFTMAX, "softmax_gpu"),
     }
 }
 
@@ -67,22 +109,22 @@ impl Op for Softmax {
         } else {
             ctx.output.numel() / self.c
         };
-        let params = Params::new()
-            .usize(rows)
-            .usize(self.c)
-            .u32(ctx.chunk.inputs[0].1)
-            .u32(ctx.chunk.out_off)
-            .bytes();
+        let params = SoftmaxParams {
+            rows: u32_of(rows),
+            c: u32_of(self.c),
+            off_x: ctx.chunk.inputs[0].1,
+            off_o: ctx.chunk.out_off,
+        };
         let groups = match tuning {
             Tuning::Lavapipe => rows.div_ceil(CPU_WG),
             Tuning::Gpu => rows,
         };
-        vec![Launch {
-            kernel: kernel(tuning),
-            params,
-            bindings: vec![Bind::Input(0), Bind::Output],
-            workgroups: grid_1d(groups),
-        }]
+        vec![Launch::new(
+            kernel(tuning),
+            &params,
+            vec![Bind::Input(0), Bind::Output],
+            grid_1d(groups),
+        )]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         HostTensor {

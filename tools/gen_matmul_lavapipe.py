@@ -1,15 +1,16 @@
 #!/usr/bin/env python3
-"""Generates the `matmul_cpu` entry point of shaders/matmul_cpu.wgsl (the lavapipe tuning).
+"""Generates the `matmul_lavapipe` entry point of shaders/matmul_lavapipe.wgsl (the lavapipe tuning).
 
 The kernel is written out with named accumulators because llvmpipe keeps function-local arrays
 in scratch memory; generating it keeps the accumulator lines consistent. Usage:
-    tools/gen_matmul_cpu.py ROWS VECS UNROLL [--inter] [--subgroup] [--write]
+    tools/gen_matmul_lavapipe.py ROWS VECS UNROLL [--inter] [--subgroup] [--write]
 ROWS rows per workgroup, VECS vec4 per lane (lane-dependent W loads; band = 32 * VECS columns;
 lane l holds the 4*VECS consecutive columns band + l*4*VECS.., or with --inter the columns
 band + j*32 + l*4), UNROLL (1 or 4) k-steps per loop iteration (4: one vec4 load of A per row).
 --subgroup (UNROLL 4, ROWS % 8 == 0): lane l loads the vec4 of row 8g + l and subgroupBroadcast
 hands it to the others, so each per-lane load fetches 8 different rows instead of 8 copies of one. --write replaces the block between the markers in
-shaders/matmul_cpu.wgsl and the CPU_ROWS / CPU_BAND constants of src/ops/matmul.rs; without it the
+shaders/matmul_lavapipe.wgsl and the declared CPU_ROWS / CPU_BAND constants of
+crates/engine/src/ops/matmul.rs; without it the
 snippet goes to stdout.
 """
 import pathlib
@@ -68,13 +69,13 @@ def gen(rows: int, vecs: int, unroll: int, inter: bool) -> str:
 {body(1, "        ")}
     }}"""
     tile = "\n".join(f"    tile[{i * vecs + j}u] = acc{i}_{j};" for i in range(rows) for j in range(vecs))
-    return f"""// ---- begin generated: tools/gen_matmul_cpu.py {args} (do not edit by hand) ----
+    return f"""// ---- begin generated: tools/gen_matmul_lavapipe.py {args} (do not edit by hand) ----
 const CPU_ROWS: u32 = {rows}u;
 const CPU_VECS: u32 = {vecs}u;
 const CPU_BAND: u32 = {band}u;
 
 @compute @workgroup_size(8)
-fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn matmul_lavapipe(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lane: u32) {{
     let row_blocks = (p.m + CPU_ROWS - 1u) / CPU_ROWS;
     let bands = (p.n + CPU_BAND - 1u) / CPU_BAND;
@@ -128,14 +129,16 @@ fn load_w_cols(row: u32, c: u32) -> vec4<f32> {{
 
 def write(snippet: str, rows: int, vecs: int) -> None:
     root = pathlib.Path(__file__).resolve().parent.parent
-    wgsl = root / "shaders" / "matmul_cpu.wgsl"
+    wgsl = root / "shaders" / "matmul_lavapipe.wgsl"
     text = wgsl.read_text()
     text = re.sub(r"// ---- begin generated.*?// ---- end generated ----\n", lambda _: snippet, text, flags=re.S)
     wgsl.write_text(text)
-    rs = root / "src" / "ops" / "matmul.rs"
+    # The Rust side reads these from MATMUL_LAVAPIPE's declared constants, which the engine's
+    # kernel_contract test checks against the shader.
+    rs = root / "crates" / "engine" / "src" / "ops" / "matmul.rs"
     text = rs.read_text()
-    text = re.sub(r"const CPU_ROWS: usize = \d+;", f"const CPU_ROWS: usize = {rows};", text)
-    text = re.sub(r"const CPU_BAND: usize = \d+;", f"const CPU_BAND: usize = {32 * vecs};", text)
+    text = re.sub(r'WgslConst \{ name: "CPU_ROWS", value: \d+ \}', f'WgslConst {{ name: "CPU_ROWS", value: {rows} }}', text)
+    text = re.sub(r'WgslConst \{ name: "CPU_BAND", value: \d+ \}', f'WgslConst {{ name: "CPU_BAND", value: {32 * vecs} }}', text)
     rs.write_text(text)
 
 

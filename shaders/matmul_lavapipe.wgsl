@@ -1,4 +1,4 @@
-// matmul_cpu.wgsl — the lavapipe ("Cpu" tuning) kernel of matmul: out[M,N] = epilogue(A·W + bias).
+// matmul_lavapipe.wgsl — the lavapipe ("Cpu" tuning) kernel of matmul: out[M,N] = epilogue(A·W + bias).
 // Compiled with common.wgsl, weights.wgsl and matmul.wgsl prepended (src/shaders.rs), which give
 // Params, the bindings 0-7 and epilogue(); it adds
 //   8 a4       array<vec4<f32>>  A again, as vectors (read only when A_VEC: K % 4 == 0 and
@@ -31,13 +31,13 @@ fn load_a4(i: u32) -> vec4<f32> {
 // Accumulators are named variables, since local arrays live in scratch memory. GFLOP per
 // CPU-second, 576×1024×4096 f32/f16: 16 rows × 4 vec4, k by 1: 7.5/8.3; k by 4 with vec4 A:
 // 9.2/11.5; + subgroup A: 15.4/17.3. JIT time grows steeply with the accumulator count.
-// ---- begin generated: tools/gen_matmul_cpu.py 16 4 4 --inter --subgroup (do not edit by hand) ----
+// ---- begin generated: tools/gen_matmul_lavapipe.py 16 4 4 --inter --subgroup (do not edit by hand) ----
 const CPU_ROWS: u32 = 16u;
 const CPU_VECS: u32 = 4u;
 const CPU_BAND: u32 = 128u;
 
 @compute @workgroup_size(8)
-fn matmul_cpu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+fn matmul_lavapipe(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lane: u32) {
     let row_blocks = (p.m + CPU_ROWS - 1u) / CPU_ROWS;
     let bands = (p.n + CPU_BAND - 1u) / CPU_BAND;
