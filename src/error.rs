@@ -47,13 +47,17 @@ pub enum Error {
 
     /// An output could not be produced: an encoder failed, a tensor does not fit the file format,
     /// an output name is invalid.
-    #[error("output {path}: {msg}")]
+    #[error("{path}: {msg}")]
     Output {
         /// The output file (or folder).
         path: String,
         /// Why it could not be written.
         msg: String,
     },
+
+    /// Command-line flags (or the options they map to) that do not fit together or do not parse.
+    #[error("{0}")]
+    Usage(String),
 
     /// An evaluation is undefined for its data (no valid pixel, a degenerate alignment, a dataset
     /// or prediction that is not there).

@@ -335,10 +335,7 @@ fn pair_priors(
 ) -> Result<Option<[ViewPriorFiles; 2]>> {
     let Some(mono) = mono else {
         if smpl.is_some() || focal.is_some() {
-            return Err(Error::Input {
-                name: "--smpl-depth / --focal".into(),
-                msg: "need --mono-depth".into(),
-            });
+            return Err(Error::Usage("--smpl-depth / --focal need --mono-depth".into()));
         }
         return Ok(None);
     };
@@ -414,10 +411,7 @@ fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, to
     let (w, h) = size
         .split_once('x')
         .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
-        .ok_or_else(|| Error::Input {
-            name: "--size".into(),
-            msg: format!("`{size}`: expected WxH, e.g. 512x288"),
-        })?;
+        .ok_or_else(|| Error::Usage(format!("--size `{size}`: expected WxH, e.g. 512x288")))?;
     let dev = device(cli)?;
     println!(
         "adapter: {} ({:?}), tuning {}; preset {preset}",

@@ -44,7 +44,7 @@ impl RefineMode {
             "auto" => Ok(RefineMode::Auto),
             "on" => Ok(RefineMode::On),
             "off" => Ok(RefineMode::Off),
-            o => Err(Error::input("--refine", format!("`{o}`: expected auto, on or off"))),
+            o => Err(Error::Usage(format!("--refine `{o}`: expected auto, on or off"))),
         }
     }
 }
