@@ -30,8 +30,14 @@ fn main() -> huprior3r::Result<()> {
     let opts = PairOptions::default();
     let size = opts.size_for(&model);
     // Each file is read and decoded once; the views serve every pair they are part of.
-    let a = View { frame: Frame::open(a, size)?, prior: None };
-    let b = View { frame: Frame::open(b, size)?, prior: None };
+    let a = View {
+        frame: Frame::open(a, size)?,
+        prior: None,
+    };
+    let b = View {
+        frame: Frame::open(b, size)?,
+        prior: None,
+    };
     // Both orders of the pair: the second and third runs reuse the compiled plan.
     for (k, (x, y)) in [(&a, &b), (&b, &a), (&a, &b)].into_iter().enumerate() {
         let r = run_pair(&model, [x, y], &opts)?;

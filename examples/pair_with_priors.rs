@@ -47,10 +47,9 @@ fn main() -> huprior3r::Result<()> {
                 ],
             )
         }
-        [m, i1, m1, s1, f1, i2, m2, s2, f2] => (
-            PathBuf::from(m),
-            [view_args(i1, m1, s1, f1), view_args(i2, m2, s2, f2)],
-        ),
+        [m, i1, m1, s1, f1, i2, m2, s2, f2] => {
+            (PathBuf::from(m), [view_args(i1, m1, s1, f1), view_args(i2, m2, s2, f2)])
+        }
         _ => {
             eprintln!("usage: pair_with_priors [MODEL IMG1 MONO1 SMPL1 F1 IMG2 MONO2 SMPL2 F2]");
             std::process::exit(2);

@@ -205,12 +205,10 @@ pub fn bench_pair(
         let global = model.global_pass(&a, &b, priors.as_ref(), false)?;
         let rinputs = huprior3r_model::RefineInputs {
             img: [a.clone(), b.clone()],
-            priors: priors
-                .clone()
-                .ok_or_else(|| Error::Check {
-                    job: "bench-pair".into(),
-                    msg: "a refinement network without a prior branch".into(),
-                })?,
+            priors: priors.clone().ok_or_else(|| Error::Check {
+                job: "bench-pair".into(),
+                msg: "a refinement network without a prior branch".into(),
+            })?,
             pts_point: [global.out.pts3d.clone(), global.out.pts3d_in_other_view.clone()],
         };
         let re = model.refine_executable(hw, hw)?;

@@ -144,7 +144,10 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
         source: e,
     };
     if model.prior_config().is_none() {
-        return Err(Error::input("--model", "the demo needs a HuPrior3R model (with a prior branch)"));
+        return Err(Error::input(
+            "--model",
+            "the demo needs a HuPrior3R model (with a prior branch)",
+        ));
     }
     let size = model.cfg.img_size.0;
     let (w, h) = (2 * size, 2 * size * 3 / 4);
@@ -161,9 +164,7 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
     for (k, f) in scene.frames.iter().enumerate() {
         let name = format!("frame_{k:04}");
         let p = dirs[0].join(format!("{name}.png"));
-        f.rgb
-            .save(&p)
-            .map_err(|e| Error::output(&p, e))?;
+        f.rgb.save(&p).map_err(|e| Error::output(&p, e))?;
         write_npy(
             &dirs[1].join(format!("{name}.npy")),
             &HostTensor::new(&[h, w], f.mono.clone())?,

@@ -9,7 +9,7 @@ use huprior3r::{DType, Error, PairOptions, PriorOptions, RefineMode, Result, Vie
 use huprior3r_engine::device::{list_adapters, Device, DeviceOptions, Tuning};
 use huprior3r_geometry::prior::RansacParams;
 use huprior3r_geometry::refine_geom::RefineParams;
-use huprior3r_model::{Config, Network, LoadOptions};
+use huprior3r_model::{Config, LoadOptions, Network};
 
 #[derive(Parser)]
 #[command(

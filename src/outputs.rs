@@ -75,7 +75,10 @@ pub fn write_npy(path: &Path, t: &HostTensor) -> Result<()> {
     check_tensor(&path.display().to_string(), t)?;
     let header = npy_header(&t.shape);
     if header.len() - 10 > u16::MAX as usize {
-        return Err(Error::output(path, format!("shape {:?} too long for NPY v1.0", t.shape)));
+        return Err(Error::output(
+            path,
+            format!("shape {:?} too long for NPY v1.0", t.shape),
+        ));
     }
     write_via_temp(path, |tmp| {
         let f = fs::File::create(tmp).map_err(|e| io_err(tmp, e))?;
@@ -106,8 +109,7 @@ pub fn write_safetensors(
         views.push((name.to_string(), view));
     }
     write_via_temp(path, |tmp| {
-        safetensors::serialize_to_file(views, metadata, tmp)
-            .map_err(|e| Error::output(tmp, e))
+        safetensors::serialize_to_file(views, metadata, tmp).map_err(|e| Error::output(tmp, e))
     })
 }
 
@@ -183,8 +185,8 @@ fn map_hw(what: &str, path: &Path, t: &HostTensor) -> Result<(u32, u32)> {
 
 fn write_colour_png(path: &Path, w: u32, h: u32, unit: Vec<Option<f64>>) -> Result<()> {
     let rgb: Vec<u8> = unit.into_iter().flat_map(viridis).collect();
-    let img = image::RgbImage::from_raw(w, h, rgb)
-        .ok_or_else(|| Error::output(path, "preview buffer size mismatch"))?;
+    let img =
+        image::RgbImage::from_raw(w, h, rgb).ok_or_else(|| Error::output(path, "preview buffer size mismatch"))?;
     write_via_temp(path, |tmp| {
         img.save_with_format(tmp, image::ImageFormat::Png)
             .map_err(|e| Error::output(tmp, e))
@@ -248,7 +250,10 @@ pub fn write_all_atomically(out_dir: &Path, files: Vec<(String, FileWriter<'_>)>
             && !name.contains('\\')
             && Path::new(name).file_name().map(|f| f == name.as_str()) == Some(true);
         if !plain {
-            return Err(Error::output(&out_dir.join(name), "an output file name must be a plain file name"));
+            return Err(Error::output(
+                &out_dir.join(name),
+                "an output file name must be a plain file name",
+            ));
         }
         if !seen.insert(name.as_str()) {
             return Err(Error::output(&out_dir.join(name), "output file name given twice"));
@@ -277,7 +282,10 @@ pub fn write_all_atomically(out_dir: &Path, files: Vec<(String, FileWriter<'_>)>
             if target.is_file() {
                 Ok(())
             } else {
-                Err(Error::output(&target, format!("the writer for `{name}` did not create it")))
+                Err(Error::output(
+                    &target,
+                    format!("the writer for `{name}` did not create it"),
+                ))
             }
         });
         if let Err(e) = res {

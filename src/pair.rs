@@ -169,7 +169,14 @@ pub fn result_tensors(out: &PairOutput) -> Vec<(String, HostTensor)> {
 }
 
 /// A pair's prediction as the global aligner takes it, for the directed pair `(i, j)`.
-pub fn prediction(i: usize, j: usize, pts_i: &HostTensor, conf_i: Vec<f32>, pts_j: &HostTensor, conf_j: Vec<f32>) -> PairPrediction {
+pub fn prediction(
+    i: usize,
+    j: usize,
+    pts_i: &HostTensor,
+    conf_i: Vec<f32>,
+    pts_j: &HostTensor,
+    conf_j: Vec<f32>,
+) -> PairPrediction {
     let pts = |t: &HostTensor| t.data.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
     PairPrediction {
         i,
@@ -211,8 +218,16 @@ impl PairResult {
         let _ = writeln!(
             text,
             "view1 {} {}×{} → {}×{}; view2 {} {}×{} → {}×{} (W×H)",
-            a.name, a.original.0, a.original.1, a.true_shape.1, a.true_shape.0, b.name, b.original.0,
-            b.original.1, b.true_shape.1, b.true_shape.0
+            a.name,
+            a.original.0,
+            a.original.1,
+            a.true_shape.1,
+            a.true_shape.0,
+            b.name,
+            b.original.0,
+            b.original.1,
+            b.true_shape.1,
+            b.true_shape.0
         );
         let t = &self.timings;
         let _ = writeln!(
@@ -285,10 +300,22 @@ pub fn write_pair(
     for (name, t) in &tensors {
         files.push((format!("{name}.npy"), Box::new(move |p: &Path| write_npy(p, t))));
     }
-    files.push(("view1_depth.png".into(), Box::new(|p: &Path| depth_preview_png(p, &depth1))));
-    files.push(("view2_depth.png".into(), Box::new(|p: &Path| depth_preview_png(p, &depth2))));
-    files.push(("view1_conf.png".into(), Box::new(|p: &Path| conf_preview_png(p, &out.conf))));
-    files.push(("view2_conf.png".into(), Box::new(|p: &Path| conf_preview_png(p, &out.conf2))));
+    files.push((
+        "view1_depth.png".into(),
+        Box::new(|p: &Path| depth_preview_png(p, &depth1)),
+    ));
+    files.push((
+        "view2_depth.png".into(),
+        Box::new(|p: &Path| depth_preview_png(p, &depth2)),
+    ));
+    files.push((
+        "view1_conf.png".into(),
+        Box::new(|p: &Path| conf_preview_png(p, &out.conf)),
+    ));
+    files.push((
+        "view2_conf.png".into(),
+        Box::new(|p: &Path| conf_preview_png(p, &out.conf2)),
+    ));
     write_all_atomically(out_dir, files)
 }
 
@@ -324,7 +351,16 @@ pub fn pair_files(
             let [a, b] = frames;
             let pa = prepare_view(&files[0], a.original(), size, &opts.prior)?;
             let pb = prepare_view(&files[1], b.original(), size, &opts.prior)?;
-            [View { frame: a, prior: Some(pa) }, View { frame: b, prior: Some(pb) }]
+            [
+                View {
+                    frame: a,
+                    prior: Some(pa),
+                },
+                View {
+                    frame: b,
+                    prior: Some(pb),
+                },
+            ]
         }
     };
     let images_ms = t.elapsed().as_secs_f64() * 1e3;
@@ -355,10 +391,16 @@ pub fn run_pair(model: &Network, [a, b]: [&View; 2], opts: &PairOptions) -> Resu
             };
             match refine_pair(model, [(&a.frame, pa), (&b.frame, pb)], &pp, opts)? {
                 Some((out, boxes)) => (out, Some(boxes)),
-                None => (model.pair_with_priors(a.frame.tensor(), b.frame.tensor(), Some(&pp), dump)?, None),
+                None => (
+                    model.pair_with_priors(a.frame.tensor(), b.frame.tensor(), Some(&pp), dump)?,
+                    None,
+                ),
             }
         }
-        _ => (model.pair_with_priors(a.frame.tensor(), b.frame.tensor(), None, dump)?, None),
+        _ => (
+            model.pair_with_priors(a.frame.tensor(), b.frame.tensor(), None, dump)?,
+            None,
+        ),
     };
     let forward_ms = t.elapsed().as_secs_f64() * 1e3;
     let summary = |v: &View| ViewSummary {

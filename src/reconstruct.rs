@@ -24,10 +24,10 @@ use crate::error::{to_json, Error, Result};
 use crate::outputs::{
     conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
 };
+use crate::pair::prediction;
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use huprior3r_core::HostTensor;
-use crate::pair::prediction;
 use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, PairGraph};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
 use huprior3r_model::{Network, PairPriors};
@@ -710,10 +710,7 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         })
     };
     files.push(("poses_tum.txt".into(), text(tum)));
-    files.push((
-        "intrinsics.json".into(),
-        text(to_json("intrinsics.json", &intr)?),
-    ));
+    files.push(("intrinsics.json".into(), text(to_json("intrinsics.json", &intr)?)));
     let fused_ref = &fused;
     files.push(("fused.ply".into(), Box::new(move |p: &Path| write_ply(p, fused_ref))));
     let summary = serde_json::json!({
@@ -740,10 +737,7 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         "peak_rss_mb": crate::pair::peak_rss_bytes() as f64 / 1e6,
         "priors": prior_reports,
     });
-    files.push((
-        "summary.json".into(),
-        text(to_json("summary.json", &summary)?),
-    ));
+    files.push(("summary.json".into(), text(to_json("summary.json", &summary)?)));
     let names: Vec<PathBuf> = files.iter().map(|(name, _)| opts.out.join(name)).collect();
     write_all_atomically(&opts.out, files)?;
     let io_s = t_io.elapsed().as_secs_f64();

@@ -70,7 +70,12 @@ pub(crate) fn refine_pair(
     if !go {
         return Ok(None);
     }
-    let global = model.global_pass(views[0].0.tensor(), views[1].0.tensor(), Some(net_priors), opts.dump_intermediates)?;
+    let global = model.global_pass(
+        views[0].0.tensor(),
+        views[1].0.tensor(),
+        Some(net_priors),
+        opts.dump_intermediates,
+    )?;
     let mut boxes = Vec::new();
     let mut imgs = Vec::new();
     let mut monos = Vec::new();
@@ -79,9 +84,8 @@ pub(crate) fn refine_pair(
     for (v, (frame, prior)) in views.iter().enumerate() {
         let (w0, h0) = frame.original();
         let (nh, nw) = frame.true_shape();
-        let mb = mask_box(&masks[v], w0, h0)?.ok_or_else(|| {
-            Error::input(format!("view{} SMPL depth", v + 1), "no body pixel to refine around")
-        })?;
+        let mb = mask_box(&masks[v], w0, h0)?
+            .ok_or_else(|| Error::input(format!("view{} SMPL depth", v + 1), "no body pixel to refine around"))?;
         let cb = crop_box(mb, (w0, h0), frame.mapping.size, (nw, nh), params)?;
         imgs.push(crop_resize_normalised(&frame.rgb, cb.orig, (nw, nh))?);
         let (m, s) = crop_priors(&prior.aligned, &prior.d_smpl, prior.report.focal, cb.orig, (nw, nh))?;
@@ -111,7 +115,12 @@ pub(crate) fn refine_pair(
     let mut out = global.out;
     let crops = [
         (&refined.pts3d, &refined.conf, "view1.pts3d", "view1.conf"),
-        (&refined.pts3d_in_other_view, &refined.conf2, "view2.pts3d_in_other_view", "view2.conf"),
+        (
+            &refined.pts3d_in_other_view,
+            &refined.conf2,
+            "view2.pts3d_in_other_view",
+            "view2.conf",
+        ),
     ];
     for (v, (frame, _)) in views.iter().enumerate() {
         let (nh, nw) = frame.true_shape();
@@ -122,7 +131,16 @@ pub(crate) fn refine_pair(
         };
         let mnet = network_mask(&masks[v], frame.original(), frame.mapping.size, (nw, nh), params.dilate)?;
         let (cp, cc, pn, cn) = crops[v];
-        paste_back(&mut pts.data, &mut conf.data, (nw, nh), boxes[v].net, &cp.data, &cc.data, (nw, nh), &mnet)?;
+        paste_back(
+            &mut pts.data,
+            &mut conf.data,
+            (nw, nh),
+            boxes[v].net,
+            &cp.data,
+            &cc.data,
+            (nw, nh),
+            &mnet,
+        )?;
         let vn = v + 1;
         out.intermediates.push((format!("{pn}_pasted"), pts));
         out.intermediates.push((format!("{cn}_pasted"), conf));
