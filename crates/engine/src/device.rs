@@ -5,7 +5,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
-use crate::shaders::Kernel;
+use crate::kernel::Kernel;
 
 /// Which kernel tuning the hot ops (matmul, attention, conv) use.
 ///
@@ -188,24 +188,31 @@ impl Device {
         self.inner.id
     }
 
+    /// The wgpu device, for creating resources.
     pub fn wgpu(&self) -> &wgpu::Device {
         &self.inner.device
     }
+    /// The device's one queue.
     pub fn queue(&self) -> &wgpu::Queue {
         &self.inner.queue
     }
+    /// The adapter the device was opened on.
     pub fn adapter(&self) -> &wgpu::Adapter {
         &self.inner.adapter
     }
+    /// The adapter's name, type, driver and backend.
     pub fn info(&self) -> &wgpu::AdapterInfo {
         &self.inner.info
     }
+    /// The limits the device was opened with (all the adapter has).
     pub fn limits(&self) -> &wgpu::Limits {
         &self.inner.limits
     }
+    /// The optional features enabled: those of timestamps, f16 and subgroups the adapter has.
     pub fn features(&self) -> wgpu::Features {
         self.inner.features
     }
+    /// The kernel tuning the ops launch with.
     pub fn tuning(&self) -> Tuning {
         self.inner.tuning
     }
@@ -213,15 +220,19 @@ impl Device {
     pub fn binding_limit(&self) -> u64 {
         self.inner.binding_limit
     }
+    /// Required alignment of storage binding offsets, in bytes.
     pub fn storage_alignment(&self) -> u64 {
         self.inner.limits.min_storage_buffer_offset_alignment as u64
     }
+    /// Required alignment of uniform binding offsets, in bytes.
     pub fn uniform_alignment(&self) -> u64 {
         self.inner.limits.min_uniform_buffer_offset_alignment as u64
     }
+    /// The largest buffer the device can create, in bytes.
     pub fn max_buffer_size(&self) -> u64 {
         self.inner.limits.max_buffer_size
     }
+    /// Whether timestamp queries are enabled (GPU-timed profiles).
     pub fn has_timestamps(&self) -> bool {
         self.inner.features.contains(wgpu::Features::TIMESTAMP_QUERY)
     }
@@ -288,17 +299,17 @@ impl Device {
         let dev = &self.inner.device;
         let module = {
             let mut modules = self.inner.modules.lock().unwrap();
-            match modules.get(kernel.file) {
+            match modules.get(kernel.family.name) {
                 Some(m) => m.clone(),
                 None => {
-                    let src = kernel.source()?;
-                    let m = self.scoped(&format!("compiling shader `{}`", kernel.file), || {
+                    let src = kernel.source();
+                    let m = self.scoped(&format!("compiling shader `{}`", kernel.family.name), || {
                         dev.create_shader_module(wgpu::ShaderModuleDescriptor {
-                            label: Some(kernel.file),
+                            label: Some(kernel.family.name),
                             source: wgpu::ShaderSource::Wgsl(src.into()),
                         })
                     })?;
-                    modules.insert(kernel.file, m.clone());
+                    modules.insert(kernel.family.name, m.clone());
                     m
                 }
             }

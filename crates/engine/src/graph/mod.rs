@@ -1,21 +1,28 @@
-//! The static graph: tensors and op nodes, built once per (model, input shape).
+//! The static graph: tensors and op nodes, built once per (model, input shape), and the phases
+//! that turn it into something the GPU runs.
 //!
-//! Building does no GPU work: each op constructor (in its `ops::*` module) checks shapes and
-//! appends a node. [`Executable::compile`] then plans and compiles the graph in explicit phases
-//! (see `exec.rs`), and the result is replayed for every input of the same shapes.
+//! - build (this file): each op constructor (in its `ops::*` module) checks shapes and appends a
+//!   node; no GPU work;
+//! - plan (`plan.rs`): order, liveness, buffer assignment, splitting at the binding limit;
+//! - compile (`compile.rs`): buffers, params, pipelines and bind groups into a flat list of
+//!   dispatches, the [`Executable`] (`exec.rs`);
+//! - run (`run.rs`): inputs in, dispatches, outputs back;
+//! - profile (`profile.rs`): one run timed per node.
 
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
-use crate::ops::{Op, TensorMeta};
+use crate::kernel::{Op, TensorMeta};
 use huprior3r_core::{DType, HostTensor};
 
+mod compile;
 mod exec;
 mod plan;
 pub mod profile;
+mod run;
 
-pub use exec::{ExecOptions, Executable, Outputs};
-pub use plan::Plan;
+pub use exec::{CompileTimes, ExecOptions, Executable, NodeInfo, Outputs, GUARD_WORD};
+pub use plan::{BufferRole, BufferSpec, Location, Plan, PlanLimits, StepPlan, Window};
 
 /// Handle of a tensor in one [`Graph`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -28,7 +35,9 @@ pub struct TensorId(pub(crate) usize);
 /// stays in host memory.
 #[derive(Debug)]
 pub struct Constant {
+    /// The weight's name (errors and buffer labels).
     pub name: String,
+    /// Shape and storage type.
     pub meta: TensorMeta,
     /// The storage bytes (f32, or f16 packed two per u32) until released.
     host: Mutex<Option<Arc<Vec<u8>>>>,
@@ -141,14 +150,22 @@ pub(crate) struct TensorInfo {
     pub source: Source,
 }
 
+/// One op application: `output = op(inputs)`.
 #[derive(Debug, Clone)]
 pub struct Node {
+    /// The node's name (errors and profiles).
     pub name: String,
+    /// What it computes.
     pub op: Arc<dyn Op>,
+    /// Its input tensors, in the op's order.
     pub inputs: Vec<TensorId>,
+    /// The tensor it produces.
     pub output: TensorId,
 }
 
+/// A static graph under construction: named inputs, constants, op nodes and named outputs. Op
+/// constructors are methods on it, one `impl Graph` per `ops::*` module (`g.linear(…)`,
+/// `g.gelu(…)`, …).
 #[derive(Debug, Default, Clone)]
 pub struct Graph {
     pub(crate) tensors: Vec<TensorInfo>,
@@ -157,6 +174,7 @@ pub struct Graph {
 }
 
 impl Graph {
+    /// An empty graph.
     pub fn new() -> Graph {
         Graph::default()
     }
@@ -196,12 +214,15 @@ impl Graph {
         Ok(())
     }
 
+    /// Shape and storage type of `t`.
     pub fn meta(&self, t: TensorId) -> &TensorMeta {
         &self.tensors[t.0].meta
     }
+    /// Shape of `t`.
     pub fn shape(&self, t: TensorId) -> &[usize] {
         &self.tensors[t.0].meta.shape
     }
+    /// Every node, in construction order.
     pub fn nodes(&self) -> &[Node] {
         &self.nodes
     }

@@ -5,20 +5,25 @@ use std::ops::Range;
 
 use super::{Graph, Source, TensorId};
 use crate::error::{Error, Result};
-use crate::ops::{Chunk, InputRows, TensorMeta};
+use crate::kernel::{Chunk, InputRows, TensorMeta};
 
 /// What a planned buffer holds.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum BufferRole {
+    /// The graph input of this name.
     Input(String),
+    /// The constant tensor of this index (its buffer belongs to the constant).
     Constant(usize),
+    /// The graph output of this name.
     Output(String),
     /// Pool buffer for intermediates, shared over time when reuse is on.
     Pool,
 }
 
+/// One planned device buffer.
 #[derive(Clone, Debug)]
 pub struct BufferSpec {
+    /// What it holds.
     pub role: BufferRole,
     /// Payload bytes (excluding guard bands).
     pub size: u64,
@@ -27,38 +32,53 @@ pub struct BufferSpec {
 /// Where a tensor lives: buffer index; the payload starts after the buffer's leading guard band.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Location {
+    /// Index into [`Plan::buffers`].
     pub buffer: usize,
 }
 
 /// A byte window of one binding of one chunk.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Window {
+    /// Index into [`Plan::buffers`].
     pub buffer: usize,
     /// Offset relative to the payload start (the guard band is added when binding).
     pub offset: u64,
+    /// Bytes bound.
     pub size: u64,
 }
 
+/// The plan of one (non-view) node.
 #[derive(Clone, Debug)]
 pub struct StepPlan {
+    /// Index of the node in the graph.
     pub node: usize,
     /// Chunks and, per chunk, the windows of its inputs followed by the output's.
     pub chunks: Vec<(Chunk, Vec<Window>)>,
 }
 
+/// Where every tensor lives and how every node is dispatched: the device-free part of
+/// compilation.
 #[derive(Clone, Debug)]
 pub struct Plan {
+    /// Non-view nodes in execution order.
     pub steps: Vec<StepPlan>,
+    /// The buffers to allocate.
     pub buffers: Vec<BufferSpec>,
+    /// Per tensor of the graph: its buffer (views share their input's), `None` when unused.
     pub locations: Vec<Option<Location>>,
     /// Peak bytes of pool buffers (what reuse saves is visible against `no-reuse`).
     pub pool_bytes: u64,
 }
 
+/// The device facts and options planning obeys.
 pub struct PlanLimits {
+    /// The largest storage binding, in bytes; larger tensors are split into row chunks.
     pub binding_limit: u64,
+    /// Alignment of binding offsets (chunk windows start on it).
     pub storage_alignment: u64,
+    /// The largest buffer, in bytes (guard bands already subtracted).
     pub max_buffer_size: u64,
+    /// Share pool buffers between intermediates whose lifetimes do not overlap.
     pub reuse: bool,
 }
 
@@ -73,113 +93,20 @@ impl Plan {
             .sum()
     }
 
+    /// Plans `g` under `lim`: fails when a tensor exceeds the buffer size or an unsplittable op
+    /// exceeds the binding limit.
     pub fn new(g: &Graph, lim: &PlanLimits) -> Result<Plan> {
         if g.outputs.is_empty() {
             return Err(Error::Graph("the graph has no outputs".into()));
         }
         let order = topo_order(g);
-        // Views (reshapes) share their input's storage: map every tensor to the one that owns it.
-        let mut root: Vec<usize> = (0..g.tensors.len()).collect();
-        for &n in &order {
-            let node = &g.nodes[n];
-            if node.op.is_view() {
-                root[node.output.0] = root[node.inputs[0].0];
-            }
-        }
-        // Liveness: the step of each storage's last use.
-        let mut last_use = vec![None::<usize>; g.tensors.len()];
-        for (s, &n) in order.iter().enumerate() {
-            for &i in &g.nodes[n].inputs {
-                last_use[root[i.0]] = Some(s);
-            }
-        }
-        let output_of = |r: usize| {
-            g.outputs
-                .iter()
-                .find(|(_, o)| root[o.0] == r)
-                .map(|(name, _)| name.clone())
-        };
-        let is_output = |t: TensorId| output_of(root[t.0]).is_some();
-
-        let mut buffers: Vec<BufferSpec> = Vec::new();
-        let mut locations: Vec<Option<Location>> = vec![None; g.tensors.len()];
-        let new_buffer = |buffers: &mut Vec<BufferSpec>, role: BufferRole, size: u64, what: &str| {
-            if size > lim.max_buffer_size {
-                return Err(Error::DeviceLimit(format!(
-                    "{what} needs a {size}-byte buffer; the device allows at most {} bytes",
-                    lim.max_buffer_size
-                )));
-            }
-            buffers.push(BufferSpec { role, size });
-            Ok(buffers.len() - 1)
-        };
-        // Inputs and constants that the live part of the graph reads, or that are outputs.
-        for (i, t) in g.tensors.iter().enumerate() {
-            let needed = last_use[i].is_some() || is_output(TensorId(i));
-            if !needed {
-                continue;
-            }
-            // Constants are padded to 16 bytes so kernels may also view them as vec4 arrays.
-            let (role, size) = match &t.source {
-                Source::Input(n) => (BufferRole::Input(n.clone()), round4(t.meta.bytes())),
-                Source::Constant(_) => (BufferRole::Constant(i), round16(t.meta.bytes())),
-                Source::Node(_) => continue,
-            };
-            let b = new_buffer(&mut buffers, role, size, &describe(g, TensorId(i)))?;
-            locations[i] = Some(Location { buffer: b });
-        }
-        // Node outputs: outputs get their own buffer; intermediates share pool buffers.
-        let mut free: Vec<usize> = Vec::new();
-        for (s, &n) in order.iter().enumerate() {
-            let node = &g.nodes[n];
-            let t = node.output;
-            let size = round4(g.meta(t).bytes());
-            let what = describe(g, t);
-            let b = if node.op.is_view() {
-                None
-            } else if let Some(name) = output_of(t.0) {
-                Some(new_buffer(&mut buffers, BufferRole::Output(name), size, &what)?)
-            } else if lim.reuse {
-                // Best fit among free pool buffers, else a new one.
-                let fit = free
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, &b)| buffers[b].size >= size)
-                    .min_by_key(|(_, &b)| buffers[b].size)
-                    .map(|(k, _)| k);
-                Some(match fit {
-                    Some(k) => free.swap_remove(k),
-                    None => new_buffer(&mut buffers, BufferRole::Pool, size, &what)?,
-                })
-            } else {
-                Some(new_buffer(&mut buffers, BufferRole::Pool, size, &what)?)
-            };
-            if let Some(b) = b {
-                locations[t.0] = Some(Location { buffer: b });
-            }
-            // Release each storage whose last use is this step (once, even if read twice).
-            let mut seen: Vec<usize> = Vec::new();
-            for &i in &node.inputs {
-                let r = root[i.0];
-                if seen.contains(&r) {
-                    continue;
-                }
-                seen.push(r);
-                let intermediate = matches!(g.tensors[r].source, Source::Node(_)) && !is_output(i);
-                if lim.reuse && intermediate && last_use[r] == Some(s) {
-                    free.push(locations[r].unwrap().buffer);
-                }
-            }
-        }
-        for t in 0..g.tensors.len() {
-            locations[t] = locations[root[t]];
-        }
+        let live = Liveness::new(g, &order);
+        let (buffers, locations) = assign_buffers(g, &order, &live, lim)?;
         let pool_bytes = buffers
             .iter()
             .filter(|b| b.role == BufferRole::Pool)
             .map(|b| b.size)
             .sum();
-
         let mut steps = Vec::with_capacity(order.len());
         for &n in order.iter().filter(|&&n| !g.nodes[n].op.is_view()) {
             let node = &g.nodes[n];
@@ -197,6 +124,127 @@ impl Plan {
             pool_bytes,
         })
     }
+}
+
+/// Which storage each tensor uses and when each storage is last read.
+struct Liveness {
+    /// Views (reshapes) share their input's storage: every tensor's owner of storage.
+    root: Vec<usize>,
+    /// Per storage, the step (index into the order) of its last use.
+    last_use: Vec<Option<usize>>,
+}
+
+impl Liveness {
+    fn new(g: &Graph, order: &[usize]) -> Liveness {
+        let mut root: Vec<usize> = (0..g.tensors.len()).collect();
+        for &n in order {
+            let node = &g.nodes[n];
+            if node.op.is_view() {
+                root[node.output.0] = root[node.inputs[0].0];
+            }
+        }
+        let mut last_use = vec![None::<usize>; g.tensors.len()];
+        for (s, &n) in order.iter().enumerate() {
+            for &i in &g.nodes[n].inputs {
+                last_use[root[i.0]] = Some(s);
+            }
+        }
+        Liveness { root, last_use }
+    }
+
+    /// The graph output stored in storage `r`, if any.
+    fn output_of(&self, g: &Graph, r: usize) -> Option<String> {
+        g.outputs
+            .iter()
+            .find(|(_, o)| self.root[o.0] == r)
+            .map(|(name, _)| name.clone())
+    }
+
+    fn is_output(&self, g: &Graph, t: TensorId) -> bool {
+        self.output_of(g, self.root[t.0]).is_some()
+    }
+}
+
+/// Buffers for the inputs and constants the live graph reads (or outputs), one per graph output,
+/// and pool buffers for intermediates: best fit among the free ones when `lim.reuse`, a storage
+/// freed after its last use. Views get their input's location.
+fn assign_buffers(
+    g: &Graph,
+    order: &[usize],
+    live: &Liveness,
+    lim: &PlanLimits,
+) -> Result<(Vec<BufferSpec>, Vec<Option<Location>>)> {
+    let mut buffers: Vec<BufferSpec> = Vec::new();
+    let mut locations: Vec<Option<Location>> = vec![None; g.tensors.len()];
+    let new_buffer = |buffers: &mut Vec<BufferSpec>, role: BufferRole, size: u64, what: &str| {
+        if size > lim.max_buffer_size {
+            return Err(Error::DeviceLimit(format!(
+                "{what} needs a {size}-byte buffer; the device allows at most {} bytes",
+                lim.max_buffer_size
+            )));
+        }
+        buffers.push(BufferSpec { role, size });
+        Ok(buffers.len() - 1)
+    };
+    for (i, t) in g.tensors.iter().enumerate() {
+        let needed = live.last_use[i].is_some() || live.is_output(g, TensorId(i));
+        if !needed {
+            continue;
+        }
+        // Constants are padded to 16 bytes so kernels may also view them as vec4 arrays.
+        let (role, size) = match &t.source {
+            Source::Input(n) => (BufferRole::Input(n.clone()), round4(t.meta.bytes())),
+            Source::Constant(_) => (BufferRole::Constant(i), round16(t.meta.bytes())),
+            Source::Node(_) => continue,
+        };
+        let b = new_buffer(&mut buffers, role, size, &describe(g, TensorId(i)))?;
+        locations[i] = Some(Location { buffer: b });
+    }
+    let mut free: Vec<usize> = Vec::new();
+    for (s, &n) in order.iter().enumerate() {
+        let node = &g.nodes[n];
+        let t = node.output;
+        let size = round4(g.meta(t).bytes());
+        let what = describe(g, t);
+        let b = if node.op.is_view() {
+            None
+        } else if let Some(name) = live.output_of(g, t.0) {
+            Some(new_buffer(&mut buffers, BufferRole::Output(name), size, &what)?)
+        } else if lim.reuse {
+            let fit = free
+                .iter()
+                .enumerate()
+                .filter(|(_, &b)| buffers[b].size >= size)
+                .min_by_key(|(_, &b)| buffers[b].size)
+                .map(|(k, _)| k);
+            Some(match fit {
+                Some(k) => free.swap_remove(k),
+                None => new_buffer(&mut buffers, BufferRole::Pool, size, &what)?,
+            })
+        } else {
+            Some(new_buffer(&mut buffers, BufferRole::Pool, size, &what)?)
+        };
+        if let Some(b) = b {
+            locations[t.0] = Some(Location { buffer: b });
+        }
+        // Release each storage whose last use is this step (once, even if read twice).
+        let mut seen: Vec<usize> = Vec::new();
+        for &i in &node.inputs {
+            let r = live.root[i.0];
+            if seen.contains(&r) {
+                continue;
+            }
+            seen.push(r);
+            let intermediate = matches!(g.tensors[r].source, Source::Node(_)) && !live.is_output(g, i);
+            if lim.reuse && intermediate && live.last_use[r] == Some(s) {
+                free.push(locations[r].unwrap().buffer);
+            }
+        }
+    }
+    for t in 0..g.tensors.len() {
+        locations[t] = locations[live.root[t]];
+    }
+    Ok((buffers, locations))
 }
 
 fn round4(b: u64) -> u64 {

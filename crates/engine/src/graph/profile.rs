@@ -1,24 +1,153 @@
-//! Profiles of one forward: per-node time, tables grouped by op and by node, Chrome-trace JSON.
+//! The profile phase: one run timed per node ([`Executable::profile`]), and what a [`Profile`]
+//! prints — tables grouped by op and by node, Chrome-trace JSON.
 
 use std::collections::BTreeMap;
 use std::fmt::Write;
+use std::time::Instant;
 
+use super::exec::Executable;
+use super::run::read_mapped;
+use crate::error::Result;
+use huprior3r_core::HostTensor;
+
+impl Executable {
+    /// Runs once with per-node timing: GPU timestamps (one pass per launch) when the adapter has
+    /// them, else the wall time of a submit-and-wait per node.
+    pub fn profile(&self, inputs: &[(&str, &HostTensor)]) -> Result<Profile> {
+        self.write_inputs(inputs)?;
+        self.device.wait()?;
+        let (source, times) = if self.device.has_timestamps() {
+            ("gpu timestamps", self.launch_times_gpu()?)
+        } else {
+            ("wall clock (no timestamp queries)", self.launch_times_wall()?)
+        };
+        let mut nodes: Vec<NodeTime> = self
+            .nodes
+            .iter()
+            .map(|n| NodeTime {
+                name: n.name.clone(),
+                kind: n.kind,
+                ns: 0.0,
+                start_ns: f64::INFINITY,
+                flops: n.flops,
+                bytes: n.bytes,
+                launches: n.launches,
+            })
+            .collect();
+        for (l, t) in self.launches.iter().zip(&times) {
+            let n = &mut nodes[l.node];
+            n.ns += t.ns;
+            n.start_ns = n.start_ns.min(t.start_ns);
+        }
+        Ok(Profile { source, nodes })
+    }
+
+    /// Per-launch start and duration from timestamp queries around one pass per launch.
+    fn launch_times_gpu(&self) -> Result<Vec<LaunchTime>> {
+        let dev = self.device.wgpu();
+        let mut times = vec![LaunchTime::default(); self.launches.len()];
+        let period = self.device.queue().get_timestamp_period() as f64;
+        const BATCH: usize = 2048; // two queries per launch; wgpu caps a query set at 4096
+        let mut base_ts: Option<u64> = None;
+        let mut t_offset = 0.0f64;
+        for start in (0..self.launches.len()).step_by(BATCH) {
+            let end = (start + BATCH).min(self.launches.len());
+            let n = (end - start) as u32;
+            let qs = dev.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("profile"),
+                ty: wgpu::QueryType::Timestamp,
+                count: 2 * n,
+            });
+            let resolve = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: 16 * n as u64,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let staging = dev.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: 16 * n as u64,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            self.device.scoped("profiling dispatch", || {
+                let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+                self.record(start..end, &mut enc, Some(&qs));
+                enc.resolve_query_set(&qs, 0..2 * n, &resolve, 0);
+                enc.copy_buffer_to_buffer(&resolve, 0, &staging, 0, 16 * n as u64);
+                self.device.queue().submit([enc.finish()]);
+            })?;
+            let words = read_mapped(&self.device, vec![&staging])?.remove(0);
+            let ts: &[u64] = bytemuck::cast_slice(&words);
+            let b = *base_ts.get_or_insert(ts[0]);
+            for j in 0..n as usize {
+                let (t0, t1) = (ts[2 * j], ts[2 * j + 1]);
+                times[start + j] = LaunchTime {
+                    ns: t1.saturating_sub(t0) as f64 * period,
+                    start_ns: t0.saturating_sub(b) as f64 * period + t_offset,
+                };
+            }
+            // Batches are separate submissions: keep their trace lanes from overlapping.
+            if end < self.launches.len() {
+                t_offset = times[end - 1].start_ns + times[end - 1].ns;
+                base_ts = None;
+            }
+        }
+        Ok(times)
+    }
+
+    /// Per-launch wall time of a submit-and-wait each (adapters without timestamp queries).
+    fn launch_times_wall(&self) -> Result<Vec<LaunchTime>> {
+        let dev = self.device.wgpu();
+        let mut times = vec![LaunchTime::default(); self.launches.len()];
+        let t_all = Instant::now();
+        for (i, time) in times.iter_mut().enumerate() {
+            let t = Instant::now();
+            self.device.scoped("profiling dispatch", || {
+                let mut enc = dev.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+                self.record(i..i + 1, &mut enc, None);
+                self.device.queue().submit([enc.finish()]);
+            })?;
+            self.device.wait()?;
+            time.start_ns = (t.duration_since(t_all)).as_secs_f64() * 1e9;
+            time.ns = t.elapsed().as_secs_f64() * 1e9;
+        }
+        Ok(times)
+    }
+}
+
+/// When one launch started (relative to the run's first) and how long it took.
+#[derive(Clone, Copy, Debug, Default)]
+struct LaunchTime {
+    ns: f64,
+    start_ns: f64,
+}
+
+/// The time of one node in a profiled run.
 #[derive(Clone, Debug)]
 pub struct NodeTime {
+    /// The node's name in the graph.
     pub name: String,
+    /// The op family.
     pub kind: &'static str,
-    /// Summed over the node's launches.
+    /// Nanoseconds, summed over the node's launches.
     pub ns: f64,
+    /// Nanoseconds from the run's start to the node's first launch.
     pub start_ns: f64,
+    /// Floating-point operations of the node.
     pub flops: u64,
+    /// Bytes the node reads and writes.
     pub bytes: u64,
+    /// Dispatches of the node.
     pub launches: usize,
 }
 
+/// Per-node times of one run, in execution order.
 #[derive(Clone, Debug)]
 pub struct Profile {
     /// Where the times come from (GPU timestamps or wall clock).
     pub source: &'static str,
+    /// One entry per node, in execution order.
     pub nodes: Vec<NodeTime>,
 }
 
@@ -31,6 +160,7 @@ fn rate(x: u64, ns: f64) -> f64 {
 }
 
 impl Profile {
+    /// Sum of all node times.
     pub fn total_ns(&self) -> f64 {
         self.nodes.iter().map(|n| n.ns).sum()
     }
