@@ -24,44 +24,10 @@ pub fn process_cpu_seconds() -> f64 {
     }
 }
 
-/// The CPU this runs on, for every benchmark report: the model name from `/proc/cpuinfo` and the
-/// vector extensions the engine's run-time dispatch can use (speed differs several-fold between
-/// the CPUs these machines are given, so a number without its CPU means little).
-pub fn cpu_description() -> String {
-    let model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|m| m.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
-    #[allow(unused_mut)]
-    let mut ext: Vec<&str> = Vec::new();
-    #[cfg(target_arch = "x86_64")]
-    {
-        for (name, on) in [
-            ("sse4.1", std::arch::is_x86_feature_detected!("sse4.1")),
-            ("avx2", std::arch::is_x86_feature_detected!("avx2")),
-            ("fma", std::arch::is_x86_feature_detected!("fma")),
-            ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
-        ] {
-            if on {
-                ext.push(name);
-            }
-        }
-    }
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    format!(
-        "{model} ({}; {cores} cores)",
-        if ext.is_empty() {
-            "no x86 vector extensions".to_string()
-        } else {
-            ext.join(", ")
-        }
-    )
-}
+/// The CPU this runs on, for every benchmark report (speed differs several-fold between the
+/// CPUs these machines are given, so a number without its CPU means little): the one probe,
+/// [`huprior3r_core::cpu::description`].
+pub use huprior3r_core::cpu::description as cpu_description;
 
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct BenchResult {

@@ -459,7 +459,7 @@ fn resample_avx2(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: Pi
 
 fn resample_dispatch(src: &[u8], wh: (usize, usize), dwh: (usize, usize), filter: PilFilter, crop: Crop) -> Vec<u8> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
+    if huprior3r_core::cpu::features().avx2 {
         // SAFETY: the CPU supports AVX2 (checked just above).
         return unsafe { resample_avx2(src, wh, dwh, filter, crop) };
     }
