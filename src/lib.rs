@@ -43,7 +43,6 @@ pub mod demo;
 #[doc(hidden)]
 pub mod depth_io;
 mod error;
-#[doc(hidden)]
 pub mod eval;
 mod frame;
 #[doc(hidden)]

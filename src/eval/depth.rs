@@ -22,6 +22,7 @@ pub enum Align {
 }
 
 impl Align {
+    /// Parses `median`, `lstsq`, `l1`, `monst3r` (or `lad2`) or `none`.
     pub fn parse(s: &str) -> Result<Align> {
         Ok(match s {
             "median" => Align::Median,
@@ -36,6 +37,7 @@ impl Align {
             }
         })
     }
+    /// The name [`Align::parse`] reads.
     pub fn name(self) -> &'static str {
         match self {
             Align::Median => "median",
@@ -50,6 +52,7 @@ impl Align {
 /// Evaluation options for one sequence.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DepthOptions {
+    /// How the prediction is scaled (and shifted) onto the ground truth before the metrics.
     pub align: Align,
     /// Valid pixels have `min_depth < gt`; MonST3R uses 0, Align3R 1e-3.
     pub min_depth: f64,
@@ -57,6 +60,7 @@ pub struct DepthOptions {
     pub max_depth: Option<f64>,
     /// Clamp of the aligned prediction (MonST3R Sintel: max 70; Align3R: [1e-5, 70]).
     pub post_clip_min: Option<f64>,
+    /// Upper clamp of the aligned prediction.
     pub post_clip_max: Option<f64>,
     /// `monst3r` mode only: compute the L1 loss in float32 (true when the ground truth is a float32
     /// tensor, e.g. Sintel) or float64 (false: Bonn/TUM PNG depth is read as float64 by MonST3R).
@@ -79,15 +83,25 @@ impl Default for DepthOptions {
 /// The metrics of one sequence (or a pixel-weighted average of several; then `scale`/`shift` are None).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DepthMetrics {
+    /// Mean of |pred − gt| / gt.
     pub abs_rel: f64,
+    /// Mean of (pred − gt)² / gt.
     pub sq_rel: f64,
+    /// Root mean square error (m).
     pub rmse: f64,
+    /// Root mean square error of ln(pred) − ln(gt).
     pub log_rmse: f64,
+    /// Fraction of pixels with max(pred/gt, gt/pred) < 1.25.
     pub delta1: f64,
+    /// The same below 1.25².
     pub delta2: f64,
+    /// The same below 1.25³.
     pub delta3: f64,
+    /// The alignment's scale, when it has one.
     pub scale: Option<f64>,
+    /// The alignment's shift, when it has one.
     pub shift: Option<f64>,
+    /// Pixels the metrics were computed over.
     pub valid_pixels: u64,
 }
 

@@ -4,6 +4,7 @@
 //!
 //! Every bad input is an error naming the sequence, never a silent skip.
 
+#[doc(hidden)]
 pub mod cli;
 pub mod depth;
 pub mod npy;
@@ -22,14 +23,18 @@ use crate::{Error, Result};
 /// How a protocol selects the pose ground truth.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum PoseSel {
+    /// Pose ground truth of a TUM RGB-D / Bonn sequence.
     Tum(TumPoseSel),
+    /// Pose ground truth by frame index (GTA-IM, BEDLAM).
     Frames(FrameSel),
 }
 
 /// A named evaluation protocol: dataset layout, sequences, frames, mask, alignment.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Protocol {
+    /// The name the CLI's `--protocol` takes.
     pub name: &'static str,
+    /// The dataset layout.
     pub format: Format,
     /// Sequence names (empty: every sequence found under the ground-truth root).
     pub sequences: &'static [&'static str],
@@ -37,7 +42,9 @@ pub struct Protocol {
     pub dir_prefix: &'static str,
     /// None: the protocol has no depth part.
     pub depth: Option<(FrameSel, DepthOptions)>,
+    /// None: the protocol has no pose part.
     pub pose: Option<PoseSel>,
+    /// Where the protocol comes from (paper, table), for reports.
     pub note: &'static str,
 }
 
@@ -184,6 +191,7 @@ pub fn protocols() -> Vec<Protocol> {
     ]
 }
 
+/// The protocol called `name` (an error lists the known ones).
 pub fn protocol(name: &str) -> Result<Protocol> {
     protocols().into_iter().find(|p| p.name == name).ok_or_else(|| {
         Error::Eval(format!(
@@ -196,7 +204,9 @@ pub fn protocol(name: &str) -> Result<Protocol> {
 /// One located sequence: its name and ground-truth folder (BEDLAM: the scene folder).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SeqRef {
+    /// The sequence name.
     pub name: String,
+    /// Its ground-truth folder.
     pub dir: PathBuf,
 }
 

@@ -5,6 +5,8 @@ use std::fmt::Write as _;
 
 use super::pose::{trans, Trajectory};
 
+/// An SVG of the ground-truth and estimated camera paths, projected on the two axes along which
+/// the ground truth extends most, titled `title`.
 pub fn trajectory_svg(gt: &Trajectory, est: &Trajectory, title: &str) -> String {
     let g: Vec<[f64; 3]> = gt.poses.iter().map(|p| trans(p).into()).collect();
     let e: Vec<[f64; 3]> = est.poses.iter().map(|p| trans(p).into()).collect();

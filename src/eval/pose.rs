@@ -14,7 +14,9 @@ use crate::{Error, Result};
 /// A trajectory of camera-to-world poses with timestamps (seconds).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
+    /// Timestamps, seconds (or frame indices).
     pub stamps: Vec<f64>,
+    /// Camera-to-world poses.
     pub poses: Vec<Matrix4<f64>>,
 }
 
@@ -30,10 +32,12 @@ pub fn pose(r: &Matrix3<f64>, t: &Vector3<f64>) -> Matrix4<f64> {
     m
 }
 
+/// The rotation block of a 4×4 pose.
 pub fn rot(m: &Matrix4<f64>) -> Matrix3<f64> {
     m.fixed_view::<3, 3>(0, 0).into_owned()
 }
 
+/// The translation column of a 4×4 pose.
 pub fn trans(m: &Matrix4<f64>) -> Vector3<f64> {
     m.fixed_view::<3, 1>(0, 3).into_owned()
 }
@@ -88,12 +92,15 @@ pub fn quat_from_matrix(m: &Matrix3<f64>) -> [f64; 4] {
 }
 
 impl Trajectory {
+    /// Number of poses.
     pub fn len(&self) -> usize {
         self.poses.len()
     }
+    /// Whether there are no poses.
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
     }
+    /// The camera centres.
     pub fn positions(&self) -> Vec<Vector3<f64>> {
         self.poses.iter().map(trans).collect()
     }
@@ -168,6 +175,7 @@ pub fn parse_tum(text: &str, what: &str) -> Result<Trajectory> {
     Ok(tr)
 }
 
+/// Reads a TUM trajectory file (`timestamp tx ty tz qx qy qz qw` per line; `#` comments).
 pub fn read_tum(path: &Path) -> Result<Trajectory> {
     let text = fs::read_to_string(path).map_err(|e| Error::Io {
         path: path.display().to_string(),
@@ -204,6 +212,7 @@ pub fn format_tum(t: &Trajectory) -> String {
     s
 }
 
+/// Writes a TUM trajectory file.
 pub fn write_tum(path: &Path, t: &Trajectory) -> Result<()> {
     fs::write(path, format_tum(t)).map_err(|e| Error::Io {
         path: path.display().to_string(),
@@ -295,8 +304,11 @@ pub fn associate_unique(a: &[f64], b: &[f64], offset: f64, max_difference: f64) 
 /// A Sim(3) (or SE(3) when c = 1): y ≈ c·R·x + t.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sim3 {
+    /// Rotation.
     pub r: Matrix3<f64>,
+    /// Translation.
     pub t: Vector3<f64>,
+    /// Scale (1 for SE(3)).
     pub c: f64,
 }
 
@@ -352,15 +364,23 @@ pub fn umeyama(x: &[Vector3<f64>], y: &[Vector3<f64>], with_scale: bool) -> Resu
 /// values for an even count).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Stats {
+    /// Root mean square.
     pub rmse: f64,
+    /// Mean.
     pub mean: f64,
+    /// Median.
     pub median: f64,
+    /// Maximum.
     pub max: f64,
+    /// Minimum.
     pub min: f64,
+    /// Standard deviation (population).
     pub std: f64,
+    /// Sum of squares.
     pub sse: f64,
 }
 
+/// The [`Stats`] of `e` (NaN when empty).
 pub fn stats(e: &[f64]) -> Stats {
     let n = e.len() as f64;
     if e.is_empty() {
@@ -398,12 +418,16 @@ pub fn stats(e: &[f64]) -> Stats {
 /// Alignment of the estimate before the metrics.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PoseAlign {
+    /// Umeyama with scale (monocular estimates).
     Sim3,
+    /// Umeyama without scale.
     Se3,
+    /// No alignment.
     None,
 }
 
 impl PoseAlign {
+    /// Parses `sim3`, `se3` or `none`.
     pub fn parse(s: &str) -> Result<PoseAlign> {
         match s {
             "sim3" => Ok(PoseAlign::Sim3),
@@ -412,6 +436,7 @@ impl PoseAlign {
             _ => Err(err(format!("unknown pose alignment `{s}` (want sim3, se3 or none)"))),
         }
     }
+    /// The name [`PoseAlign::parse`] reads.
     pub fn name(self) -> &'static str {
         match self {
             PoseAlign::Sim3 => "sim3",
@@ -422,7 +447,9 @@ impl PoseAlign {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
+/// How poses are paired and aligned.
 pub struct PoseOptions {
+    /// The alignment of the estimate onto the ground truth.
     pub align: PoseAlign,
     /// Some(max_diff): associate by timestamp (evo); None: pair by index (equal lengths required).
     pub max_diff: Option<f64>,
@@ -438,6 +465,7 @@ impl Default for PoseOptions {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
+/// Pose metrics of one trajectory (evo's APE and RPE).
 pub struct PoseMetrics {
     /// APE on the translation part after alignment (m).
     pub ate: Stats,
@@ -447,12 +475,15 @@ pub struct PoseMetrics {
     pub rre: Stats,
     /// The Sim(3) scale applied to the estimate (1 for se3/none).
     pub scale: f64,
+    /// The alignment's name (`sim3`, `se3`, `none`).
     pub align: &'static str,
     /// Number of associated poses.
     pub poses: usize,
     #[serde(skip)]
+    /// The estimate after alignment (for plots).
     pub aligned_est: Trajectory,
     #[serde(skip)]
+    /// The ground truth it was paired with (for plots).
     pub gt: Trajectory,
 }
 

@@ -24,14 +24,20 @@ fn io(path: &Path, e: std::io::Error) -> Error {
 /// A [T, H, W] stack of depth maps in metres (0 or negative = invalid), with the source names.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthStack {
+    /// Frames.
     pub t: usize,
+    /// Height, pixels.
     pub h: usize,
+    /// Width, pixels.
     pub w: usize,
+    /// `t·h·w` depths, row-major per frame.
     pub data: Vec<f32>,
+    /// Each frame's source name.
     pub names: Vec<String>,
 }
 
 impl DepthStack {
+    /// A stack from `(name, h, w, depths)` frames, which must all be one size.
     pub fn from_frames(frames: Vec<(String, usize, usize, Vec<f32>)>) -> Result<DepthStack> {
         let Some(first) = frames.first() else {
             return Err(err("no depth frame"));
@@ -54,6 +60,7 @@ impl DepthStack {
             names,
         })
     }
+    /// Frame `i`'s `h·w` depths.
     pub fn frame(&self, i: usize) -> &[f32] {
         &self.data[i * self.h * self.w..(i + 1) * self.h * self.w]
     }
@@ -62,14 +69,20 @@ impl DepthStack {
 /// Dataset layouts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
+    /// TUM RGB-D (`rgb.txt`, `depth.txt`, `groundtruth.txt`).
     Tum,
+    /// Bonn RGB-D Dynamic (the TUM layout).
     Bonn,
+    /// GTA-IM (`info_frames.npz` poses).
     GtaIm,
+    /// BEHAVE (per-Kinect depth; static cameras).
     Behave,
+    /// BEDLAM (synthetic scenes of people).
     Bedlam,
 }
 
 impl Format {
+    /// Parses `tum`, `bonn`, `gtaim` (or `gta-im`), `behave` or `bedlam`.
     pub fn parse(s: &str) -> Result<Format> {
         Ok(match s {
             "tum" => Format::Tum,
@@ -89,19 +102,25 @@ impl Format {
 /// Frame selection by index over a sorted list: [start, end) then every `stride`-th, at most `max`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FrameSel {
+    /// First index.
     pub start: usize,
+    /// End index (exclusive); None: to the end.
     pub end: Option<usize>,
+    /// Every `stride`-th frame.
     pub stride: usize,
+    /// At most this many frames.
     pub max: Option<usize>,
 }
 
 impl FrameSel {
+    /// Every frame.
     pub const ALL: FrameSel = FrameSel {
         start: 0,
         end: None,
         stride: 1,
         max: None,
     };
+    /// Frames `[start, end)`.
     pub fn range(start: usize, end: usize) -> FrameSel {
         FrameSel {
             start,
@@ -109,6 +128,7 @@ impl FrameSel {
             ..FrameSel::ALL
         }
     }
+    /// The selected elements of `v`.
     pub fn apply<T: Clone>(&self, v: &[T]) -> Vec<T> {
         let end = self.end.unwrap_or(v.len()).min(v.len());
         let mut out: Vec<T> = v[self.start.min(end)..end]
@@ -128,6 +148,7 @@ impl FrameSel {
 pub struct ReaderOptions {
     /// GTA-IM: near/far clip when the sequence has no `info_frames.json` sidecar (far defaults to 800).
     pub gta_near: Option<f64>,
+    /// GTA-IM: far clip (m).
     pub gta_far: f64,
     /// BEHAVE: which Kinect (k0..k3).
     pub behave_camera: u32,
@@ -231,9 +252,15 @@ pub enum TumPoseSel {
     Lines(FrameSel),
     /// Associate rgb.txt ↔ groundtruth.txt (greedy unique, max_diff) and select the matched frames
     /// by index (MonST3R TUM: 0.02 s, `[::3][:90]`). Stamps are the rgb timestamps.
-    Associated { max_diff: f64, sel: FrameSel },
+    Associated {
+        /// Largest timestamp difference of an associated pair, seconds.
+        max_diff: f64,
+        /// Which associated frames to keep.
+        sel: FrameSel,
+    },
 }
 
+/// The pose ground truth of a TUM/Bonn sequence folder, selected as `how` says.
 pub fn read_tum_pose_gt(seq: &Path, how: TumPoseSel) -> Result<Trajectory> {
     let gt = read_tum_groundtruth(seq)?;
     match how {

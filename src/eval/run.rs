@@ -18,14 +18,23 @@ use crate::reconstruct::{reconstruct, ReconstructOptions};
 use huprior3r_geometry::align::AlignOptions;
 use huprior3r_model::{Network, LoadOptions};
 
+/// What `huprior3r eval run` reconstructs and scores.
 pub struct RunOptions {
+    /// The model folder or file.
     pub model: PathBuf,
+    /// The dataset root.
     pub root: PathBuf,
+    /// The protocol name (see [`crate::eval::protocol`]).
     pub protocol: String,
+    /// Sequences (empty: the protocol's).
     pub seqs: Vec<String>,
+    /// Output folder (one reconstruction per sequence, the table, plots).
     pub out: PathBuf,
+    /// Pair graph of the reconstructions.
     pub graph: String,
+    /// At most this many frames per sequence.
     pub max_frames: Option<usize>,
+    /// Adam iterations of each alignment.
     pub align_iters: usize,
     /// The device to reconstruct on.
     pub device: huprior3r_engine::DeviceOptions,
@@ -33,9 +42,13 @@ pub struct RunOptions {
 
 /// One sequence's scores.
 pub struct SeqScore {
+    /// Sequence name.
     pub name: String,
+    /// Frames reconstructed.
     pub frames: usize,
+    /// Its depth metrics.
     pub depth: DepthMetrics,
+    /// Its pose metrics.
     pub pose: PoseMetrics,
 }
 
