@@ -3,14 +3,13 @@
 //! pair; a batched reconstruction writes the same bytes as an unbatched one and resumes.
 
 mod common;
-use common::{fixture, scratch, write_frames};
+use common::{fixture, scratch, test_device, write_frames};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 
 use huprior3r_core::{HostTensor, Rng};
-use huprior3r_engine::ops::cases::test_device;
-use huprior3r_model::{Network, LoadOptions, PairOutput, PairPriors};
+use huprior3r_model::{LoadOptions, Network, PairOutput, PairPriors};
 
 const HW: (usize, usize) = (48, 64);
 

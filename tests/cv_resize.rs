@@ -2,12 +2,14 @@
 //! tools/reference/make_cv_resize_cases.py). Every case must be bit-identical to the default
 //! cv2.resize (IPP on), INTER_CUBIC included (NaN payloads aside).
 
+mod common;
+
 use huprior3r_geometry::cv_resize::{cv_resize, shrink_or_enlarge, CvInterp};
 use serde_json::Value;
 use std::path::PathBuf;
 
 fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/cv_resize")
+    common::fixture("cv_resize")
 }
 
 /// The generator's integer hash (make_cv_resize_cases.py `hash_u32`).

@@ -3,17 +3,17 @@
 //! head, portrait and odd grids), against the same graph run through the ops' CPU references.
 
 mod common;
-use common::nchw_to_hwc;
-use std::path::{Path, PathBuf};
+use common::{nchw_to_hwc, test_device, test_device_options};
+use std::path::PathBuf;
 
 use huprior3r::DType;
 use huprior3r_core::{HostTensor, Rng};
-use huprior3r_engine::ops::cases::{compare, test_device, Tol};
+use huprior3r_engine::ops::cases::{compare, Tol};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
-use huprior3r_model::{Config, Network, HeadType, LoadOptions, PairOutput};
+use huprior3r_model::{Config, HeadType, LoadOptions, Network, PairOutput};
 
 fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
+    common::fixture("dust3r_tiny_linear")
 }
 
 fn golden_inputs() -> (HostTensor, HostTensor) {
@@ -231,7 +231,7 @@ fn dpt_maps_over_a_small_binding_limit_are_split_and_give_the_same_answer() {
     // ops into row chunks — the situation of the real 512×512 head under lavapipe's 128 MiB.
     let small = Device::new(&DeviceOptions {
         binding_limit: Some(24 << 20),
-        ..huprior3r_engine::ops::cases::test_device_options().unwrap()
+        ..test_device_options()
     })
     .unwrap();
     let model = Network::random(&small, cfg, 21, LoadOptions::default()).unwrap();

@@ -1,10 +1,14 @@
 //! Executor and planner behaviour: buffer reuse changes nothing, the split planner handles tensors
 //! over the binding limit, bad inputs and impossible graphs give one clear error.
 
+mod common;
+use common::{test_device, test_device_options};
+
 use huprior3r_core::Rng;
-use huprior3r_engine::ops::cases::{compare, test_device, Tol};
+use huprior3r_engine::ops::cases::{compare, Tol};
 use huprior3r_engine::ops::matmul::Epilogue;
 use huprior3r_engine::{DType, Device, DeviceOptions, Error, ExecOptions, Executable, Graph, HostTensor, TensorId};
+use huprior3r_model::kernels::ModelKernels;
 
 /// A small MLP block: LN-free residual MLP chain with several intermediates of different sizes,
 /// so reuse has something to share.
@@ -91,7 +95,7 @@ fn tensors_over_the_binding_limit_are_split_into_row_chunks() {
     // Plan as if bindings could hold only 4 KiB: every activation below is larger.
     let dev = Device::new(&DeviceOptions {
         binding_limit: Some(4096),
-        ..huprior3r_engine::ops::cases::test_device_options().unwrap()
+        ..test_device_options()
     })
     .unwrap();
     let mut rng = Rng::new(9);
@@ -150,7 +154,7 @@ fn tensors_over_the_binding_limit_are_split_into_row_chunks() {
 fn a_weight_over_the_binding_limit_is_a_clear_error() {
     let dev = Device::new(&DeviceOptions {
         binding_limit: Some(1024),
-        ..huprior3r_engine::ops::cases::test_device_options().unwrap()
+        ..test_device_options()
     })
     .unwrap();
     let mut g = Graph::new();

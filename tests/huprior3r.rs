@@ -3,20 +3,15 @@
 //! identities of huprior3r.md §3 on the engine, bit for bit.
 
 mod common;
-use common::nchw_to_hwc;
+use common::{fixture, nchw_to_hwc, test_device};
 use std::collections::BTreeSet;
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use huprior3r::{DType, Result};
 use huprior3r_core::{HostTensor, Rng};
-use huprior3r_engine::ops::cases::{compare, test_device};
+use huprior3r_engine::ops::cases::compare;
 use huprior3r_model::weights::{RandomWeights, SafetensorsFile, WeightSource};
-use huprior3r_model::{Config, Network, Fusion, HeadType, LoadOptions, PairOutput, PairPriors, PriorConfig};
-
-fn fixture(case: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)
-}
+use huprior3r_model::{Config, Fusion, HeadType, LoadOptions, Network, PairOutput, PairPriors, PriorConfig};
 
 fn all_outputs(out: &PairOutput) -> Vec<(String, HostTensor)> {
     let mut v = vec![

@@ -4,21 +4,20 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+mod common;
+use common::test_device;
+
 use huprior3r_core::Rng;
-use huprior3r_engine::ops::cases::test_device;
-use huprior3r_model::{Network, LoadOptions};
+use huprior3r_model::{LoadOptions, Network};
 use safetensors::tensor::TensorView;
 use safetensors::SafeTensors;
 
 fn fixture() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
+    common::fixture("dust3r_tiny_linear")
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("huprior3r-model-load-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::scratch("model-load", name)
 }
 
 /// Writes a model folder whose tensors are the fixture's after `edit` (name → (shape, f32 data)).

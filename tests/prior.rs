@@ -2,6 +2,8 @@
 
 #![allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
 use huprior3r::depth_io::load_depth;
@@ -458,9 +460,7 @@ fn bilinear_resize_of_depth_maps() {
 // ---------------------------------------------------------------------------------------------
 
 fn tmp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("huprior3r-prior-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::scratch("prior", name)
 }
 
 fn npy_bytes(descr: &str, fortran: bool, shape: &str, body: &[u8]) -> Vec<u8> {
@@ -584,7 +584,7 @@ fn load_depth_png() {
 // ---------------------------------------------------------------------------------------------
 
 fn fixture_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/prior_cases")
+    common::fixture("prior_cases")
 }
 
 fn read_tensors(path: &Path) -> std::collections::HashMap<String, HostTensor> {

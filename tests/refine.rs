@@ -3,17 +3,12 @@
 //! engine's bicubic kernel against PyTorch's values, and the zero-ZeroConv identity.
 
 mod common;
-use common::nchw_to_hwc;
-use std::path::{Path, PathBuf};
+use common::{fixture, nchw_to_hwc, test_device};
 
 use huprior3r_core::HostTensor;
-use huprior3r_engine::ops::cases::{compare, test_device};
+use huprior3r_engine::ops::cases::compare;
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
-use huprior3r_model::{Network, LoadOptions, PairOutput, PairPriors, RefineInputs};
-
-fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
-}
+use huprior3r_model::{LoadOptions, Network, PairOutput, PairPriors, RefineInputs};
 
 fn outputs(prefix: &str, out: &PairOutput, crop: bool) -> Vec<(String, HostTensor)> {
     let sfx = if crop { "_crop" } else { "" };

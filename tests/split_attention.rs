@@ -4,6 +4,9 @@
 //! keys and values live in the same rows as its queries, so qkv is bound whole and is 3× the
 //! output): there the planner must refuse with a device-limit error, not compute garbage.
 
+mod common;
+use common::test_device_options;
+
 use huprior3r_core::Rng;
 use huprior3r_engine::ops::cases::{compare, Tol};
 use huprior3r_engine::ops::rope::{grid_positions, ROPE_BASE};
@@ -14,10 +17,10 @@ const LIMIT: u64 = 8192;
 fn devices() -> (Device, Device) {
     let small = Device::new(&DeviceOptions {
         binding_limit: Some(LIMIT),
-        ..huprior3r_engine::ops::cases::test_device_options().unwrap()
+        ..test_device_options()
     })
     .expect("device with a small binding limit");
-    let normal = Device::new(&huprior3r_engine::ops::cases::test_device_options().unwrap()).expect("device");
+    let normal = Device::new(&test_device_options()).expect("device");
     (small, normal)
 }
 

@@ -3,10 +3,13 @@
 //! embedding run as several row chunks, each reading a halo window of its input, and still
 //! match the CPU reference.
 
+mod common;
+use common::{test_device, test_device_options};
+
 use huprior3r_core::{DType, HostTensor, Rng};
 use huprior3r_engine::device::{Device, DeviceOptions, Tuning};
 use huprior3r_engine::graph::{ExecOptions, Executable, Graph, TensorId};
-use huprior3r_engine::ops::cases::{compare, test_device, Tol, CASE_GUARD_BYTES};
+use huprior3r_engine::ops::cases::{compare, Tol, CASE_GUARD_BYTES};
 use huprior3r_engine::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams};
 use huprior3r_engine::ops::patch_embed::patch_embed_weight_from_torch;
 
@@ -128,7 +131,7 @@ fn split_convs_match_reference() {
     ];
     let small = Device::new(&DeviceOptions {
         binding_limit: Some(LIMIT),
-        ..huprior3r_engine::ops::cases::test_device_options().unwrap()
+        ..test_device_options()
     })
     .expect("a GPU adapter (lavapipe) is needed");
     let mut failures = Vec::new();

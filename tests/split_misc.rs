@@ -2,6 +2,8 @@
 //! binding limit the planner runs each op in several chunks (windows of input rows with offsets
 //! and row origins in the params), and the result must still match the CPU reference.
 
+mod common;
+use common::test_device_options;
 use std::sync::{Mutex, MutexGuard, OnceLock};
 
 use huprior3r_core::Rng;
@@ -17,7 +19,7 @@ fn split_device() -> (MutexGuard<'static, ()>, Device) {
     let dev = DEV.get_or_init(|| {
         Device::new(&DeviceOptions {
             binding_limit: Some(LIMIT),
-            ..huprior3r_engine::ops::cases::test_device_options().unwrap()
+            ..test_device_options()
         })
         .map_err(|e| e.to_string())
     });

@@ -1,10 +1,25 @@
 //! Helpers shared by the tests: fixture paths, the golden files' NCHW images, scratch folders,
-//! synthetic frame folders and the relative error used against references.
+//! synthetic frame folders, the relative error used against references, and the one test device.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
+use std::sync::MutexGuard;
 
 use huprior3r_core::HostTensor;
+use huprior3r_engine::{Device, DeviceOptions};
+
+/// The process-wide test device and the lock that serialises GPU work between test threads (hold
+/// the guard while using the device). Opened with [`test_device_options`]; no adapter = panic
+/// with the install hint, so GPU tests fail rather than skip.
+pub fn test_device() -> (MutexGuard<'static, ()>, Device) {
+    huprior3r_engine::ops::cases::test_device()
+}
+
+/// The options the test device is opened with (`HUPRIOR3R_ADAPTER`, `HUPRIOR3R_TUNING`), for tests
+/// that open a device of their own, e.g. with a lowered binding limit.
+pub fn test_device_options() -> DeviceOptions {
+    huprior3r_engine::ops::cases::test_device_options().expect("HUPRIOR3R_ADAPTER / HUPRIOR3R_TUNING")
+}
 
 /// `tests/fixtures/<name>`.
 pub fn fixture(name: &str) -> PathBuf {
