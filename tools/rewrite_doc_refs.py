@@ -116,7 +116,7 @@ NUM = r"\d+(?:\.\d+)*"
 ITEM_RE = re.compile(
     r"§(?P<sec>" + NUM + r")"
     r"(?P<range>[–-]§?(?P<end>" + NUM + r"))?"
-    r"(?P<qual>(?: steps? \d+(?:[–-]\d+)?| \"[A-Z][\w -]*\"| '[A-Z][\w -]*'| `[\w*.]+`| detection)?)"
+    r"(?P<qual>(?: steps? \d+(?:[–-]\d+)?|(?: |\n[ \t]*(?://[/!]?|#)[ \t]*)\"[A-Z][\w -]*\"| '[A-Z][\w -]*'| `[\w*.]+`| detection)?)"
 )
 SEP_RE = re.compile(r"(, |; | and | / )(?=§)")
 
@@ -135,11 +135,12 @@ def lookup(doc, sec):
 def map_item(doc, m):
     """One `§…` item of `doc` → (new doc, text after the doc name)."""
     sec, end, qual = m.group("sec"), m.group("end"), m.group("qual")
-    q = qual.strip()
+    q = qual.strip().lstrip("/!#").strip()
     named = NAMED.get((doc, sec, q))
     if named is not None:
         new_doc = SECTIONS[(doc, "")][0]
-        keep = " " + q if (doc, sec, q) in KEEP_STEPS else ""
+        # A qualifier wrapped onto the next line stays, so the comment keeps its line breaks.
+        keep = qual if "\n" in qual else " " + q if (doc, sec, q) in KEEP_STEPS else ""
         return new_doc, f"§{named}{keep}"
     hit = lookup(doc, sec)
     if hit is None:
@@ -150,7 +151,9 @@ def map_item(doc, m):
         e = lookup(doc, end)
         if e is None or e[0] != new_doc:
             raise ValueError(f"no mapping for the range end {doc}.md §{end}")
-        text += f"–§{e[1]}"
+        # A range of whole sections ends at a whole section (`§3–5` → `§12–§14`, not `§14.2`).
+        e_sec = e[1] if "." in end else e[1].split(".")[0]
+        text += f"–§{e_sec}"
     if qual:
         text += qual
     return new_doc, text
