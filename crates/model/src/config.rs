@@ -19,6 +19,7 @@ pub enum HeadType {
 }
 
 impl HeadType {
+    /// The `head_type` string of `config.json`.
     pub fn name(self) -> &'static str {
         match self {
             HeadType::Linear => "linear",
@@ -39,6 +40,7 @@ pub enum Fusion {
 }
 
 impl Fusion {
+    /// The `fusion` string of `config.json`.
     pub fn name(self) -> &'static str {
         match self {
             Fusion::None => "none",
@@ -46,6 +48,7 @@ impl Fusion {
             Fusion::Ffm => "ffm",
         }
     }
+    /// Reads a `fusion` string (`none`, `add`, `ffm`).
     pub fn parse(s: &str) -> Option<Fusion> {
         match s {
             "none" => Some(Fusion::None),
@@ -56,9 +59,11 @@ impl Fusion {
     }
 }
 
-/// The depth-prior branch of Align3R / HuPrior3R (network.md §10, huprior3r.md §3).
+/// The configuration of the prior branch of Align3R / HuPrior3R: the network's layers that read
+/// the per-view prior maps (network.md §10, huprior3r.md §3).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PriorConfig {
+    /// How the SMPL point tokens are fused with the mono ones.
     pub fusion: Fusion,
     /// Blocks of the point-map encoders `pm_mono` / `pm_smpl` (0 = Align3R's bare patch embed).
     pub pm_depth: usize,
@@ -67,23 +72,34 @@ pub struct PriorConfig {
 /// Heads of the FFM cross-attention (huprior3r.md §3 `MHA_8`).
 pub const FFM_HEADS: usize = 8;
 
+/// A DUSt3R-family architecture: the `AsymmetricCroCo3DStereo` constructor arguments, plus the
+/// prior branch and refinement network a checkpoint holds.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Config {
+    /// Encoder width `Ce`.
     pub enc_embed_dim: usize,
+    /// Encoder blocks.
     pub enc_depth: usize,
+    /// Encoder attention heads.
     pub enc_num_heads: usize,
+    /// Decoder width `Cd`.
     pub dec_embed_dim: usize,
+    /// Decoder blocks per view `L`.
     pub dec_depth: usize,
+    /// Decoder attention heads.
     pub dec_num_heads: usize,
+    /// MLP hidden width over block width.
     pub mlp_ratio: usize,
+    /// Patch size `p` (16 for every released model).
     pub patch_size: usize,
+    /// The downstream head.
     pub head_type: HeadType,
     /// `img_size` of the constructor: (H, W). Sets the default preprocessing size (`img_size.0`);
     /// no weight depends on it.
     pub img_size: (usize, usize),
     /// RoPE2D base, from `pos_embed = "RoPE{base}"`.
     pub rope_base: f32,
-    /// The depth / human prior branch; `None` = plain DUSt3R. From a checkpoint it is detected
+    /// The prior branch (the layers reading the network priors); `None` = plain DUSt3R. From a checkpoint it is detected
     /// from the tensors (huprior3r.md §5); `config.json` may state `fusion` / `pm_depth`, which
     /// must then agree.
     pub prior: Option<PriorConfig>,
@@ -151,6 +167,7 @@ impl Config {
         Config::from_value(&v, what)
     }
 
+    /// Reads the constructor arguments from parsed JSON (`what` names the source in errors).
     pub fn from_value(v: &Value, what: &str) -> Result<Config> {
         let bad = |key: &str, msg: String| Error::config(what, format!("`{key}` {msg}"));
         let obj = v

@@ -37,6 +37,7 @@ pub struct SafetensorsFile {
 }
 
 impl SafetensorsFile {
+    /// Maps and validates the file (header and data offsets); tensors are read on request.
     pub fn open(path: &Path) -> Result<SafetensorsFile> {
         let io = |e| Error::Io {
             path: path.display().to_string(),
@@ -45,9 +46,11 @@ impl SafetensorsFile {
         let file = std::fs::File::open(path).map_err(io)?;
         // SAFETY: the map is read-only; a checkpoint modified while mapped is outside our contract.
         let mmap = unsafe { Mmap::map(&file) }.map_err(io)?;
-        let corrupt = |msg: String| Error::Input {
-            name: path.display().to_string(),
-            msg: format!("not a valid safetensors file ({msg})"),
+        let corrupt = |msg: String| {
+            Error::input(
+                path.display().to_string(),
+                format!("not a valid safetensors file ({msg})"),
+            )
         };
         // Full validation (header, offsets covering the data exactly: catches truncation).
         SafeTensors::deserialize(&mmap).map_err(|e| corrupt(e.to_string()))?;
@@ -67,10 +70,12 @@ impl SafetensorsFile {
         })
     }
 
+    /// The header's `__metadata__` (a single-file model keeps its config JSON under `config`).
     pub fn metadata(&self) -> &HashMap<String, String> {
         &self.metadata
     }
 
+    /// Every tensor name in the file.
     pub fn names(&self) -> BTreeSet<String> {
         self.infos.keys().cloned().collect()
     }
@@ -95,18 +100,20 @@ impl SafetensorsFile {
 
 impl WeightSource for SafetensorsFile {
     fn get(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
-        let (dtype, file_shape, (a, b)) = self.infos.get(name).ok_or_else(|| Error::Input {
-            name: name.to_string(),
-            msg: format!("missing from {} (expected shape {shape:?})", self.path.display()),
+        let (dtype, file_shape, (a, b)) = self.infos.get(name).ok_or_else(|| {
+            Error::input(
+                name,
+                format!("missing from {} (expected shape {shape:?})", self.path.display()),
+            )
         })?;
         if file_shape != shape {
-            return Err(Error::Input {
-                name: name.to_string(),
-                msg: format!(
+            return Err(Error::input(
+                name,
+                format!(
                     "has shape {file_shape:?} in {}, the model config expects {shape:?}",
                     self.path.display()
                 ),
-            });
+            ));
         }
         let bytes = &self.mmap[self.data_start + a..self.data_start + b];
         let data: Vec<f32> = match dtype {
@@ -120,17 +127,17 @@ impl WeightSource for SafetensorsFile {
                 .map(|h| half::bf16::from_bits(h).to_f32())
                 .collect(),
             other => {
-                return Err(Error::Input {
-                    name: name.to_string(),
-                    msg: format!("has dtype {other:?}; weights must be F32, F16 or BF16"),
-                })
+                return Err(Error::input(
+                    name,
+                    format!("has dtype {other:?}; weights must be F32, F16 or BF16"),
+                ))
             }
         };
         if let Some(i) = data.iter().position(|x| !x.is_finite()) {
-            return Err(Error::Input {
-                name: name.to_string(),
-                msg: format!("holds a non-finite value ({}) at flat index {i}", data[i]),
-            });
+            return Err(Error::input(
+                name,
+                format!("holds a non-finite value ({}) at flat index {i}", data[i]),
+            ));
         }
         self.used
             .lock()
@@ -153,6 +160,7 @@ impl WeightSource for SafetensorsFile {
 /// ±1/√fan_in (fan_in = product of all dims but the first), so activations stay O(1) through
 /// deep stacks.
 pub struct RandomWeights {
+    /// The seed every tensor's values derive from (with the tensor's name).
     pub seed: u64,
 }
 
@@ -193,51 +201,89 @@ impl WeightSource for RandomWeights {
     }
 }
 
-/// A dotted prefix over a weight source.
+/// A dotted prefix over a weight source, and the module's path in graph node names.
+///
+/// Both usually grow together ([`Vb::pp`]); a checkpoint level that the module tree does not
+/// name in the graph (the `ref.` root of the refinement branch, the `.proj` of a patch
+/// embedding, the `.0` of a one-layer `Sequential`) grows only the key ([`Vb::key_pp`]), and a
+/// module stored under an alias keeps its own path ([`Vb::or_alias`]).
 #[derive(Clone)]
 pub struct Vb {
     src: Arc<dyn WeightSource>,
     prefix: String,
+    path: String,
+}
+
+/// `a.b`, or `b` under an empty `a`.
+fn join(a: &str, b: &str) -> String {
+    if a.is_empty() {
+        b.to_string()
+    } else {
+        format!("{a}.{b}")
+    }
 }
 
 impl Vb {
+    /// The root of `src`.
     pub fn new(src: Arc<dyn WeightSource>) -> Vb {
         Vb {
             src,
             prefix: String::new(),
+            path: String::new(),
         }
     }
 
-    /// The sub-tree `prefix.part`.
+    /// The sub-module `part`: key `prefix.part`, path `path.part`.
     pub fn pp(&self, part: impl std::fmt::Display) -> Vb {
+        let part = part.to_string();
         Vb {
             src: self.src.clone(),
-            prefix: self.name(&part.to_string()),
+            prefix: join(&self.prefix, &part),
+            path: join(&self.path, &part),
         }
     }
 
-    /// The full dotted name of `key` under this prefix.
-    pub fn name(&self, key: &str) -> String {
-        if self.prefix.is_empty() {
-            key.to_string()
+    /// A checkpoint level the graph does not name: key `prefix.part`, the path unchanged.
+    pub fn key_pp(&self, part: impl std::fmt::Display) -> Vb {
+        Vb {
+            src: self.src.clone(),
+            prefix: join(&self.prefix, &part.to_string()),
+            path: self.path.clone(),
+        }
+    }
+
+    /// This module read from `alias`'s keys when the source lacks this module's `key` but holds
+    /// the alias's (a checkpoint may store one tensor under either name); the path stays this
+    /// module's.
+    pub fn or_alias(&self, alias: &Vb, key: &str) -> Vb {
+        if !self.contains(key) && alias.contains(key) {
+            Vb {
+                src: self.src.clone(),
+                prefix: alias.prefix.clone(),
+                path: self.path.clone(),
+            }
         } else {
-            format!("{}.{key}", self.prefix)
+            self.clone()
         }
     }
 
+    /// The full dotted checkpoint name of `key` under this prefix.
+    pub fn name(&self, key: &str) -> String {
+        join(&self.prefix, key)
+    }
+
+    /// The module's path below its branch root, as graph node names spell it (the per-view
+    /// scope, e.g. `view1.`, goes in front).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// The tensor `key` under this prefix, checked against `shape`.
     pub fn get(&self, key: &str, shape: &[usize]) -> Result<HostTensor> {
         self.src.get(&self.name(key), shape)
     }
 
-    /// The first of `keys` the source holds (aliased names of one tensor).
-    pub fn get_alias(&self, keys: &[&str], shape: &[usize]) -> Result<HostTensor> {
-        let key = keys
-            .iter()
-            .find(|k| self.src.contains(&self.name(k)))
-            .unwrap_or(&keys[0]);
-        self.get(key, shape)
-    }
-
+    /// Whether the source holds `key` under this prefix.
     pub fn contains(&self, key: &str) -> bool {
         self.src.contains(&self.name(key))
     }
