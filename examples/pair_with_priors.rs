@@ -1,6 +1,6 @@
 //! A HuPrior3R pair with depth priors: each view's mono depth is aligned to its SMPL (body) depth
-//! (huprior3r.md §2), both become point-map priors of the network, and the human-centric
-//! refinement (§4) re-runs the crop about the body. The bundled fixture is a JPEG with EXIF rotation
+//! (docs/model.md §11), both become point-map priors of the network, and the human-centric
+//! refinement (docs/model.md §13) re-runs the crop about the body. The bundled fixture is a JPEG with EXIF rotation
 //! and a PNG, with their depths and focals:
 //!
 //! ```sh

@@ -12,7 +12,7 @@ use huprior3r_core::HostTensor;
 use huprior3r_geometry::frame_size::target_size;
 
 /// How network pixels relate to original pixels: the image is resized to `resized` (W, H), then
-/// `crop` = `[left, top, right, bottom)` (in resized pixels) is cut out (network.md §2.1).
+/// `crop` = `[left, top, right, bottom)` (in resized pixels) is cut out (docs/model.md §2.1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PixelMapping {
     /// The preprocessing size (the long edge, or 224's square-crop rule).

@@ -149,7 +149,7 @@ enum Cmd {
         #[arg(long, default_value_t = 1)]
         batch_size: usize,
     },
-    /// The hybrid depth prior of one image alone (huprior3r.md §2): RANSAC alignment of the mono
+    /// The hybrid depth prior of one image alone (docs/model.md §11): RANSAC alignment of the mono
     /// depth to the SMPL depth, both point maps at full and at network resolution, prior.json.
     Prior {
         #[arg(long)]

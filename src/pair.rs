@@ -1,6 +1,6 @@
 //! One image pair through the network: two [`View`]s (a decoded [`Frame`] and, for models with
 //! a prior branch, its [`ViewPrior`]) → one forward (or the global pass plus the human-centric
-//! refinement, huprior3r.md §4) → a [`PairResult`], which [`PairResult::write`] stores as
+//! refinement, docs/model.md §13) → a [`PairResult`], which [`PairResult::write`] stores as
 //! `OUT/pair.safetensors`, the same tensors as `.npy` files and depth / confidence previews,
 //! all-or-nothing. Data flows one way: each file is read once, each prior computed once.
 
@@ -25,7 +25,7 @@ use huprior3r_model::{Network, PairOutput, PairPriors};
 #[doc(hidden)]
 pub use crate::bench_pair::{bench_pair, is_prior_node, peak_rss_bytes, rss_bytes};
 
-/// `--refine`: the trigger of huprior3r.md §4, forced, or off.
+/// `--refine`: the trigger of docs/model.md §13, forced, or off.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum RefineMode {
     /// Refine when both views trigger (mask box area fraction and pixel count).
@@ -101,7 +101,7 @@ impl PairOptions {
 pub struct View {
     /// The image.
     pub frame: Frame,
-    /// Its depth prior (huprior3r.md §2), at the frame's original and network resolutions.
+    /// Its depth prior (docs/model.md §11), at the frame's original and network resolutions.
     pub prior: Option<ViewPrior>,
 }
 

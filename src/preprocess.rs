@@ -1,4 +1,4 @@
-//! Image → network input, exactly as DUSt3R's `load_images` does it (network.md §2.1).
+//! Image → network input, exactly as DUSt3R's `load_images` does it (docs/model.md §2.1).
 //!
 //! Steps: decode (PNG/JPEG) → apply the EXIF orientation (PIL `exif_transpose`) → RGB8
 //! (PIL `convert('RGB')`: alpha is dropped, grey is replicated; bit-identical to Pillow, see
@@ -125,8 +125,8 @@ fn normalise(pixels: &[u8]) -> Vec<f32> {
     pixels.iter().map(|&p| (p as f32 / 255.0 - 0.5) / 0.5).collect()
 }
 
-/// The refinement crop input (huprior3r.md §4): `img[y0..y1, x0..x1]` at original resolution
-/// resized to exactly `(w, h)` with the image rule of network.md §2.1 (Lanczos when the long side
+/// The refinement crop input (docs/model.md §13): `img[y0..y1, x0..x1]` at original resolution
+/// resized to exactly `(w, h)` with the image rule of docs/model.md §2.1 (Lanczos when the long side
 /// shrinks, bicubic otherwise), normalised as [`load_image`] does. Returns `[h, w, 3]`.
 pub fn crop_resize_normalised(
     img: &RgbImage,

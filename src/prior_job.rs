@@ -1,4 +1,4 @@
-//! Per-view prior preparation for the CLI: depth files → the hybrid prior (huprior3r.md §2) →
+//! Per-view prior preparation for the CLI: depth files → the hybrid prior (docs/model.md §11) →
 //! network-resolution point maps, and the `huprior3r prior` job that writes them.
 
 use std::path::{Path, PathBuf};
@@ -11,7 +11,7 @@ use huprior3r_geometry::prior::{
     hybrid_prior, resize_bilinear_map, resize_points_to_network, PriorReport, RansacParams,
 };
 
-/// Align3R's focal for Depth Anything V2 depths, used when no focal is given (huprior3r.md §2).
+/// Align3R's focal for Depth Anything V2 depths, used when no focal is given (docs/model.md §11).
 pub const DEFAULT_FOCAL: f64 = 200.0;
 
 /// How depth files are read and aligned. `Default`: NPY values as stored, no resizing, the
@@ -81,7 +81,7 @@ fn depth_at(
     Ok((resize_bilinear_map(&d, (h0, w0))?, Some((h, w))))
 }
 
-/// Steps 1–5 of huprior3r.md §2 for one view whose image is `original = (W0, H0)`, resized to the
+/// Steps 1–5 of docs/model.md §11 for one view whose image is `original = (W0, H0)`, resized to the
 /// network as `load_image(.., size)` resizes the image.
 pub fn prepare_view(
     files: &ViewPriorFiles,

@@ -72,7 +72,7 @@ pub struct ReconstructOptions {
     pub frame_list: Option<Vec<PathBuf>>,
     /// The output folder (created; its `cache/` makes a re-run resume).
     pub out: PathBuf,
-    /// Pair graph (pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
+    /// Pair graph (docs/pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
     pub graph: String,
     /// Every `stride`-th frame.
     pub stride: usize,

@@ -1,4 +1,4 @@
-//! The human-centric refinement of a pair (huprior3r.md §4): the SMPL mask of each view → the
+//! The human-centric refinement of a pair (docs/model.md §13): the SMPL mask of each view → the
 //! trigger → a crop box about the body → the crop of the original pixels and priors, with the
 //! global pass's points as guide → the refinement pass → the crop's points pasted back into the
 //! global prediction under the dilated mask. Everything it reads comes from the pair's decoded

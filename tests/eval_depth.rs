@@ -102,7 +102,7 @@ fn monst3r_lad2_behaviour() {
         let (s, t, steps) = align_lad2(&x, &y, 3.0, f32_loss);
         assert_eq!((s, t, steps), (3.0, 0.0, 2));
     }
-    // a shift of 5 m: lr 1e-4 × ≤ 1000 steps moves t by at most ~0.1 (pipeline.md §5.1)
+    // a shift of 5 m: lr 1e-4 × ≤ 1000 steps moves t by at most ~0.1 (docs/pipeline.md §5.1)
     let x: Vec<f32> = (1..=50).map(|i| i as f32 * 0.1).collect();
     let y: Vec<f64> = x.iter().map(|&v| 2.0 * v as f64 + 5.0).collect();
     let p: Vec<f64> = x.iter().map(|&v| v as f64).collect();

@@ -1,4 +1,4 @@
-//! Image preprocessing (network.md §2.1): worked sizes, bit-exact no-resize path, error cases.
+//! Image preprocessing (docs/model.md §2.1): worked sizes, bit-exact no-resize path, error cases.
 //! No GPU needed; images are generated into a temp dir.
 
 use std::path::PathBuf;

@@ -1,4 +1,4 @@
-//! Video-depth metrics (MonST3R protocol, pipeline.md §5.1): one alignment per sequence, valid mask
+//! Video-depth metrics (MonST3R protocol, docs/pipeline.md §5.1): one alignment per sequence, valid mask
 //! `min < gt < max`, Abs Rel / Sq Rel / RMSE / log RMSE / δ<1.25^k, pixel-weighted dataset average.
 
 use serde::Serialize;

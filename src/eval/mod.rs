@@ -1,6 +1,6 @@
 //! `huprior3r eval`: the paper's depth and pose metrics computed the way the reference tools compute
 //! them (MonST3R's `depth_evaluation`, evo's APE/RPE as called by MonST3R/Align3R `eval_metrics`),
-//! dataset readers and the protocol presets (pipeline.md §5–6).
+//! dataset readers and the protocol presets (docs/pipeline.md §5–§6).
 //!
 //! Every bad input is an error naming the sequence, never a silent skip.
 
@@ -80,7 +80,7 @@ fn align3r_depth() -> DepthOptions {
     }
 }
 
-/// The protocol presets (pipeline.md §5–6). Names: `monst3r-bonn`, `monst3r-tum`, `align3r-bonn`,
+/// The protocol presets (docs/pipeline.md §5–§6). Names: `monst3r-bonn`, `monst3r-tum`, `align3r-bonn`,
 /// `align3r-tum`, `gtaim`, `behave`, `bedlam`, and the plain layouts `tum`, `bonn`.
 pub fn protocols() -> Vec<Protocol> {
     let all = FrameSel::ALL;
@@ -138,7 +138,7 @@ pub fn protocols() -> Vec<Protocol> {
                 max: Some(30),
             }))),
             note: "Align3R TUM: rgb_50 = [30:80]; pose GT = groundtruth.txt LINES [30:80][0:30] without association \
-                   (known pitfall, pipeline.md §5.2; prefer monst3r-tum for poses)",
+                   (known pitfall, docs/pipeline.md §5.2; prefer monst3r-tum for poses)",
         },
         Protocol {
             name: "bonn",

@@ -1,4 +1,4 @@
-//! Camera-pose metrics exactly as evo defines them (pipeline.md §5.2): timestamp association
+//! Camera-pose metrics exactly as evo defines them (docs/pipeline.md §5.2): timestamp association
 //! (`sync.associate_trajectories`), Umeyama Sim(3)/SE(3) alignment on positions, APE translation
 //! (ATE) and RPE with Δ = 1 frame over all consecutive pairs (RTE in metres, RRE in degrees).
 

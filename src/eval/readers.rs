@@ -1,4 +1,4 @@
-//! Dataset readers (pipeline.md §6): TUM RGB-D, Bonn RGB-D Dynamic (same layout), GTA-IM, BEHAVE,
+//! Dataset readers (docs/pipeline.md §6): TUM RGB-D, Bonn RGB-D Dynamic (same layout), GTA-IM, BEHAVE,
 //! BEDLAM; ground-truth depth stacks and camera-to-world trajectories; prediction folders.
 
 use std::fs;
@@ -143,7 +143,7 @@ impl FrameSel {
     }
 }
 
-/// Per-format reading options (the parts pipeline.md marks VERIFY are settable).
+/// Per-format reading options (the parts docs/pipeline.md §6 calls unsettled are settable).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReaderOptions {
     /// GTA-IM: near/far clip when the sequence has no `info_frames.json` sidecar (far defaults to 800).
