@@ -54,6 +54,12 @@ pub struct DeviceOptions {
     pub binding_limit: Option<u64>,
 }
 
+/// A pipeline's cache key: the kernel variant and, per storage binding, whether it is read-only.
+pub(crate) type PipelineKey = (Kernel, Vec<bool>);
+
+/// A compiled pipeline and the layout its bind groups are created with.
+pub type Pipeline = (wgpu::ComputePipeline, wgpu::BindGroupLayout);
+
 static NEXT_DEVICE_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 struct Inner {
@@ -70,7 +76,7 @@ struct Inner {
     binding_limit: u64,
     uncaptured: Arc<Mutex<Vec<String>>>,
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
-    pipelines: Mutex<HashMap<(Kernel, Vec<bool>), (wgpu::ComputePipeline, wgpu::BindGroupLayout)>>,
+    pipelines: Mutex<HashMap<PipelineKey, Pipeline>>,
 }
 
 /// An open GPU device. Cheap to clone (shared handle).
@@ -287,11 +293,7 @@ impl Device {
     /// The compute pipeline of `kernel` for a bind group of the uniform params at binding 0 and
     /// storage buffers at 1.. (`read_only` per binding), with its layout. Compiled once per device;
     /// the flag says whether this call compiled it.
-    pub fn pipeline(
-        &self,
-        kernel: &Kernel,
-        read_only: &[bool],
-    ) -> Result<((wgpu::ComputePipeline, wgpu::BindGroupLayout), bool)> {
+    pub fn pipeline(&self, kernel: &Kernel, read_only: &[bool]) -> Result<(Pipeline, bool)> {
         let key = (kernel.clone(), read_only.to_vec());
         if let Some(p) = self.inner.pipelines.lock().unwrap().get(&key) {
             return Ok((p.clone(), false));

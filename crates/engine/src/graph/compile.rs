@@ -14,7 +14,7 @@ use super::exec::{
 };
 use super::plan::{BufferRole, Plan, PlanLimits, Window};
 use super::{Graph, Source};
-use crate::device::Device;
+use crate::device::{Device, Pipeline, PipelineKey};
 use crate::error::{Error, Result};
 use crate::kernel::{Bind, Kernel, LaunchCtx, TensorMeta};
 
@@ -30,12 +30,12 @@ struct Pending {
 
 impl Pending {
     /// The pipeline cache key: kernel variant and per-binding read-only flags.
-    fn key(&self) -> (Kernel, Vec<bool>) {
+    fn key(&self) -> PipelineKey {
         (self.kernel.clone(), self.windows.iter().map(|w| w.1).collect())
     }
 }
 
-type Pipelines = HashMap<(Kernel, Vec<bool>), (wgpu::ComputePipeline, wgpu::BindGroupLayout)>;
+type Pipelines = HashMap<PipelineKey, Pipeline>;
 
 fn storage_usage() -> wgpu::BufferUsages {
     wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC

@@ -113,7 +113,8 @@ impl Outputs {
 
 /// A graph compiled for one device: its buffers, and a flat list of dispatches with their
 /// pipelines and bind groups. Built by [`Executable::compile`], replayed by [`Executable::run`]
-/// for every input of the shapes it was built for.
+/// for every input of the shapes it was built for. The [crate example](crate#example) builds,
+/// compiles and runs one.
 pub struct Executable {
     pub(super) device: Device,
     pub(super) plan: Plan,

@@ -264,7 +264,7 @@ impl Profile {
         format!(
             "{{\"traceEvents\":[{}],\"displayTimeUnit\":\"ms\",\"otherData\":{{\"source\":{}}}}}",
             events.join(","),
-            json_string(&self.source)
+            json_string(self.source)
         )
     }
 }
