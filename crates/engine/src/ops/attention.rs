@@ -137,12 +137,18 @@ pub static ATTENTION: KernelFamily = KernelFamily {
 /// Largest head dim the kernels hold in registers (`NQ = dh/4 ≤ 64`).
 pub const MAX_HEAD_DIM: usize = 256;
 
+/// Multi-head attention `softmax(q·kᵀ·scale)·v` per head, optionally with RoPE2D on q and k.
 #[derive(Debug, Clone)]
 pub struct Attention {
+    /// Queries.
     pub nq: usize,
+    /// Keys (and values).
     pub nk: usize,
+    /// Heads.
     pub heads: usize,
+    /// Head dimension (a multiple of 4).
     pub dh: usize,
+    /// Score scale.
     pub scale: f32,
     /// RoPE2D base, when q and k are rotated.
     pub rope: Option<f32>,
@@ -177,6 +183,7 @@ fn queries_per_workgroup(kernel: &Kernel) -> usize {
     }
 }
 
+/// Every pipeline variant the op can select (validated by naga).
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     for t in [Tuning::Lavapipe, Tuning::Gpu] {
@@ -331,15 +338,23 @@ impl Op for Attention {
 /// Arguments of [`attention_ref`]: each of q, k, v as (data, column of head 0 channel 0, row
 /// stride), so the fused qkv and separate tensors read alike.
 pub struct AttentionRef<'a> {
+    /// Queries.
     pub nq: usize,
+    /// Keys.
     pub nk: usize,
+    /// Heads.
     pub heads: usize,
+    /// Head dimension.
     pub dh: usize,
+    /// Score scale.
     pub scale: f32,
     /// (qpos [Nq, 2], kpos [Nk, 2], base)
     pub rope: Option<(&'a [f32], &'a [f32], f32)>,
+    /// Queries: (data, column of head 0 channel 0, row stride).
     pub q: (&'a [f32], usize, usize),
+    /// Keys, as `q`.
     pub k: (&'a [f32], usize, usize),
+    /// Values, as `q`.
     pub v: (&'a [f32], usize, usize),
 }
 

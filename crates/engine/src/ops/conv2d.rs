@@ -187,13 +187,18 @@ pub static CONV_TRANSPOSE2D: KernelFamily = KernelFamily {
 /// kernel tuning (tests of both), `None` = the device's.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Conv2dParams {
+    /// Kernel size (square).
     pub kernel: usize,
+    /// Stride.
     pub stride: usize,
+    /// Symmetric zero padding.
     pub padding: usize,
+    /// Forced kernel tuning; `None` = the device's.
     pub tuning: Option<Tuning>,
 }
 
 impl Conv2dParams {
+    /// A `kernel`×`kernel` conv with `stride` and `padding`, the device's tuning.
     pub fn new(kernel: usize, stride: usize, padding: usize) -> Conv2dParams {
         Conv2dParams {
             kernel,
@@ -202,6 +207,7 @@ impl Conv2dParams {
             tuning: None,
         }
     }
+    /// With a forced tuning (tests of both kernels).
     pub fn with_tuning(mut self, tuning: Option<Tuning>) -> Conv2dParams {
         self.tuning = tuning;
         self
@@ -260,15 +266,25 @@ fn dims4(w: &HostTensor, what: &str, want: &str) -> Result<[usize; 4]> {
 /// patch embeddings' `[h·w, C]` tokens (a row = one pixel).
 #[derive(Debug, Clone)]
 pub struct Conv2d {
+    /// Input height.
     pub h: usize,
+    /// Input width.
     pub w: usize,
+    /// Input channels.
     pub cin: usize,
+    /// Output channels.
     pub cout: usize,
+    /// Kernel size.
     pub k: usize,
+    /// Stride.
     pub stride: usize,
+    /// Zero padding.
     pub pad: usize,
+    /// Weight storage type.
     pub w_dtype: DType,
+    /// With a bias input.
     pub bias: bool,
+    /// Forced tuning; `None` = the device's.
     pub tuning: Option<Tuning>,
     /// Output pixels per output row of the node (`Wo` for a map, 1 for tokens).
     pub pix_per_row: usize,
@@ -313,6 +329,7 @@ fn conv_kernel(file: &'static KernelFamily, tuning: Tuning, dt: DType, cout: usi
     }
 }
 
+/// Every pipeline variant of both convs (validated by naga).
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     for file in [&CONV2D, &CONV_TRANSPOSE2D] {
@@ -328,9 +345,11 @@ pub fn all_kernels() -> Vec<Kernel> {
 }
 
 impl Conv2d {
+    /// Output height.
     pub fn ho(&self) -> usize {
         (self.h + 2 * self.pad - self.k) / self.stride + 1
     }
+    /// Output width.
     pub fn wo(&self) -> usize {
         (self.w + 2 * self.pad - self.k) / self.stride + 1
     }
@@ -484,13 +503,21 @@ pub fn conv2d_ref(
 /// Transposed convolution with kernel = stride = `k`, no padding: `[H, W, Cin] → [k·H, k·W, Cout]`.
 #[derive(Debug, Clone)]
 pub struct ConvTranspose2d {
+    /// Input height.
     pub h: usize,
+    /// Input width.
     pub w: usize,
+    /// Input channels.
     pub cin: usize,
+    /// Output channels.
     pub cout: usize,
+    /// Kernel size = stride.
     pub k: usize,
+    /// Weight storage type.
     pub w_dtype: DType,
+    /// With a bias input.
     pub bias: bool,
+    /// Forced tuning; `None` = the device's.
     pub tuning: Option<Tuning>,
 }
 

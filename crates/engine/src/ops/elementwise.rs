@@ -64,26 +64,38 @@ pub static ELEMENTWISE: KernelFamily = KernelFamily {
     constants: &[WgslConst { name: "WG", value: 256 }],
 };
 
+/// A unary elementwise function (the WGSL `UNARY_OP` values).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Unary {
+    /// Exact (erf) GELU.
     Gelu = 0,
+    /// Logistic sigmoid.
     Sigmoid = 1,
+    /// max(x, 0).
     Relu = 2,
+    /// Identity (a materialised copy).
     Copy = 3,
 }
 
+/// A binary elementwise function (the WGSL `BINARY_OP` values).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Binary {
+    /// a + b.
     Add = 0,
+    /// a · b.
     Mul = 1,
 }
 
+/// An elementwise op.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Elementwise {
+    /// `f(x)`.
     Unary(Unary),
     /// `len_b` = elements of the second operand (all of them, or one row to broadcast).
     Binary {
+        /// The function.
         op: Binary,
+        /// Elements of `b`.
         len_b: usize,
     },
 }
@@ -91,6 +103,7 @@ pub enum Elementwise {
 /// Threads per workgroup (one element each).
 const WG: usize = ELEMENTWISE.constant("WG") as usize;
 
+/// Every pipeline variant of the family (validated by naga).
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v: Vec<Kernel> = [Unary::Gelu, Unary::Sigmoid, Unary::Relu, Unary::Copy]
         .iter()
@@ -102,10 +115,12 @@ pub fn all_kernels() -> Vec<Kernel> {
     v
 }
 
+/// Exact GELU in f64, for the references.
 pub fn gelu_ref(x: f64) -> f64 {
     0.5 * x * (1.0 + erf(x / std::f64::consts::SQRT_2))
 }
 
+/// Sigmoid in f64, for the references.
 pub fn sigmoid_ref(x: f64) -> f64 {
     1.0 / (1.0 + (-x).exp())
 }
@@ -298,17 +313,21 @@ impl Graph {
         Ok(())
     }
 
+    /// `op(x)` elementwise.
     pub fn unary(&mut self, name: &str, op: Unary, x: TensorId) -> Result<TensorId> {
         self.check_f32("unary", name, &[x])?;
         let shape = self.shape(x).to_vec();
         self.add_node(name, Arc::new(Elementwise::Unary(op)), &[x], &shape)
     }
+    /// Exact GELU of `x`.
     pub fn gelu(&mut self, name: &str, x: TensorId) -> Result<TensorId> {
         self.unary(name, Unary::Gelu, x)
     }
+    /// Sigmoid of `x`.
     pub fn sigmoid(&mut self, name: &str, x: TensorId) -> Result<TensorId> {
         self.unary(name, Unary::Sigmoid, x)
     }
+    /// ReLU of `x`.
     pub fn relu(&mut self, name: &str, x: TensorId) -> Result<TensorId> {
         self.unary(name, Unary::Relu, x)
     }
@@ -332,9 +351,11 @@ impl Graph {
         let len_b = sb.iter().product();
         self.add_node(name, Arc::new(Elementwise::Binary { op, len_b }), &[a, b], &sa)
     }
+    /// `a + b` (see [`Graph::binary`] for the broadcast).
     pub fn add(&mut self, name: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
         self.binary(name, Binary::Add, a, b)
     }
+    /// `a · b` (see [`Graph::binary`] for the broadcast).
     pub fn mul(&mut self, name: &str, a: TensorId, b: TensorId) -> Result<TensorId> {
         self.binary(name, Binary::Mul, a, b)
     }

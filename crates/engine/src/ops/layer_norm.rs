@@ -77,7 +77,9 @@ pub static LAYER_NORM: KernelFamily = KernelFamily {
 /// LayerNorm of every row (all leading indices) of a tensor over its last dimension `c`.
 #[derive(Debug, Clone)]
 pub struct LayerNorm {
+    /// Normalised dimension (the last).
     pub c: usize,
+    /// Variance epsilon.
     pub eps: f32,
     /// Storage type of weight and bias (both the same).
     pub w_dtype: DType,
@@ -100,6 +102,7 @@ impl LayerNorm {
     }
 }
 
+/// Every pipeline variant (both tunings, f32/f16 weights).
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     for t in [Tuning::Lavapipe, Tuning::Gpu] {

@@ -122,38 +122,74 @@ pub static LAYOUT: KernelFamily = KernelFamily {
     constants: &[WgslConst { name: "WG", value: 256 }],
 };
 
+/// A data-movement op on channels-last tensors (no arithmetic).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Layout {
     /// Input `[h·w, c·p²]` → output `[h·p, w·p, c]`.
-    PixelShuffle { h: usize, w: usize, p: usize, c: usize },
-    /// `[..., ca] ++ [..., cb]` → `[..., ca + cb]`; `split` when the rank is ≥ 2.
-    Concat { ca: usize, cb: usize, split: bool },
+    PixelShuffle {
+        /// Token grid height.
+        h: usize,
+        /// Token grid width.
+        w: usize,
+        /// Patch size.
+        p: usize,
+        /// Output channels.
+        c: usize,
+    },
+    /// `[..., ca] ++ [..., cb]` → `[..., ca + cb]`.
+    Concat {
+        /// Channels of the first input.
+        ca: usize,
+        /// Channels of the second input.
+        cb: usize,
+        /// Splittable by rows (rank ≥ 2).
+        split: bool,
+    },
     /// `[..., cin]` → `[..., c0..c1]`.
     Slice {
+        /// Input channels.
         cin: usize,
+        /// First channel kept.
         c0: usize,
+        /// One past the last channel kept.
         c1: usize,
+        /// Splittable by rows (rank ≥ 2).
         split: bool,
     },
     /// Map `[h, w, c]` → rows `y0..y0 + ho`, cols `x0..x0 + wo`.
     Crop {
+        /// Input height.
         h: usize,
+        /// Input width.
         w: usize,
+        /// Channels.
         c: usize,
+        /// First row.
         y0: usize,
+        /// First column.
         x0: usize,
+        /// Output height.
         ho: usize,
+        /// Output width.
         wo: usize,
     },
     /// Base `[h, w, c]`, patch `[ph, pw, c]` at `(y0, x0)`, optional mask `[ph, pw]` (input 2).
     Paste {
+        /// Base height.
         h: usize,
+        /// Base width.
         w: usize,
+        /// Channels.
         c: usize,
+        /// Patch height.
         ph: usize,
+        /// Patch width.
         pw: usize,
+        /// Row of the patch's top-left pixel in the base.
         y0: usize,
+        /// Its column.
         x0: usize,
+        /// Paste only where the mask is non-zero.
         mask: bool,
     },
 }
@@ -168,6 +204,7 @@ const ENTRIES: [&str; 5] = [
     "paste2d",
 ];
 
+/// Every pipeline variant (one per entry point).
 pub fn all_kernels() -> Vec<Kernel> {
     ENTRIES.iter().map(|e| Kernel::new(&LAYOUT, e)).collect()
 }

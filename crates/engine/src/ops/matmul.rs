@@ -98,17 +98,26 @@ pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
 /// Optional epilogues of a matmul, applied in this order: bias, GELU, residual add.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Epilogue {
+    /// Apply exact GELU after the bias.
     pub gelu: bool,
 }
 
+/// `out[M, N] = epilogue(A[M, K] · W[K, N] + bias)`.
 #[derive(Debug, Clone)]
 pub struct MatMul {
+    /// Rows of A (all of them; chunks take a share).
     pub m: usize,
+    /// Inner dimension.
     pub k: usize,
+    /// Output columns.
     pub n: usize,
+    /// Weight storage type.
     pub w_dtype: DType,
+    /// With a bias input (input 2).
     pub bias: bool,
+    /// GELU epilogue.
     pub gelu: bool,
+    /// Residual-add epilogue (the last input).
     pub residual: bool,
     /// Force a tuning (tests of both kernels); `None` = the device's.
     pub tuning: Option<Tuning>,
@@ -138,6 +147,7 @@ impl MatMul {
     }
 }
 
+/// Every pipeline variant (both tunings, f32/f16 weights, vector loads on/off).
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     for (t, a_vec) in [

@@ -29,6 +29,7 @@ pub fn patch_embed_weight_from_torch(w: &HostTensor) -> Result<HostTensor> {
 /// The patch embedding: a conv2d with k = s = P, p = 0 whose output rows are tokens.
 #[derive(Debug, Clone)]
 pub struct PatchEmbed {
+    /// The conv it runs as (k = s = P, p = 0, one pixel per output row).
     pub conv: Conv2d,
 }
 

@@ -71,20 +71,29 @@ pub static RESIZE: KernelFamily = KernelFamily {
 /// Interpolation kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Interp {
+    /// Bilinear (`align_corners` as PyTorch's).
     Bilinear {
+        /// Corner pixels' centres align (PyTorch `align_corners=True`).
         align_corners: bool,
     },
     /// PyTorch bicubic, `A = −0.75`, `align_corners = false`.
     Bicubic,
 }
 
+/// Resize of a channels-last map `[h, w, c]` to `[ho, wo, c]`.
 #[derive(Debug, Clone)]
 pub struct Resize {
+    /// Interpolation.
     pub interp: Interp,
+    /// Input height.
     pub h: usize,
+    /// Input width.
     pub w: usize,
+    /// Channels.
     pub c: usize,
+    /// Output height.
     pub ho: usize,
+    /// Output width.
     pub wo: usize,
 }
 
@@ -108,6 +117,7 @@ fn ch_lanes(c: usize) -> u32 {
     }
 }
 
+/// Every pipeline variant (bilinear/bicubic × channel lanes).
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     for bicubic in [false, true] {

@@ -59,17 +59,23 @@ pub static ROPE: KernelFamily = KernelFamily {
 /// The RoPE base of every DUSt3R / CroCo attention ("RoPE100").
 pub const ROPE_BASE: f32 = 100.0;
 
+/// RoPE2D (CroCo): the first half of each head rotated by the y position, the second by x.
 #[derive(Debug, Clone)]
 pub struct Rope2d {
+    /// Tokens.
     pub n: usize,
+    /// Heads.
     pub heads: usize,
+    /// Head dimension (a multiple of 4).
     pub dh: usize,
+    /// Frequency base.
     pub base: f32,
 }
 
 /// Threads per workgroup (one rotation pair each).
 const WG: usize = ROPE.constant("WG") as usize;
 
+/// Every pipeline variant.
 pub fn all_kernels() -> Vec<Kernel> {
     vec![Kernel::new(&ROPE, "rope2d")]
 }

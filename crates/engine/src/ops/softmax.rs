@@ -55,6 +55,7 @@ pub static SOFTMAX: KernelFamily = KernelFamily {
 /// Softmax of every row (all leading indices) of a tensor over its last dimension `c`.
 #[derive(Debug, Clone)]
 pub struct Softmax {
+    /// Softmax dimension (the last).
     pub c: usize,
     /// Rank ≥ 2: a chunk of first-dimension rows is a whole number of softmax rows.
     pub split: bool,
@@ -72,6 +73,7 @@ fn kernel(tuning: Tuning) -> Kernel {
     }
 }
 
+/// Every pipeline variant (both tunings).
 pub fn all_kernels() -> Vec<Kernel> {
     vec![kernel(Tuning::Lavapipe), kernel(Tuning::Gpu)]
 }
