@@ -1,4 +1,5 @@
-// common.wgsl — helpers prepended to every shader file of the library (see src/shaders.rs).
+// common.wgsl — helpers prepended to every shader module of the library (the `wgsl_source!` of
+// each kernel family, crates/engine/src/ops/*.rs and crates/model/src/kernels/).
 
 // erf(x) to ~1.2e-7 absolute: the complementary-error-function Chebyshev fit of Numerical
 // Recipes (erfc), which stays accurate in the tails where the GELU of large |x| lives.

@@ -1,6 +1,6 @@
 // matmul_lavapipe.wgsl — the lavapipe ("Cpu" tuning) kernel of matmul: out[M,N] = epilogue(A·W + bias).
-// Compiled with common.wgsl, weights.wgsl and matmul.wgsl prepended (src/shaders.rs), which give
-// Params, the bindings 0-7 and epilogue(); it adds
+// Compiled with common.wgsl, weights.wgsl and matmul.wgsl prepended (`MATMUL_LAVAPIPE` in
+// crates/engine/src/ops/matmul.rs), which give Params, the bindings 0-7 and epilogue(); it adds
 //   8 a4       array<vec4<f32>>  A again, as vectors (read only when A_VEC: K % 4 == 0 and
 //              off_a % 4 == 0, so every row starts on a vector and the binding is whole vectors)
 // It uses subgroupBroadcast (wgpu Features::SUBGROUP; lavapipe's subgroup is its 8 SIMD lanes,

@@ -1,5 +1,6 @@
 // weights.wgsl — weight-buffer access shared by matmul, conv2d and conv_transpose2d; prepended to
-// those files after common.wgsl (see src/shaders.rs). The op binds its weight tensor three times:
+// those files after common.wgsl (their families' `wgsl_source!`, crates/engine/src/ops/*.rs). The
+// op binds its weight tensor three times:
 //   2 w     array<u32>         f32 bits, or (W_F16) two f16 per word, element 2i in the low half
 //   6 w4    array<vec4<f32>>   the same buffer as vectors of 4 f32 (read only when W_VEC)
 //   7 wh4   array<vec2<u32>>   the same buffer as vectors of 4 f16 (read only when W_VEC)
