@@ -1,16 +1,17 @@
 //! Umeyama against the closed form, Weiszfeld focal, PnP-RANSAC with outliers.
 
 use huprior3r_geometry::align::{
-    mat_vec, pnp_ransac, quat_to_rot, rotation_angle, umeyama, weiszfeld_focal, Pinhole, SplitMix, Vec3,
+    mat_vec, pnp_ransac, quat_to_rot, rotation_angle, umeyama, weiszfeld_focal, Pinhole, Vec3,
 };
+use huprior3r_core::Rng;
 
-fn uni(r: &mut SplitMix) -> f64 {
-    (r.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+fn uni(r: &mut Rng) -> f64 {
+    r.uniform_f64()
 }
 
 #[test]
 fn umeyama_recovers_a_known_similarity() {
-    let mut r = SplitMix(1);
+    let mut r = Rng::new(1);
     let rot = quat_to_rot([0.3, -0.2, 0.5, 0.8]);
     let (s, t) = (2.5, [0.4, -1.0, 3.0]);
     let xs: Vec<Vec3> = (0..200)
@@ -23,7 +24,7 @@ fn umeyama_recovers_a_known_similarity() {
             [s * y[0] + t[0], s * y[1] + t[1], s * y[2] + t[2]]
         })
         .collect();
-    let sim = umeyama(xs.len(), |k| (xs[k], ys[k], 0.5 + uni(&mut SplitMix(k as u64)))).unwrap();
+    let sim = umeyama(xs.len(), |k| (xs[k], ys[k], 0.5 + uni(&mut Rng::new(k as u64)))).unwrap();
     assert!((sim.s - s).abs() < 1e-12, "scale {}", sim.s);
     assert!(rotation_angle(&sim.r, &rot) < 1e-12);
     for d in 0..3 {
@@ -55,7 +56,7 @@ fn umeyama_matches_the_closed_form_on_a_planar_example() {
 }
 
 fn grid_points(h: usize, w: usize, f: f64, noise_px: f64, outliers: f64, seed: u64) -> Vec<[f32; 3]> {
-    let mut r = SplitMix(seed);
+    let mut r = Rng::new(seed);
     (0..h * w)
         .map(|k| {
             let z = 1.0 + uni(&mut r);
@@ -107,7 +108,7 @@ fn pnp_ransac_with_outliers() {
     };
     let rot = quat_to_rot([0.1, 0.2, -0.05, 0.97]);
     let t = [0.2, -0.1, 0.5];
-    let mut r = SplitMix(9);
+    let mut r = Rng::new(9);
     let mut world = Vec::new();
     let mut uv = Vec::new();
     for i in 0..600 {
