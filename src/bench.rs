@@ -86,7 +86,8 @@ pub fn bench_table(
     mut on_result: impl FnMut(&BenchResult),
 ) -> Result<Vec<BenchResult>> {
     let mut results = Vec::new();
-    for case in cases::all(Mode::Perf) {
+    // Engine and model families: bench-ops covers every registered kernel.
+    for case in cases::all_in(huprior3r_model::kernels::all_families(), Mode::Perf) {
         if filter.is_some_and(|f| !case.name.contains(f)) {
             continue;
         }
