@@ -10,6 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
+use glam::{DMat3, DVec3};
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
 use crate::error::{Error, Result};
@@ -49,6 +50,13 @@ pub struct Scene {
     pub frames: Vec<Frame>,
 }
 
+/// The camera-to-world pose of rotation `r` and centre `cam`, as the evaluation's 4×4 matrix.
+fn camera_to_world(r: DMat3, cam: DVec3) -> Matrix4<f64> {
+    let a = r.to_cols_array_2d();
+    let rm = Matrix3::from_fn(|i, j| a[j][i]);
+    pose(&rm, &Vector3::new(cam.x, cam.y, cam.z))
+}
+
 /// Renders `n` frames of `w × h` by ray casting (deterministic for a seed).
 pub fn render(n: usize, w: usize, h: usize, seed: u64) -> Scene {
     let focal = 0.9 * w as f64;
@@ -59,17 +67,18 @@ pub fn render(n: usize, w: usize, h: usize, seed: u64) -> Scene {
         // Camera: a sideways arc looking at the room centre, slight yaw.
         let yaw = -0.15 + 0.3 * t;
         let (s, c) = yaw.sin_cos();
-        let r = Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c);
-        let cam = Vector3::new(-0.4 + 0.8 * t, -0.1, 0.1 * (t * 3.0).sin());
-        let c2w = pose(&r, &cam);
+        // glam is column-major: the columns of the yaw rotation [[c, 0, s], [0, 1, 0], [-s, 0, c]].
+        let r = DMat3::from_cols(DVec3::new(c, 0.0, -s), DVec3::Y, DVec3::new(s, 0.0, c));
+        let cam = DVec3::new(-0.4 + 0.8 * t, -0.1, 0.1 * (t * 3.0).sin());
+        let c2w = camera_to_world(r, cam);
         // The person walks right to left at depth ~2.6 m.
-        let body = Vector3::new(0.5 - 0.6 * t, 0.35, 2.6);
-        let head = body + Vector3::new(0.0, -0.75, 0.0);
+        let body = DVec3::new(0.5 - 0.6 * t, 0.35, 2.6);
+        let head = body + DVec3::new(0.0, -0.75, 0.0);
         let mut rgb = image::RgbImage::new(w as u32, h as u32);
         let (mut depth, mut smpl) = (vec![0f32; w * h], vec![0f32; w * h]);
         for v in 0..h {
             for u in 0..w {
-                let dc = Vector3::new(
+                let dc = DVec3::new(
                     (u as f64 + 0.5 - w as f64 / 2.0) / focal,
                     (v as f64 + 0.5 - h as f64 / 2.0) / focal,
                     1.0,
@@ -99,12 +108,12 @@ pub fn render(n: usize, w: usize, h: usize, seed: u64) -> Scene {
                 }
                 // Body and head ellipsoids.
                 for (ctr, rad, tone) in [
-                    (body, Vector3::new(0.22, 0.55, 0.18), [200u8, 80, 60]),
-                    (head, Vector3::new(0.13, 0.15, 0.13), [230, 180, 150]),
+                    (body, DVec3::new(0.22, 0.55, 0.18), [200u8, 80, 60]),
+                    (head, DVec3::new(0.13, 0.15, 0.13), [230, 180, 150]),
                 ] {
-                    let o = (cam - ctr).component_div(&rad);
-                    let dd = d.component_div(&rad);
-                    let (a, b, cc) = (dd.dot(&dd), 2.0 * o.dot(&dd), o.dot(&o) - 1.0);
+                    let o = (cam - ctr) / rad;
+                    let dd = d / rad;
+                    let (a, b, cc) = (dd.dot(dd), 2.0 * o.dot(dd), o.dot(o) - 1.0);
                     let disc = b * b - 4.0 * a * cc;
                     if disc >= 0.0 {
                         let te = (-b - disc.sqrt()) / (2.0 * a);
