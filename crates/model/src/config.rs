@@ -172,7 +172,7 @@ impl Config {
         let bad = |key: &str, msg: String| Error::config(what, format!("`{key}` {msg}"));
         let obj = v
             .as_object()
-            .ok_or_else(|| Error::config(what, format!("expected a JSON object of constructor arguments")))?;
+            .ok_or_else(|| Error::config(what, "expected a JSON object of constructor arguments"))?;
         let uint = |key: &str, default: Option<usize>| -> Result<usize> {
             match obj.get(key) {
                 None => default.ok_or_else(|| bad(key, "is missing".into())),
@@ -299,7 +299,7 @@ impl Config {
         if self.refine && self.prior.map(|p| p.fusion) != Some(Fusion::Ffm) {
             return Err(Error::config(
                 what,
-                format!("the refinement network (ref.*) exists only for fusion = ffm"),
+                "the refinement network (ref.*) exists only for fusion = ffm",
             ));
         }
         if self.head_type == HeadType::Dpt && self.patch_size != 16 {

@@ -72,6 +72,16 @@ pub fn batch_prefix(batch: usize, k: usize) -> String {
 /// A graph's named inputs, typed.
 pub(crate) type Feed<'a> = Vec<(PortName, &'a HostTensor)>;
 
+/// A graph's inputs, checked against the model: the two views' shapes `(H, W)` and the inputs.
+pub(crate) struct Checked<'a> {
+    /// View 1's shape.
+    pub s1: (usize, usize),
+    /// View 2's shape.
+    pub s2: (usize, usize),
+    /// The inputs.
+    pub feed: Feed<'a>,
+}
+
 /// The names and tensors of a feed, for a run.
 pub(crate) fn named<'a>(feed: &Feed<'a>) -> Vec<(String, &'a HostTensor)> {
     feed.iter().map(|(p, t)| (p.name(), *t)).collect()
@@ -100,12 +110,12 @@ impl Network {
         img1: &'a HostTensor,
         img2: &'a HostTensor,
         priors: Option<&'a PairPriors>,
-    ) -> Result<((usize, usize), (usize, usize), Feed<'a>)> {
+    ) -> Result<Checked<'a>> {
         let port = |v, port| PortName::new(Scope::Pair, v, port);
         let s1 = image_shape(&port(0, Port::Image).name(), img1)?;
         let s2 = image_shape(&port(1, Port::Image).name(), img2)?;
         let mut feed = vec![(port(0, Port::Image), img1), (port(1, Port::Image), img2)];
-        match (&self.prior, priors) {
+        match (&self.prior_branch, priors) {
             (None, None) => {}
             (None, Some(_)) => {
                 return Err(Error::input(
@@ -151,7 +161,7 @@ impl Network {
                 }
             }
         }
-        Ok((s1, s2, feed))
+        Ok(Checked { s1, s2, feed })
     }
 
     /// Checks images and network priors against the model; the named graph inputs (also what a
@@ -163,7 +173,7 @@ impl Network {
         img2: &'a HostTensor,
         priors: Option<&'a PairPriors>,
     ) -> Result<((usize, usize), (usize, usize), Vec<(&'static str, &'a HostTensor)>)> {
-        let (s1, s2, feed) = self.pair_feed(img1, img2, priors)?;
+        let Checked { s1, s2, feed } = self.pair_feed(img1, img2, priors)?;
         let named = feed
             .into_iter()
             .map(|(p, t)| {
@@ -182,13 +192,13 @@ impl Network {
     pub(crate) fn batched_feed<'a>(
         &self,
         pairs: &[(&'a HostTensor, &'a HostTensor, Option<&'a PairPriors>)],
-    ) -> Result<((usize, usize), (usize, usize), Feed<'a>)> {
+    ) -> Result<Checked<'a>> {
         let b = pairs.len();
         check_batch(b)?;
         let mut shapes = None;
         let mut feed = Vec::new();
         for (k, &(img1, img2, priors)) in pairs.iter().enumerate() {
-            let (s1, s2, inputs) = self.pair_feed(img1, img2, priors).map_err(|e| match e {
+            let Checked { s1, s2, feed: inputs } = self.pair_feed(img1, img2, priors).map_err(|e| match e {
                 Error::Input { name, msg } => Error::Input {
                     name: format!("batch pair {k}: {name}"),
                     msg,
@@ -215,16 +225,18 @@ impl Network {
             feed.extend(inputs.into_iter().map(|(p, t)| (PortName { scope, ..p }, t)));
         }
         let (s1, s2) = shapes.ok_or_else(|| Error::Graph("empty batch".into()))?;
-        Ok((s1, s2, feed))
+        Ok(Checked { s1, s2, feed })
     }
 
-    /// [`Network::batched_feed`] by name: the named inputs of [`Network::batched_executable`].
+    /// Checks every pair of a batch (errors name the pair's index) and that all pairs share one
+    /// pair of shapes; the named inputs of [`Network::batched_executable`] (slot k's names
+    /// prefixed by [`batch_prefix`]).
     #[allow(clippy::type_complexity)]
     pub fn batched_inputs<'a>(
         &self,
         pairs: &[(&'a HostTensor, &'a HostTensor, Option<&'a PairPriors>)],
     ) -> Result<((usize, usize), (usize, usize), Vec<(String, &'a HostTensor)>)> {
-        let (s1, s2, feed) = self.batched_feed(pairs)?;
+        let Checked { s1, s2, feed } = self.batched_feed(pairs)?;
         Ok((s1, s2, named(&feed)))
     }
 
@@ -232,13 +244,9 @@ impl Network {
     /// [`Scope::Crop`], the point guides `crop.view{V}.pts_point`, and the scene tokens
     /// `view{V}.scene.{i}`, i = 1..=n_pc (the ones `ref.cross` reads).
     #[allow(clippy::type_complexity)]
-    pub(crate) fn refine_feed<'a>(
-        &self,
-        global: &'a GlobalPass,
-        inputs: &'a RefineInputs,
-    ) -> Result<((usize, usize), (usize, usize), Feed<'a>)> {
+    pub(crate) fn refine_feed<'a>(&self, global: &'a GlobalPass, inputs: &'a RefineInputs) -> Result<Checked<'a>> {
         self.refine_branch()?;
-        let (s1, s2, crop) = self.pair_feed(&inputs.img[0], &inputs.img[1], Some(&inputs.priors))?;
+        let Checked { s1, s2, feed: crop } = self.pair_feed(&inputs.img[0], &inputs.img[1], Some(&inputs.priors))?;
         let mut feed: Feed = crop
             .into_iter()
             .map(|(p, t)| {
@@ -280,17 +288,19 @@ impl Network {
                 feed.push((PortName::new(Scope::Pair, v, Port::Scene(i)), t));
             }
         }
-        Ok((s1, s2, feed))
+        Ok(Checked { s1, s2, feed })
     }
 
-    /// [`Network::refine_feed`] by name: the named inputs of [`Network::refine_executable`].
+    /// The refinement graph's named inputs (checked), for [`Network::refine_executable`]: the
+    /// crop images and network priors under `crop.`, the point guides `crop.view{V}.pts_point`,
+    /// and the scene tokens `view{V}.scene.{i}`, i = 1..=n_pc (the ones `ref.cross` reads).
     #[allow(clippy::type_complexity)]
     pub fn refine_inputs<'a>(
         &self,
         global: &'a GlobalPass,
         inputs: &'a RefineInputs,
     ) -> Result<((usize, usize), (usize, usize), Vec<(String, &'a HostTensor)>)> {
-        let (s1, s2, feed) = self.refine_feed(global, inputs)?;
+        let Checked { s1, s2, feed } = self.refine_feed(global, inputs)?;
         Ok((s1, s2, named(&feed)))
     }
 }

@@ -1,10 +1,10 @@
 //! The DUSt3R-family network (`AsymmetricCroCo3DStereo`, network.md §3–9, with the prior branch
 //! and the refinement network of huprior3r.md §3–5): loading, and the builders of its graphs.
 //!
-//! The module tree mirrors the checkpoint key tree: [`Encoder`] (`patch_embed`, `enc_blocks.E`,
-//! `enc_norm`), [`Decoder`] (`decoder_embed`, `dec_blocks.L` / `dec_blocks2.L`, `dec_norm`,
-//! `downstream_head{1,2}`), [`PriorBranch`] (`pm_mono`, `pm_smpl`, `ffm{1,2}`, `dec_blocks_pc`,
-//! `zero_convs`, …) and [`RefineBranch`] (`ref.*`). Loading converts every tensor to the engine
+//! The module tree mirrors the checkpoint key tree: the encoder (`patch_embed`, `enc_blocks.E`,
+//! `enc_norm`), the decoder (`decoder_embed`, `dec_blocks.L` / `dec_blocks2.L`, `dec_norm`,
+//! `downstream_head{1,2}`), the prior branch (`pm_mono`, `pm_smpl`, `ffm{1,2}`, `dec_blocks_pc`,
+//! `zero_convs`, …) and the refinement network (`ref.*`). Loading converts every tensor to the engine
 //! layout, uploads it once and (unless asked to keep it) drops the host copy. The builders emit
 //! static graphs; `session.rs` compiles them once per shape and runs them.
 
@@ -22,7 +22,7 @@ use crate::encoder::Encoder;
 use crate::error::{Error, Result};
 use crate::layers::Loader;
 use crate::ports::{Dump, Port, Scope};
-use crate::prior_branch::{detect_prior, PriorBranch, PriorTokens};
+use crate::prior_branch::{detect_prior_branch, PointTokens, PriorBranch};
 use crate::refine_branch::RefineBranch;
 use crate::session::Cache;
 use crate::stage::Stage;
@@ -55,7 +55,7 @@ pub struct Network {
     pub(crate) device: Device,
     encoder: Encoder,
     decoder: Decoder,
-    pub(crate) prior: Option<PriorBranch>,
+    pub(crate) prior_branch: Option<PriorBranch>,
     refine: Option<RefineBranch>,
     /// Bytes of all weights as stored on the device.
     pub weight_bytes: u64,
@@ -107,7 +107,7 @@ impl Network {
     /// The prior branch and the refinement network are detected from the tensor names.
     pub fn load(device: &Device, path: &Path, opts: LoadOptions) -> Result<Network> {
         let (mut cfg, file) = open_model(path)?;
-        let detected = detect_prior(&file.names());
+        let detected = detect_prior_branch(&file.names());
         match (cfg.prior, detected) {
             (Some(stated), Some(found)) if stated != found => {
                 return Err(Error::config(
@@ -160,7 +160,7 @@ impl Network {
         let mut l = Loader::new(device, opts);
         let encoder = Encoder::load(&mut l, &vb, &cfg)?;
         let decoder = Decoder::load(&mut l, &vb, &cfg)?;
-        let prior = match cfg.prior {
+        let prior_branch = match cfg.prior {
             Some(pc) => Some(PriorBranch::load(&mut l, &vb, &cfg, pc)?),
             None => None,
         };
@@ -178,7 +178,7 @@ impl Network {
             device: device.clone(),
             encoder,
             decoder,
-            prior,
+            prior_branch,
             refine,
             cache: Cache::default(),
         })
@@ -236,7 +236,7 @@ impl Network {
             nodes: scope,
         };
         let (views, enc) = self.encode(&mut st, shapes)?;
-        let pts = self.prior_tokens(&mut st, shapes, views, enc)?;
+        let pts = self.point_tokens(&mut st, shapes, views, enc)?;
         let mut f = enc;
         for v in 0..2 {
             f[v] = self.decoder.embed(&mut st, v, enc[v])?;
@@ -244,7 +244,7 @@ impl Network {
         }
         // The point-token streams of each view, advanced by the decoder layers.
         let mut streams = pts;
-        if let (Some(pb), Some(s)) = (&self.prior, &streams) {
+        if let (Some(pb), Some(s)) = (&self.prior_branch, &streams) {
             for v in 0..2 {
                 let at = st.at(v);
                 f[v] = pb.inject(st.g, &at, 0, f[v], s[v])?;
@@ -256,7 +256,7 @@ impl Network {
         }
         let n_pc = self.cfg.n_pc();
         let dec = self.decoder.lockstep(&mut st, f, enc, views, |st, v, l, x| {
-            let (Some(pb), Some(s)) = (self.prior.as_ref(), streams.as_mut()) else {
+            let (Some(pb), Some(s)) = (self.prior_branch.as_ref(), streams.as_mut()) else {
                 return Ok(x);
             };
             if l >= n_pc {
@@ -282,17 +282,18 @@ impl Network {
 
     /// The prior branch's point tokens of both views (inputs [`Port::PtsMono`] /
     /// [`Port::PtsSmpl`]); `None` without a prior branch.
-    fn prior_tokens(
+    fn point_tokens(
         &self,
         st: &mut Stage,
         shapes: [(usize, usize); 2],
         views: [View; 2],
         enc: [TensorId; 2],
-    ) -> Result<Option<[PriorTokens; 2]>> {
-        let Some(pb) = &self.prior else { return Ok(None) };
-        let t1 = pb.tokens(st, 0, shapes[0], views[0], enc[0])?;
-        let t2 = pb.tokens(st, 1, shapes[1], views[1], enc[1])?;
-        Ok(Some([t1, t2]))
+    ) -> Result<Option<[PointTokens; 2]>> {
+        let Some(pb) = &self.prior_branch else { return Ok(None) };
+        Ok(Some([
+            pb.tokens(st, 0, shapes[0], views[0], enc[0])?,
+            pb.tokens(st, 1, shapes[1], views[1], enc[1])?,
+        ]))
     }
 
     /// The refinement graph (huprior3r.md §4): the global encoder and prior branch on the crop
@@ -302,7 +303,7 @@ impl Network {
     pub fn build_refine(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Graph> {
         let rb = self.refine_branch()?;
         let pb = self
-            .prior
+            .prior_branch
             .as_ref()
             .ok_or_else(|| Error::Graph("refinement needs the prior branch".into()))?;
         let shapes = [s1, s2];
@@ -314,9 +315,10 @@ impl Network {
             nodes: Scope::Refine,
         };
         let (views, enc) = self.encode(&mut st, shapes)?;
-        let pts = self
-            .prior_tokens(&mut st, shapes, views, enc)?
-            .ok_or_else(|| Error::Graph("refinement needs the prior tokens".into()))?;
+        let pts = [
+            pb.tokens(&mut st, 0, shapes[0], views[0], enc[0])?,
+            pb.tokens(&mut st, 1, shapes[1], views[1], enc[1])?,
+        ];
         rb.forward(&mut st, pb, shapes, views, enc, pts)?;
         Ok(graph)
     }
@@ -338,7 +340,7 @@ impl Network {
 
     /// The prior branch's configuration, if the model has one (Align3R / HuPrior3R).
     pub fn prior_config(&self) -> Option<PriorConfig> {
-        self.prior.as_ref().map(|p| p.cfg)
+        self.prior_branch.as_ref().map(|p| p.cfg)
     }
 
     /// The device the weights live on.

@@ -145,8 +145,11 @@ const FIXED_DUMPS: [(&str, Dump); 13] = [
     ("points_embed", Dump::PointsEmbed),
 ];
 
+/// An indexed dump's variant.
+type IndexedDump = fn(usize) -> Dump;
+
 /// The indexed dumps: name prefix, then the index.
-const INDEXED_DUMPS: [(&str, fn(usize) -> Dump); 5] = [
+const INDEXED_DUMPS: [(&str, IndexedDump); 5] = [
     ("enc.block", Dump::EncBlock),
     ("pc.block", Dump::PcBlock),
     ("pcs.block", Dump::PcsBlock),

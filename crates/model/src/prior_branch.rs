@@ -134,7 +134,7 @@ impl PointChain {
 /// A view's point tokens entering or following a decoder layer: `P` (fused or mono) and, for
 /// `add`, the SMPL chain's `Ps`.
 #[derive(Clone, Copy)]
-pub(crate) struct PriorTokens {
+pub(crate) struct PointTokens {
     /// The mono (or FFM-fused) point tokens.
     pub p: TensorId,
     /// The SMPL chain's tokens (fusion `add`).
@@ -155,7 +155,7 @@ pub(crate) struct PriorBranch {
 
 /// The prior-branch configuration a checkpoint's tensor names imply (huprior3r.md §5
 /// "Detection"); `None` for a checkpoint without one (DUSt3R / MonST3R).
-pub fn detect_prior(names: &BTreeSet<String>) -> Option<PriorConfig> {
+pub fn detect_prior_branch(names: &BTreeSet<String>) -> Option<PriorConfig> {
     let any = |p: &str| names.iter().any(|n| n.starts_with(p));
     let fusion = if any("ffm1.") {
         Fusion::Ffm
@@ -251,12 +251,12 @@ impl PriorBranch {
         (h, w): (usize, usize),
         view: View,
         enc: TensorId,
-    ) -> Result<PriorTokens> {
+    ) -> Result<PointTokens> {
         let at = st.at(v);
         let mono = st.input(v, Port::PtsMono, &[h, w, 3])?;
         let f_mono = self.pm_mono.forward(st.g, &at, mono, view)?;
         st.dump(v, Dump::PmMono, f_mono)?;
-        let mut t = PriorTokens { p: f_mono, ps: None };
+        let mut t = PointTokens { p: f_mono, ps: None };
         if let Some(pm_smpl) = &self.pm_smpl {
             let smpl = st.input(v, Port::PtsSmpl, &[h, w, 3])?;
             let f_smpl = pm_smpl.forward(st.g, &at, smpl, view)?;
@@ -280,7 +280,7 @@ impl PriorBranch {
 
     /// Point-token block `l` of both chains on view `v`'s tokens; dumps `pc.block{l}`,
     /// `pcs.block{l}`.
-    pub fn step(&self, st: &mut Stage, v: usize, l: usize, t: PriorTokens, view: View) -> Result<PriorTokens> {
+    pub fn step(&self, st: &mut Stage, v: usize, l: usize, t: PointTokens, view: View) -> Result<PointTokens> {
         let at = st.at(v);
         let p = self.chain.block(st.g, &at, l, t.p, view)?;
         st.dump(v, Dump::PcBlock(l), p)?;
@@ -292,12 +292,12 @@ impl PriorBranch {
             }
             _ => None,
         };
-        Ok(PriorTokens { p, ps })
+        Ok(PointTokens { p, ps })
     }
 
     /// Injection point `i` into view `v`'s decoder stream: `x + Z_i(P)` (`+ Zs_i(Ps)` for
     /// `fusion = add`, in that order).
-    pub fn inject(&self, g: &mut Graph, at: &str, i: usize, x: TensorId, t: PriorTokens) -> Result<TensorId> {
+    pub fn inject(&self, g: &mut Graph, at: &str, i: usize, x: TensorId, t: PointTokens) -> Result<TensorId> {
         let mut x = self.chain.zero_convs[i].add(g, at, x, t.p)?;
         if let (Some(ps), Some(sc)) = (t.ps, &self.smpl_chain) {
             x = sc.zero_convs[i].add(g, at, x, ps)?;

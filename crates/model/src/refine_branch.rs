@@ -12,7 +12,7 @@ use crate::decoder::Decoder;
 use crate::error::Result;
 use crate::layers::{node, Linear, Loader, Norm, PatchEmbed, ZeroConv};
 use crate::ports::{Dump, Port, PortName, Scope};
-use crate::prior_branch::{PriorBranch, PriorTokens};
+use crate::prior_branch::{PointTokens, PriorBranch};
 use crate::stage::Stage;
 use crate::weights::Vb;
 
@@ -98,7 +98,7 @@ impl RefineBranch {
         shapes: [(usize, usize); 2],
         views: [View; 2],
         enc: [TensorId; 2],
-        pts: [PriorTokens; 2],
+        pts: [PointTokens; 2],
     ) -> Result<()> {
         let n_pc = self.cross.len();
         let mut scene = Vec::new();

@@ -10,7 +10,9 @@ use huprior3r_core::HostTensor;
 use huprior3r_engine::graph::{ExecOptions, Executable, Graph};
 
 use crate::error::{Error, Result};
-use crate::feed::{named, parse_outputs, refs, split_outputs, GlobalPass, PairOutput, PairPriors, RefineInputs};
+use crate::feed::{
+    named, parse_outputs, refs, split_outputs, Checked, GlobalPass, PairOutput, PairPriors, RefineInputs,
+};
 use crate::network::{check_batch, Network};
 use crate::ports::{Port, PortName, Scope};
 
@@ -134,7 +136,7 @@ impl Network {
         priors: Option<&PairPriors>,
         dump: bool,
     ) -> Result<PairOutput> {
-        let (s1, s2, feed) = self.pair_feed(img1, img2, priors)?;
+        let Checked { s1, s2, feed } = self.pair_feed(img1, img2, priors)?;
         let exe = self.executable(s1, s2, dump)?;
         let outs = exe.run(&refs(&named(&feed)))?;
         Ok(split_outputs(parse_outputs(outs.0)?)?.out)
@@ -149,7 +151,7 @@ impl Network {
         priors: Option<&PairPriors>,
         dump: bool,
     ) -> Result<PairOutput> {
-        let (s1, s2, feed) = self.pair_feed(img1, img2, priors)?;
+        let Checked { s1, s2, feed } = self.pair_feed(img1, img2, priors)?;
         let g = self.build_pair(s1, s2, dump)?;
         Ok(split_outputs(parse_outputs(g.run_reference(&refs(&named(&feed)))?)?)?.out)
     }
@@ -158,7 +160,7 @@ impl Network {
     /// dumps); network priors as in [`Network::pair_with_priors`]. The outputs are in the pairs'
     /// order and equal, bit for bit, what each pair gives alone.
     pub fn pairs_batched(&self, pairs: &[(&HostTensor, &HostTensor, Option<&PairPriors>)]) -> Result<Vec<PairOutput>> {
-        let (s1, s2, feed) = self.batched_feed(pairs)?;
+        let Checked { s1, s2, feed } = self.batched_feed(pairs)?;
         let b = pairs.len();
         let exe = self.batched_executable(s1, s2, b)?;
         let mut per: Vec<Vec<_>> = (0..b).map(|_| Vec::new()).collect();
@@ -181,7 +183,7 @@ impl Network {
         dump: bool,
     ) -> Result<GlobalPass> {
         self.refine_branch()?;
-        let (s1, s2, feed) = self.pair_feed(img1, img2, priors)?;
+        let Checked { s1, s2, feed } = self.pair_feed(img1, img2, priors)?;
         let exe = self.executable_for(s1, s2, dump, Pass::GlobalScene)?;
         let mut split = split_outputs(parse_outputs(exe.run(&refs(&named(&feed)))?.0)?)?;
         let mut scene: [Vec<HostTensor>; 2] = [Vec::new(), Vec::new()];
@@ -200,7 +202,7 @@ impl Network {
     /// The refinement pass of a pair (huprior3r.md §4): `refine.view1.out` etc. as a
     /// [`PairOutput`] over the crops (in view 1's crop camera frame, like the global outputs).
     pub fn refine_pair(&self, global: &GlobalPass, inputs: &RefineInputs, dump: bool) -> Result<PairOutput> {
-        let (s1, s2, feed) = self.refine_feed(global, inputs)?;
+        let Checked { s1, s2, feed } = self.refine_feed(global, inputs)?;
         let exe = self.executable_for(s1, s2, dump, Pass::Refine)?;
         Ok(split_outputs(parse_outputs(exe.run(&refs(&named(&feed)))?.0)?)?.out)
     }
@@ -262,3 +264,64 @@ impl Network {
 /// The point-guide graph's input (the global points of a view) and output.
 const GUIDE_IN: &str = "pts";
 const GUIDE_OUT: &str = "guide";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Config, HeadType};
+    use crate::network::LoadOptions;
+    use huprior3r_core::Rng;
+
+    fn tiny(device: &huprior3r_engine::device::Device) -> Network {
+        let cfg = Config {
+            enc_embed_dim: 32,
+            enc_depth: 1,
+            enc_num_heads: 2,
+            dec_embed_dim: 32,
+            dec_depth: 1,
+            dec_num_heads: 2,
+            mlp_ratio: 1,
+            patch_size: 16,
+            head_type: HeadType::Linear,
+            img_size: (32, 32),
+            rope_base: 100.0,
+            prior: None,
+            refine: false,
+        };
+        Network::random(device, cfg, 1, LoadOptions::default()).unwrap()
+    }
+
+    #[test]
+    fn point_guides_compile_once_per_crop_and_the_cache_is_bounded() {
+        let (_g, device) = huprior3r_engine::ops::cases::test_device();
+        let net = tiny(&device);
+        let pts = Rng::new(3).tensor(&[32, 48, 3], -2.0, 2.0);
+        let a = net.point_guide(&pts, [4, 2, 40, 30], (48, 64)).unwrap();
+        let exe = guide_of(&net, 0);
+        let b = net.point_guide(&pts, [4, 2, 40, 30], (48, 64)).unwrap();
+        assert_eq!(a.data, b.data);
+        assert!(Arc::ptr_eq(&exe, &guide_of(&net, 0)), "the second call compiled again");
+        // The crop and bicubic of the cached graph, on the CPU references.
+        let mut g = Graph::new();
+        let x = g.input(GUIDE_IN, &[32, 48, 3]).unwrap();
+        let c = g.crop2d("crop", x, 2..30, 4..40).unwrap();
+        let r = g.resize_bicubic("bicubic", c, (48, 64)).unwrap();
+        g.output(GUIDE_OUT, r).unwrap();
+        let want = g.run_reference(&[(GUIDE_IN, &pts)]).unwrap().remove(0).1;
+        let err = a
+            .data
+            .iter()
+            .zip(&want.data)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f32, f32::max);
+        assert!(a.shape == [48, 64, 3] && err < 1e-5, "{:?} {err}", a.shape);
+        for i in 0..GUIDE_CACHE + 2 {
+            net.point_guide(&pts, [i, 0, i + 8, 8], (16, 16)).unwrap();
+        }
+        assert_eq!(lock(&net.cache.guides).len(), GUIDE_CACHE);
+    }
+
+    fn guide_of(net: &Network, i: usize) -> Arc<Executable> {
+        lock(&net.cache.guides)[i].1.clone()
+    }
+}

@@ -26,12 +26,20 @@ pub trait WeightSource: Send + Sync {
     fn describe(&self) -> String;
 }
 
+/// Where one tensor sits in a safetensors file.
+struct StoredTensor {
+    dtype: Dtype,
+    shape: Vec<usize>,
+    /// Byte range in the data section.
+    offsets: (usize, usize),
+}
+
 /// A safetensors file, memory-mapped; tensors are read (and converted from f16/bf16) on request.
 pub struct SafetensorsFile {
     path: PathBuf,
     mmap: Mmap,
     data_start: usize,
-    infos: HashMap<String, (Dtype, Vec<usize>, (usize, usize))>,
+    infos: HashMap<String, StoredTensor>,
     metadata: HashMap<String, String>,
     used: Mutex<BTreeSet<String>>,
 }
@@ -58,7 +66,14 @@ impl SafetensorsFile {
         let infos = meta
             .tensors()
             .into_iter()
-            .map(|(k, i)| (k, (i.dtype, i.shape.clone(), i.data_offsets)))
+            .map(|(k, i)| {
+                let t = StoredTensor {
+                    dtype: i.dtype,
+                    shape: i.shape.clone(),
+                    offsets: i.data_offsets,
+                };
+                (k, t)
+            })
             .collect();
         Ok(SafetensorsFile {
             path: path.to_path_buf(),
@@ -100,7 +115,11 @@ impl SafetensorsFile {
 
 impl WeightSource for SafetensorsFile {
     fn get(&self, name: &str, shape: &[usize]) -> Result<HostTensor> {
-        let (dtype, file_shape, (a, b)) = self.infos.get(name).ok_or_else(|| {
+        let StoredTensor {
+            dtype,
+            shape: file_shape,
+            offsets: (a, b),
+        } = self.infos.get(name).ok_or_else(|| {
             Error::input(
                 name,
                 format!("missing from {} (expected shape {shape:?})", self.path.display()),
