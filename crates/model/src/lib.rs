@@ -37,4 +37,4 @@ pub use error::{Error, Result};
 pub use feed::{batch_prefix, GlobalPass, PairOutput, PairPriors, RefineInputs};
 pub use network::{open_model, LoadOptions, Network};
 pub use ports::{Dump, Port, PortName, Scope};
-pub use prior_branch::detect_prior;
+pub use prior_branch::detect_prior_branch;
