@@ -70,7 +70,5 @@ pub use huprior3r_engine::{Device, DeviceOptions, Tuning};
 pub use huprior3r_model::{LoadOptions, Network, PairOutput};
 pub use pair::{pair_files, run_pair, PairOptions, PairResult, PairTimings, RefineMode, View, ViewSummary};
 pub use prior_job::{prepare_view, PriorOptions, ViewPrior, ViewPriorFiles, DEFAULT_FOCAL};
-pub use reconstruct::{
-    reconstruct, CloudPoint, FramePriors, ReconstructOptions, ReconstructTimings, Reconstruction,
-};
+pub use reconstruct::{reconstruct, CloudPoint, FramePriors, ReconstructOptions, ReconstructTimings, Reconstruction};
 pub use refine::RefinedView;

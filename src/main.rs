@@ -24,6 +24,9 @@ struct Cli {
     /// Kernel tuning: gpu or lavapipe (default: from the adapter's device type).
     #[arg(long, global = true, env = "HUPRIOR3R_TUNING")]
     tuning: Option<String>,
+    /// Give every graph node its own buffer (no buffer reuse): a debug switch for aliasing bugs.
+    #[arg(long, global = true, env = "HUPRIOR3R_NO_REUSE", value_parser = clap::builder::BoolishValueParser::new())]
+    no_reuse: bool,
     /// This program's messages on stderr at or above this level: error, warn, info, debug or trace
     /// (`--quiet` lowers it to warn; dependencies log warnings only). RUST_LOG, when set, adds
     /// its own directives (e.g. RUST_LOG=wgpu_core=info).
@@ -260,6 +263,18 @@ fn device(cli: &Cli) -> Result<Device> {
     Ok(Device::new(&device_options(cli)?)?)
 }
 
+/// Loads a model and applies the CLI's executor switches (`--no-reuse`).
+fn load_model(cli: &Cli, dev: &Device, path: &std::path::Path, opts: LoadOptions) -> Result<Network> {
+    let mut m = Network::load(dev, path, opts)?;
+    if cli.no_reuse {
+        m.set_exec_options(huprior3r_engine::ExecOptions {
+            reuse: false,
+            ..Default::default()
+        });
+    }
+    Ok(m)
+}
+
 fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
     let io = |e| Error::Io {
         path: path.display().to_string(),
@@ -375,7 +390,8 @@ fn pair(
     let dtype = DType::parse(dtype)?;
     let dev = device(cli)?;
     let t = std::time::Instant::now();
-    let m = Network::load(
+    let m = load_model(
+        cli,
         &dev,
         model,
         LoadOptions {
@@ -488,7 +504,7 @@ fn main() -> ExitCode {
             });
             let dev = device(&cli)?;
             print!("{}", dev.report());
-            let m = Network::load(&dev, &path, LoadOptions::default())?;
+            let m = load_model(&cli, &dev, &path, LoadOptions::default())?;
             println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
             println!("{}", huprior3r::demo::run_demo(&m, out, *frames, *align_iters)?);
             Ok(())
@@ -519,7 +535,8 @@ fn main() -> ExitCode {
                 });
             }
             let dev = device(&cli)?;
-            let m = Network::load(
+            let m = load_model(
+                &cli,
                 &dev,
                 model,
                 LoadOptions {

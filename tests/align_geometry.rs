@@ -1,9 +1,9 @@
 //! Umeyama against the closed form, Weiszfeld focal, PnP-RANSAC with outliers.
 
+use huprior3r_core::Rng;
 use huprior3r_geometry::align::{
     mat_vec, pnp_ransac, quat_to_rot, rotation_angle, umeyama, weiszfeld_focal, Pinhole, Vec3,
 };
-use huprior3r_core::Rng;
 
 fn uni(r: &mut Rng) -> f64 {
     r.uniform_f64()

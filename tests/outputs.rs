@@ -220,7 +220,12 @@ fn atomic_writer_failure_leaves_nothing_new() {
         ("depth.npy".into(), Box::new(|p: &Path| write_npy(p, &a))),
         (
             "boom.npy".into(),
-            Box::new(|_: &Path| Err(Error::Input { name: "test writer".into(), msg: "writer failed".into() })),
+            Box::new(|_: &Path| {
+                Err(Error::Input {
+                    name: "test writer".into(),
+                    msg: "writer failed".into(),
+                })
+            }),
         ),
         ("late.npy".into(), Box::new(|p: &Path| write_npy(p, &a))),
     ];
@@ -238,7 +243,15 @@ fn atomic_writer_failure_leaves_nothing_new() {
 
     // A missing out_dir that the failing call created is removed again.
     let fresh = dir.path("fresh/nested");
-    let files: Vec<(String, FileWriter)> = vec![("x.npy".into(), Box::new(|_: &Path| Err(Error::Input { name: "test writer".into(), msg: "no".into() })))];
+    let files: Vec<(String, FileWriter)> = vec![(
+        "x.npy".into(),
+        Box::new(|_: &Path| {
+            Err(Error::Input {
+                name: "test writer".into(),
+                msg: "no".into(),
+            })
+        }),
+    )];
     assert!(write_all_atomically(&fresh, files).is_err());
     assert!(!fresh.exists());
 }

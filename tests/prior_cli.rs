@@ -10,7 +10,7 @@ use huprior3r_core::{HostTensor, Rng};
 use huprior3r_engine::ops::cases::test_device;
 use huprior3r_geometry::prior::{hybrid_prior, resize_points_to_network, RansacParams};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
-use huprior3r_model::{Network, LoadOptions, PairPriors};
+use huprior3r_model::{LoadOptions, Network, PairPriors};
 
 fn fixture(case: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(case)

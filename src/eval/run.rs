@@ -16,7 +16,7 @@ use super::{evaluate_depth_stacks, find_sequences, protocol, read_gt_depth};
 use crate::error::{Error, Result};
 use crate::reconstruct::{reconstruct, ReconstructOptions};
 use huprior3r_geometry::align::AlignOptions;
-use huprior3r_model::{Network, LoadOptions};
+use huprior3r_model::{LoadOptions, Network};
 
 /// What `huprior3r eval run` reconstructs and scores.
 pub struct RunOptions {
@@ -122,8 +122,8 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
             poses: est.poses,
         };
         let gtp = read_tum(&s.dir.join("groundtruth.txt"))?;
-        let pose = evaluate_poses(&gtp, &est, &PoseOptions::default())
-            .map_err(|e| Error::Eval(format!("{}: {e}", s.name)))?;
+        let pose =
+            evaluate_poses(&gtp, &est, &PoseOptions::default()).map_err(|e| Error::Eval(format!("{}: {e}", s.name)))?;
         // Trajectory plot: estimate after alignment vs ground truth.
         let svg = out.join("trajectory.svg");
         let plot = super::plot::trajectory_svg(&pose.gt, &pose.aligned_est, &s.name);

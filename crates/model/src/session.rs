@@ -23,6 +23,8 @@ const GUIDE_CACHE: usize = 8;
 /// The compiled graphs of one model.
 #[derive(Default)]
 pub(crate) struct Cache {
+    /// How every graph of this model is compiled (see [`Network::set_exec_options`]).
+    exec: ExecOptions,
     graphs: Mutex<HashMap<GraphKey, Arc<Executable>>>,
     guides: Mutex<Vec<(GuideKey, Arc<Executable>)>>,
 }
@@ -61,6 +63,20 @@ struct GuideKey {
 }
 
 impl Network {
+    /// Compiles this model's graphs with `exec` from now on (e.g. `reuse: false`, every node in its
+    /// own buffer, to bisect an aliasing bug); drops the graphs compiled so far.
+    pub fn set_exec_options(&mut self, exec: ExecOptions) {
+        self.cache = Cache {
+            exec,
+            ..Cache::default()
+        };
+    }
+
+    /// The options this model's graphs are compiled with.
+    pub fn exec_options(&self) -> &ExecOptions {
+        &self.cache.exec
+    }
+
     /// The compiled graph for a pair of shapes, compiled on first use and cached.
     pub fn executable(&self, s1: (usize, usize), s2: (usize, usize), dump: bool) -> Result<Arc<Executable>> {
         self.executable_for(s1, s2, dump, Pass::Global)
@@ -116,7 +132,7 @@ impl Network {
             (Pass::GlobalScene, _) => self.build_global(s1, s2, dump, true)?,
             (Pass::Refine, _) => self.build_refine(s1, s2, dump)?,
         };
-        let exe = Arc::new(Executable::compile(&self.device, &g, &ExecOptions::default())?);
+        let exe = Arc::new(Executable::compile(&self.device, &g, &self.cache.exec)?);
         lock(&self.cache.graphs).insert(key, exe.clone());
         Ok(exe)
     }
@@ -253,7 +269,7 @@ impl Network {
         let c = g.crop2d("point_guide.crop", x, y0..y1, x0..x1)?;
         let r = g.resize_bicubic("point_guide.bicubic", c, size)?;
         g.output(GUIDE_OUT, r)?;
-        let exe = Arc::new(Executable::compile(&self.device, &g, &ExecOptions::default())?);
+        let exe = Arc::new(Executable::compile(&self.device, &g, &self.cache.exec)?);
         let mut guides = lock(&self.cache.guides);
         guides.insert(0, (key, exe.clone()));
         guides.truncate(GUIDE_CACHE);

@@ -4,7 +4,7 @@
 //! `shaders/model_elementwise.wgsl`; their graph builders are the [`ModelKernels`] extension
 //! trait on the engine's [`Graph`].
 //!
-//! The engine compiles any [`KernelFamily`], so nothing here is known to the engine; the op-case
+//! The engine compiles any [`KernelFamily`](huprior3r_engine::kernel::KernelFamily), so nothing here is known to the engine; the op-case
 //! tests and `huprior3r bench-ops` iterate [`all_families`] (engine + model).
 
 use huprior3r_engine::graph::{Graph, TensorId};
