@@ -51,6 +51,7 @@ pub mod npy;
 pub mod outputs;
 #[doc(hidden)]
 pub mod pair;
+mod pair_options;
 #[doc(hidden)]
 pub mod pil_resize;
 #[doc(hidden)]

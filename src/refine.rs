@@ -6,7 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::frame::Frame;
-use crate::pair::{PairOptions, RefineMode};
+use crate::pair_options::{PairOptions, RefineMode};
 use crate::preprocess::crop_resize_normalised;
 use crate::prior_job::ViewPrior;
 use huprior3r_core::HostTensor;

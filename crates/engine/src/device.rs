@@ -7,39 +7,7 @@ use std::sync::{Arc, Mutex};
 use crate::error::{Error, Result};
 use crate::kernel::Kernel;
 
-/// Which kernel tuning the hot ops (matmul, attention, conv) use.
-///
-/// Both tunings are GPU kernels; they differ in what the device is good at. The CPU references of
-/// the ops are the `*_ref` functions, not a tuning.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Tuning {
-    /// Workgroup tiles in shared memory: for real GPUs.
-    Gpu,
-    /// The no-shared-memory "broadcast" kernels for lavapipe (llvmpipe), where workgroup barriers
-    /// are coroutine switches and subgroup operations are SIMD lanes.
-    Lavapipe,
-}
-
-impl Tuning {
-    /// `gpu`, or `lavapipe` (also spelled `cpu`, its old name), case-insensitive.
-    pub fn parse(s: &str) -> Result<Tuning> {
-        match s.to_ascii_lowercase().as_str() {
-            "gpu" => Ok(Tuning::Gpu),
-            "lavapipe" | "cpu" => Ok(Tuning::Lavapipe),
-            other => Err(Error::input(
-                "tuning",
-                format!("unknown tuning `{other}` (expected gpu or lavapipe)"),
-            )),
-        }
-    }
-    /// The name [`Tuning::parse`] reads back.
-    pub fn name(self) -> &'static str {
-        match self {
-            Tuning::Gpu => "gpu",
-            Tuning::Lavapipe => "lavapipe",
-        }
-    }
-}
+pub use crate::kernel::Tuning;
 
 /// How to pick and configure the device. Fields left `None` take the defaults: the first adapter
 /// in the order `huprior3r info` lists, and the tuning its device type suggests. The library never

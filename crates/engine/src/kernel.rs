@@ -18,8 +18,42 @@ use std::fmt::Debug;
 use std::hash::{Hash, Hasher};
 use std::ops::Range;
 
-use crate::device::Tuning;
+use crate::error::{Error, Result};
 use huprior3r_core::{DType, HostTensor};
+
+/// Which kernel tuning the hot ops (matmul, attention, conv) use.
+///
+/// Both tunings are GPU kernels; they differ in what the device is good at. The CPU references of
+/// the ops are the `*_ref` functions, not a tuning.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Tuning {
+    /// Workgroup tiles in shared memory: for real GPUs.
+    Gpu,
+    /// The no-shared-memory "broadcast" kernels for lavapipe (llvmpipe), where workgroup barriers
+    /// are coroutine switches and subgroup operations are SIMD lanes.
+    Lavapipe,
+}
+
+impl Tuning {
+    /// `gpu`, or `lavapipe` (also spelled `cpu`, its old name), case-insensitive.
+    pub fn parse(s: &str) -> Result<Tuning> {
+        match s.to_ascii_lowercase().as_str() {
+            "gpu" => Ok(Tuning::Gpu),
+            "lavapipe" | "cpu" => Ok(Tuning::Lavapipe),
+            other => Err(Error::input(
+                "tuning",
+                format!("unknown tuning `{other}` (expected gpu or lavapipe)"),
+            )),
+        }
+    }
+    /// The name [`Tuning::parse`] reads back.
+    pub fn name(self) -> &'static str {
+        match self {
+            Tuning::Gpu => "gpu",
+            Tuning::Lavapipe => "lavapipe",
+        }
+    }
+}
 
 /// Shape and storage type of a graph tensor.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -16,7 +16,7 @@ use huprior3r_engine::graph::{Constant, Graph, TensorId};
 use huprior3r_engine::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams};
 
 use crate::error::Result;
-use crate::network::LoadOptions;
+use crate::weights::LoadOptions;
 use crate::weights::Vb;
 
 /// LayerNorm epsilon of every norm in the network (network.md §14.3).

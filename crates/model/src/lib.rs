@@ -15,6 +15,7 @@
 #![warn(missing_docs)]
 
 mod block;
+mod cache;
 pub mod config;
 mod decoder;
 mod dpt;

@@ -16,6 +16,7 @@ use huprior3r_engine::device::Device;
 use huprior3r_engine::graph::{Graph, TensorId};
 
 use crate::block::View;
+use crate::cache::Cache;
 use crate::config::{Config, PriorConfig};
 use crate::decoder::Decoder;
 use crate::encoder::Encoder;
@@ -24,28 +25,9 @@ use crate::layers::Loader;
 use crate::ports::{Dump, Port, Scope};
 use crate::prior_branch::{detect_prior_branch, PointTokens, PriorBranch};
 use crate::refine_branch::RefineBranch;
-use crate::session::Cache;
 use crate::stage::Stage;
+pub use crate::weights::LoadOptions;
 use crate::weights::{RandomWeights, SafetensorsFile, Vb, WeightSource};
-
-/// How weights are stored on the device, and whether the host copy is kept.
-#[derive(Clone, Copy, Debug)]
-pub struct LoadOptions {
-    /// Storage type of the matrix and conv weights (biases and norms stay f32).
-    pub dtype: DType,
-    /// Keep each weight's host bytes after upload (needed for CPU reference forwards; doubles
-    /// host memory for real models).
-    pub keep_host: bool,
-}
-
-impl Default for LoadOptions {
-    fn default() -> Self {
-        LoadOptions {
-            dtype: DType::F32,
-            keep_host: false,
-        }
-    }
-}
 
 /// A loaded DUSt3R-family model: DUSt3R and MonST3R, and with a prior branch Align3R and
 /// HuPrior3R (with or without the refinement network).

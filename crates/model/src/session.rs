@@ -3,64 +3,18 @@
 //! runs one pair, [`Network::pairs_batched`] several pairs of one shape as one graph of
 //! independent copies, [`Network::global_pass`] + [`Network::refine_pair`] a refined pair.
 
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::Arc;
 
 use huprior3r_core::HostTensor;
 use huprior3r_engine::graph::{ExecOptions, Executable, Graph};
 
+use crate::cache::{lock, Cache, GraphKey, GuideKey, Pass, GUIDE_CACHE};
 use crate::error::{Error, Result};
 use crate::feed::{
     named, parse_outputs, refs, split_outputs, Checked, GlobalPass, PairOutput, PairPriors, RefineInputs,
 };
 use crate::network::{check_batch, Network};
 use crate::ports::{Port, PortName, Scope};
-
-/// Point-guide executables kept (most recently used first): one per crop box and size, and a
-/// video's boxes rarely repeat, so the cache is bounded.
-const GUIDE_CACHE: usize = 8;
-
-/// The compiled graphs of one model.
-#[derive(Default)]
-pub(crate) struct Cache {
-    /// How every graph of this model is compiled (see [`Network::set_exec_options`]).
-    exec: ExecOptions,
-    graphs: Mutex<HashMap<GraphKey, Arc<Executable>>>,
-    guides: Mutex<Vec<(GuideKey, Arc<Executable>)>>,
-}
-
-/// Locks a cache, ignoring poisoning (entries are inserted whole).
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// What a pair graph is compiled for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-struct GraphKey {
-    shape1: (usize, usize),
-    shape2: (usize, usize),
-    dump: bool,
-    pass: Pass,
-    /// Independent pairs in the graph (slot k in [`Scope::Slot`]); 1 = the plain pair graph.
-    batch: usize,
-}
-
-/// Which graph of a pair.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-enum Pass {
-    Global,
-    /// The global pass keeping the scene tokens for refinement.
-    GlobalScene,
-    Refine,
-}
-
-/// What a point-guide graph is compiled for: the global map's `(H, W)`, the box, the crop size.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct GuideKey {
-    pts: (usize, usize),
-    box_net: [usize; 4],
-    size: (usize, usize),
-}
 
 impl Network {
     /// Compiles this model's graphs with `exec` from now on (e.g. `reuse: false`, every node in its

@@ -14,7 +14,7 @@ use memmap2::Mmap;
 use safetensors::{Dtype, SafeTensors};
 
 use crate::error::{Error, Result};
-use huprior3r_core::{HostTensor, Rng};
+use huprior3r_core::{DType, HostTensor, Rng};
 
 /// Where a model's tensors come from. Shapes are in the checkpoint's (PyTorch) layout.
 pub trait WeightSource: Send + Sync {
@@ -305,5 +305,24 @@ impl Vb {
     /// Whether the source holds `key` under this prefix.
     pub fn contains(&self, key: &str) -> bool {
         self.src.contains(&self.name(key))
+    }
+}
+
+/// How weights are stored on the device, and whether the host copy is kept.
+#[derive(Clone, Copy, Debug)]
+pub struct LoadOptions {
+    /// Storage type of the matrix and conv weights (biases and norms stay f32).
+    pub dtype: DType,
+    /// Keep each weight's host bytes after upload (needed for CPU reference forwards; doubles
+    /// host memory for real models).
+    pub keep_host: bool,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        LoadOptions {
+            dtype: DType::F32,
+            keep_host: false,
+        }
     }
 }
