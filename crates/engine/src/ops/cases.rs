@@ -1,12 +1,12 @@
 //! The op-case table: one list of (op, shapes, dtype, tolerance) cases that drives both the
 //! kernel correctness tests (`tests/ops.rs`) and the kernel benchmark (`huprior3r bench-ops`),
 //! in the manner of ggml's test-backend-ops. Each op family contributes its cases from its own
-//! module (the `cases` fn of its [`OpFamily`] row); [`run_case`] checks one case against the op's
+//! module (the `cases` fn of its [`OpFamily`] row); `run_case` checks one case against the op's
 //! CPU reference: NMSE, max-abs error relative to the reference's max magnitude, NaN/Inf in the
 //! output, and the guard bands around every output.
 //!
 //! This harness names no op: the family tables (`ops::FAMILIES` in the engine, the model crate's
-//! own) do. The device runner ([`run_case`], [`run_family`], [`test_device`]) is behind the
+//! own) do. The device runner (`run_case`, `run_family`, `test_device`) is behind the
 //! `op-cases` feature.
 
 #[cfg(feature = "op-cases")]

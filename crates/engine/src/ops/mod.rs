@@ -11,27 +11,16 @@
 use crate::kernel::Kernel;
 use cases::OpFamily;
 
-/// Multi-head attention (optionally RoPE2D-fused).
 pub mod attention;
-/// The op-case table and its device harness.
 pub mod cases;
-/// conv2d and conv_transpose2d on channels-last maps.
 pub mod conv2d;
-/// Unary and binary elementwise ops.
 pub mod elementwise;
-/// LayerNorm over the last dimension.
 pub mod layer_norm;
-/// Pixel shuffle, channel concat/slice, crop and paste.
 pub mod layout;
-/// Matmul / linear with bias, GELU and residual epilogues.
 pub mod matmul;
-/// Patch embedding (a conv2d with k = s = P).
 pub mod patch_embed;
-/// Bilinear / bicubic resize.
 pub mod resize;
-/// RoPE2D.
 pub mod rope;
-/// Softmax over the last dimension.
 pub mod softmax;
 
 /// The engine's op families: shader modules, pipeline variants and op cases of each.
