@@ -1,4 +1,4 @@
-// attention.wgsl — multi-head attention with in-kernel RoPE2D and online softmax (network.md §4–6):
+// attention.wgsl — multi-head attention with in-kernel RoPE2D and online softmax (docs/model.md §4–§6):
 //   out[n, h·dh + d] = Σ_m softmax_m(scale · RoPE(q_h[n]) · RoPE(k_h[m])) · v_h[m, d]
 // for every head h; no [Nq, Nk] logits are materialised. The same kernels serve separate q/k/v
 // tensors and the fused qkv tensor of the self-attention, through base offsets and row strides.
@@ -18,7 +18,7 @@
 //   6 out      array<vec4<f32>>  [Nq, C]: element (n, h·dh + d) at o_base + n*o_stride + h*dh + d
 // `nq` is the chunk's query count (queries are row-split by the planner; keys never are).
 // `scale` arrives premultiplied by log2(e): scores are kept in base 2 and exponentiated with exp2.
-// RoPE2D (§4): D = dh/2 dims per axis, [0, D) rotated by y and [D, 2D) by x, element j of a half
+// RoPE2D (docs/model.md §4): D = dh/2 dims per axis, [0, D) rotated by y and [D, 2D) by x, element j of a half
 // pairs with j + D/2, θ_j = base^(−2j/D) (f32). With NQ = dh/4 = D/2 a head's dims fall in four
 // quarters [0,NQ) [NQ,2NQ) [2NQ,3NQ) [3NQ,4NQ), pairs (j, NQ + j) and (2NQ + j, 3NQ + j). The
 // "quarter layout" holds a head as NQ vec4s (e_j, e_{NQ+j}, e_{2NQ+j}, e_{3NQ+j}), each the two

@@ -1,4 +1,4 @@
-// layer_norm.wgsl — LayerNorm over the last dimension (network.md §5, §14.3):
+// layer_norm.wgsl — LayerNorm over the last dimension (docs/model.md §5, §15.3):
 //   out[r, c] = (x[r, c] − mean_r) / sqrt(var_r + eps) · weight[c] + bias[c]
 // with the biased variance, statistics in f32. The rows are every leading index of the tensor
 // ([N, C] tokens or an [H, W, C] map seen as [H·W, C]).

@@ -1,5 +1,5 @@
-// layout.wgsl — data movement: pixel shuffle (DUSt3R linear head, network.md §7.1), channel
-// concat and slice, 2-D crop, and 2-D paste with an optional mask (huprior3r.md §4 paste-back).
+// layout.wgsl — data movement: pixel shuffle (DUSt3R linear head, docs/model.md §7.1), channel
+// concat and slice, 2-D crop, and 2-D paste with an optional mask (docs/model.md §13 paste-back).
 // One invocation per output element; `n` output elements per launch, element i of this launch
 // at out[off_o + i] (the launch's first output row is global row `row0`).
 //

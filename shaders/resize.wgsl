@@ -1,5 +1,5 @@
 // resize.wgsl — bilinear and bicubic resampling of channels-last maps [H, W, C] → [Ho, Wo, C],
-// with PyTorch F.interpolate semantics (network.md §7.2; huprior3r.md §4), no antialias.
+// with PyTorch F.interpolate semantics (docs/model.md §7.2; docs/model.md §13), no antialias.
 //
 // Bindings (group 0):
 //   0 params   uniform Params

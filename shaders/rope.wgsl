@@ -1,4 +1,4 @@
-// rope.wgsl — RoPE2D ("RoPE100", network.md §4) on a token tensor out[N, C] = RoPE(x[N, C], pos).
+// rope.wgsl — RoPE2D ("RoPE100", docs/model.md §4) on a token tensor out[N, C] = RoPE(x[N, C], pos).
 //
 // Bindings (group 0):
 //   0 params   uniform Params

@@ -34,7 +34,7 @@ pub enum PilFilter {
 
 impl PilFilter {
     /// DUSt3R's choice: Lanczos when the source's long side is larger than the target's, bicubic
-    /// otherwise (network.md §2.1 step 2; the refinement crops use the same rule).
+    /// otherwise (docs/model.md §2.1 step 2; the refinement crops use the same rule).
     pub fn for_sizes((sw, sh): (usize, usize), (dw, dh): (usize, usize)) -> PilFilter {
         if sw.max(sh) > dw.max(dh) {
             PilFilter::Lanczos

@@ -1,4 +1,4 @@
-//! Pair-graph rules (pipeline.md §1.1–1.2) against hand-listed pairs.
+//! Pair-graph rules (docs/pipeline.md §1.1–§1.2) against hand-listed pairs.
 
 use huprior3r_geometry::align::PairGraph;
 
@@ -43,7 +43,7 @@ fn swin_cyclic_and_noncyclic() {
 fn swinstride_offsets_and_counts() {
     let non = [(0, 1), (0, 3), (1, 2), (1, 4), (2, 3), (2, 5), (3, 4), (4, 5)];
     assert_eq!(g("swinstride-2-noncyclic").pairs(6).unwrap(), sym(&non));
-    // 5N − 25 unordered edges (pipeline.md §1.2): TUM 90 frames → 850 directed, Bonn 110 → 1050
+    // 5N − 25 unordered edges (docs/pipeline.md §1.2): TUM 90 frames → 850 directed, Bonn 110 → 1050
     assert_eq!(g("swinstride-5-noncyclic").pairs(90).unwrap().len(), 850);
     assert_eq!(g("swinstride-5-noncyclic").pairs(110).unwrap().len(), 1050);
     assert_eq!(g("swinstride-5-noncyclic").pairs(100).unwrap().len(), 950);

@@ -1,6 +1,6 @@
 //! Align3R and HuPrior3R (every fusion variant) against golden files of the independent PyTorch
-//! reference in tools/reference/ (written from network.md §10 and huprior3r.md), and the
-//! identities of huprior3r.md §3 on the engine, bit for bit.
+//! reference in tools/reference/ (written from docs/model.md §10–§14), and the
+//! identities of docs/model.md §12 on the engine, bit for bit.
 
 mod common;
 use common::{fixture, nchw_to_hwc, test_device};

@@ -1,4 +1,4 @@
-//! Hybrid depth prior (huprior3r.md §2) and depth file loading. CPU only.
+//! Hybrid depth prior (docs/model.md §11) and depth file loading. CPU only.
 
 #![allow(clippy::too_many_arguments, clippy::needless_range_loop)]
 

@@ -1,4 +1,4 @@
-//! The human-centric refinement network (huprior3r.md §4) against the independent PyTorch
+//! The human-centric refinement network (docs/model.md §13) against the independent PyTorch
 //! reference (tools/reference/refine_ref.py → tests/fixtures/huprior3r_tiny_ffm_refine), the
 //! engine's bicubic kernel against PyTorch's values, and the zero-ZeroConv identity.
 

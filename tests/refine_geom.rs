@@ -1,4 +1,4 @@
-//! Refinement geometry (huprior3r.md §4): trigger, crop box, network mask, paste-back, bilinear.
+//! Refinement geometry (docs/model.md §13): trigger, crop box, network mask, paste-back, bilinear.
 
 use huprior3r::preprocess::target_size;
 use huprior3r_geometry::refine_geom::{

@@ -2,10 +2,10 @@
 """Convert an official DUSt3R / MonST3R / Align3R ``.pth`` checkpoint to a huprior3r model.
 
 Output (default): a model folder with ``config.json`` and ``model.safetensors``, in the layout of the
-published Hugging Face repos (network.md §1). With ``--single-file OUT.safetensors`` instead: one
+published Hugging Face repos (docs/model.md §1). With ``--single-file OUT.safetensors`` instead: one
 safetensors file whose metadata holds ``format = pt`` and ``config`` = the config JSON text.
 
-What the conversion does (network.md §1 "Loading rules that matter", §16.1):
+What the conversion does (docs/model.md §1, §16):
   * ``torch.load(path, map_location='cpu', weights_only=False)`` -- the files hold an
     ``argparse.Namespace`` under ``'args'``, which torch >= 2.6 rejects by default. Only convert
     checkpoints you trust: unpickling runs code.
@@ -189,7 +189,7 @@ def _atomic_write_text(text, path):
             os.remove(tmp)
 
 
-# The constructor strings of network.md §1 (224 linear, 512 dpt, MonST3R's training default).
+# The constructor strings of docs/model.md §1 (224 linear, 512 dpt, MonST3R's training default).
 EXAMPLE_STRINGS = {
     "224_linear": "AsymmetricCroCo3DStereo(pos_embed='RoPE100', img_size=(224, 224), head_type='linear', "
     "output_mode='pts3d', depth_mode=('exp', -inf, inf), conf_mode=('exp', 1, inf), enc_embed_dim=1024, "

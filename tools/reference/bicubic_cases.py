@@ -1,5 +1,5 @@
 """PyTorch bicubic golden cases (a = -0.75, align_corners = False, no antialias; taps clamped at the border),
-for the engine's bicubic kernel (X_point of huprior3r.md §4).
+for the engine's bicubic kernel (X_point of docs/model.md §13).
 
     python3 tools/reference/bicubic_cases.py [OUT]     (or make_golden.py --only bicubic)
 

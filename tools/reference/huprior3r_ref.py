@@ -30,7 +30,7 @@ def layer_norm(dim):
 
 
 # ----------------------------------------------------------------------------------------------
-# RoPE2D, base 100 (network.md §4)
+# RoPE2D, base 100 (docs/model.md §4)
 # ----------------------------------------------------------------------------------------------
 def rope2d(t: torch.Tensor, pos: torch.Tensor, base: float = 100.0) -> torch.Tensor:
     """t: [B, nh, N, dh]; pos: [N, 2] integer (y, x). dh % 4 == 0.
@@ -73,7 +73,7 @@ def merge_heads(x):  # [B,nh,N,dh] -> [B,N,C]
 
 
 # ----------------------------------------------------------------------------------------------
-# Building blocks (network.md §3, §5, §6)
+# Building blocks (docs/model.md §3, §5, §6)
 # ----------------------------------------------------------------------------------------------
 class PatchEmbed(nn.Module):
     """Conv2d(cin -> C, 16x16, stride 16, bias); tokens row-major n = y*w + x. Key: <name>.proj.*"""
@@ -207,7 +207,7 @@ def apply_zero_conv(zc, x):  # [B,N,Cp] -> [B,N,Cd]
 
 
 # ----------------------------------------------------------------------------------------------
-# HuPrior3R modules (huprior3r.md §3)
+# HuPrior3R modules (docs/model.md §12)
 # ----------------------------------------------------------------------------------------------
 class PointMapViT(nn.Module):
     """pm_mono / pm_smpl: proj (Conv2d 3->Cp, 16x16 s16) + pm_depth x Block(Cp), no final norm."""
@@ -300,7 +300,7 @@ class Model(nn.Module):
         return self.enc_norm(x)
 
     def point_tokens(self, pts, pos, which):
-        """pts [B,H,W,3] channels-last -> permute to [B,3,H,W] (network.md §10.1 step 5)."""
+        """pts [B,H,W,3] channels-last -> permute to [B,3,H,W] (docs/model.md §10.1 step 5)."""
         x = pts.permute(0, 3, 1, 2)
         if self.variant == "align3r":
             return self.patch_embed_point_cloud(x)
@@ -389,7 +389,7 @@ def model_from_config(cfg: dict, variant: str | None = None) -> Model:
 
 
 def detect_variant(keys) -> tuple[str, int]:
-    """huprior3r.md §5 detection: (variant, pm_depth) from checkpoint key names."""
+    """docs/model.md §14.3: (variant, pm_depth) from checkpoint key names."""
     keys = list(keys)
     if any(k.startswith("ffm1.") for k in keys):
         v = "ffm"

@@ -3,11 +3,11 @@ HuPrior3R pair pipeline with priors and refinement, computed with the libraries 
 
 - images:  PIL.Image.open -> ImageOps.exif_transpose -> convert('RGB') -> DUSt3R's load_images rule
            (make_resize_cases.load_images_rule: LANCZOS / BICUBIC, centre crop), ToTensor + Normalize(0.5, 0.5)
-- priors:  prior_ref.hybrid_prior (RANSAC, unprojection, normalisation; huprior3r.md §2) at the original
+- priors:  prior_ref.hybrid_prior (RANSAC, unprojection, normalisation; docs/model.md §11) at the original
            resolution, then cv2.resize (INTER_LANCZOS4 shrinking / INTER_CUBIC enlarging) + centre crop
 - network: huprior3r_ref / refine_ref (PyTorch, float64) with the tiny refinement checkpoint
            tests/fixtures/huprior3r_tiny_ffm_refine
-- refinement geometry (huprior3r.md §4), written here from the spec: mask box, trigger, crop box, the
+- refinement geometry (docs/model.md §13), written here from the spec: mask box, trigger, crop box, the
            original-resolution crop resized with Pillow, crop priors with cv2, X_point (PyTorch bicubic),
            network mask + dilation, bilinear paste-back (PyTorch, align_corners=False)
 
@@ -111,7 +111,7 @@ def triggers(mask, area_frac=0.25, min_pixels=64):
 
 
 def crop_box(mb, w0, h0, size, net):
-    """huprior3r.md §4 'Crop box'. Returns (box_net, box_orig), [x0, y0, x1, y1] end exclusive."""
+    """docs/model.md §13.2. Returns (box_net, box_orig), [x0, y0, x1, y1] end exclusive."""
     (wr, hr), (ox, oy), _ = geometry(w0, h0, size)
     W, H = net
     x0, y0, x1, y1 = (float(v) for v in mb)
@@ -157,7 +157,7 @@ def network_mask(mask, size, net):
 
 
 def crop_priors(mono, smpl, rep, focal, box, net):
-    """§4 crop priors: full-frame points cropped, re-normalised with the crop's mono min/max, cv2 resize."""
+    """docs/model.md §13 crop priors: full-frame points cropped, re-normalised with the crop's mono min/max, cv2 resize."""
     x0, y0, x1, y1 = box
     W, H = net
     aligned = prior_ref.align(mono, rep["S"], rep["B"])

@@ -7,9 +7,9 @@ result as a PNG (lossless) in tests/fixtures/pil_resize/, with cases.json listin
 Kinds of case:
 - resize:       Image.resize((dw, dh), filter) of the whole image
 - load_images:  DUSt3R's load_images rule (dust3r/utils/image.py: _resize_pil_image, then the centre
-                crop; network.md §2.1) for size 512 / 224 / other, written out as its own code below
+                crop; docs/model.md §2.1) for size 512 / 224 / other, written out as its own code below
 - crop_resize:  Image.crop(box).resize((dw, dh), LANCZOS if the long side shrinks else BICUBIC), the
-                refinement crop input (huprior3r.md §4)
+                refinement crop input (docs/model.md §13)
 
 Run:  python3 tools/reference/make_resize_cases.py [--out tests/fixtures/pil_resize]
 Needs: Pillow, numpy.

@@ -1,4 +1,4 @@
-"""Reference for the HuPrior3R hybrid depth prior (huprior3r.md §2 steps 1-5), numpy / float64.
+"""Reference for the HuPrior3R hybrid depth prior (docs/model.md §11, steps 1–5), numpy / float64.
 
 Written from the spec only. Choices where the spec is silent are marked "CHOICE".
 """
@@ -41,7 +41,7 @@ def valid_pixels(d_mono: np.ndarray, d_smpl: np.ndarray):
 
 
 def ransac_fit(d_mono, d_smpl, iters=1000, tau=1e-3, seed=0):
-    """§2 step 1. Returns dict(S, B, inlier_ratio, fallback, n_valid, n_inliers, best_iter)."""
+    """docs/model.md §11.2. Returns dict(S, B, inlier_ratio, fallback, n_valid, n_inliers, best_iter)."""
     x, y, _ = valid_pixels(d_mono, d_smpl)
     n = int(x.size)
     rep = dict(n_valid=n, best_iter=-1)
@@ -98,13 +98,13 @@ def ransac_fit(d_mono, d_smpl, iters=1000, tau=1e-3, seed=0):
 
 
 def align(d_mono, S, B):
-    """§2 step 2: S*D_mono + B in f64 on every pixel, stored as f32."""
+    """docs/model.md §11.3 step 2: S*D_mono + B in f64 on every pixel, stored as f32."""
     with np.errstate(invalid="ignore", over="ignore"):
         return (S * np.asarray(d_mono, dtype=np.float64) + B).astype(np.float32)
 
 
 def unproject(z32: np.ndarray, f: float) -> np.ndarray:
-    """§2 step 3: X=(u-cx)*Z/f, Y=(v-cy)*Z/f, Z; cx=W0/2, cy=H0/2; f64 maths, f32 result [H,W,3]."""
+    """docs/model.md §11.3 step 3: X=(u-cx)*Z/f, Y=(v-cy)*Z/f, Z; cx=W0/2, cy=H0/2; f64 maths, f32 result [H,W,3]."""
     H, W = z32.shape
     z = z32.astype(np.float64)
     u = np.arange(W, dtype=np.float64)[None, :]
@@ -116,7 +116,7 @@ def unproject(z32: np.ndarray, f: float) -> np.ndarray:
 
 
 def normalise(p_mono: np.ndarray, p_smpl: np.ndarray, mask: np.ndarray):
-    """§2 step 4 (f32): per-channel min/max of the mono map; the same affine map on the SMPL map;
+    """docs/model.md §11.3 step 4 (f32): per-channel min/max of the mono map; the same affine map on the SMPL map;
     SMPL zeroed outside the mask. CHOICE: min/max over the finite values only (non-finite pixels
     propagate as they are)."""
     pm = p_mono.astype(np.float32)
@@ -151,9 +151,9 @@ def hybrid_prior(d_mono, d_smpl, focal, iters=1000, tau=1e-3, seed=0):
 
 
 def resize_to_network(p: np.ndarray, size: int):
-    """§2 step 5 / network.md §10.1 step 4 for the long-side path (size != 224):
+    """docs/model.md §11.4 / docs/model.md §10.1 step 4 for the long-side path (size != 224):
     new = (round(W*size/S), round(H*size/S)), S = max(W,H); cv2 INTER_LANCZOS4 if S > size else
-    INTER_CUBIC; then the centre crop of network.md §2.1 step 3 (integer-rounded box)."""
+    INTER_CUBIC; then the centre crop of docs/model.md §2.1 step 3 (integer-rounded box)."""
     import cv2
 
     H, W = p.shape[:2]

@@ -1,16 +1,16 @@
-"""Independent PyTorch reference for the HuPrior3R human-centric refinement pass (huprior3r.md §4, §5 `ref.*`).
+"""Independent PyTorch reference for the HuPrior3R human-centric refinement pass (docs/model.md §13, §14.2 `ref.*`).
 
 Written from the spec alone, on top of huprior3r_ref.py (the global pass). Inference forward only, linear
 head only, dtype-agnostic.
 
     model = RefModel(...)                      # a fusion='ffm' Model plus the `ref.` sub-module
-    glob  = model(img1, img2, mono1, mono2, smpl1, smpl2)           # the global pass (huprior3r.md §3)
+    glob  = model(img1, img2, mono1, mono2, smpl1, smpl2)           # the global pass (docs/model.md §12)
     s1, s2 = scene_tokens(glob, model.n_pc)                         # E_scene_v^(i), i = 0..n_pc
     xp1 = crop_points(glob['view1.pts3d'][0], box1, (H, W))         # X_point_v
     xp2 = crop_points(glob['view2.pts3d_in_other_view'][0], box2, (H, W))
     ref = model.refine(cimg1, cimg2, cmono1, cmono2, csmpl1, csmpl2, xp1[None], xp2[None], s1, s2)
 
-State-dict keys added under `ref.` (huprior3r.md §5):
+State-dict keys added under `ref.` (docs/model.md §14.2):
   ref.patch_embed_points.proj.*  Conv2d(3 -> Cd, 16, s16)
   ref.zero_conv_points.0.*       Conv1d [Cd, Cd, 1]
   ref.zero_convs.{i}.0.*         Conv1d [Cd, Cp, 1], i <= n_pc
@@ -101,7 +101,7 @@ class RefModel(Model):
         pos = positions(H // PATCH, W // PATCH)
         r = self.ref
         out = {}
-        # E^c_v, P0^c_v: §3 on the crop inputs, the global encoder / pm_mono / pm_smpl / ffm_v
+        # E^c_v, P0^c_v: docs/model.md §12 on the crop inputs, the global encoder / pm_mono / pm_smpl / ffm_v
         e = [self.encode(img1, pos), self.encode(img2, pos)]
         p0 = []
         for i, (ffm, pm, ps) in enumerate(((self.ffm1, pts_mono1, pts_smpl1), (self.ffm2, pts_mono2, pts_smpl2))):

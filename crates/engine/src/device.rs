@@ -211,7 +211,7 @@ impl Device {
         self.inner.features.contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
-    /// Blocks until all submitted work is done. Call from one thread only (engine.md: wgpu-core
+    /// Blocks until all submitted work is done. Call from one thread only (docs/engine.md §9.5: wgpu-core
     /// 30.0.2 asserts when several threads wait with timeouts on long lavapipe kernels).
     pub fn wait(&self) -> Result<()> {
         self.inner

@@ -1,6 +1,6 @@
 //! `cv2.resize` of float32 maps, reproduced bit for bit where we could (OpenCV 5.1.0 as shipped in
-//! `opencv-python-headless`, x86-64 with AVX2/FMA), for the HuPrior3R prior maps (network.md §10.1
-//! step 4, huprior3r.md §1, §2 step 5, §4 "Crop inputs").
+//! `opencv-python-headless`, x86-64 with AVX2/FMA), for the HuPrior3R prior maps (docs/model.md §10.1
+//! step 4, docs/model.md §11.1, §11.4, §13.3).
 //!
 //! It mirrors two implementations, because `cv::resize` picks one per call:
 //! - OpenCV's own `resizeGeneric_` (`modules/imgproc/src/resize.cpp`): `HResizeLinear`,
@@ -34,7 +34,7 @@ pub enum CvInterp {
     Lanczos4,
 }
 
-/// Align3R's rule for the prior maps (network.md §10.1 step 4): `INTER_LANCZOS4` when the long side
+/// Align3R's rule for the prior maps (docs/model.md §10.1 step 4): `INTER_LANCZOS4` when the long side
 /// shrinks, `INTER_CUBIC` otherwise.
 pub fn shrink_or_enlarge((h, w): (usize, usize), (dh, dw): (usize, usize)) -> CvInterp {
     if h.max(w) > dh.max(dw) {

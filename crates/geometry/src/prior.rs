@@ -1,4 +1,4 @@
-//! The HuPrior3R hybrid depth prior on the CPU (huprior3r.md §2, network.md §10.1).
+//! The HuPrior3R hybrid depth prior on the CPU (docs/model.md §11, docs/model.md §10.1).
 //!
 //! Per frame: a RANSAC fit of `d_smpl ≈ S·d_mono + B` ([`fit_scale_shift`]), the aligned depth
 //! `D_aligned = S·D_mono + B`, the unprojection of `D_aligned` and `D_smpl` with the SMPL focal
@@ -32,7 +32,7 @@ use crate::error::{Error, Result};
 use crate::frame_size::target_size;
 use huprior3r_core::{HostTensor, Rng};
 
-/// RANSAC parameters (huprior3r.md §2 step 1).
+/// RANSAC parameters (docs/model.md §11.2).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RansacParams {
     /// Number of sampled iterations (degenerate samples count). Default 1000.
@@ -373,7 +373,7 @@ fn collect_points(d_mono: &[f32], d_smpl: &[f32]) -> (Points, usize) {
 }
 
 /// RANSAC fit of `d_smpl ≈ S·d_mono + B` over the pixels where `d_smpl > 0` and both depths are
-/// finite and > 0 (huprior3r.md §2 step 1; see the module docs for the choices). The slices are
+/// finite and > 0 (docs/model.md §11.2; see the module docs for the choices). The slices are
 /// two maps of the same size in row-major order (pixels beyond the shorter one are ignored).
 /// Deterministic: the result depends only on the inputs and `params`, not on the CPU features used.
 pub fn fit_scale_shift(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams) -> Fit {
@@ -397,7 +397,7 @@ pub fn fit_scale_shift_isa(d_mono: &[f32], d_smpl: &[f32], params: &RansacParams
     Some(fit_points(&p, n_invalid, params, isa))
 }
 
-/// One RANSAC sample (huprior3r.md §2): two indices from the seeded stream, the line through them;
+/// One RANSAC sample (docs/model.md §11): two indices from the seeded stream, the line through them;
 /// None for a degenerate sample (same index, same x, non-finite model), which still uses its draw.
 fn sample_model(rng: &mut Rng, p: &Points, n: usize) -> Option<(f64, f64)> {
     let i = (rng.next_u64() % n as u64) as usize;
@@ -596,7 +596,7 @@ fn check_map(name: &str, t: &HostTensor) -> Result<(usize, usize)> {
     Ok((h, w))
 }
 
-/// Steps 1–4 of huprior3r.md §2 for one frame: `d_mono` and `d_smpl` are `[H0, W0]` (0 = no body in
+/// Steps 1–4 of docs/model.md §11 for one frame: `d_mono` and `d_smpl` are `[H0, W0]` (0 = no body in
 /// `d_smpl`), `focal` the SMPL focal in pixels at `H0 × W0`. See the module docs for the handling of
 /// non-finite and non-positive depths and of frames without a valid body pixel.
 ///
@@ -647,7 +647,7 @@ pub fn hybrid_prior(
     })
 }
 
-/// Steps 3–4 of huprior3r.md §2 inside `[x0, y0, x1, y1)` of a `(w0, h0)` frame: unproject with
+/// Steps 3–4 of docs/model.md §11 inside `[x0, y0, x1, y1)` of a `(w0, h0)` frame: unproject with
 /// the full-frame intrinsics (`cx = W0/2`, `cy = H0/2`), min-max normalise each channel of the
 /// aligned mono map over the box (finite values only; a denominator under 1e-12 becomes 1;
 /// non-finite points become 0), the SMPL map with the same min/max and zero outside its mask (all
@@ -731,7 +731,7 @@ fn normalised_points(
     (pm, ps)
 }
 
-/// The refinement crop priors (huprior3r.md §4 "Crop inputs"): the full-frame points of §2 step
+/// The refinement crop priors (docs/model.md §13.3): the full-frame points of docs/model.md §11 step
 /// 3 (full-frame intrinsics: `cx = W0/2`, `cy = H0/2`) inside `box_orig = [x0, y0, x1, y1)`,
 /// re-normalised per channel with the min/max of the cropped aligned mono map (SMPL zero outside
 /// the cropped mask), resized to exactly `(w, h)` with step 5's rule (Lanczos-4 when the long side
@@ -775,7 +775,7 @@ pub fn crop_priors(
 // ---------------------------------------------------------------------------------------------
 
 /// Brings a `[H, W]` depth map to `(h, w)` with `cv2.resize(d, (w, h), interpolation=INTER_LINEAR)`
-/// (huprior3r.md §1: bilinear), bit-identical to the opencv-python wheel ([`crate::cv_resize`]).
+/// (docs/model.md §11.1: bilinear), bit-identical to the opencv-python wheel ([`crate::cv_resize`]).
 /// Errors: the map is not 2-D/empty, or `(h, w)` has a zero.
 pub fn resize_bilinear_map(d: &HostTensor, (h, w): (usize, usize)) -> Result<HostTensor> {
     let (ih, iw) = check_map("depth map", d)?;
@@ -786,7 +786,7 @@ pub fn resize_bilinear_map(d: &HostTensor, (h, w): (usize, usize)) -> Result<Hos
     Ok(HostTensor::new(&[h, w], out)?)
 }
 
-/// Step 5 (network.md §10.1 step 4): resize a `[H0, W0, C]` point map to the image's target size for
+/// Step 5 (docs/model.md §10.1 step 4): resize a `[H0, W0, C]` point map to the image's target size for
 /// network size `size` ([`target_size`]) with `cv2.resize` maths — `INTER_LANCZOS4` when the long side
 /// shrinks, `INTER_CUBIC` otherwise, nothing when the size is unchanged — then the same centre crop as
 /// the RGB. Returns `[h, w, C]` of the crop. Errors: not a non-empty 3-D map, or an empty crop.

@@ -1,11 +1,11 @@
-//! Geometry of the human-centric refinement (huprior3r.md §4): the trigger, the crop box at
+//! Geometry of the human-centric refinement (docs/model.md §13): the trigger, the crop box at
 //! original and network resolution, the network-resolution mask and the paste-back of the refined
 //! crop into the global maps. Plain f64 CPU code; nothing here touches the GPU.
 //!
 //! Coordinates. Original-resolution pixels are `u ∈ [0, W0)`, `v ∈ [0, H0)`; a pixel `(u, v)`
 //! covers the square `[u, u+1) × [v, v+1)` and its centre is `(u + 0.5, v + 0.5)`. Network pixels
 //! `(i, j) ∈ [0, W) × [0, H)` are those of the preprocessed (resized + centre-cropped) image of
-//! network.md §2.1. The preprocessing maps continuous coordinates by
+//! docs/model.md §2.1. The preprocessing maps continuous coordinates by
 //! `x_n = x·W_r/W0 − off_x`, `y_n = y·H_r/H0 − off_y`, with `(W_r, H_r)` the resized size and
 //! `(off_x, off_y)` the crop's top-left corner, both from [`crate::frame_size::target_size`].
 //! Every box is `[x0, y0, x1, y1]`, end exclusive.
@@ -20,7 +20,7 @@
 use crate::error::{Error, Result};
 use crate::frame_size::target_size;
 
-/// The `refine.*` settings of huprior3r.md §4.
+/// The `refine.*` settings of docs/model.md §13.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RefineParams {
     /// A view triggers only when its mask box covers strictly less than this fraction of the frame.
@@ -83,7 +83,7 @@ fn check_box(name: &str, b: [usize; 4], w: usize, h: usize) -> Result<()> {
     Ok(())
 }
 
-/// The original → network mapping of the preprocessing (network.md §2.1) for one image.
+/// The original → network mapping of the preprocessing (docs/model.md §2.1) for one image.
 #[derive(Clone, Copy, Debug)]
 struct NetMap {
     w0: usize,
@@ -183,7 +183,7 @@ pub fn mask_box(mask: &[bool], w0: usize, h0: usize) -> Result<Option<[usize; 4]
     Ok(b)
 }
 
-/// Whether a view triggers refinement (huprior3r.md §4 "Trigger"): its mask box area divided by
+/// Whether a view triggers refinement (docs/model.md §13.1): its mask box area divided by
 /// `W0·H0` is strictly below `area_frac` (the quotient is formed in f64, as the reference does)
 /// and the mask has at least `min_pixels` pixels. An empty mask never triggers.
 pub fn triggers(mask: &[bool], w0: usize, h0: usize, p: &RefineParams) -> Result<bool> {
@@ -197,7 +197,7 @@ pub fn triggers(mask: &[bool], w0: usize, h0: usize, p: &RefineParams) -> Result
 }
 
 /// The real-valued crop box at original resolution, before any mapping or rounding
-/// (huprior3r.md §4 "Crop box", steps 1–4), as `[x0, y0, x1, y1]` in f64:
+/// (docs/model.md §13.2, steps 1–4), as `[x0, y0, x1, y1]` in f64:
 ///
 /// 1. each side grows by `margin × (box size along that axis)` (so the width becomes
 ///    `(1 + 2·margin)·w`);
@@ -251,7 +251,7 @@ pub fn frame_box(
     Ok([ax0, ay0, ax1, ay1])
 }
 
-/// The crop box of one view (huprior3r.md §4 "Crop box").
+/// The crop box of one view (docs/model.md §13.2).
 ///
 /// `mask_box` is [`mask_box`]'s result at `W0 × H0`; `size` the preprocessing size and
 /// `(net_w, net_h)` the network input size it gives (checked against
@@ -311,8 +311,8 @@ pub fn crop_box(
     })
 }
 
-/// The network-resolution mask `[H, W]` (row-major) of a `[H0, W0]` original mask (huprior3r.md
-/// §4 "Paste-back"): network pixel `(i, j)` is set when the centre `(u + 0.5, v + 0.5)` of any
+/// The network-resolution mask `[H, W]` (row-major) of a `[H0, W0]` original mask (docs/model.md
+/// §13.5): network pixel `(i, j)` is set when the centre `(u + 0.5, v + 0.5)` of any
 /// set original pixel maps (with the preprocessing's resize + crop) into `[i, i+1) × [j, j+1)`;
 /// centres that land in the cropped-away strips are dropped. The result is then dilated with a
 /// `(2r+1)²` square (`r = dilate`), clipped at the frame border.
@@ -418,7 +418,7 @@ pub fn bilinear_resize(src: &[f32], (w, h): (usize, usize), c: usize, (ow, oh): 
     Ok(out)
 }
 
-/// Paste the refined crop into the global maps of one view (huprior3r.md §4 "Paste-back").
+/// Paste the refined crop into the global maps of one view (docs/model.md §13.5).
 ///
 /// `global_pts` is `[H, W, 3]`, `global_conf` `[H, W]`, `mask_net` `[H, W]` (the dilated
 /// [`network_mask`]), all at network size `(net_w, net_h)`; `crop_pts` / `crop_conf` are the

@@ -1,5 +1,5 @@
-//! The transformer blocks: the encoder `Block` (network.md §5, also the prior branch's
-//! point-token blocks) and the `DecoderBlock` (network.md §6), from their attention and MLP
+//! The transformer blocks: the encoder `Block` (docs/model.md §5, also the prior branch's
+//! point-token blocks) and the `DecoderBlock` (docs/model.md §6), from their attention and MLP
 //! parts.
 
 use huprior3r_engine::graph::{Graph, TensorId};
@@ -119,7 +119,7 @@ impl Mlp {
     }
 }
 
-/// Encoder `Block` (network.md §5): pre-norm self-attention with RoPE2D, then the MLP.
+/// Encoder `Block` (docs/model.md §5): pre-norm self-attention with RoPE2D, then the MLP.
 pub(crate) struct Block {
     norm1: Norm,
     attn: SelfAttention,
@@ -147,7 +147,7 @@ impl Block {
     }
 }
 
-/// `DecoderBlock` (network.md §6): self-attention, cross-attention to the other view's
+/// `DecoderBlock` (docs/model.md §6): self-attention, cross-attention to the other view's
 /// `norm_y`-ed tokens, MLP.
 pub(crate) struct DecoderBlock {
     norm1: Norm,

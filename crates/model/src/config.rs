@@ -1,5 +1,5 @@
 //! The DUSt3R-family model configuration: the constructor keyword arguments of the official
-//! `AsymmetricCroCo3DStereo` as the published `config.json` files hold them (network.md §1), with
+//! `AsymmetricCroCo3DStereo` as the published `config.json` files hold them (docs/model.md §1), with
 //! named presets for the released variants and arbitrary dimensions for tests.
 //!
 //! The published files contain the non-standard JSON tokens `Infinity` / `-Infinity`
@@ -12,9 +12,9 @@ use crate::error::{Error, Result};
 /// Which head turns decoder tokens into the 4-channel map (x, y, z, conf).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum HeadType {
-    /// `LinearPts3d`: one Linear to `4·p²` per token, then pixel shuffle (network.md §7.1).
+    /// `LinearPts3d`: one Linear to `4·p²` per token, then pixel shuffle (docs/model.md §7.1).
     Linear,
-    /// `DPTOutputAdapter_fix` with hooks `[0, 2L/4, 3L/4, L]` (network.md §7.2).
+    /// `DPTOutputAdapter_fix` with hooks `[0, 2L/4, 3L/4, L]` (docs/model.md §7.2).
     Dpt,
 }
 
@@ -28,7 +28,7 @@ impl HeadType {
     }
 }
 
-/// How the human (SMPL) prior is fused (huprior3r.md §3 "Fusion variants").
+/// How the human (SMPL) prior is fused (docs/model.md §12.4).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Fusion {
     /// Mono point map only (`pm_mono`); Align3R exactly when `pm_depth = 0`.
@@ -60,7 +60,7 @@ impl Fusion {
 }
 
 /// The configuration of the prior branch of Align3R / HuPrior3R: the network's layers that read
-/// the per-view prior maps (network.md §10, huprior3r.md §3).
+/// the per-view prior maps (docs/model.md §10, docs/model.md §12).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PriorConfig {
     /// How the SMPL point tokens are fused with the mono ones.
@@ -69,7 +69,7 @@ pub struct PriorConfig {
     pub pm_depth: usize,
 }
 
-/// Heads of the FFM cross-attention (huprior3r.md §3 `MHA_8`).
+/// Heads of the FFM cross-attention (docs/model.md §12.2).
 pub const FFM_HEADS: usize = 8;
 
 /// A DUSt3R-family architecture: the `AsymmetricCroCo3DStereo` constructor arguments, plus the
@@ -100,10 +100,10 @@ pub struct Config {
     /// RoPE2D base, from `pos_embed = "RoPE{base}"`.
     pub rope_base: f32,
     /// The prior branch (the layers reading the network priors); `None` = plain DUSt3R. From a checkpoint it is detected
-    /// from the tensors (huprior3r.md §5); `config.json` may state `fusion` / `pm_depth`, which
+    /// from the tensors (docs/model.md §14.2); `config.json` may state `fusion` / `pm_depth`, which
     /// must then agree.
     pub prior: Option<PriorConfig>,
-    /// The human-centric refinement network (`ref.*`, huprior3r.md §4) is present. Detected from a
+    /// The human-centric refinement network (`ref.*`, docs/model.md §13) is present. Detected from a
     /// checkpoint's tensors.
     pub refine: bool,
 }
@@ -311,12 +311,12 @@ impl Config {
         Ok(())
     }
 
-    /// Blocks of the point-map branch `dec_blocks_pc`: `dec_depth/2 − 2` (network.md §10.2).
+    /// Blocks of the point-map branch `dec_blocks_pc`: `dec_depth/2 − 2` (docs/model.md §10.2).
     pub fn n_pc(&self) -> usize {
         (self.dec_depth / 2).saturating_sub(2)
     }
 
-    /// DPT hooks `[0, 2L/4, 3L/4, L]` into the 1 + L decoder entries (network.md §7.2).
+    /// DPT hooks `[0, 2L/4, 3L/4, L]` into the 1 + L decoder entries (docs/model.md §7.2).
     pub fn dpt_hooks(&self) -> [usize; 4] {
         let l = self.dec_depth;
         [0, l * 2 / 4, l * 3 / 4, l]

@@ -1,4 +1,4 @@
-//! The decoders and heads (network.md §6–8): `decoder_embed`, the two views' decoders
+//! The decoders and heads (docs/model.md §6–§8): `decoder_embed`, the two views' decoders
 //! `dec_blocks` / `dec_blocks2` run in lock-step, `dec_norm`, `downstream_head{1,2}` and the
 //! post-processing. The refinement network has its own copy under `ref.`; both are this type,
 //! loaded at a different prefix.
@@ -55,7 +55,7 @@ impl Decoder {
         self.embed.forward(st.g, &at, enc)
     }
 
-    /// The two decoders in lock-step (network.md §6): at layer l both read the other's layer
+    /// The two decoders in lock-step (docs/model.md §6): at layer l both read the other's layer
     /// l−1. `f` are the streams entering block 0; `inject(st, v, l, x)` adds what follows block l
     /// of view v (the prior branch's or the refinement's injections). Returns each view's entries
     /// `[enc, block 0, …, block L−1]` (dumped as `dec.block{l}`).

@@ -1,4 +1,4 @@
-//! The DPT head `DPTOutputAdapter_fix` (network.md §7.2): four decoder entries reassembled into
+//! The DPT head `DPTOutputAdapter_fix` (docs/model.md §7.2): four decoder entries reassembled into
 //! maps (`act_postprocess`), projected to 256 channels (`scratch.layer{k}_rn`), fused coarse
 //! to fine by the `FeatureFusionBlock`s `scratch.refinenet4 … 1`, and the output convs `head`.
 
@@ -9,7 +9,7 @@ use crate::error::Result;
 use crate::layers::{node, Conv, Loader};
 use crate::weights::Vb;
 
-/// The fixed DPT widths (network.md §7.2): whatever the trunk, these do not change.
+/// The fixed DPT widths (docs/model.md §7.2): whatever the trunk, these do not change.
 const DPT_LAYER_DIMS: [usize; 4] = [96, 192, 384, 768];
 const DPT_FEATURES: usize = 256;
 const DPT_LAST: usize = 128;
@@ -127,7 +127,7 @@ impl FeatureFusionBlock {
     }
 }
 
-/// `DPTOutputAdapter_fix` (network.md §7.2) under `downstream_head{V}.dpt`.
+/// `DPTOutputAdapter_fix` (docs/model.md §7.2) under `downstream_head{V}.dpt`.
 pub(crate) struct DptHead {
     act: Vec<Reassemble>,
     layer_rn: Vec<Conv>,
@@ -188,7 +188,7 @@ impl DptHead {
         }
         let [r1, r2, r3, r4] = [0, 1, 2, 3].map(|k| &self.fusion[k]);
         let p4 = r4.forward(g, at, layers[3], None)?;
-        // Upsample first, then crop to L3's grid (odd h or w): network.md §7.2.
+        // Upsample first, then crop to L3's grid (odd h or w): docs/model.md §7.2.
         let p4 = if g.shape(p4)[..2] == [h, w] {
             p4
         } else {

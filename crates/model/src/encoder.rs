@@ -1,4 +1,4 @@
-//! The ViT encoder (network.md §4–5): `patch_embed`, `enc_blocks.E`, `enc_norm`. Both views
+//! The ViT encoder (docs/model.md §4–§5): `patch_embed`, `enc_blocks.E`, `enc_norm`. Both views
 //! run the same weights; the refinement pass runs them again on the crops.
 
 use huprior3r_core::DType;

@@ -14,7 +14,7 @@ use crate::ports::{Dump, Port, PortName, Scope};
 
 /// The network priors of one pair: the per-view prior maps the network's prior branch reads
 /// (Align3R / HuPrior3R), at network resolution, channels-last `[H, W, 3]` (normalised as
-/// huprior3r.md §2; SMPL zero outside the body).
+/// docs/model.md §11; SMPL zero outside the body).
 #[derive(Clone, Debug)]
 pub struct PairPriors {
     /// The mono-depth point map of each view (graph inputs `view{V}.pts_mono`).
@@ -47,7 +47,7 @@ pub struct GlobalPass {
     pub scene: [Vec<HostTensor>; 2],
 }
 
-/// One pair's results (network.md §8), channels-last.
+/// One pair's results (docs/model.md §8), channels-last.
 #[derive(Clone, Debug)]
 pub struct PairOutput {
     /// View 1's points in view 1's frame, `[H1, W1, 3]`.

@@ -1,4 +1,4 @@
-//! The downstream heads `downstream_head{1,2}` (network.md §7): decoder tokens → the raw
+//! The downstream heads `downstream_head{1,2}` (docs/model.md §7): decoder tokens → the raw
 //! 4-channel map (x, y, z, conf) before post-processing.
 
 use huprior3r_engine::graph::TensorId;
@@ -13,7 +13,7 @@ use crate::weights::Vb;
 
 /// One view's head.
 pub(crate) enum Head {
-    /// `LinearPts3d` (network.md §7.1): one Linear to `4·p²` per token, then pixel shuffle.
+    /// `LinearPts3d` (docs/model.md §7.1): one Linear to `4·p²` per token, then pixel shuffle.
     Linear {
         /// `proj`.
         proj: Linear,
@@ -22,7 +22,7 @@ pub(crate) enum Head {
         /// The head's path (the pixel shuffle is named under it).
         path: String,
     },
-    /// `DPTOutputAdapter_fix` (network.md §7.2).
+    /// `DPTOutputAdapter_fix` (docs/model.md §7.2).
     Dpt(Box<DptHead>),
 }
 

@@ -19,7 +19,7 @@ use crate::error::Result;
 use crate::weights::LoadOptions;
 use crate::weights::Vb;
 
-/// LayerNorm epsilon of every norm in the network (network.md §14.3).
+/// LayerNorm epsilon of every norm in the network (docs/model.md §15.3).
 pub(crate) const LN_EPS: f32 = 1e-6;
 
 /// Upload bytes after which the loader waits for the queue.

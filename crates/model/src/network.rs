@@ -1,5 +1,5 @@
-//! The DUSt3R-family network (`AsymmetricCroCo3DStereo`, network.md §3–9, with the prior branch
-//! and the refinement network of huprior3r.md §3–5): loading, and the builders of its graphs.
+//! The DUSt3R-family network (`AsymmetricCroCo3DStereo`, docs/model.md §3–§9, with the prior branch
+//! and the refinement network of docs/model.md §12–§14): loading, and the builders of its graphs.
 //!
 //! The module tree mirrors the checkpoint key tree: the encoder (`patch_embed`, `enc_blocks.E`,
 //! `enc_norm`), the decoder (`decoder_embed`, `dec_blocks.L` / `dec_blocks2.L`, `dec_norm`,
@@ -46,7 +46,7 @@ pub struct Network {
     pub(crate) cache: Cache,
 }
 
-/// Keys a checkpoint may hold that the inference forward never reads (network.md §16.11).
+/// Keys a checkpoint may hold that the inference forward never reads (docs/model.md §14.4).
 fn expected_unused(key: &str) -> bool {
     key == "mask_token"
         || key.contains(".dpt.scratch.refinenet4.resConfUnit1.")
@@ -278,7 +278,7 @@ impl Network {
         ]))
     }
 
-    /// The refinement graph (huprior3r.md §4): the global encoder and prior branch on the crop
+    /// The refinement graph (docs/model.md §13): the global encoder and prior branch on the crop
     /// inputs `crop.view{V}.*`, the point guides `crop.view{V}.pts_point`, the `ref.*` decoders
     /// with `ref.cross` attention to the scene tokens `view{V}.scene.{i}`, the `ref.` heads;
     /// outputs `refine.view{V}.out` (and with `dump` the `refine.`-scoped intermediates).

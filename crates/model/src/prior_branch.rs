@@ -1,4 +1,4 @@
-//! The prior branch of Align3R / HuPrior3R (network.md §10, huprior3r.md §3): the network's
+//! The prior branch of Align3R / HuPrior3R (docs/model.md §10, docs/model.md §12): the network's
 //! layers that read the per-view prior maps ([`PairPriors`](crate::PairPriors)) — the
 //! point-map encoders `pm_mono` / `pm_smpl`, the Feature Fusion Modules `ffm{1,2}`, the
 //! point-token chains `dec_blocks_pc` (+ `dec_blocks_pc_smpl` for fusion `add`) and the
@@ -17,7 +17,7 @@ use crate::ports::{Dump, Port};
 use crate::stage::Stage;
 use crate::weights::Vb;
 
-/// `pm_mono` / `pm_smpl` (huprior3r.md §3): a 16×16 patch embedding of a point map and
+/// `pm_mono` / `pm_smpl` (docs/model.md §12): a 16×16 patch embedding of a point map and
 /// `pm_depth` encoder-style blocks, no norm after. With no blocks it is Align3R's
 /// `patch_embed_point_cloud`.
 struct PointEncoder {
@@ -48,7 +48,7 @@ impl PointEncoder {
     }
 }
 
-/// The Feature Fusion Module of one view (huprior3r.md §3): 8-head cross-attention from
+/// The Feature Fusion Module of one view (docs/model.md §12): 8-head cross-attention from
 /// `[E | F_mono]` to `F_smpl`, a gate MLP, `F_fused = F_mono + sigmoid(gate) ⊙ F_cross`.
 struct Ffm {
     q: Linear,
@@ -153,7 +153,7 @@ pub(crate) struct PriorBranch {
     smpl_chain: Option<PointChain>,
 }
 
-/// The prior-branch configuration a checkpoint's tensor names imply (huprior3r.md §5
+/// The prior-branch configuration a checkpoint's tensor names imply (docs/model.md §14.3
 /// "Detection"); `None` for a checkpoint without one (DUSt3R / MonST3R).
 pub fn detect_prior_branch(names: &BTreeSet<String>) -> Option<PriorConfig> {
     let any = |p: &str| names.iter().any(|n| n.starts_with(p));
@@ -184,7 +184,7 @@ impl PriorBranch {
     /// The branch under `vb` (the checkpoint root) as `pc` describes it.
     pub fn load(l: &mut Loader, vb: &Vb, cfg: &Config, pc: PriorConfig) -> Result<PriorBranch> {
         let (ce, cd, p) = (cfg.enc_embed_dim, cfg.dec_embed_dim, cfg.patch_size);
-        // `pm_mono.proj` or its Align3R name; both present must agree (huprior3r.md §5).
+        // `pm_mono.proj` or its Align3R name; both present must agree (docs/model.md §14.2).
         let (mono, align3r) = (vb.pp("pm_mono").pp("proj"), vb.pp("patch_embed_point_cloud").pp("proj"));
         if mono.contains("weight") && align3r.contains("weight") {
             for key in ["weight", "bias"] {
@@ -241,7 +241,7 @@ impl PriorBranch {
         self.pm_smpl.is_some()
     }
 
-    /// View `v`'s point tokens entering the decoder (huprior3r.md §3), from its inputs
+    /// View `v`'s point tokens entering the decoder (docs/model.md §12), from its inputs
     /// [`Port::PtsMono`] / [`Port::PtsSmpl`] `[H, W, 3]` and, for the FFM, its encoder output
     /// `enc`; dumps `pm_mono`, `pm_smpl`, `ffm.*`.
     pub fn tokens(

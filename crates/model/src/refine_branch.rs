@@ -1,4 +1,4 @@
-//! The refinement network under `ref.` (huprior3r.md §4–5): a second decoder and heads run on
+//! The refinement network under `ref.` (docs/model.md §13–§14): a second decoder and heads run on
 //! crops around the person, fed the crop's encoder and prior-branch tokens (the global
 //! weights), a patch embedding of the global points resampled to the crop (the point guide),
 //! and cross-attention `ref.cross.l` from the crop's point tokens to the global pass's scene

@@ -169,7 +169,7 @@ impl Network {
         Ok(GlobalPass { out: split.out, scene })
     }
 
-    /// The refinement pass of a pair (huprior3r.md §4): `refine.view1.out` etc. as a
+    /// The refinement pass of a pair (docs/model.md §13): `refine.view1.out` etc. as a
     /// [`PairOutput`] over the crops (in view 1's crop camera frame, like the global outputs).
     pub fn refine_pair(&self, global: &GlobalPass, inputs: &RefineInputs, dump: bool) -> Result<PairOutput> {
         let Checked { s1, s2, feed } = self.refine_feed(global, inputs)?;

@@ -1,10 +1,10 @@
-//! Multi-head attention with in-kernel RoPE2D (network.md §4–6, §14 items 2, 5, 6):
+//! Multi-head attention with in-kernel RoPE2D (docs/model.md §4–§6, §15.2, §15.5):
 //! `out[Nq, C] = concat_h softmax(scale · RoPE(q_h) · RoPE(k_h)ᵀ) · v_h`, softmax over keys in f32
 //! with a running max (online softmax; no `[Nq, Nk]` logits). Two input forms:
 //! - [`Graph::attention`]: separate `q [Nq, C]`, `k [Nk, C]`, `v [Nk, C]` (decoder cross-attention,
 //!   or any attention), RoPE with `q` at `qpos [Nq, 2]` and `k` at `kpos [Nk, 2]`;
 //! - [`Graph::attention_qkv`]: the fused `qkv [N, 3C]` of the self-attention, rows `[q | k | v]`,
-//!   each head-major `h·dh + d` (network.md §5), read in place (no split copy).
+//!   each head-major `h·dh + d` (docs/model.md §5), read in place (no split copy).
 //!
 //! Channels are head-major (`h·dh + d`) in and out, so the output feeds `attn.proj` directly.
 //! Shader: `shaders/attention.wgsl`, three entry points:
@@ -497,7 +497,7 @@ impl Graph {
     }
 
     /// Self-attention straight from the fused `qkv [N, 3C]` (rows `[q | k | v]`, each head-major,
-    /// network.md §5); `rope = Some((pos [N, 2], base))` rotates q and k at the same positions.
+    /// docs/model.md §5); `rope = Some((pos [N, 2], base))` rotates q and k at the same positions.
     /// Output `[N, C]`.
     pub fn attention_qkv(
         &mut self,

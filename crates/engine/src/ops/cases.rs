@@ -41,7 +41,7 @@ pub struct Tol {
 }
 
 impl Tol {
-    /// f32 weights: the parity bar of engine.md (1e-4 × max magnitude).
+    /// f32 weights: the parity bar of docs/engine.md §8 (1e-4 × max magnitude).
     pub const F32: Tol = Tol {
         nmse: 1e-9,
         max_rel: 1e-4,

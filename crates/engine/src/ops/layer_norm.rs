@@ -1,4 +1,4 @@
-//! LayerNorm over the last dimension (network.md §5, §14.3): biased variance, `eps` inside the
+//! LayerNorm over the last dimension (docs/model.md §5, §15.3): biased variance, `eps` inside the
 //! square root (the network uses 1e-6), affine weight and bias `[C]` (f32, or f16 storage).
 //! Statistics are f32 in the kernels, with a shifted two-pass scheme that stays accurate for rows
 //! with a large mean. Shader: `shaders/layer_norm.wgsl`.

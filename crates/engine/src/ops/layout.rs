@@ -1,10 +1,10 @@
 //! Data-movement ops (shader: `shaders/layout.wgsl`), all split by output rows:
-//! - pixel shuffle of the DUSt3R linear head (network.md §7.1): tokens `[h·w, C·p²]` → map
+//! - pixel shuffle of the DUSt3R linear head (docs/model.md §7.1): tokens `[h·w, C·p²]` → map
 //!   `[h·p, w·p, C]`, `out[p·y + i, p·x + j, c] = in[y·w + x, c·p² + i·p + j]`;
 //! - channel concat of two tensors along the last dimension, and a channel slice;
-//! - 2-D crop of a map `[H, W, C]` (the DPT's refinenet4 crop, network.md §7.2);
+//! - 2-D crop of a map `[H, W, C]` (the DPT's refinenet4 crop, docs/model.md §7.2);
 //! - 2-D paste of a patch `[h, w, C]` into a map `[H, W, C]` at `(y0, x0)`, optionally only where a
-//!   mask `[h, w]` is > 0.5 (the refinement paste-back on box ∩ dilated mask, huprior3r.md §4).
+//!   mask `[h, w]` is > 0.5 (the refinement paste-back on box ∩ dilated mask, docs/model.md §13).
 
 use std::ops::Range;
 use std::sync::Arc;

@@ -1,4 +1,4 @@
-//! Patch embedding (network.md §3): a P×P stride-P conv (P = 16) of a channels-last image
+//! Patch embedding (docs/model.md §3): a P×P stride-P conv (P = 16) of a channels-last image
 //! `[H, W, 3]` to row-major tokens `[h·w, C]`, token `n = y·w + x`, with bias. DUSt3R's
 //! `patch_embed.proj` (C = 1024) and Align3R's point-map embed `patch_embed_point_cloud`
 //! (C = 768, on a `[H, W, 3]` point map) are both this op.

@@ -1,5 +1,5 @@
 //! Resampling of channels-last maps `[H, W, C] → [Ho, Wo, C]` with PyTorch `F.interpolate`
-//! semantics, no antialias (network.md §7.2, huprior3r.md §4). Shader: `shaders/resize.wgsl`.
+//! semantics, no antialias (docs/model.md §7.2, docs/model.md §13). Shader: `shaders/resize.wgsl`.
 //!
 //! - Bilinear, `align_corners` true (the DPT head's ×2 upsamples) or false (the refinement's
 //!   paste-back resize). `align_corners = false` uses `src = (dst + 0.5)·in/out − 0.5` clamped at 0
@@ -425,7 +425,7 @@ mod tests {
         }
     }
 
-    /// network.md §7.2: [0, 1, 2] → [0, .4, .8, 1.2, 1.6, 2] (bilinear, align_corners=True, ×2).
+    /// docs/model.md §7.2: [0, 1, 2] → [0, .4, .8, 1.2, 1.6, 2] (bilinear, align_corners=True, ×2).
     #[test]
     fn bilinear_align_corners_matches_pytorch() {
         let y = resize_ref(

@@ -1,4 +1,4 @@
-//! RoPE2D ("RoPE100", network.md §4): the rotary position embedding of the DUSt3R attentions, as
+//! RoPE2D ("RoPE100", docs/model.md §4): the rotary position embedding of the DUSt3R attentions, as
 //! a standalone op on a token tensor `[N, C]` (C = heads·dh, channel `h·dh + d`), with positions
 //! `[N, 2]` = (y, x) given as an f32 graph input (see [`grid_positions`]). The attention kernels
 //! apply the same rotation in-kernel (`ops::attention`). Shader: `shaders/rope.wgsl`.
@@ -80,7 +80,7 @@ pub fn all_kernels() -> Vec<Kernel> {
     vec![Kernel::new(&ROPE, "rope2d")]
 }
 
-/// Token positions of an `h × w` patch grid: `pos[n = y·w + x] = (y, x)` (network.md §3).
+/// Token positions of an `h × w` patch grid: `pos[n = y·w + x] = (y, x)` (docs/model.md §3).
 pub fn grid_positions(h: usize, w: usize) -> HostTensor {
     let mut data = Vec::with_capacity(h * w * 2);
     for y in 0..h {
@@ -95,7 +95,7 @@ pub fn grid_positions(h: usize, w: usize) -> HostTensor {
     }
 }
 
-/// Rotates one head's `dh` values in place (f64), at position `(py, px)`: the §4 formula.
+/// Rotates one head's `dh` values in place (f64), at position `(py, px)`: the docs/model.md §4 formula.
 pub fn rope_head_ref(t: &mut [f64], py: f64, px: f64, base: f64) {
     let dh = t.len();
     let d = dh / 2; // dims per axis

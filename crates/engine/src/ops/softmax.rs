@@ -1,4 +1,4 @@
-//! Softmax over the last dimension, max-subtracted, f32 (network.md §5, §14.2: softmax over keys).
+//! Softmax over the last dimension, max-subtracted, f32 (docs/model.md §5, §15.2: softmax over keys).
 //! Shader: `shaders/softmax.wgsl`.
 
 use std::ops::Range;

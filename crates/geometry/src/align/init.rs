@@ -1,4 +1,4 @@
-//! MST initialisation (pipeline.md §2.3, DUSt3R `init_im_poses.minimum_spanning_tree`).
+//! MST initialisation (docs/pipeline.md §2.3, DUSt3R `init_im_poses.minimum_spanning_tree`).
 //!
 //! Kruskal on every directed edge by descending score mean(conf_i)·mean(conf_j) (scipy's MST on
 //! the negated dok matrix: of the two directions the stronger wins; ties by edge order). The seed

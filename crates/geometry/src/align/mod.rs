@@ -1,4 +1,4 @@
-//! Global alignment on the CPU (pipeline.md §1–3): pair graphs, DUSt3R's MST initialisation and
+//! Global alignment on the CPU (docs/pipeline.md §1–§3): pair graphs, DUSt3R's MST initialisation and
 //! the Adam global alignment (`PointCloudOptimizer`, with MonST3R's shared focal and temporal
 //! smoothness), read out as camera-to-world poses, focals, depth maps and confidences.
 //!
@@ -10,7 +10,7 @@
 //! - [`Aligner`]: streaming entry. `Aligner::new(n_frames, h, w, opts)`, then `add_pair(&pred)` for
 //!   each pair in any order (the caller may drop or unmap each prediction right after), then
 //!   `run()` → [`Alignment`]. [`global_align`] wraps it for a slice.
-//! - [`AlignOptions`]: `Default` = pipeline.md §9 (MonST3R eval: linear 0.01 → 1e-3, 300 iters,
+//! - [`AlignOptions`]: `Default` = docs/pipeline.md §9 (MonST3R eval: linear 0.01 → 1e-3, 300 iters,
 //!   shared focal, smoothing 0.01 with translation weight 1, min_conf_thr 3, PnP 10 it / 5 px);
 //!   [`AlignOptions::dust3r`] = DUSt3R README (cosine to 1e-6, per-frame focal, no smoothing).
 //!   `fast_init_only` (= niter 0) stops after the MST initialisation.
@@ -28,7 +28,7 @@
 //! log-depth plus two Adam moments (12 bytes per pixel). Nothing else of a prediction survives
 //! `add_pair`. [`Aligner::store_bytes`] reports the store's size.
 //!
-//! # Loss and gradients (pipeline.md §2.2)
+//! # Loss and gradients (docs/pipeline.md §2.2)
 //! `L = Σ_e Σ_px w_i‖X_i − P_e x_i‖ / A_i + Σ_e Σ_px w_j‖X_j − P_e x_j‖ / A_j
 //!      + λ_s Σ_n (‖R_rel − I‖_F + λ_t‖t_rel‖)`, `X_n = R_n D_n K⁻¹[u, v, 1] + t_n`,
 //! `P_e x = σ_e (R_e x + T_e)`, `A = Σ_e H·W`, `w = ln conf`. Parameters as DUSt3R: log-depth,

@@ -1,4 +1,4 @@
-//! `init_from_pts3d` and the Adam global alignment (pipeline.md §2.1, §2.2, §2.5), see the module
+//! `init_from_pts3d` and the Adam global alignment (docs/pipeline.md §2.1, §2.2, §2.5), see the module
 //! doc of `align` for the loss, parametrisation and determinism.
 
 use super::geometry::{mat_mul, mat_vec, quat_grad, quat_to_rot, rot_to_quat, transpose, Mat3, Sim3};

@@ -1,4 +1,4 @@
-//! Pair graphs (pipeline.md §1.1–1.2): which directed image pairs the network sees.
+//! Pair graphs (docs/pipeline.md §1.1–§1.2): which directed image pairs the network sees.
 //!
 //! Strings follow DUSt3R/MonST3R `make_pairs`: `complete`, `swin-K[-noncyclic]`,
 //! `swinstride-K[-noncyclic]` (offsets 1,3,…,2K−1), `swin2stride-K[-noncyclic]` (offsets

@@ -1,5 +1,5 @@
 //! The model-specific elementwise ops: HuPrior3R's gated fusion and DUSt3R's output
-//! post-processing (network.md §8), one kernel each in `shaders/model_elementwise.wgsl`, with
+//! post-processing (docs/model.md §8), one kernel each in `shaders/model_elementwise.wgsl`, with
 //! their CPU references (f64) and op cases.
 
 use std::ops::Range;
