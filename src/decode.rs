@@ -27,18 +27,11 @@ use crate::error::{Error, Result};
 /// Refuse images above this many pixels (64 Mpx, 192 MiB of RGB8) rather than allocate them.
 pub const MAX_PIXELS: usize = 1 << 26;
 
-fn input_err(name: &str, msg: impl Into<String>) -> Error {
-    Error::Input {
-        name: name.to_string(),
-        msg: msg.into(),
-    }
-}
-
 /// Decode a PNG or JPEG by content (not by extension), apply the orientation, convert to RGB8.
 /// `name` is only used in error messages.
 pub fn decode_image_bytes(bytes: &[u8], name: &str) -> Result<RgbImage> {
     if bytes.is_empty() {
-        return Err(input_err(name, "file is empty, not an image"));
+        return Err(Error::input(name, "file is empty, not an image"));
     }
     if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
         decode_jpeg(bytes, name)
@@ -46,21 +39,24 @@ pub fn decode_image_bytes(bytes: &[u8], name: &str) -> Result<RgbImage> {
         decode_png(bytes, name)
     } else {
         match image::guess_format(bytes) {
-            Ok(f) => Err(input_err(
+            Ok(f) => Err(Error::input(
                 name,
                 format!("{f:?} images are not supported (PNG or JPEG expected)"),
             )),
-            Err(_) => Err(input_err(name, "not a PNG or JPEG image (unrecognised file contents)")),
+            Err(_) => Err(Error::input(
+                name,
+                "not a PNG or JPEG image (unrecognised file contents)",
+            )),
         }
     }
 }
 
 fn check_size(name: &str, w: usize, h: usize) -> Result<()> {
     if w == 0 || h == 0 {
-        return Err(input_err(name, format!("image is empty ({w}×{h} px)")));
+        return Err(Error::input(name, format!("image is empty ({w}×{h} px)")));
     }
     if w.saturating_mul(h) > MAX_PIXELS {
-        return Err(input_err(
+        return Err(Error::input(
             name,
             format!(
                 "image is {w}×{h} px ({:.0} Mpx), above the {} Mpx decode limit",
@@ -76,7 +72,7 @@ fn decode_jpeg(bytes: &[u8], name: &str) -> Result<RgbImage> {
     let meta = jpeg_metadata(bytes);
     if !meta.complete {
         // Pillow refuses these ("image file is truncated"); libjpeg alone would pad the scan with grey.
-        return Err(input_err(
+        return Err(Error::input(
             name,
             "JPEG file is truncated (no end-of-image marker after the last scan)",
         ));
@@ -91,7 +87,7 @@ fn decode_jpeg(bytes: &[u8], name: &str) -> Result<RgbImage> {
         } else {
             what
         };
-        input_err(name, format!("{kind} (libjpeg-turbo: {msg})"))
+        Error::input(name, format!("{kind} (libjpeg-turbo: {msg})"))
     };
     // A fresh handle has TurboJPEG's defaults, which are Pillow's: no FASTDCT, no FASTUPSAMPLE.
     let mut dec = turbojpeg::Decompressor::new().map_err(|e| tj_err("cannot start the JPEG decoder", e))?;
@@ -124,7 +120,7 @@ fn decode_jpeg(bytes: &[u8], name: &str) -> Result<RgbImage> {
         .map_err(|e| tj_err("cannot decode JPEG image (damaged?)", e))?;
     let rgb = if cmyk { cmyk_to_rgb_pillow(&pixels) } else { pixels };
     let img = RgbImage::from_raw(w as u32, h as u32, rgb)
-        .ok_or_else(|| input_err(name, "decoded JPEG buffer has the wrong size"))?;
+        .ok_or_else(|| Error::input(name, "decoded JPEG buffer has the wrong size"))?;
     let orientation = meta
         .exif
         .as_deref()
@@ -259,7 +255,7 @@ fn orient(img: RgbImage, orientation: Option<Orientation>) -> RgbImage {
 
 fn decode_png(bytes: &[u8], name: &str) -> Result<RgbImage> {
     let mut dec = PngDecoder::new(Cursor::new(bytes))
-        .map_err(|e| input_err(name, format!("cannot read the PNG header (damaged?): {e}")))?;
+        .map_err(|e| Error::input(name, format!("cannot read the PNG header (damaged?): {e}")))?;
     let (w, h) = dec.dimensions();
     check_size(name, w as usize, h as usize)?;
     // IHDR is the first chunk (the decoder above checked it): bit depth at 24, colour type at 25.
@@ -272,8 +268,8 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<RgbImage> {
             _ => None,
         });
     let img = DynamicImage::from_decoder(dec)
-        .map_err(|e| input_err(name, format!("cannot decode PNG image (damaged or truncated?): {e}")))?;
-    let rgb = png_to_rgb_pillow(img, grey16).map_err(|m| input_err(name, m))?;
+        .map_err(|e| Error::input(name, format!("cannot decode PNG image (damaged or truncated?): {e}")))?;
+    let rgb = png_to_rgb_pillow(img, grey16).map_err(|m| Error::input(name, m))?;
     Ok(orient(rgb, orientation))
 }
 

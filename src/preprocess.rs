@@ -44,13 +44,6 @@ pub struct Preprocessed {
     pub original: (usize, usize),
 }
 
-fn input_err(name: &str, msg: impl Into<String>) -> Error {
-    Error::Input {
-        name: name.to_string(),
-        msg: msg.into(),
-    }
-}
-
 /// Preprocess a decoded RGB image (errors name it `image`). See the module docs for the rule.
 pub fn preprocess_rgb(img: &RgbImage, size: usize) -> Result<Preprocessed> {
     preprocess_named(img, size, "image")
@@ -59,18 +52,18 @@ pub fn preprocess_rgb(img: &RgbImage, size: usize) -> Result<Preprocessed> {
 pub(crate) fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Result<Preprocessed> {
     let (w, h) = (img.width() as usize, img.height() as usize);
     if size < 16 {
-        return Err(input_err(
+        return Err(Error::input(
             name,
             format!("image size {size} is below the 16 px patch size"),
         ));
     }
     if w == 0 || h == 0 {
-        return Err(input_err(name, format!("image is empty ({w}×{h} px)")));
+        return Err(Error::input(name, format!("image is empty ({w}×{h} px)")));
     }
     let ((rw, rh), (l, t, r, b)) = target_size(w, h, size);
     let (cw, ch) = (r - l, b - t);
     if rw == 0 || rh == 0 || cw < 16 || ch < 16 {
-        return Err(input_err(
+        return Err(Error::input(
             name,
             format!(
                 "image too small: {w}×{h} px resizes to {rw}×{rh} and crops to {cw}×{ch}, \
@@ -80,13 +73,13 @@ pub(crate) fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Resul
     }
     if rw.saturating_mul(rh) > MAX_RESIZED_PIXELS {
         // The 224 rule scales the short side to ~224, so a sliver would become enormous.
-        return Err(input_err(
+        return Err(Error::input(
             name,
             format!("{w}×{h} px would resize to {rw}×{rh} (size {size}); the aspect ratio is too extreme"),
         ));
     }
     if cw % 16 != 0 || ch % 16 != 0 {
-        return Err(input_err(
+        return Err(Error::input(
             name,
             format!(
                 "{w}×{h} px resizes to {rw}×{rh} and crops to {cw}×{ch}, which is not a multiple \
@@ -135,7 +128,7 @@ pub fn crop_resize_normalised(
 ) -> Result<HostTensor> {
     let (iw, ih) = (img.width() as usize, img.height() as usize);
     if x0 >= x1 || y0 >= y1 || x1 > iw || y1 > ih || w == 0 || h == 0 {
-        return Err(input_err(
+        return Err(Error::input(
             "crop box",
             format!("box [{x0}, {y0}, {x1}, {y1}) is empty or outside the {iw}×{ih} image (target {w}×{h})"),
         ));

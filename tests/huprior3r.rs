@@ -7,7 +7,7 @@ use common::{fixture, nchw_to_hwc, test_device};
 use std::collections::BTreeSet;
 use std::sync::Arc;
 
-use huprior3r::{DType, Result};
+use huprior3r::DType;
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_engine::ops::cases::compare;
 use huprior3r_model::weights::{RandomWeights, SafetensorsFile, WeightSource};

@@ -9,7 +9,6 @@ use std::path::{Path, PathBuf};
 use huprior3r::depth_io::load_depth;
 use huprior3r::outputs::write_npy;
 use huprior3r::preprocess::target_size;
-use huprior3r::Error;
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_geometry::prior::{
     fit_scale_shift, fit_scale_shift_isa, fit_scale_shift_reference, hybrid_prior, report_line, resize_bilinear_map,

@@ -54,14 +54,16 @@ pub fn cv_resize(
     interp: CvInterp,
 ) -> Result<Vec<f32>> {
     if h == 0 || w == 0 || c == 0 || dh == 0 || dw == 0 {
-        return Err(input_err(format!("cannot resize {w}×{h}×{c} to {dw}×{dh}: empty")));
+        return Err(Error::input(
+            "cv_resize",
+            format!("cannot resize {w}×{h}×{c} to {dw}×{dh}: empty"),
+        ));
     }
     if src.len() != h * w * c {
-        return Err(input_err(format!(
-            "buffer has {} values, {w}×{h}×{c} needs {}",
-            src.len(),
-            h * w * c
-        )));
+        return Err(Error::input(
+            "cv_resize",
+            format!("buffer has {} values, {w}×{h}×{c} needs {}", src.len(), h * w * c),
+        ));
     }
     if (h, w) == (dh, dw) {
         return Ok(src.to_vec());
@@ -77,13 +79,6 @@ pub fn cv_resize(
         CvInterp::Cubic if h >= 4 && w >= 4 && matches!(c, 1 | 3 | 4) => ipp_cubic(&img, dh, dw),
         _ => generic(&img, dh, dw, interp),
     })
-}
-
-fn input_err(msg: String) -> Error {
-    Error::Input {
-        name: "cv_resize".into(),
-        msg,
-    }
 }
 
 struct Img<'a> {

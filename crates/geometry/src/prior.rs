@@ -569,26 +569,19 @@ pub struct HybridPrior {
     pub focal: f64,
 }
 
-fn input_err(name: &str, msg: impl Into<String>) -> Error {
-    Error::Input {
-        name: name.to_string(),
-        msg: msg.into(),
-    }
-}
-
 fn check_map(name: &str, t: &HostTensor) -> Result<(usize, usize)> {
     if t.shape.len() != 2 {
-        return Err(input_err(
+        return Err(Error::input(
             name,
             format!("expected a 2-D [H, W] depth map, got shape {:?}", t.shape),
         ));
     }
     let (h, w) = (t.shape[0], t.shape[1]);
     if h == 0 || w == 0 {
-        return Err(input_err(name, format!("depth map is empty ({w}×{h})")));
+        return Err(Error::input(name, format!("depth map is empty ({w}×{h})")));
     }
     if t.data.len() != h * w {
-        return Err(input_err(
+        return Err(Error::input(
             name,
             format!("shape {:?} needs {} values, holds {}", t.shape, h * w, t.data.len()),
         ));
@@ -611,7 +604,7 @@ pub fn hybrid_prior(
     let (h, w) = check_map("d_mono", d_mono)?;
     let hs = check_map("d_smpl", d_smpl)?;
     if (h, w) != hs {
-        return Err(input_err(
+        return Err(Error::input(
             "d_mono/d_smpl",
             format!(
                 "mono depth is {w}×{h} but SMPL depth is {}×{} (resize the mono map with resize_bilinear_map first)",
@@ -620,7 +613,7 @@ pub fn hybrid_prior(
         ));
     }
     if !(focal.is_finite() && focal > 0.0) {
-        return Err(input_err(
+        return Err(Error::input(
             "focal",
             format!("SMPL focal must be finite and > 0, got {focal}"),
         ));
@@ -746,7 +739,7 @@ pub fn crop_priors(
 ) -> Result<(HostTensor, HostTensor)> {
     let (h0, w0) = check_map("aligned", aligned)?;
     if check_map("d_smpl", d_smpl)? != (h0, w0) {
-        return Err(input_err(
+        return Err(Error::input(
             "d_smpl",
             format!(
                 "shape {:?} differs from the aligned map {:?}",
@@ -756,7 +749,7 @@ pub fn crop_priors(
     }
     let [x0, y0, x1, y1] = box_orig;
     if x0 >= x1 || y0 >= y1 || x1 > w0 || y1 > h0 || w == 0 || h == 0 || !(focal.is_finite() && focal > 0.0) {
-        return Err(input_err(
+        return Err(Error::input(
             "crop box",
             format!("box [{x0}, {y0}, {x1}, {y1}) in a {w0}×{h0} frame, target {w}×{h}, focal {focal}: empty, outside or invalid"),
         ));
@@ -780,7 +773,10 @@ pub fn crop_priors(
 pub fn resize_bilinear_map(d: &HostTensor, (h, w): (usize, usize)) -> Result<HostTensor> {
     let (ih, iw) = check_map("depth map", d)?;
     if h == 0 || w == 0 {
-        return Err(input_err("depth map", format!("cannot resize to an empty {w}×{h} map")));
+        return Err(Error::input(
+            "depth map",
+            format!("cannot resize to an empty {w}×{h} map"),
+        ));
     }
     let out = cv_resize(&d.data, (ih, iw, 1), (h, w), crate::cv_resize::CvInterp::Linear)?;
     Ok(HostTensor::new(&[h, w], out)?)
@@ -792,18 +788,18 @@ pub fn resize_bilinear_map(d: &HostTensor, (h, w): (usize, usize)) -> Result<Hos
 /// the RGB. Returns `[h, w, C]` of the crop. Errors: not a non-empty 3-D map, or an empty crop.
 pub fn resize_points_to_network(pts: &HostTensor, size: usize) -> Result<HostTensor> {
     if pts.shape.len() != 3 || pts.shape.contains(&0) || pts.data.len() != pts.shape.iter().product::<usize>() {
-        return Err(input_err(
+        return Err(Error::input(
             "point map",
             format!("expected a non-empty [H, W, C] point map, got shape {:?}", pts.shape),
         ));
     }
     if size == 0 {
-        return Err(input_err("point map", "network image size is 0"));
+        return Err(Error::input("point map", "network image size is 0"));
     }
     let (h, w, c) = (pts.shape[0], pts.shape[1], pts.shape[2]);
     let ((rw, rh), (l, t, r, b)) = target_size(w, h, size);
     if rw == 0 || rh == 0 || r <= l || b <= t {
-        return Err(input_err(
+        return Err(Error::input(
             "point map",
             format!("{w}×{h} resizes to {rw}×{rh} with an empty crop for size {size}"),
         ));

@@ -10,8 +10,8 @@
 //! estimated from the current edge's prediction (upstream reads a stale `i_j`, naver/dust3r#164).
 
 use super::geometry::{pnp_ransac, umeyama, weiszfeld_focal, Pinhole, Sim3};
-use super::{input, AlignOptions, Store};
-use crate::error::Result;
+use super::{AlignOptions, Store};
+use crate::error::{Error, Result};
 
 pub(crate) struct Init {
     /// World points per frame (world = camera i of the seed edge, MST scale).
@@ -79,7 +79,7 @@ pub(crate) fn mst_init(store: &Store, opts: &AlignOptions) -> Result<Init> {
         }
     }
     if tree.len() + 1 != n {
-        return Err(input(
+        return Err(Error::input(
             "pairs",
             format!(
                 "the pair graph is not connected ({} of {} frames reachable)",
@@ -113,7 +113,7 @@ pub(crate) fn mst_init(store: &Store, opts: &AlignOptions) -> Result<Init> {
             todo.push_front((score, i, j, e));
             stalls += 1;
             if stalls > todo.len() + 1 {
-                return Err(input("pairs", "MST walk stalled (disconnected tree)".into()));
+                return Err(Error::input("pairs", "MST walk stalled (disconnected tree)"));
             }
             continue;
         }
@@ -128,7 +128,7 @@ pub(crate) fn mst_init(store: &Store, opts: &AlignOptions) -> Result<Init> {
         };
         let dst = pts3d[known].as_ref().expect("known frame has points");
         let sim = register(store, known_view, dst)
-            .ok_or_else(|| input("pairs", format!("degenerate prediction for pair ({i}, {j})")))?;
+            .ok_or_else(|| Error::input("pairs", format!("degenerate prediction for pair ({i}, {j})")))?;
         let ov = &store.views[other_view];
         pts3d[other] = Some(
             (0..h * w)

@@ -263,7 +263,7 @@ impl PointStore {
         match s {
             "f16" => Ok(PointStore::F16),
             "f32" => Ok(PointStore::F32),
-            _ => Err(input("--align-store", format!("`{s}`: expected f16 or f32"))),
+            _ => Err(Error::input("--align-store", format!("`{s}`: expected f16 or f32"))),
         }
     }
     /// Bytes one pixel of one view takes in the store (points and confidence).
@@ -386,18 +386,18 @@ impl Aligner {
     /// An aligner for `n_frames` frames of `h × w`; fails on fewer than 2 frames or an invalid option.
     pub fn new(n_frames: usize, h: usize, w: usize, opts: AlignOptions) -> Result<Self> {
         if n_frames < 2 {
-            return Err(input(
+            return Err(Error::input(
                 "frames",
                 format!("global alignment needs at least 2 frames, got {n_frames}"),
             ));
         }
         if h == 0 || w == 0 {
-            return Err(input("frames", format!("empty frame size {w}×{h}")));
+            return Err(Error::input("frames", format!("empty frame size {w}×{h}")));
         }
         if !(opts.lr > 0.0) || !(opts.lr_min >= 0.0) || !(opts.base_scale > 0.0) {
-            return Err(input(
+            return Err(Error::input(
                 "align options",
-                "lr and base_scale must be > 0, lr_min ≥ 0".into(),
+                "lr and base_scale must be > 0, lr_min ≥ 0",
             ));
         }
         Ok(Aligner {
@@ -420,13 +420,13 @@ impl Aligner {
         let s = &mut self.store;
         let name = format!("pair ({}, {})", p.i, p.j);
         if p.i >= s.n_frames || p.j >= s.n_frames || p.i == p.j {
-            return Err(input(
+            return Err(Error::input(
                 &name,
                 format!("frame indices must be distinct and < {}", s.n_frames),
             ));
         }
         if p.h != s.h || p.w != s.w {
-            return Err(input(
+            return Err(Error::input(
                 &name,
                 format!("size {}×{} differs from the aligner's {}×{}", p.w, p.h, s.w, s.h),
             ));
@@ -439,16 +439,19 @@ impl Aligner {
             ("conf_j", p.conf_j.len()),
         ] {
             if len != hw {
-                return Err(input(&name, format!("{what} has {len} entries, expected h·w = {hw}")));
+                return Err(Error::input(
+                    &name,
+                    format!("{what} has {len} entries, expected h·w = {hw}"),
+                ));
             }
         }
         let finite = p.pts_i.iter().chain(&p.pts_j).all(|q| q.iter().all(|v| v.is_finite()))
             && p.conf_i.iter().chain(&p.conf_j).all(|c| c.is_finite() && *c > 0.0);
         if !finite {
-            return Err(input(&name, "non-finite points or non-positive confidence".into()));
+            return Err(Error::input(&name, "non-finite points or non-positive confidence"));
         }
         if !self.seen.insert((p.i, p.j)) {
-            return Err(input(&name, "this directed pair was added twice".into()));
+            return Err(Error::input(&name, "this directed pair was added twice"));
         }
         let mean = |c: &[f32]| c.iter().map(|&v| v as f64).sum::<f64>() / c.len() as f64;
         s.score.push(mean(&p.conf_i) * mean(&p.conf_j));
@@ -477,7 +480,7 @@ impl Aligner {
     pub fn run_with_progress(self, progress: &mut dyn FnMut(usize, f64)) -> Result<Alignment> {
         let s = &self.store;
         if s.edges.is_empty() {
-            return Err(input("pairs", "no pair predictions were given".into()));
+            return Err(Error::input("pairs", "no pair predictions were given"));
         }
         let mut covered = vec![false; s.n_frames];
         for &(i, j) in &s.edges {
@@ -485,7 +488,7 @@ impl Aligner {
             covered[j] = true;
         }
         if let Some(n) = covered.iter().position(|c| !c) {
-            return Err(input("pairs", format!("frame {n} is in no pair")));
+            return Err(Error::input("pairs", format!("frame {n} is in no pair")));
         }
         let t0 = std::time::Instant::now();
         let init = init::mst_init(s, &self.opts)?;
@@ -502,19 +505,12 @@ impl Aligner {
 pub fn global_align(preds: &[PairPrediction], n_frames: usize, opts: &AlignOptions) -> Result<Alignment> {
     let first = preds
         .first()
-        .ok_or_else(|| input("pairs", "no pair predictions were given".into()))?;
+        .ok_or_else(|| Error::input("pairs", "no pair predictions were given"))?;
     let mut a = Aligner::new(n_frames, first.h, first.w, opts.clone())?;
     for p in preds {
         a.add_pair(p)?;
     }
     a.run()
-}
-
-pub(crate) fn input(name: &str, msg: String) -> Error {
-    Error::Input {
-        name: name.to_string(),
-        msg,
-    }
 }
 
 pub(crate) fn signed_log1p(x: f64) -> f64 {

@@ -3,8 +3,8 @@
 
 use super::geometry::{mat_mul, mat_vec, quat_grad, quat_to_rot, rot_to_quat, transpose, Mat3, Sim3};
 use super::init::{register, Init};
-use super::{input, signed_expm1, signed_log1p, AlignOptions, Alignment, Lanes, Store, View, ViewData};
-use crate::error::Result;
+use super::{signed_expm1, signed_log1p, AlignOptions, Alignment, Lanes, Store, View, ViewData};
+use crate::error::{Error, Result};
 
 const BETA1: f64 = 0.9;
 const BETA2: f64 = 0.9;
@@ -72,7 +72,7 @@ pub(crate) fn init_params(store: &Store, opts: &AlignOptions, init: &Init) -> Re
     let mut lam = Vec::with_capacity(e);
     for (k, &(i, j)) in store.edges.iter().enumerate() {
         let sim = register(store, 2 * k, &init.pts3d[i])
-            .ok_or_else(|| input("pairs", format!("degenerate prediction for pair ({i}, {j})")))?;
+            .ok_or_else(|| Error::input("pairs", format!("degenerate prediction for pair ({i}, {j})")))?;
         // A registration that is not a proper similarity (a degenerate, e.g. untrained, prediction)
         // starts from the identity instead of poisoning the parameters with NaN.
         let proper = sim.s.is_finite()
@@ -977,7 +977,7 @@ pub(crate) fn optimize(
             init_loss = loss;
         }
         if !loss.is_finite() {
-            return Err(input(
+            return Err(Error::input(
                 "alignment",
                 format!("the loss became non-finite at iteration {it}"),
             ));
