@@ -14,9 +14,6 @@ const DIRS: [&str; 8] = [
 ];
 /// The file types that carry references.
 const EXTS: [&str; 5] = ["rs", "wgsl", "py", "md", "sh"];
-/// The migration script holds the table from the old names to the new references, so it is the one
-/// file allowed to spell the old names.
-const MIGRATION_SCRIPT: &str = "tools/rewrite_doc_refs.py";
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -240,24 +237,22 @@ fn every_section_reference_resolves() {
         }
 
         // A document name without its folder: an old name, or a reference this test cannot check.
-        if file != MIGRATION_SCRIPT {
-            for old in &bare_names {
-                let mut j = 0;
-                while let Some(k) = text[j..].find(old.as_str()) {
-                    let pos = j + k;
-                    j = pos + old.len();
-                    let before = text[..pos].chars().next_back();
-                    if before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-                        continue; // part of a longer name
-                    }
-                    if text[..pos].ends_with(prefix) {
-                        continue;
-                    }
-                    failures.push(format!(
-                        "{file}:{}: `{old}` without `docs/`; cite docs/<file>.md {SECTION}<n> (tools/rewrite_doc_refs.py maps the old references)",
-                        line_of(&text, pos)
-                    ));
+        for old in &bare_names {
+            let mut j = 0;
+            while let Some(k) = text[j..].find(old.as_str()) {
+                let pos = j + k;
+                j = pos + old.len();
+                let before = text[..pos].chars().next_back();
+                if before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+                    continue; // part of a longer name
                 }
+                if text[..pos].ends_with(prefix) {
+                    continue;
+                }
+                failures.push(format!(
+                    "{file}:{}: `{old}` without `docs/`; cite docs/<file>.md {SECTION}<n>",
+                    line_of(&text, pos)
+                ));
             }
         }
     }
