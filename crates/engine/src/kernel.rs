@@ -384,6 +384,23 @@ pub struct EntryPoint {
     pub workgroup_size: [u32; 3],
 }
 
+impl EntryPoint {
+    /// Entry point `name` with its params layout, bindings and `@workgroup_size`.
+    pub const fn new(
+        name: &'static str,
+        params: ParamsLayout,
+        bindings: &'static [Binding],
+        workgroup_size: [u32; 3],
+    ) -> EntryPoint {
+        EntryPoint {
+            name,
+            params,
+            bindings,
+            workgroup_size,
+        }
+    }
+}
+
 /// A WGSL `const` whose value the Rust side relies on (dispatch sizes, tile shapes).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WgslConst {

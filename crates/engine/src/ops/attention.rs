@@ -79,53 +79,40 @@ kernel_params! {
     }
 }
 
+/// Bindings shared by entry points of `attention` (params first).
+const ATTENTION_BINDINGS: [Binding; 7] = [
+    Binding::PARAMS,
+    Binding::read(1),
+    Binding::read(2),
+    Binding::read(3),
+    Binding::read(4),
+    Binding::read(5),
+    Binding::read_write(6),
+];
+
 /// `shaders/attention.wgsl`.
 pub static ATTENTION: KernelFamily = KernelFamily {
     name: "attention",
     source: crate::wgsl_source!("common", "attention"),
     entries: &[
-        EntryPoint {
-            name: "attention_lavapipe",
-            params: AttentionParams::LAYOUT,
-            bindings: &[
-                Binding::PARAMS,
-                Binding::read(1),
-                Binding::read(2),
-                Binding::read(3),
-                Binding::read(4),
-                Binding::read(5),
-                Binding::read_write(6),
-            ],
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "attention_lavapipe_loop",
-            params: AttentionParams::LAYOUT,
-            bindings: &[
-                Binding::PARAMS,
-                Binding::read(1),
-                Binding::read(2),
-                Binding::read(3),
-                Binding::read(4),
-                Binding::read(5),
-                Binding::read_write(6),
-            ],
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "attention_gpu",
-            params: AttentionParams::LAYOUT,
-            bindings: &[
-                Binding::PARAMS,
-                Binding::read(1),
-                Binding::read(2),
-                Binding::read(3),
-                Binding::read(4),
-                Binding::read(5),
-                Binding::read_write(6),
-            ],
-            workgroup_size: [64, 1, 1],
-        },
+        EntryPoint::new(
+            "attention_lavapipe",
+            AttentionParams::LAYOUT,
+            &ATTENTION_BINDINGS,
+            [8, 1, 1],
+        ),
+        EntryPoint::new(
+            "attention_lavapipe_loop",
+            AttentionParams::LAYOUT,
+            &ATTENTION_BINDINGS,
+            [8, 1, 1],
+        ),
+        EntryPoint::new(
+            "attention_gpu",
+            AttentionParams::LAYOUT,
+            &ATTENTION_BINDINGS,
+            [64, 1, 1],
+        ),
     ],
     constants: &[
         WgslConst { name: "CQ", value: 96 },

@@ -120,24 +120,14 @@ pub static CONV2D: KernelFamily = KernelFamily {
     name: "conv2d",
     source: crate::wgsl_source!("common", "weights", "conv2d"),
     entries: &[
-        EntryPoint {
-            name: "conv2d_lavapipe",
-            params: ConvParams::LAYOUT,
-            bindings: &LAVAPIPE_BINDINGS,
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "conv2d_lavapipe_wide",
-            params: ConvParams::LAYOUT,
-            bindings: &LAVAPIPE_BINDINGS,
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "conv2d_gpu",
-            params: ConvParams::LAYOUT,
-            bindings: &GPU_BINDINGS,
-            workgroup_size: [16, 16, 1],
-        },
+        EntryPoint::new("conv2d_lavapipe", ConvParams::LAYOUT, &LAVAPIPE_BINDINGS, [8, 1, 1]),
+        EntryPoint::new(
+            "conv2d_lavapipe_wide",
+            ConvParams::LAYOUT,
+            &LAVAPIPE_BINDINGS,
+            [8, 1, 1],
+        ),
+        EntryPoint::new("conv2d_gpu", ConvParams::LAYOUT, &GPU_BINDINGS, [16, 16, 1]),
     ],
     constants: &[
         WgslConst {
@@ -154,24 +144,24 @@ pub static CONV_TRANSPOSE2D: KernelFamily = KernelFamily {
     name: "conv_transpose2d",
     source: crate::wgsl_source!("common", "weights", "conv_transpose2d"),
     entries: &[
-        EntryPoint {
-            name: "conv_transpose2d_lavapipe",
-            params: ConvTransposeParams::LAYOUT,
-            bindings: &LAVAPIPE_BINDINGS,
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "conv_transpose2d_lavapipe_wide",
-            params: ConvTransposeParams::LAYOUT,
-            bindings: &LAVAPIPE_BINDINGS,
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "conv_transpose2d_gpu",
-            params: ConvTransposeParams::LAYOUT,
-            bindings: &GPU_BINDINGS,
-            workgroup_size: [16, 16, 1],
-        },
+        EntryPoint::new(
+            "conv_transpose2d_lavapipe",
+            ConvTransposeParams::LAYOUT,
+            &LAVAPIPE_BINDINGS,
+            [8, 1, 1],
+        ),
+        EntryPoint::new(
+            "conv_transpose2d_lavapipe_wide",
+            ConvTransposeParams::LAYOUT,
+            &LAVAPIPE_BINDINGS,
+            [8, 1, 1],
+        ),
+        EntryPoint::new(
+            "conv_transpose2d_gpu",
+            ConvTransposeParams::LAYOUT,
+            &GPU_BINDINGS,
+            [16, 16, 1],
+        ),
     ],
     constants: &[
         WgslConst {

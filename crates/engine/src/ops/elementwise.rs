@@ -43,23 +43,23 @@ pub static ELEMENTWISE: KernelFamily = KernelFamily {
     name: "elementwise",
     source: crate::wgsl_source!("common", "elementwise"),
     entries: &[
-        EntryPoint {
-            name: "unary",
-            params: ElementwiseParams::LAYOUT,
-            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
-            workgroup_size: [256, 1, 1],
-        },
-        EntryPoint {
-            name: "binary",
-            params: ElementwiseParams::LAYOUT,
-            bindings: &[
+        EntryPoint::new(
+            "unary",
+            ElementwiseParams::LAYOUT,
+            &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
+            [256, 1, 1],
+        ),
+        EntryPoint::new(
+            "binary",
+            ElementwiseParams::LAYOUT,
+            &[
                 Binding::PARAMS,
                 Binding::read(1),
                 Binding::read(2),
                 Binding::read_write(4),
             ],
-            workgroup_size: [256, 1, 1],
-        },
+            [256, 1, 1],
+        ),
     ],
     constants: &[WgslConst { name: "WG", value: 256 }],
 };

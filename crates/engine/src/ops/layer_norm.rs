@@ -38,35 +38,32 @@ kernel_params! {
     }
 }
 
+/// Bindings shared by entry points of `layer_norm` (params first).
+const LAYER_NORM_BINDINGS: [Binding; 5] = [
+    Binding::PARAMS,
+    Binding::read(1),
+    Binding::read(2),
+    Binding::read(3),
+    Binding::read_write(4),
+];
+
 /// `shaders/layer_norm.wgsl`.
 pub static LAYER_NORM: KernelFamily = KernelFamily {
     name: "layer_norm",
     source: crate::wgsl_source!("common", "layer_norm"),
     entries: &[
-        EntryPoint {
-            name: "layer_norm_lavapipe",
-            params: LayerNormParams::LAYOUT,
-            bindings: &[
-                Binding::PARAMS,
-                Binding::read(1),
-                Binding::read(2),
-                Binding::read(3),
-                Binding::read_write(4),
-            ],
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "layer_norm_gpu",
-            params: LayerNormParams::LAYOUT,
-            bindings: &[
-                Binding::PARAMS,
-                Binding::read(1),
-                Binding::read(2),
-                Binding::read(3),
-                Binding::read_write(4),
-            ],
-            workgroup_size: [64, 1, 1],
-        },
+        EntryPoint::new(
+            "layer_norm_lavapipe",
+            LayerNormParams::LAYOUT,
+            &LAYER_NORM_BINDINGS,
+            [8, 1, 1],
+        ),
+        EntryPoint::new(
+            "layer_norm_gpu",
+            LayerNormParams::LAYOUT,
+            &LAYER_NORM_BINDINGS,
+            [64, 1, 1],
+        ),
     ],
     constants: &[WgslConst {
         name: "CPU_WG",

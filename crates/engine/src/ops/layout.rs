@@ -72,52 +72,40 @@ kernel_params! {
     }
 }
 
+/// Bindings shared by entry points of `layout` (params first).
+const LAYOUT_BINDINGS: [Binding; 3] = [Binding::PARAMS, Binding::read(1), Binding::read_write(4)];
+
 /// `shaders/layout.wgsl`.
 pub static LAYOUT: KernelFamily = KernelFamily {
     name: "layout",
     source: crate::wgsl_source!("common", "layout"),
     entries: &[
-        EntryPoint {
-            name: "pixel_shuffle",
-            params: LayoutParams::LAYOUT,
-            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
-            workgroup_size: [256, 1, 1],
-        },
-        EntryPoint {
-            name: "concat_channels",
-            params: LayoutParams::LAYOUT,
-            bindings: &[
+        EntryPoint::new("pixel_shuffle", LayoutParams::LAYOUT, &LAYOUT_BINDINGS, [256, 1, 1]),
+        EntryPoint::new(
+            "concat_channels",
+            LayoutParams::LAYOUT,
+            &[
                 Binding::PARAMS,
                 Binding::read(1),
                 Binding::read(2),
                 Binding::read_write(4),
             ],
-            workgroup_size: [256, 1, 1],
-        },
-        EntryPoint {
-            name: "slice_channels",
-            params: LayoutParams::LAYOUT,
-            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
-            workgroup_size: [256, 1, 1],
-        },
-        EntryPoint {
-            name: "crop2d",
-            params: LayoutParams::LAYOUT,
-            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
-            workgroup_size: [256, 1, 1],
-        },
-        EntryPoint {
-            name: "paste2d",
-            params: LayoutParams::LAYOUT,
-            bindings: &[
+            [256, 1, 1],
+        ),
+        EntryPoint::new("slice_channels", LayoutParams::LAYOUT, &LAYOUT_BINDINGS, [256, 1, 1]),
+        EntryPoint::new("crop2d", LayoutParams::LAYOUT, &LAYOUT_BINDINGS, [256, 1, 1]),
+        EntryPoint::new(
+            "paste2d",
+            LayoutParams::LAYOUT,
+            &[
                 Binding::PARAMS,
                 Binding::read(1),
                 Binding::read(2),
                 Binding::read(3),
                 Binding::read_write(4),
             ],
-            workgroup_size: [256, 1, 1],
-        },
+            [256, 1, 1],
+        ),
     ],
     constants: &[WgslConst { name: "WG", value: 256 }],
 };

@@ -67,10 +67,10 @@ pub static MATMUL: KernelFamily = KernelFamily {
 pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
     name: "matmul_lavapipe",
     source: crate::wgsl_source!("common", "weights", "matmul", "matmul_lavapipe"),
-    entries: &[EntryPoint {
-        name: "matmul_lavapipe",
-        params: MatmulParams::LAYOUT,
-        bindings: &[
+    entries: &[EntryPoint::new(
+        "matmul_lavapipe",
+        MatmulParams::LAYOUT,
+        &[
             Binding::PARAMS,
             Binding::read(1),
             Binding::read(2),
@@ -81,8 +81,8 @@ pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
             Binding::read(7),
             Binding::read(8),
         ],
-        workgroup_size: [8, 1, 1],
-    }],
+        [8, 1, 1],
+    )],
     constants: &[
         WgslConst {
             name: "CPU_ROWS",

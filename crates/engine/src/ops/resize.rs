@@ -59,12 +59,12 @@ kernel_params! {
 pub static RESIZE: KernelFamily = KernelFamily {
     name: "resize",
     source: crate::wgsl_source!("common", "resize"),
-    entries: &[EntryPoint {
-        name: "resize",
-        params: ResizeParams::LAYOUT,
-        bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(2)],
-        workgroup_size: [64, 1, 1],
-    }],
+    entries: &[EntryPoint::new(
+        "resize",
+        ResizeParams::LAYOUT,
+        &[Binding::PARAMS, Binding::read(1), Binding::read_write(2)],
+        [64, 1, 1],
+    )],
     constants: &[WgslConst { name: "WG", value: 64 }],
 };
 

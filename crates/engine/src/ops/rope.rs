@@ -42,17 +42,17 @@ kernel_params! {
 pub static ROPE: KernelFamily = KernelFamily {
     name: "rope",
     source: crate::wgsl_source!("common", "rope"),
-    entries: &[EntryPoint {
-        name: "rope2d",
-        params: RopeParams::LAYOUT,
-        bindings: &[
+    entries: &[EntryPoint::new(
+        "rope2d",
+        RopeParams::LAYOUT,
+        &[
             Binding::PARAMS,
             Binding::read(1),
             Binding::read(2),
             Binding::read_write(3),
         ],
-        workgroup_size: [64, 1, 1],
-    }],
+        [64, 1, 1],
+    )],
     constants: &[WgslConst { name: "WG", value: 64 }],
 };
 

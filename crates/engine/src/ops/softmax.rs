@@ -28,23 +28,16 @@ kernel_params! {
     }
 }
 
+/// Bindings shared by entry points of `softmax` (params first).
+const SOFTMAX_BINDINGS: [Binding; 3] = [Binding::PARAMS, Binding::read(1), Binding::read_write(2)];
+
 /// `shaders/softmax.wgsl`.
 pub static SOFTMAX: KernelFamily = KernelFamily {
     name: "softmax",
     source: crate::wgsl_source!("common", "softmax"),
     entries: &[
-        EntryPoint {
-            name: "softmax_lavapipe",
-            params: SoftmaxParams::LAYOUT,
-            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(2)],
-            workgroup_size: [8, 1, 1],
-        },
-        EntryPoint {
-            name: "softmax_gpu",
-            params: SoftmaxParams::LAYOUT,
-            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(2)],
-            workgroup_size: [64, 1, 1],
-        },
+        EntryPoint::new("softmax_lavapipe", SoftmaxParams::LAYOUT, &SOFTMAX_BINDINGS, [8, 1, 1]),
+        EntryPoint::new("softmax_gpu", SoftmaxParams::LAYOUT, &SOFTMAX_BINDINGS, [64, 1, 1]),
     ],
     constants: &[WgslConst {
         name: "CPU_WG",

@@ -43,24 +43,24 @@ pub static MODEL_ELEMENTWISE: KernelFamily = KernelFamily {
     name: "model_elementwise",
     source: huprior3r_engine::wgsl_source!("common", "model_elementwise"),
     entries: &[
-        EntryPoint {
-            name: "gated_fusion",
-            params: ModelElementwiseParams::LAYOUT,
-            bindings: &[
+        EntryPoint::new(
+            "gated_fusion",
+            ModelElementwiseParams::LAYOUT,
+            &[
                 Binding::PARAMS,
                 Binding::read(1),
                 Binding::read(2),
                 Binding::read(3),
                 Binding::read_write(4),
             ],
-            workgroup_size: [256, 1, 1],
-        },
-        EntryPoint {
-            name: "dust3r_post",
-            params: ModelElementwiseParams::LAYOUT,
-            bindings: &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
-            workgroup_size: [256, 1, 1],
-        },
+            [256, 1, 1],
+        ),
+        EntryPoint::new(
+            "dust3r_post",
+            ModelElementwiseParams::LAYOUT,
+            &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
+            [256, 1, 1],
+        ),
     ],
     constants: &[WgslConst { name: "WG", value: 256 }],
 };
