@@ -109,12 +109,8 @@ pub struct OpFamily {
     pub cases: fn(Mode) -> Vec<OpCase>,
 }
 
-/// Every case of the engine's families (`ops::FAMILIES`); see [`all_in`] for other tables.
-pub fn all(mode: Mode) -> Vec<OpCase> {
-    all_in(crate::ops::FAMILIES, mode)
-}
-
-/// Every case of every family of `families`.
+/// Every case of every family of `families` (the engine's `ops::FAMILIES`, or
+/// `huprior3r_model::kernels::all_families()` for engine and model together).
 pub fn all_in<'a>(families: impl IntoIterator<Item = &'a OpFamily>, mode: Mode) -> Vec<OpCase> {
     families.into_iter().flat_map(|f| (f.cases)(mode)).collect()
 }
