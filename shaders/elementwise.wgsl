@@ -1,13 +1,11 @@
 // elementwise.wgsl — per-element ops over flat f32 tensors.
 //
 // Bindings (group 0), the same for every entry point; an entry point ignores the inputs it lacks
-// (the op binds input 0 there; in2 is unused here, kept so the block matches
-// model_elementwise.wgsl):
+// (the op binds input 0 there):
 //   0 params  uniform Params
 //   1 in0     array<f32>  first input
 //   2 in1     array<f32>  second input
-//   3 in2     array<f32>  third input
-//   4 out     array<f32>
+//   3 out     array<f32>
 // Entry points:
 //   unary          out = f(in0), f by override UNARY_OP (0 GELU exact erf, 1 sigmoid, 2 ReLU, 3 copy)
 //   binary         out = in0 op in1, op by BINARY_OP (0 add, 1 mul); in1 has len_b elements and is
@@ -20,18 +18,17 @@ struct Params {
     n: u32,
     off0: u32,   // first input
     off1: u32,   // second input (binary b)
-    off2: u32,   // third input (unused)
     off_out: u32,
     len_b: u32,  // binary: elements of b (== n, or the last dim when broadcasting)
     _pad0: u32,
     _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> in0: array<f32>;
 @group(0) @binding(2) var<storage, read> in1: array<f32>;
-@group(0) @binding(3) var<storage, read> in2: array<f32>;
-@group(0) @binding(4) var<storage, read_write> out: array<f32>;
+@group(0) @binding(3) var<storage, read_write> out: array<f32>;
 
 override UNARY_OP: u32 = 0u;
 override BINARY_OP: u32 = 0u;

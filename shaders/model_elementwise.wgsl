@@ -11,7 +11,6 @@
 //   gated_fusion   out = in0 + sigmoid(in1) ⊙ in2   (HuPrior3R's FFM)
 //   dust3r_post    in0 [P,4] = (x,y,z,c) → out [P,4] = (v/max(‖v‖,1e-8)·expm1(‖v‖), 1 + exp(c))
 // Element i of binding X is at X[off_X + i]; `n` counts the elements (post: pixels) of this launch.
-// Params is elementwise.wgsl's block (len_b unused), so both files share one launch layout.
 
 struct Params {
     n: u32,
@@ -19,9 +18,9 @@ struct Params {
     off1: u32,   // second input (gated g)
     off2: u32,   // third input (gated b)
     off_out: u32,
-    len_b: u32,  // unused here (elementwise.wgsl's binary broadcast length)
     _pad0: u32,
     _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;

@@ -23,10 +23,8 @@ kernel_params! {
         pub n: u32,
         /// First input.
         pub off0: u32,
-        /// Second input (binary b, gated g).
+        /// Second input (binary b).
         pub off1: u32,
-        /// Third input (gated b).
-        pub off2: u32,
         /// `off_out`.
         pub off_out: u32,
         /// Binary: elements of b (== n, or the last dim when broadcasting).
@@ -35,6 +33,8 @@ kernel_params! {
         pub _pad0: u32,
         /// Padding to 16 bytes.
         pub _pad1: u32,
+        /// Padding to 16 bytes.
+        pub _pad2: u32,
     }
 }
 
@@ -46,7 +46,7 @@ pub static ELEMENTWISE: KernelFamily = KernelFamily {
         EntryPoint::new(
             "unary",
             ElementwiseParams::LAYOUT,
-            &[Binding::PARAMS, Binding::read(1), Binding::read_write(4)],
+            &[Binding::PARAMS, Binding::read(1), Binding::read_write(3)],
             [256, 1, 1],
         ),
         EntryPoint::new(
@@ -56,7 +56,7 @@ pub static ELEMENTWISE: KernelFamily = KernelFamily {
                 Binding::PARAMS,
                 Binding::read(1),
                 Binding::read(2),
-                Binding::read_write(4),
+                Binding::read_write(3),
             ],
             [256, 1, 1],
         ),
@@ -245,7 +245,7 @@ impl Op for Elementwise {
         let (kernel, bindings, len_b) = match self {
             Elementwise::Unary(u) => (
                 Kernel::new(&ELEMENTWISE, "unary").with("UNARY_OP", *u as u32),
-                vec![Bind::Input(0), Bind::Input(0), Bind::Input(0), Bind::Output],
+                vec![Bind::Input(0), Bind::Input(0), Bind::Output],
                 0,
             ),
             Elementwise::Binary { op, len_b } => {
@@ -253,7 +253,7 @@ impl Op for Elementwise {
                 // length divides the chunk's start, so the modulo stays aligned.
                 (
                     Kernel::new(&ELEMENTWISE, "binary").with("BINARY_OP", *op as u32),
-                    vec![Bind::Input(0), Bind::Input(1), Bind::Input(0), Bind::Output],
+                    vec![Bind::Input(0), Bind::Input(1), Bind::Output],
                     if *len_b == ctx.inputs[0].numel() { n } else { *len_b },
                 )
             }
@@ -262,11 +262,11 @@ impl Op for Elementwise {
             n: u32_of(n),
             off0: off(0),
             off1: off(1),
-            off2: off(2),
             off_out: c.out_off,
             len_b: u32_of(len_b),
             _pad0: 0,
             _pad1: 0,
+            _pad2: 0,
         };
         vec![Launch::new(kernel, &params, bindings, grid_1d(n.div_ceil(WG)))]
     }

@@ -17,7 +17,7 @@ use huprior3r_engine::ops::elementwise::sigmoid_ref;
 use huprior3r_engine::{Error, Result};
 
 kernel_params! {
-    /// `Params` of `shaders/model_elementwise.wgsl` (the layout of `elementwise.wgsl`'s).
+    /// `Params` of `shaders/model_elementwise.wgsl`.
     pub struct ModelElementwiseParams {
         /// Elements (post-processing: pixels) of this launch.
         pub n: u32,
@@ -29,12 +29,12 @@ kernel_params! {
         pub off2: u32,
         /// Element offset of the output.
         pub off_out: u32,
-        /// Unused (the binary broadcast length of `elementwise.wgsl`).
-        pub len_b: u32,
         /// Padding to 16 bytes.
         pub _pad0: u32,
         /// Padding to 16 bytes.
         pub _pad1: u32,
+        /// Padding to 16 bytes.
+        pub _pad2: u32,
     }
 }
 
@@ -140,9 +140,9 @@ impl Op for ModelElementwise {
             off1: off(1),
             off2: off(2),
             off_out: c.out_off,
-            len_b: 0,
             _pad0: 0,
             _pad1: 0,
+            _pad2: 0,
         };
         vec![Launch::new(
             Kernel::new(&MODEL_ELEMENTWISE, entry),
