@@ -1,48 +1,16 @@
 // matmul.wgsl — out[M,N] = epilogue(A[M,K] · W[K,N] + bias[N]), the linear layers of the network.
+// Compiled with common.wgsl, weights.wgsl and matmul_common.wgsl prepended (Params, bias, res, out
+// and the epilogue are there).
 //
-// Bindings (group 0):
-//   0 params   uniform Params
+// Bindings (group 0), besides matmul_common.wgsl's 0, 3, 4, 5:
 //   1 a        array<f32>  A, row-major [M, K], element (m, k) at off_a + m*K + k
 //   2 w        W, row-major [K, N], with its vector views at 6 and 7: see weights.wgsl
-//   3 bias     array<f32>  [N]            (read only when flags & 1)
-//   4 res      array<f32>  residual [M,N] at off_r + m*N + n (read only when flags & 4)
-//   5 out      array<f32>  [M, N] at off_o + m*N + n
 //   6, 7       the weight buffer's vector views (weights.wgsl; W_VEC when N % 4 == 0)
-// Epilogue: v = acc (+ bias) ; v = gelu(v) if flags & 2 ; v += res if flags & 4.
-//   Linear+residual is also the ZeroConv add of Align3R/HuPrior3R (a per-token linear accumulated
-//   into an existing tensor).
-// Entry points: matmul_gpu (shared-memory tiles) here; the lavapipe tuning matmul_lavapipe is
-// shaders/matmul_lavapipe.wgsl, which is compiled with this file prepended.
+// Entry points: matmul_gpu (shared-memory tiles) here; the lavapipe tuning is
+// shaders/matmul_lavapipe.wgsl (storage buffers, any shape), compiled with this file prepended, and
+// shaders/matmul_texture.wgsl (A and W read through textures, K % 64 == 0 and N % 4 == 0).
 
-struct Params {
-    m: u32,
-    k: u32,
-    n: u32,
-    off_a: u32,
-    off_r: u32,
-    off_o: u32,
-    flags: u32,
-    _pad: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read> res: array<f32>;
-@group(0) @binding(5) var<storage, read_write> out: array<f32>;
-fn epilogue(row: u32, col: u32, acc: f32) {
-    var v = acc;
-    if ((p.flags & 1u) != 0u) {
-        v += bias[col];
-    }
-    if ((p.flags & 2u) != 0u) {
-        v = gelu_f32(v);
-    }
-    if ((p.flags & 4u) != 0u) {
-        v += res[p.off_r + row * p.n + col];
-    }
-    out[p.off_o + row * p.n + col] = v;
-}
 
 // ---- GPU tuning: 64×64 output tiles, 16×16 threads of 4×4 outputs, K in steps of 16 ----------
 const TM: u32 = 64u;

@@ -255,7 +255,7 @@ fn device_options(cli: &Cli) -> Result<DeviceOptions> {
             .filter(|t| !t.is_empty())
             .map(Tuning::parse)
             .transpose()?,
-        binding_limit: None,
+        ..DeviceOptions::default()
     })
 }
 

@@ -20,10 +20,30 @@ pub struct DeviceOptions {
     pub tuning: Option<Tuning>,
     /// Plan as if `max_storage_buffer_binding_size` were this small (tests of the split planner).
     pub binding_limit: Option<u64>,
+    /// Where measured kernel-variant choices are kept between runs (a directory; the file in it
+    /// is named after the device key, [`crate::tune::device_key`]). `None`: choices live only as
+    /// long as the device.
+    pub tuning_cache: Option<std::path::PathBuf>,
+    /// Measure kernel variants the first time a graph needs a choice the cache does not hold
+    /// (on by default in the CLI). Off: ops without a cached choice use their default variant.
+    pub autotune: bool,
 }
 
-/// A pipeline's cache key: the kernel variant and, per storage binding, whether it is read-only.
-pub(crate) type PipelineKey = (Kernel, Vec<bool>);
+/// How a binding at index ≥ 1 is bound: a storage buffer (read-only or the read-write output)
+/// or a sampled 2-D float texture.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum BindKind {
+    /// `var<storage, read>` (`true`) or `var<storage, read_write>` (`false`).
+    Storage {
+        /// Read-only.
+        read_only: bool,
+    },
+    /// `texture_2d<f32>`, read with `textureLoad`.
+    Texture,
+}
+
+/// A pipeline's cache key: the kernel variant and how each binding ≥ 1 is bound.
+pub(crate) type PipelineKey = (Kernel, Vec<BindKind>);
 
 /// A compiled pipeline and the layout its bind groups are created with.
 pub type Pipeline = (wgpu::ComputePipeline, wgpu::BindGroupLayout);
@@ -45,6 +65,10 @@ struct Inner {
     uncaptured: Arc<Mutex<Vec<String>>>,
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     pipelines: Mutex<HashMap<PipelineKey, Pipeline>>,
+    /// Measured kernel-variant choices (loaded from, and saved to, `tuning_cache`).
+    choices: Mutex<Arc<crate::tune::Choices>>,
+    tuning_cache: Option<std::path::PathBuf>,
+    autotune: bool,
 }
 
 /// An open GPU device. Cheap to clone (shared handle).
@@ -139,6 +163,11 @@ impl Device {
         });
         let hw_binding = limits.max_storage_buffer_binding_size as u64;
         let binding_limit = opts.binding_limit.map_or(hw_binding, |b| b.min(hw_binding));
+        let key = crate::tune::device_key(&info, tuning);
+        let choices = match &opts.tuning_cache {
+            Some(dir) => crate::tune::Choices::load(dir, &key)?,
+            None => crate::tune::Choices::new(&key),
+        };
         Ok(Device {
             inner: Arc::new(Inner {
                 id: NEXT_DEVICE_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
@@ -153,6 +182,9 @@ impl Device {
                 uncaptured,
                 modules: Mutex::new(HashMap::new()),
                 pipelines: Mutex::new(HashMap::new()),
+                choices: Mutex::new(Arc::new(choices)),
+                tuning_cache: opts.tuning_cache.clone(),
+                autotune: opts.autotune,
             }),
         })
     }
@@ -205,6 +237,27 @@ impl Device {
     /// The largest buffer the device can create, in bytes.
     pub fn max_buffer_size(&self) -> u64 {
         self.inner.limits.max_buffer_size
+    }
+    /// The kernel-variant choices made so far (measured now or loaded from the cache).
+    pub fn choices(&self) -> Arc<crate::tune::Choices> {
+        self.inner.choices.lock().unwrap().clone()
+    }
+    /// Records measured choices and writes them to the tuning cache, if there is one (atomically:
+    /// a temporary file renamed over the old one).
+    pub fn set_choices(&self, c: crate::tune::Choices) -> Result<()> {
+        if let Some(dir) = &self.inner.tuning_cache {
+            c.save(dir)?;
+        }
+        *self.inner.choices.lock().unwrap() = Arc::new(c);
+        Ok(())
+    }
+    /// Whether graphs measure missing kernel-variant choices when they are compiled.
+    pub fn autotune(&self) -> bool {
+        self.inner.autotune
+    }
+    /// The largest 2-D texture side.
+    pub fn max_texture_dim(&self) -> u32 {
+        self.inner.limits.max_texture_dimension_2d
     }
     /// Whether timestamp queries are enabled (GPU-timed profiles).
     pub fn has_timestamps(&self) -> bool {
@@ -259,10 +312,10 @@ impl Device {
     }
 
     /// The compute pipeline of `kernel` for a bind group of the uniform params at binding 0 and
-    /// storage buffers at 1.. (`read_only` per binding), with its layout. Compiled once per device;
-    /// the flag says whether this call compiled it.
-    pub fn pipeline(&self, kernel: &Kernel, read_only: &[bool]) -> Result<(Pipeline, bool)> {
-        let key = (kernel.clone(), read_only.to_vec());
+    /// `kinds` at 1.., with its layout. Compiled once per device; the flag says whether this call
+    /// compiled it.
+    pub fn pipeline(&self, kernel: &Kernel, kinds: &[BindKind]) -> Result<(Pipeline, bool)> {
+        let key = (kernel.clone(), kinds.to_vec());
         if let Some(p) = self.inner.pipelines.lock().unwrap().get(&key) {
             return Ok((p.clone(), false));
         }
@@ -295,11 +348,23 @@ impl Device {
             count: None,
         };
         let mut entries = vec![buffer_entry(0, wgpu::BufferBindingType::Uniform)];
-        for (i, &ro) in read_only.iter().enumerate() {
-            entries.push(buffer_entry(
-                i as u32 + 1,
-                wgpu::BufferBindingType::Storage { read_only: ro },
-            ));
+        for (i, &kind) in kinds.iter().enumerate() {
+            let binding = i as u32 + 1;
+            entries.push(match kind {
+                BindKind::Storage { read_only } => {
+                    buffer_entry(binding, wgpu::BufferBindingType::Storage { read_only })
+                }
+                BindKind::Texture => wgpu::BindGroupLayoutEntry {
+                    binding,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+            });
         }
         let label = kernel.label();
         let made = self.scoped(&format!("creating pipeline `{label}`"), || {

@@ -132,6 +132,23 @@ pub enum Bind {
     Input(usize),
     /// The op's output, read-write.
     Output,
+    /// The op's input `input` read through a 2-D texture of vec4 texels (`textureLoad`):
+    /// `height` rows of `width` texels, 4·`width` elements per row, starting `offset` elements
+    /// into the input's window. A constant (a weight) must be viewed whole from offset 0; it is
+    /// uploaded to its texture once per device (rgba32float, or rgba16float for f16 storage). An
+    /// activation is copied into a scratch texture right before the launch (a buffer-to-texture
+    /// copy, so `4·width·4` bytes must be a multiple of 256 and the offset a whole texel). Why:
+    /// on lavapipe a texel fetch costs about a tenth of a storage-buffer load (docs/engine.md §10).
+    Texture {
+        /// Which input.
+        input: usize,
+        /// Element offset of the first texel inside the input's window.
+        offset: u32,
+        /// Texels per row.
+        width: u32,
+        /// Rows.
+        height: u32,
+    },
 }
 
 /// One compute dispatch.
@@ -166,6 +183,7 @@ impl Launch {
                 let ok = match (b.access, got) {
                     (Access::ReadWrite, Some(Bind::Output)) => true,
                     (Access::Read, Some(Bind::Input(_))) => true,
+                    (Access::Texture, Some(Bind::Texture { .. })) => true,
                     _ => false,
                 };
                 assert!(
@@ -200,6 +218,14 @@ pub struct LaunchCtx {
     pub output: TensorMeta,
     /// The rows this launch computes.
     pub chunk: Chunk,
+    /// The device's `max_texture_dimension_2d` ([`Bind::Texture`] views must fit it).
+    pub max_texture_dim: u32,
+    /// Which input of the op is a constant (a weight): only those may be bound as whole-tensor
+    /// textures without a per-launch copy.
+    pub constant_inputs: Vec<bool>,
+    /// The kernel variants chosen by measurement for this device ([`crate::tune`]), by
+    /// the op's tuning key; an op with no entry uses its default variant.
+    pub variants: std::sync::Arc<crate::tune::Choices>,
 }
 
 /// A graph node's operation: shapes are checked by its constructor; this is what planning,
@@ -227,6 +253,16 @@ pub trait Op: Debug + Send + Sync {
     }
     /// The dispatches that compute `ctx.chunk`.
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch>;
+    /// Whether this op has kernel variants worth measuring on this device, under which key
+    /// ([`crate::tune`]). `ctx` is the whole node's. An op forced to one variant returns `None`.
+    fn tunable(&self, _ctx: &LaunchCtx) -> Option<crate::tune::Tunable> {
+        None
+    }
+    /// A copy of this op that always launches variant `name` (one of its
+    /// [`Tunable::candidates`](crate::tune::Tunable::candidates)).
+    fn with_variant(&self, _name: &str) -> Option<std::sync::Arc<dyn Op>> {
+        None
+    }
     /// The CPU reference: plain Rust, f64 accumulation where it matters. Inputs are the values the
     /// GPU sees (f16 weights already rounded).
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor;
@@ -338,6 +374,8 @@ pub enum Access {
     Read,
     /// `var<storage, read_write>`: the output.
     ReadWrite,
+    /// `texture_2d<f32>`: an input read with `textureLoad` ([`Bind::Texture`]).
+    Texture,
 }
 
 /// One binding an entry point uses (group 0).
@@ -367,6 +405,13 @@ impl Binding {
         Binding {
             index,
             access: Access::ReadWrite,
+        }
+    }
+    /// A `texture_2d<f32>` input.
+    pub const fn texture(index: u32) -> Binding {
+        Binding {
+            index,
+            access: Access::Texture,
         }
     }
 }

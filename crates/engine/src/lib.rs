@@ -64,6 +64,7 @@ pub mod graph;
 pub mod kernel;
 pub mod ops;
 pub mod shaders;
+pub mod tune;
 
 pub use device::{Device, DeviceOptions, Tuning};
 pub use error::{Error, Result};

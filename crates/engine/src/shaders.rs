@@ -169,6 +169,21 @@ pub fn check_contract(family: &KernelFamily) -> std::result::Result<Coverage, Ve
                     Access::ReadWrite
                 }
                 naga::AddressSpace::Storage { .. } => Access::Read,
+                naga::AddressSpace::Handle
+                    if matches!(
+                        module.types[gv.ty].inner,
+                        naga::TypeInner::Image {
+                            dim: naga::ImageDimension::D2,
+                            arrayed: false,
+                            class: naga::ImageClass::Sampled {
+                                kind: naga::ScalarKind::Float,
+                                multi: false
+                            },
+                        }
+                    ) =>
+                {
+                    Access::Texture
+                }
                 _ => continue,
             };
             if rb.group != 0 {
@@ -328,8 +343,13 @@ pub fn check_modules(
     }
 }
 
-/// The `.wgsl` files of `shaders/` that no module of `modules` includes (an unincluded file
-/// would go untested). A module includes a file when the file's text is part of its source.
+/// Shader modules that no op launches (the roofline micro-kernels): outside the family tables,
+/// validated by the contract test and counted as included by [`unused_shader_files`].
+pub static NON_OP_MODULES: &[&KernelFamily] = &[&crate::roofline::ROOFLINE];
+
+/// The `.wgsl` files of `shaders/` that no module of `modules` (nor of [`NON_OP_MODULES`])
+/// includes (an unincluded file would go untested). A module includes a file when the file's
+/// text is part of its source.
 pub fn unused_shader_files(modules: &[&'static KernelFamily]) -> Vec<String> {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shaders");
     let mut out = Vec::new();
@@ -337,7 +357,11 @@ pub fn unused_shader_files(modules: &[&'static KernelFamily]) -> Vec<String> {
         let name = e.expect("shaders/ entry").file_name().into_string().unwrap_or_default();
         if name.ends_with(".wgsl") {
             let text = std::fs::read_to_string(dir.join(&name)).unwrap_or_default();
-            if !modules.iter().any(|m| m.source.contains(text.as_str())) {
+            if !modules
+                .iter()
+                .chain(NON_OP_MODULES)
+                .any(|m| m.source.contains(text.as_str()))
+            {
                 out.push(name);
             }
         }

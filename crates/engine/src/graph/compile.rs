@@ -6,32 +6,59 @@
 //! bind group once. What comes out is a flat list of [`CompiledLaunch`]es: the run phase looks
 //! nothing up.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
 use std::time::Instant;
 
 use super::exec::{
-    payload_offset, CompileTimes, CompiledLaunch, ExecOptions, Executable, InputSlot, NodeInfo, OutputSlot, GUARD_WORD,
+    payload_offset, CompileTimes, CompiledLaunch, ExecOptions, Executable, InputSlot, NodeInfo, OutputSlot,
+    TextureCopy, GUARD_WORD,
 };
 use super::plan::{BufferRole, Plan, PlanLimits, Window};
-use super::{Graph, Source};
-use crate::device::{Device, Pipeline, PipelineKey};
+use super::{Constant, Graph, Source};
+use crate::device::{BindKind, Device, Pipeline, PipelineKey};
 use crate::error::{Error, Result};
 use crate::kernel::{Bind, Kernel, LaunchCtx, TensorMeta};
+
+/// What one binding ≥ 1 of a pending launch sees.
+enum PendingBind {
+    /// A storage window, read-only or not.
+    Storage(Window, bool),
+    /// A constant's texture (uploaded once per device).
+    ConstTexture(Arc<Constant>, u32, u32),
+    /// Scratch texture `slot`, filled from `window` (starting `offset` bytes in) right before
+    /// the launch.
+    Scratch {
+        slot: usize,
+        window: Window,
+        offset: u64,
+        width: u32,
+        height: u32,
+    },
+}
+
+impl PendingBind {
+    fn kind(&self) -> BindKind {
+        match self {
+            PendingBind::Storage(_, read_only) => BindKind::Storage { read_only: *read_only },
+            _ => BindKind::Texture,
+        }
+    }
+}
 
 /// A launch before it has a pipeline and bind group.
 struct Pending {
     kernel: Kernel,
     params: Vec<u8>,
-    /// Per storage binding: the window it sees and whether it is read-only.
-    windows: Vec<(Window, bool)>,
+    binds: Vec<PendingBind>,
     workgroups: [u32; 3],
     node: usize,
 }
 
 impl Pending {
-    /// The pipeline cache key: kernel variant and per-binding read-only flags.
+    /// The pipeline cache key: kernel variant and how each binding is bound.
     fn key(&self) -> PipelineKey {
-        (self.kernel.clone(), self.windows.iter().map(|w| w.1).collect())
+        (self.kernel.clone(), self.binds.iter().map(PendingBind::kind).collect())
     }
 }
 
@@ -48,17 +75,25 @@ fn ms(t: Instant) -> f64 {
 impl Executable {
     /// Plans and compiles `g` for `device`.
     pub fn compile(device: &Device, g: &Graph, opts: &ExecOptions) -> Result<Executable> {
+        let tt = Instant::now();
+        if device.autotune() {
+            crate::tune::ensure(device, g)?;
+        }
+        let tune_ms = ms(tt);
+
         let t0 = Instant::now();
         let plan = plan(device, g, opts)?;
         let plan_ms = ms(t0);
 
+        let (pending, nodes) = collect_launches(device, g, &plan)?;
+
         let t1 = Instant::now();
         let guard = opts.guard_bytes;
-        let buffers = allocate(device, g, &plan, guard)?;
+        let buffers = allocate(device, g, &plan, guard, &storage_buffers(g, &plan, &pending))?;
+        let (scratch, scratch_views) = scratch_textures(device, &pending)?;
         device.wait()?;
         let upload_ms = ms(t1);
 
-        let (pending, nodes) = collect_launches(device, g, &plan)?;
         let (uniform, uoffsets) = pack_params(device, &pending);
 
         let t2 = Instant::now();
@@ -67,7 +102,15 @@ impl Executable {
 
         let t3 = Instant::now();
         let launches = bind(
-            device, &plan, guard, &buffers, &uniform, &pending, &uoffsets, &pipelines,
+            device,
+            &plan,
+            guard,
+            &buffers,
+            &scratch_views,
+            &uniform,
+            &pending,
+            &uoffsets,
+            &pipelines,
         )?;
         let bind_ms = ms(t3);
 
@@ -76,6 +119,7 @@ impl Executable {
             device: device.clone(),
             plan,
             buffers,
+            scratch,
             guard,
             launches,
             nodes,
@@ -83,6 +127,7 @@ impl Executable {
             outputs,
             opts: opts.clone(),
             compile_times: CompileTimes {
+                tune_ms,
                 plan_ms,
                 upload_ms,
                 pipeline_ms,
@@ -115,9 +160,36 @@ fn plan(device: &Device, g: &Graph, opts: &ExecOptions) -> Result<Plan> {
     Plan::new(g, &lim)
 }
 
+/// The planned buffers some launch binds as storage or that hold a graph output: a constant
+/// outside this set is only read through its texture and gets no buffer of its own.
+fn storage_buffers(g: &Graph, plan: &Plan, pending: &[Pending]) -> HashSet<usize> {
+    let mut used: HashSet<usize> = pending
+        .iter()
+        .flat_map(|p| p.binds.iter())
+        .filter_map(|b| match b {
+            PendingBind::Storage(w, _) => Some(w.buffer),
+            _ => None,
+        })
+        .collect();
+    used.extend(
+        g.outputs
+            .iter()
+            .filter_map(|(_, t)| plan.locations[t.0].map(|l| l.buffer)),
+    );
+    used
+}
+
 /// One device buffer per planned buffer: constants uploaded (or shared with earlier graphs),
-/// the rest allocated with `guard` bytes of [`GUARD_WORD`] on either side.
-fn allocate(device: &Device, g: &Graph, plan: &Plan, guard: u64) -> Result<Vec<wgpu::Buffer>> {
+/// the rest allocated with `guard` bytes of [`GUARD_WORD`] on either side. A constant no launch
+/// binds as storage (`storage` lacks it) gets a 16-byte placeholder, so its weights are not
+/// held twice.
+fn allocate(
+    device: &Device,
+    g: &Graph,
+    plan: &Plan,
+    guard: u64,
+    storage: &HashSet<usize>,
+) -> Result<Vec<wgpu::Buffer>> {
     let mut buffers: Vec<wgpu::Buffer> = Vec::with_capacity(plan.buffers.len());
     for (i, b) in plan.buffers.iter().enumerate() {
         if let BufferRole::Constant(t) = b.role {
@@ -126,7 +198,16 @@ fn allocate(device: &Device, g: &Graph, plan: &Plan, guard: u64) -> Result<Vec<w
                     "buffer {i} is planned as a constant but is not one"
                 )));
             };
-            buffers.push(c.upload(device)?);
+            if storage.contains(&i) {
+                buffers.push(c.upload(device)?);
+            } else {
+                buffers.push(device.wgpu().create_buffer(&wgpu::BufferDescriptor {
+                    label: Some(&format!("{} (texture only)", c.name)),
+                    size: 16,
+                    usage: wgpu::BufferUsages::STORAGE,
+                    mapped_at_creation: false,
+                }));
+            }
             continue;
         }
         let with_guard = guard > 0;
@@ -158,6 +239,7 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
     let mut nodes = Vec::new();
     let max_wg = device.limits().max_compute_workgroups_per_dimension;
     let max_storage = device.limits().max_storage_buffers_per_shader_stage as usize;
+    let variants = device.choices();
     for step in &plan.steps {
         let node = &g.nodes[step.node];
         let in_meta: Vec<TensorMeta> = node.inputs.iter().map(|&i| g.meta(i).clone()).collect();
@@ -171,6 +253,13 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
                 inputs: in_meta.clone(),
                 output: out_meta.clone(),
                 chunk: chunk.clone(),
+                max_texture_dim: device.max_texture_dim(),
+                constant_inputs: node
+                    .inputs
+                    .iter()
+                    .map(|&t| matches!(g.tensors[t.0].source, Source::Constant(_)))
+                    .collect(),
+                variants: variants.clone(),
             };
             for l in node.op.launches(&ctx) {
                 if l.workgroups.iter().any(|&w| w > max_wg) {
@@ -189,18 +278,24 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
                         l.bindings.len()
                     )));
                 }
-                let ws = l
-                    .bindings
-                    .iter()
-                    .map(|b| match b {
-                        Bind::Input(k) => (windows[*k], true),
-                        Bind::Output => (windows[in_meta.len()], false),
-                    })
-                    .collect();
+                let mut scratch_slot = 0;
+                let mut binds = Vec::with_capacity(l.bindings.len());
+                for b in &l.bindings {
+                    binds.push(match *b {
+                        Bind::Input(k) => PendingBind::Storage(windows[k], true),
+                        Bind::Output => PendingBind::Storage(windows[in_meta.len()], false),
+                        Bind::Texture {
+                            input,
+                            offset,
+                            width,
+                            height,
+                        } => texture_bind(g, node, input, windows[input], offset, width, height, &mut scratch_slot)?,
+                    });
+                }
                 pending.push(Pending {
                     kernel: l.kernel,
                     params: l.params,
-                    windows: ws,
+                    binds,
                     workgroups: l.workgroups,
                     node: node_idx,
                 });
@@ -216,6 +311,101 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
         });
     }
     Ok((pending, nodes))
+}
+
+/// Resolves a [`Bind::Texture`]: a constant's own texture (viewed whole), or the next scratch
+/// slot of the launch, filled from the input's window.
+#[allow(clippy::too_many_arguments)]
+fn texture_bind(
+    g: &Graph,
+    node: &super::Node,
+    input: usize,
+    window: Window,
+    offset: u32,
+    width: u32,
+    height: u32,
+    scratch_slot: &mut usize,
+) -> Result<PendingBind> {
+    let bad = |m: String| {
+        Error::Graph(format!(
+            "node `{}` ({}): texture view of input {input}: {m}",
+            node.name,
+            node.op.kind()
+        ))
+    };
+    if let Source::Constant(c) = &g.tensors[node.inputs[input].0].source {
+        if offset != 0 {
+            return Err(bad("a constant is viewed whole, from element 0".into()));
+        }
+        return Ok(PendingBind::ConstTexture(c.clone(), width, height));
+    }
+    let row_bytes = 16 * width as u64;
+    let bytes = 4 * offset as u64;
+    if !row_bytes.is_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64) || !bytes.is_multiple_of(16) {
+        return Err(bad(format!(
+            "rows of {row_bytes} bytes from byte {bytes}: a buffer-to-texture copy needs rows a multiple of {} bytes and a whole-texel offset",
+            wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+        )));
+    }
+    if bytes + row_bytes * height as u64 > window.size {
+        return Err(bad(format!(
+            "{width}×{height} texels from byte {bytes} overrun its {}-byte window",
+            window.size
+        )));
+    }
+    let slot = *scratch_slot;
+    *scratch_slot += 1;
+    Ok(PendingBind::Scratch {
+        slot,
+        window,
+        offset: bytes,
+        width,
+        height,
+    })
+}
+
+/// The scratch textures activations are copied into before the launches that read them as
+/// textures: slot `i` is as large as the largest view any launch puts in its `i`-th slot.
+fn scratch_textures(device: &Device, pending: &[Pending]) -> Result<(Vec<wgpu::Texture>, Vec<wgpu::TextureView>)> {
+    let mut sizes: Vec<(u32, u32)> = Vec::new();
+    for b in pending.iter().flat_map(|p| p.binds.iter()) {
+        if let PendingBind::Scratch {
+            slot, width, height, ..
+        } = *b
+        {
+            if sizes.len() <= slot {
+                sizes.resize(slot + 1, (1, 1));
+            }
+            sizes[slot] = (sizes[slot].0.max(width), sizes[slot].1.max(height));
+        }
+    }
+    device.scoped("scratch texture allocation", || {
+        let textures: Vec<wgpu::Texture> = sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &(width, height))| {
+                device.wgpu().create_texture(&wgpu::TextureDescriptor {
+                    label: Some(&format!("scratch texture {i}")),
+                    size: wgpu::Extent3d {
+                        width,
+                        height,
+                        depth_or_array_layers: 1,
+                    },
+                    mip_level_count: 1,
+                    sample_count: 1,
+                    dimension: wgpu::TextureDimension::D2,
+                    format: wgpu::TextureFormat::Rgba32Float,
+                    usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                    view_formats: &[],
+                })
+            })
+            .collect();
+        let views = textures
+            .iter()
+            .map(|t| t.create_view(&wgpu::TextureViewDescriptor::default()))
+            .collect();
+        (textures, views)
+    })
 }
 
 /// One uniform buffer holding every launch's params, each at a uniform-aligned offset.
@@ -257,23 +447,39 @@ fn get_pipelines(device: &Device, pending: &[Pending]) -> Result<(Pipelines, usi
     Ok((pipelines, new_pipelines))
 }
 
-/// Creates every launch's bind group: params at binding 0, its storage windows at 1...
+/// Creates every launch's bind group: params at binding 0, its storage windows and textures at
+/// 1..; a launch that reads an activation through a scratch texture carries the copy that fills it.
 #[allow(clippy::too_many_arguments)]
 fn bind(
     device: &Device,
     plan: &Plan,
     guard: u64,
     buffers: &[wgpu::Buffer],
+    scratch: &[wgpu::TextureView],
     uniform: &wgpu::Buffer,
     pending: &[Pending],
     uoffsets: &[u64],
     pipelines: &Pipelines,
 ) -> Result<Vec<CompiledLaunch>> {
+    // Constant textures first (uploaded once per device), so the bind groups can borrow them.
+    let const_views: Vec<Vec<Option<wgpu::TextureView>>> = pending
+        .iter()
+        .map(|p| {
+            p.binds
+                .iter()
+                .map(|b| match b {
+                    PendingBind::ConstTexture(c, w, h) => c.upload_texture(device, *w, *h).map(Some),
+                    _ => Ok(None),
+                })
+                .collect::<Result<Vec<_>>>()
+        })
+        .collect::<Result<_>>()?;
     device.scoped("creating bind groups", || {
         pending
             .iter()
             .zip(uoffsets)
-            .map(|(p, &uoff)| {
+            .zip(&const_views)
+            .map(|((p, &uoff), cviews)| {
                 let (pipe, bgl) = &pipelines[&p.key()];
                 let mut entries = vec![wgpu::BindGroupEntry {
                     binding: 0,
@@ -283,14 +489,37 @@ fn bind(
                         size: wgpu::BufferSize::new(p.params.len() as u64),
                     }),
                 }];
-                for (i, (w, _)) in p.windows.iter().enumerate() {
-                    entries.push(wgpu::BindGroupEntry {
-                        binding: i as u32 + 1,
-                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                let mut copies = Vec::new();
+                for (i, (b, cview)) in p.binds.iter().zip(cviews).enumerate() {
+                    let resource = match b {
+                        PendingBind::Storage(w, _) => wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                             buffer: &buffers[w.buffer],
                             offset: payload_offset(plan, guard, w.buffer) + w.offset,
                             size: wgpu::BufferSize::new(w.size.max(4)),
                         }),
+                        PendingBind::ConstTexture(..) => {
+                            wgpu::BindingResource::TextureView(cview.as_ref().expect("uploaded above"))
+                        }
+                        PendingBind::Scratch {
+                            slot,
+                            window,
+                            offset,
+                            width,
+                            height,
+                        } => {
+                            copies.push(TextureCopy {
+                                buffer: window.buffer,
+                                offset: payload_offset(plan, guard, window.buffer) + window.offset + offset,
+                                texture: *slot,
+                                width: *width,
+                                height: *height,
+                            });
+                            wgpu::BindingResource::TextureView(&scratch[*slot])
+                        }
+                    };
+                    entries.push(wgpu::BindGroupEntry {
+                        binding: i as u32 + 1,
+                        resource,
                     });
                 }
                 let bind_group = device.wgpu().create_bind_group(&wgpu::BindGroupDescriptor {
@@ -301,6 +530,7 @@ fn bind(
                 CompiledLaunch {
                     pipeline: pipe.clone(),
                     bind_group,
+                    copies,
                     workgroups: p.workgroups,
                     node: p.node,
                 }

@@ -40,10 +40,22 @@ impl Default for ExecOptions {
 /// The bit pattern guard bands are filled with (a quiet NaN no kernel produces by accident).
 pub const GUARD_WORD: u32 = 0x7FC0_BEEF;
 
+/// A buffer-to-texture copy recorded right before a launch: `height` rows of `width` rgba32f
+/// texels from byte `offset` of buffer `buffer` into scratch texture `texture`.
+pub(super) struct TextureCopy {
+    pub buffer: usize,
+    pub offset: u64,
+    pub texture: usize,
+    pub width: u32,
+    pub height: u32,
+}
+
 /// One dispatch, ready to record: everything resolved at compile time.
 pub(super) struct CompiledLaunch {
     pub pipeline: wgpu::ComputePipeline,
     pub bind_group: wgpu::BindGroup,
+    /// Copies that fill the scratch textures this launch reads (outside any compute pass).
+    pub copies: Vec<TextureCopy>,
     pub workgroups: [u32; 3],
     /// Index into [`Executable::nodes`].
     pub node: usize,
@@ -82,6 +94,8 @@ pub struct NodeInfo {
 /// Times of the compile phases, in milliseconds.
 #[derive(Clone, Debug, Default)]
 pub struct CompileTimes {
+    /// Measuring kernel variants the device's choices lacked ([`crate::tune`]; 0 when none).
+    pub tune_ms: f64,
     /// Planning (order, liveness, buffer assignment, splitting).
     pub plan_ms: f64,
     /// Buffer allocation, guard fills and constant uploads, waited for.
@@ -119,6 +133,8 @@ pub struct Executable {
     pub(super) device: Device,
     pub(super) plan: Plan,
     pub(super) buffers: Vec<wgpu::Buffer>,
+    /// Scratch textures of [`TextureCopy`]s (activations read through textures).
+    pub(super) scratch: Vec<wgpu::Texture>,
     pub(super) guard: u64,
     pub(super) launches: Vec<CompiledLaunch>,
     pub(super) nodes: Vec<NodeInfo>,

@@ -44,6 +44,9 @@ pub struct Constant {
     /// The buffer on the device (by [`Device::id`](crate::device::Device::id)) that uploaded it
     /// first.
     gpu: Mutex<Option<(u64, wgpu::Buffer)>>,
+    /// Its texture view ([`Bind::Texture`](crate::kernel::Bind::Texture)) on the device that
+    /// uploaded it first: a weight only ever read through a texture has no buffer.
+    texture: Mutex<Option<(u64, wgpu::TextureView)>>,
 }
 
 impl Constant {
@@ -57,6 +60,7 @@ impl Constant {
             },
             host: Mutex::new(Some(Arc::new(t.to_bytes(dtype)))),
             gpu: Mutex::new(None),
+            texture: Mutex::new(None),
         })
     }
 
@@ -118,9 +122,64 @@ impl Constant {
         Ok(buf)
     }
 
+    /// The constant as a texture of vec4 texels, `width` × `height` (a `[height, 4·width]`
+    /// matrix), uploaded on first use: rgba32float, or rgba16float for f16 storage, so the
+    /// shader reads f32 either way.
+    pub fn upload_texture(&self, device: &crate::device::Device, width: u32, height: u32) -> Result<wgpu::TextureView> {
+        if 4 * width as usize * height as usize != self.meta.numel() {
+            return Err(Error::Graph(format!(
+                "constant `{}` {:?} viewed as a {width}×{height} texture of vec4 texels",
+                self.name, self.meta.shape
+            )));
+        }
+        let mut slot = lock(&self.texture);
+        if let Some((d, v)) = slot.as_ref() {
+            if *d == device.id() {
+                return Ok(v.clone());
+            }
+        }
+        let bytes = self.host_bytes()?;
+        let (format, texel) = match self.meta.dtype {
+            DType::F32 => (wgpu::TextureFormat::Rgba32Float, 16),
+            DType::F16 => (wgpu::TextureFormat::Rgba16Float, 8),
+        };
+        let size = wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        };
+        let view = device.scoped(&format!("upload of constant `{}` as a texture", self.name), || {
+            let tex = device.wgpu().create_texture(&wgpu::TextureDescriptor {
+                label: Some(&self.name),
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            });
+            device.queue().write_texture(
+                tex.as_image_copy(),
+                &bytes[..texel * width as usize * height as usize],
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(texel as u32 * width),
+                    rows_per_image: None,
+                },
+                size,
+            );
+            tex.create_view(&wgpu::TextureViewDescriptor::default())
+        })?;
+        if slot.is_none() {
+            *slot = Some((device.id(), view.clone()));
+        }
+        Ok(view)
+    }
+
     /// Drops the host bytes once the constant is on a device (no-op before upload).
     pub fn release_host(&self) {
-        if lock(&self.gpu).is_some() {
+        if lock(&self.gpu).is_some() || lock(&self.texture).is_some() {
             *lock(&self.host) = None;
         }
     }

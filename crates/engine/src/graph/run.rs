@@ -84,18 +84,30 @@ impl Executable {
             pass.set_bind_group(0, &l.bind_group, &[]);
             pass.dispatch_workgroups(l.workgroups[0], l.workgroups[1], l.workgroups[2]);
         };
+        let launches = &self.launches[range];
         match timestamps {
             None => {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: None,
-                    timestamp_writes: None,
-                });
-                for l in &self.launches[range] {
-                    encode(&mut pass, l);
+                // One pass per run of launches; a launch that needs texture copies ends the pass
+                // (copies are encoder commands) and starts the next one.
+                let mut i = 0;
+                while i < launches.len() {
+                    self.record_copies(&launches[i], enc);
+                    let end = (i + 1..launches.len())
+                        .find(|&j| !launches[j].copies.is_empty())
+                        .unwrap_or(launches.len());
+                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                        label: None,
+                        timestamp_writes: None,
+                    });
+                    for l in &launches[i..end] {
+                        encode(&mut pass, l);
+                    }
+                    i = end;
                 }
             }
             Some(qs) => {
-                for (j, l) in self.launches[range].iter().enumerate() {
+                for (j, l) in launches.iter().enumerate() {
+                    self.record_copies(l, enc);
                     let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                         label: None,
                         timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
@@ -107,6 +119,28 @@ impl Executable {
                     encode(&mut pass, l);
                 }
             }
+        }
+    }
+
+    /// The buffer-to-texture copies that fill the scratch textures `l` reads.
+    fn record_copies(&self, l: &CompiledLaunch, enc: &mut wgpu::CommandEncoder) {
+        for c in &l.copies {
+            enc.copy_buffer_to_texture(
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &self.buffers[c.buffer],
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: c.offset,
+                        bytes_per_row: Some(16 * c.width),
+                        rows_per_image: None,
+                    },
+                },
+                self.scratch[c.texture].as_image_copy(),
+                wgpu::Extent3d {
+                    width: c.width,
+                    height: c.height,
+                    depth_or_array_layers: 1,
+                },
+            );
         }
     }
 

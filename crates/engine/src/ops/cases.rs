@@ -266,7 +266,7 @@ pub fn test_device_options() -> Result<DeviceOptions> {
     Ok(DeviceOptions {
         adapter,
         tuning,
-        binding_limit: None,
+        ..DeviceOptions::default()
     })
 }
 

@@ -1,6 +1,9 @@
 //! Matmul / linear: `out = epilogue(A · W + bias)` with optional GELU and residual-add epilogues,
-//! f32 or f16 weight storage. Shaders: `shaders/matmul.wgsl` (and `matmul_lavapipe.wgsl`, the lavapipe
-//! tuning, which needs `Features::SUBGROUP`). The ZeroConv add of Align3R and
+//! f32 or f16 weight storage. Shaders: `shaders/matmul.wgsl` (the GPU tuning), and for the lavapipe
+//! tuning (which needs `Features::SUBGROUP`) `matmul_texture.wgsl` — A and W read through textures,
+//! several register-tile variants the tuner chooses between (`crate::tune`) — where K % 64 == 0,
+//! N % 4 == 0 and W is a constant, else `matmul_lavapipe.wgsl` (storage buffers, any shape). All
+//! share `matmul_common.wgsl`. The ZeroConv add of Align3R and
 //! HuPrior3R (a per-token linear accumulated into an existing tensor) is the residual epilogue:
 //! [`Graph::zero_conv_add`].
 
@@ -16,6 +19,7 @@ use crate::kernel::{
     TensorMeta, WgslConst,
 };
 use crate::kernel_params;
+use crate::tune::Tunable;
 use huprior3r_core::{DType, HostTensor};
 
 kernel_params! {
@@ -43,7 +47,7 @@ kernel_params! {
 /// `shaders/matmul.wgsl`: the GPU tuning (shared-memory tiles).
 pub static MATMUL: KernelFamily = KernelFamily {
     name: "matmul",
-    source: crate::wgsl_source!("common", "weights", "matmul"),
+    source: crate::wgsl_source!("common", "weights", "matmul_common", "matmul"),
     entries: &[EntryPoint {
         name: "matmul_gpu",
         params: MatmulParams::LAYOUT,
@@ -66,7 +70,7 @@ pub static MATMUL: KernelFamily = KernelFamily {
 /// as vectors (8).
 pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
     name: "matmul_lavapipe",
-    source: crate::wgsl_source!("common", "weights", "matmul", "matmul_lavapipe"),
+    source: crate::wgsl_source!("common", "weights", "matmul_common", "matmul", "matmul_lavapipe"),
     entries: &[EntryPoint::new(
         "matmul_lavapipe",
         MatmulParams::LAYOUT,
@@ -95,6 +99,47 @@ pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
     ],
 };
 
+/// The bindings of every `matmul_texture` entry point: params, A and W textures, bias, residual, out.
+const TEXTURE_BINDINGS: &[Binding] = &[
+    Binding::PARAMS,
+    Binding::texture(1),
+    Binding::texture(2),
+    Binding::read(3),
+    Binding::read(4),
+    Binding::read_write(5),
+];
+
+const fn texture_entry(name: &'static str) -> EntryPoint {
+    EntryPoint::new(name, MatmulParams::LAYOUT, TEXTURE_BINDINGS, [8, 1, 1])
+}
+
+/// The variants of `shaders/matmul_texture.wgsl` (written by `tools/gen_matmul_texture.py`):
+/// (name, entry point, rows per workgroup, vec4 per lane). The first is the default where the
+/// tuner has not measured.
+pub const MATMUL_TEXTURE_VARIANTS: &[(&str, &str, usize, usize)] = &[
+    ("r32v1", "matmul_texture_r32v1", 32, 1),
+    ("r16v2", "matmul_texture_r16v2", 16, 2),
+    ("r24v2", "matmul_texture_r24v2", 24, 2),
+    ("r32v2", "matmul_texture_r32v2", 32, 2),
+    ("r48v1", "matmul_texture_r48v1", 48, 1),
+    ("r16v4", "matmul_texture_r16v4", 16, 4),
+];
+
+/// `shaders/matmul_texture.wgsl` on top of `matmul_common.wgsl`: the lavapipe texture kernels.
+pub static MATMUL_TEXTURE: KernelFamily = KernelFamily {
+    name: "matmul_texture",
+    source: crate::wgsl_source!("common", "matmul_common", "matmul_texture"),
+    entries: &[
+        texture_entry("matmul_texture_r32v1"),
+        texture_entry("matmul_texture_r16v2"),
+        texture_entry("matmul_texture_r24v2"),
+        texture_entry("matmul_texture_r32v2"),
+        texture_entry("matmul_texture_r48v1"),
+        texture_entry("matmul_texture_r16v4"),
+    ],
+    constants: &[],
+};
+
 /// Optional epilogues of a matmul, applied in this order: bias, GELU, residual add.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Epilogue {
@@ -121,6 +166,9 @@ pub struct MatMul {
     pub residual: bool,
     /// Force a tuning (tests of both kernels); `None` = the device's.
     pub tuning: Option<Tuning>,
+    /// Force a `matmul_texture` variant (tests of every variant, the tuner's timing runs);
+    /// `None` = the device's measured choice, else the default.
+    pub variant: Option<&'static str>,
 }
 
 /// Rows × columns of one lavapipe workgroup (written by `tools/gen_matmul_lavapipe.py`).
@@ -145,9 +193,49 @@ impl MatMul {
         let r = self.residual.then_some(2 + self.bias as usize);
         (b, r)
     }
+    /// The tuning the launch uses: forced, else the device's; lavapipe needs subgroups.
+    fn tuning(&self, ctx: &LaunchCtx) -> Tuning {
+        match self.tuning.unwrap_or(ctx.tuning) {
+            Tuning::Lavapipe if !ctx.subgroups => Tuning::Gpu,
+            t => t,
+        }
+    }
+    /// Whether `rows` rows of this matmul can take the texture path: lavapipe, a constant W, K a
+    /// multiple of 64 (whole 256-byte texel rows for the copy of A), N a multiple of 4, and both
+    /// textures within the device's size limit.
+    fn texture_path(&self, ctx: &LaunchCtx, rows: usize) -> bool {
+        let max = ctx.max_texture_dim as usize;
+        self.tuning(ctx) == Tuning::Lavapipe
+            && ctx.constant_inputs.get(1) == Some(&true)
+            && self.k.is_multiple_of(64)
+            && self.n.is_multiple_of(4)
+            && self.k <= max
+            && self.n / 4 <= max
+            && rows <= max
+    }
+    fn tune_key(&self) -> String {
+        format!(
+            "matmul_texture/{}/m{}k{}n{}",
+            self.w_dtype.name(),
+            self.m,
+            self.k,
+            self.n
+        )
+    }
+    /// The texture variant to launch: forced, else measured, else the default.
+    fn texture_variant(&self, ctx: &LaunchCtx) -> &'static (&'static str, &'static str, usize, usize) {
+        let want = self.variant.or_else(|| {
+            ctx.variants
+                .get(&self.tune_key())
+                .and_then(|v| MATMUL_TEXTURE_VARIANTS.iter().find(|t| t.0 == v).map(|t| t.0))
+        });
+        want.and_then(|w| MATMUL_TEXTURE_VARIANTS.iter().find(|t| t.0 == w))
+            .unwrap_or(&MATMUL_TEXTURE_VARIANTS[0])
+    }
 }
 
-/// Every pipeline variant (both tunings, f32/f16 weights, vector loads on/off).
+/// Every pipeline variant (both tunings, f32/f16 weights, vector loads on/off, every texture
+/// variant).
 pub fn all_kernels() -> Vec<Kernel> {
     let mut v = Vec::new();
     for (t, a_vec) in [
@@ -165,9 +253,13 @@ pub fn all_kernels() -> Vec<Kernel> {
                 gelu: false,
                 residual: false,
                 tuning: None,
+                variant: None,
             };
             v.push(op.kernel(t, a_vec));
         }
+    }
+    for (_, entry, _, _) in MATMUL_TEXTURE_VARIANTS {
+        v.push(Kernel::new(&MATMUL_TEXTURE, entry));
     }
     v
 }
@@ -191,11 +283,24 @@ impl Op for MatMul {
             InputRows::Rows(out)
         }
     }
+    fn tunable(&self, ctx: &LaunchCtx) -> Option<Tunable> {
+        if self.variant.is_some() || !self.texture_path(ctx, self.m) {
+            return None;
+        }
+        Some(Tunable {
+            key: self.tune_key(),
+            candidates: MATMUL_TEXTURE_VARIANTS.iter().map(|v| v.0).collect(),
+        })
+    }
+    fn with_variant(&self, name: &str) -> Option<Arc<dyn Op>> {
+        let v = MATMUL_TEXTURE_VARIANTS.iter().find(|v| v.0 == name)?;
+        Some(Arc::new(MatMul {
+            variant: Some(v.0),
+            ..self.clone()
+        }))
+    }
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
-        let tuning = match self.tuning.unwrap_or(ctx.tuning) {
-            Tuning::Lavapipe if !ctx.subgroups => Tuning::Gpu,
-            t => t,
-        };
+        let tuning = self.tuning(ctx);
         let out_rows_total = ctx.output.rows();
         let m = self.m / out_rows_total * ctx.chunk.out_rows;
         let (b, r) = self.input_index();
@@ -221,6 +326,32 @@ impl Op for MatMul {
             flags,
             _pad: 0,
         };
+        if self.texture_path(ctx, m) {
+            let &(_, entry, rows, vecs) = self.texture_variant(ctx);
+            let groups = m.div_ceil(rows) * (self.n / 4).div_ceil(8 * vecs);
+            return vec![Launch::new(
+                Kernel::new(&MATMUL_TEXTURE, entry),
+                &params,
+                vec![
+                    Bind::Texture {
+                        input: 0,
+                        offset: off_a,
+                        width: u32_of(self.k / 4),
+                        height: u32_of(m),
+                    },
+                    Bind::Texture {
+                        input: 1,
+                        offset: 0,
+                        width: u32_of(self.n / 4),
+                        height: u32_of(self.k),
+                    },
+                    Bind::Input(b.unwrap_or(0)),
+                    Bind::Input(r.unwrap_or(0)),
+                    Bind::Output,
+                ],
+                grid_1d(groups),
+            )];
+        }
         let groups = match tuning {
             Tuning::Lavapipe => m.div_ceil(CPU_ROWS) * self.n.div_ceil(CPU_BAND),
             Tuning::Gpu => m.div_ceil(GPU_TILE) * self.n.div_ceil(GPU_TILE),
@@ -318,6 +449,50 @@ impl Graph {
         epilogue: Epilogue,
         tuning: Option<Tuning>,
     ) -> Result<TensorId> {
+        self.matmul_node(name, x, w, bias, residual, epilogue, tuning, None)
+    }
+
+    /// [`Graph::matmul_ext`] on the lavapipe tuning, forced to `matmul_texture` variant `variant`
+    /// (one of [`MATMUL_TEXTURE_VARIANTS`]) where the texture path applies: the op-case tests of
+    /// every variant.
+    #[allow(clippy::too_many_arguments)]
+    pub fn matmul_texture_variant(
+        &mut self,
+        name: &str,
+        x: TensorId,
+        w: TensorId,
+        bias: Option<TensorId>,
+        residual: Option<TensorId>,
+        epilogue: Epilogue,
+        variant: &'static str,
+    ) -> Result<TensorId> {
+        if !MATMUL_TEXTURE_VARIANTS.iter().any(|v| v.0 == variant) {
+            return Err(Error::shape("matmul", name, format!("no texture variant `{variant}`")));
+        }
+        self.matmul_node(
+            name,
+            x,
+            w,
+            bias,
+            residual,
+            epilogue,
+            Some(Tuning::Lavapipe),
+            Some(variant),
+        )
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn matmul_node(
+        &mut self,
+        name: &str,
+        x: TensorId,
+        w: TensorId,
+        bias: Option<TensorId>,
+        residual: Option<TensorId>,
+        epilogue: Epilogue,
+        tuning: Option<Tuning>,
+        variant: Option<&'static str>,
+    ) -> Result<TensorId> {
         let err = |m: String| Error::shape("matmul", name, m);
         let xs = self.shape(x).to_vec();
         let wm = self.meta(w).clone();
@@ -369,6 +544,7 @@ impl Graph {
             gelu: epilogue.gelu,
             residual: residual.is_some(),
             tuning,
+            variant,
         };
         self.add_node(name, Arc::new(op), &inputs, &out)
     }
@@ -462,14 +638,81 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             }
             push(37, 45, 70, DType::F32, Some(Tuning::Lavapipe), true, true, true);
             push(37, 45, 70, DType::F32, Some(Tuning::Gpu), true, true, true);
+            // The texture path (K % 64 == 0, N % 4 == 0): every variant, ragged row blocks and
+            // column bands, both weight types, every epilogue.
+            let tex_shapes = [(37, 64, 132), (130, 128, 260), (9, 192, 68), (50, 64, 4)];
+            for (vi, &(variant, ..)) in MATMUL_TEXTURE_VARIANTS.iter().enumerate() {
+                for (si, &(m, k, n)) in tex_shapes.iter().enumerate() {
+                    let dt = if (vi + si) % 2 == 0 { DType::F32 } else { DType::F16 };
+                    let e = (vi + si) % 3;
+                    push_tex(&mut v, m, k, n, dt, variant, e != 1, e == 2, e != 0);
+                }
+            }
         }
         Mode::Perf => {
-            for n in [1024, 3072, 4096] {
-                for dt in [DType::F32, DType::F16] {
-                    push(576, 1024, n, dt, None, true, false, false);
+            // Every ViT-L shape: encoder (1024 wide), decoder (768) and the embed between them,
+            // at one view's 576 tokens and two views' 1152.
+            let kn = [
+                (1024, 3072),
+                (1024, 1024),
+                (1024, 4096),
+                (4096, 1024),
+                (1024, 768),
+                (768, 2304),
+                (768, 768),
+                (768, 3072),
+                (3072, 768),
+            ];
+            for m in [576, 1152] {
+                for &(k, n) in &kn {
+                    for dt in [DType::F32, DType::F16] {
+                        push(m, k, n, dt, None, true, false, false);
+                    }
                 }
             }
         }
     }
     v
+}
+
+/// One test case of `matmul_texture` variant `variant`.
+#[allow(clippy::too_many_arguments)]
+fn push_tex(
+    v: &mut Vec<OpCase>,
+    m: usize,
+    k: usize,
+    n: usize,
+    dt: DType,
+    variant: &'static str,
+    bias: bool,
+    gelu: bool,
+    res: bool,
+) {
+    use super::cases::{rand_input, Tol};
+    let name = format!(
+        "matmul/texture-{variant}/{}/m{m}k{k}n{n}{}{}{}",
+        dt.name(),
+        if bias { "+bias" } else { "" },
+        if gelu { "+gelu" } else { "" },
+        if res { "+res" } else { "" }
+    );
+    let tol = if dt == DType::F16 { Tol::F16 } else { Tol::F32 };
+    v.push(OpCase::new("matmul", name, tol, move |g, rng| {
+        let mut ins = Vec::new();
+        let x = rand_input(g, rng, &mut ins, "x", &[m, k], -1.0, 1.0)?;
+        let s = 1.0 / (k as f32).sqrt();
+        let w = g.weight("w", &rng.tensor(&[k, n], -s, s), dt)?;
+        let b = if bias {
+            Some(g.weight("b", &rng.tensor(&[n], -0.5, 0.5), DType::F32)?)
+        } else {
+            None
+        };
+        let r = if res {
+            Some(rand_input(g, rng, &mut ins, "res", &[m, n], -1.0, 1.0)?)
+        } else {
+            None
+        };
+        let y = g.matmul_texture_variant("mm", x, w, b, r, Epilogue { gelu }, variant)?;
+        Ok((ins, y))
+    }));
 }

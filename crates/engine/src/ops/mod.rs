@@ -27,7 +27,7 @@ pub mod softmax;
 pub static FAMILIES: &[OpFamily] = &[
     OpFamily {
         name: "matmul",
-        shaders: &[&matmul::MATMUL, &matmul::MATMUL_LAVAPIPE],
+        shaders: &[&matmul::MATMUL, &matmul::MATMUL_LAVAPIPE, &matmul::MATMUL_TEXTURE],
         variants: matmul::all_kernels,
         cases: matmul::cases,
     },
