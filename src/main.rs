@@ -24,6 +24,14 @@ struct Cli {
     /// Kernel tuning: gpu or lavapipe (default: from the adapter's device type).
     #[arg(long, global = true, env = "HUPRIOR3R_TUNING")]
     tuning: Option<String>,
+    /// Directory of the kernel-tuning cache: the kernel variants measured fastest on this device
+    /// (one file per adapter, driver, CPU model and engine version). Default:
+    /// $XDG_CACHE_HOME/huprior3r, else ~/.cache/huprior3r.
+    #[arg(long, global = true, env = "HUPRIOR3R_TUNING_CACHE")]
+    tuning_cache: Option<PathBuf>,
+    /// Do not measure kernel variants the cache lacks (use each op's default variant instead).
+    #[arg(long, global = true, env = "HUPRIOR3R_NO_AUTOTUNE", value_parser = clap::builder::BoolishValueParser::new())]
+    no_autotune: bool,
     /// Give every graph node its own buffer (no buffer reuse): a debug switch for aliasing bugs.
     #[arg(long, global = true, env = "HUPRIOR3R_NO_REUSE", value_parser = clap::builder::BoolishValueParser::new())]
     no_reuse: bool,
@@ -192,6 +200,24 @@ enum Cmd {
         #[arg(long, default_value_t = 1)]
         batch: usize,
     },
+    /// Measure the kernel variants for a network's shapes on this device now, print the table
+    /// (every candidate's time, the choice) and store the choices in the tuning cache.
+    Tune {
+        /// Architecture preset (dust3r_224_linear, dust3r_512_linear, dust3r_512_dpt, monst3r_512_dpt).
+        #[arg(long, default_value = "dust3r_224_linear")]
+        preset: String,
+        /// Image size as WxH.
+        #[arg(long, default_value = "224x224")]
+        size: String,
+        #[arg(long, default_value = "f32")]
+        dtype: String,
+        /// Also tune the batched graph of this many pairs.
+        #[arg(long, default_value_t = 1)]
+        batch: usize,
+        /// Re-measure keys the cache already holds.
+        #[arg(long)]
+        force: bool,
+    },
     /// Run a small end-to-end graph on the device, check it against the CPU reference, and
     /// print its profile (by op and by node) and a Chrome trace.
     Selftest {
@@ -255,8 +281,59 @@ fn device_options(cli: &Cli) -> Result<DeviceOptions> {
             .filter(|t| !t.is_empty())
             .map(Tuning::parse)
             .transpose()?,
+        tuning_cache: cli.tuning_cache.clone().or_else(default_tuning_cache),
+        autotune: !cli.no_autotune,
         ..DeviceOptions::default()
     })
+}
+
+/// $XDG_CACHE_HOME/huprior3r, else $HOME/.cache/huprior3r (none without either variable).
+fn default_tuning_cache() -> Option<PathBuf> {
+    let base = std::env::var_os("XDG_CACHE_HOME")
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").filter(|v| !v.is_empty()).map(|h| PathBuf::from(h).join(".cache")))?;
+    Some(base.join("huprior3r"))
+}
+
+/// `huprior3r tune`: measures every tunable kernel of the preset's pair (and batched) graph.
+fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: bool) -> Result<()> {
+    let cfg = Config::preset(preset)?;
+    let dtype = DType::parse(dtype)?;
+    let (w, h) = size
+        .split_once('x')
+        .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
+        .ok_or_else(|| Error::Usage(format!("--size `{size}`: expected WxH, e.g. 512x288")))?;
+    if batch == 0 {
+        return Err(Error::Usage("--batch must be at least 1".into()));
+    }
+    let dev = device(cli)?;
+    println!("device: {}", huprior3r_engine::tune::device_key(dev.info(), dev.tuning()));
+    let model = Network::random(&dev, cfg, 1, LoadOptions { dtype, keep_host: false })?;
+    let mut graphs = vec![model.build_pair((h, w), (h, w), false)?];
+    if batch > 1 {
+        graphs.push(model.build_batched((h, w), (h, w), batch)?);
+    }
+    let mut measured = Vec::new();
+    for g in &graphs {
+        measured.extend(huprior3r_engine::tune::tune_graph(&dev, g, force)?);
+    }
+    let choices = dev.choices();
+    println!("{:<44} {:<8} candidates (best ms of one run)", "key", "chosen");
+    for (key, c) in &choices.map {
+        let times: Vec<String> = c.times.iter().map(|(n, ms)| format!("{n} {ms:.2}")).collect();
+        let now = if measured.iter().any(|(k, _)| k == key) { "" } else { " (cached)" };
+        println!("{key:<44} {:<8} {}{now}", c.variant, times.join(", "));
+    }
+    match cli.tuning_cache.clone().or_else(default_tuning_cache) {
+        Some(dir) => println!(
+            "{} measured now; cache: {}",
+            measured.len(),
+            huprior3r_engine::tune::Choices::path(&dir, &choices.device).display()
+        ),
+        None => println!("{} measured now; no cache directory (set --tuning-cache)", measured.len()),
+    }
+    Ok(())
 }
 
 fn device(cli: &Cli) -> Result<Device> {
@@ -591,6 +668,13 @@ fn main() -> ExitCode {
             top,
             batch,
         } => bench_pair(&cli, preset, size, dtype, *iters, *top, *batch),
+        Cmd::Tune {
+            preset,
+            size,
+            dtype,
+            batch,
+            force,
+        } => tune(&cli, preset, size, dtype, *batch, *force),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
