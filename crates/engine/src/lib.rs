@@ -63,6 +63,7 @@ pub mod error;
 pub mod graph;
 pub mod kernel;
 pub mod ops;
+pub mod roofline;
 pub mod shaders;
 pub mod tune;
 
