@@ -135,6 +135,10 @@ fn every_non_op_module_matches_its_rust_declarations() {
     use huprior3r_engine::{roofline, shaders::NON_OP_MODULES};
     let cov = check_modules(NON_OP_MODULES, &roofline::all_kernels()).unwrap_or_else(|e| panic!("{}", e.join("\n")));
     println!("non-op contract coverage: {cov:?}");
-    assert_eq!((cov.modules, cov.entry_points, cov.params_structs), (1, 5, 5), "{cov:?}");
+    assert_eq!(
+        (cov.modules, cov.entry_points, cov.params_structs),
+        (1, 5, 5),
+        "{cov:?}"
+    );
     assert_eq!((cov.params_fields, cov.bindings, cov.constants), (40, 12, 1), "{cov:?}");
 }
