@@ -3,7 +3,8 @@
 // Ho = (H + 2p − k)/s + 1, Wo likewise; input pixel of output (oy, ox) and tap (ky, kx) is
 // (oy·s − p + ky, ox·s − p + kx), zero outside [0, H) × [0, W).
 //
-// Bindings (group 0):
+// Compiled with common.wgsl, weights.wgsl and conv2d_common.wgsl prepended (Params, bias, out,
+// store()). Bindings (group 0):
 //   0 params   uniform Params
 //   1 x        array<f32>  input map, channels-last [H, W, Cin]; a window of rows starting at global
 //                          row in_row0: element (iy, ix, ci) at off_x + ((iy − in_row0)·W + ix)·Cin + ci
@@ -18,37 +19,7 @@
 // Entry points: conv2d_lavapipe and conv2d_lavapipe_wide (lavapipe tuning, broadcast; _wide when
 // Cout % 256 == 0), conv2d_gpu (shared-memory tiles; ignores bindings 5 to 7).
 
-struct Params {
-    h: u32,
-    w: u32,
-    cin: u32,
-    cout: u32,
-    wo: u32,
-    k: u32,
-    stride: u32,
-    pad: u32,
-    pix0: u32,
-    npix: u32,
-    in_row0: u32,
-    off_x: u32,
-    off_o: u32,
-    flags: u32,
-    _pad0: u32,
-    _pad1: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> out: array<f32>;
-
-fn store(q_local: u32, co: u32, acc: f32) {
-    var v = acc;
-    if ((p.flags & 1u) != 0u) {
-        v += bias[co];
-    }
-    out[p.off_o + q_local * p.cout + co] = v;
-}
 
 // ---- CPU-device (lavapipe) tuning: the no-shared-memory "broadcast" kernels ------------------
 // A workgroup is 8 lanes along the output channels; it owns 16 consecutive output pixels (flat

@@ -50,7 +50,7 @@ fn texture_variants_give_identical_bits() {
     for dt in [DType::F32, DType::F16] {
         let mut first: Option<(&str, Vec<f32>)> = None;
         for &(v, ..) in MATMUL_TEXTURE_VARIANTS {
-            let (g, feeds) = matmul_graph(75, 128, 196, dt, Some(v));
+            let (g, feeds) = matmul_graph(75, 128, 256, dt, Some(v));
             let out = run(&dev, &g, &feeds);
             assert!(out.iter().all(|x| x.is_finite()), "{v}: non-finite output");
             match &first {

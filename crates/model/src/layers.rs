@@ -14,6 +14,7 @@ use huprior3r_core::{DType, HostTensor};
 use huprior3r_engine::device::Device;
 use huprior3r_engine::graph::{Constant, Graph, TensorId};
 use huprior3r_engine::ops::conv2d::{conv_transpose_weight_from_torch, conv_weight_from_torch, Conv2dParams};
+use huprior3r_engine::ops::matmul::weight_texture;
 
 use crate::error::Result;
 use crate::weights::LoadOptions;
@@ -49,6 +50,11 @@ impl<'a> Loader<'a> {
     fn constant(&mut self, name: String, t: &HostTensor, dtype: DType) -> Result<Arc<Constant>> {
         let c = Constant::new(&name, t, dtype);
         c.upload(self.device)?;
+        self.uploaded(c)
+    }
+
+    /// Releases the host copy of an uploaded constant (unless kept) and paces the uploads.
+    fn uploaded(&mut self, c: Arc<Constant>) -> Result<Arc<Constant>> {
         if !self.opts.keep_host {
             c.release_host();
         }
@@ -63,9 +69,20 @@ impl<'a> Loader<'a> {
         Ok(c)
     }
 
-    /// A matrix or conv weight, stored in the load's dtype.
+    /// A matrix or conv weight, stored in the load's dtype. On the lavapipe tuning a `[K, N]`
+    /// weight the texture kernels read ([`weight_texture`]) goes to the device as a texture
+    /// instead of a buffer: the matmul and
+    /// conv kernels there read it through `textureLoad` (docs/engine.md §10), and holding it
+    /// once keeps the weights' memory what it was. An op that needs such a weight as a buffer
+    /// gets one copied from the texture on the device.
     fn matrix(&mut self, vb: &Vb, key: &str, t: &HostTensor) -> Result<Arc<Constant>> {
-        self.constant(vb.name(key), t, self.opts.dtype)
+        let dtype = self.opts.dtype;
+        let Some((width, height)) = weight_texture(self.device, &t.shape, dtype) else {
+            return self.constant(vb.name(key), t, dtype);
+        };
+        let c = Constant::new(&vb.name(key), t, dtype);
+        c.upload_texture(self.device, width, height)?;
+        self.uploaded(c)
     }
 
     /// A bias or norm parameter: always f32.

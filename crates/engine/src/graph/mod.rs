@@ -44,9 +44,17 @@ pub struct Constant {
     /// The buffer on the device (by [`Device::id`](crate::device::Device::id)) that uploaded it
     /// first.
     gpu: Mutex<Option<(u64, wgpu::Buffer)>>,
-    /// Its texture view ([`Bind::Texture`](crate::kernel::Bind::Texture)) on the device that
+    /// Its texture ([`Bind::Texture`](crate::kernel::Bind::Texture)) on the device that
     /// uploaded it first: a weight only ever read through a texture has no buffer.
-    texture: Mutex<Option<(u64, wgpu::TextureView)>>,
+    texture: Mutex<Option<(u64, Texture)>>,
+}
+
+/// A constant's texture and its view.
+#[derive(Debug, Clone)]
+struct Texture {
+    texture: wgpu::Texture,
+    view: wgpu::TextureView,
+    height: u32,
 }
 
 impl Constant {
@@ -105,8 +113,13 @@ impl Constant {
     }
 
     fn create_buffer(&self, device: &crate::device::Device) -> Result<wgpu::Buffer> {
-        let bytes = self.host_bytes()?;
         let size = (self.meta.bytes().max(4)).div_ceil(16) * 16;
+        if !self.has_host() {
+            if let Some((_, tex)) = lock(&self.texture).as_ref().filter(|(d, _)| *d == device.id()) {
+                return self.buffer_from_texture(device, tex, size);
+            }
+        }
+        let bytes = self.host_bytes()?;
         let buf = device.scoped(&format!("upload of constant `{}`", self.name), || {
             device.wgpu().create_buffer(&wgpu::BufferDescriptor {
                 label: Some(&self.name),
@@ -132,13 +145,13 @@ impl Constant {
                 self.name, self.meta.shape
             )));
         }
-        let mut slot = lock(&self.texture);
-        if let Some((d, v)) = slot.as_ref() {
+        // Locks are taken one at a time (texture, then buffer, then texture), never nested, so
+        // this and `upload` cannot deadlock each other.
+        if let Some((d, t)) = lock(&self.texture).as_ref() {
             if *d == device.id() {
-                return Ok(v.clone());
+                return Ok(t.view.clone());
             }
         }
-        let bytes = self.host_bytes()?;
         let (format, texel) = match self.meta.dtype {
             DType::F32 => (wgpu::TextureFormat::Rgba32Float, 16),
             DType::F16 => (wgpu::TextureFormat::Rgba16Float, 8),
@@ -148,33 +161,131 @@ impl Constant {
             height,
             depth_or_array_layers: 1,
         };
-        let view = device.scoped(&format!("upload of constant `{}` as a texture", self.name), || {
-            let tex = device.wgpu().create_texture(&wgpu::TextureDescriptor {
+        // Without host bytes (released after an earlier upload) the texture is filled from the
+        // constant's buffer on the device.
+        let from_buffer = match self.has_host() {
+            true => None,
+            false => {
+                let gpu = lock(&self.gpu);
+                let Some((_, buf)) = gpu.as_ref().filter(|(d, _)| *d == device.id()) else {
+                    return Err(Error::Graph(format!(
+                        "constant `{}`: its host copy was released and it has no buffer on this device to fill a texture from",
+                        self.name
+                    )));
+                };
+                let pitch = self.copy_pitch(height).ok_or_else(|| {
+                    Error::Graph(format!(
+                        "constant `{}` {:?}: needed as a texture, but its buffer rows ({} bytes) are not a multiple of 256 for a GPU copy (keep the host weights to use it both ways)",
+                        self.name,
+                        self.meta.shape,
+                        texel * width as usize
+                    ))
+                })?;
+                Some((buf.clone(), pitch))
+            }
+        };
+        let bytes = match from_buffer {
+            None => Some(self.host_bytes()?),
+            Some(_) => None,
+        };
+        let tex = device.scoped(&format!("upload of constant `{}` as a texture", self.name), || {
+            let texture = device.wgpu().create_texture(&wgpu::TextureDescriptor {
                 label: Some(&self.name),
                 size,
                 mip_level_count: 1,
                 sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
                 format,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING
+                    | wgpu::TextureUsages::COPY_DST
+                    | wgpu::TextureUsages::COPY_SRC,
                 view_formats: &[],
             });
-            device.queue().write_texture(
-                tex.as_image_copy(),
-                &bytes[..texel * width as usize * height as usize],
-                wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(texel as u32 * width),
-                    rows_per_image: None,
-                },
-                size,
-            );
-            tex.create_view(&wgpu::TextureViewDescriptor::default())
+            match (&bytes, &from_buffer) {
+                (Some(bytes), _) => device.queue().write_texture(
+                    texture.as_image_copy(),
+                    &bytes[..texel * width as usize * height as usize],
+                    wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(texel as u32 * width),
+                        rows_per_image: None,
+                    },
+                    size,
+                ),
+                (None, Some((buf, pitch))) => {
+                    let mut enc = device
+                        .wgpu()
+                        .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+                    enc.copy_buffer_to_texture(
+                        wgpu::TexelCopyBufferInfo {
+                            buffer: buf,
+                            layout: wgpu::TexelCopyBufferLayout {
+                                offset: 0,
+                                bytes_per_row: Some(*pitch),
+                                rows_per_image: None,
+                            },
+                        },
+                        texture.as_image_copy(),
+                        size,
+                    );
+                    device.queue().submit([enc.finish()]);
+                }
+                (None, None) => unreachable!("bytes or a buffer, checked above"),
+            }
+            let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+            Texture { texture, view, height }
         })?;
+        let view = tex.view.clone();
+        let mut slot = lock(&self.texture);
         if slot.is_none() {
-            *slot = Some((device.id(), view.clone()));
+            *slot = Some((device.id(), tex));
         }
         Ok(view)
+    }
+
+    /// Row pitch of the constant viewed as `height` rows of texels, if a GPU copy between its
+    /// buffer and its texture can use it (a multiple of 256 bytes).
+    fn copy_pitch(&self, height: u32) -> Option<u32> {
+        let pitch = self.meta.bytes() / height.max(1) as u64;
+        (pitch.is_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64) && pitch * height as u64 == self.meta.bytes())
+            .then_some(pitch as u32)
+    }
+
+    /// The buffer of a constant whose host bytes are gone, copied on the device from its texture.
+    fn buffer_from_texture(&self, device: &crate::device::Device, tex: &Texture, size: u64) -> Result<wgpu::Buffer> {
+        let Some(pitch) = self.copy_pitch(tex.height) else {
+            return Err(Error::Graph(format!(
+                "constant `{}` {:?}: needed as a buffer, but it lives only in a texture whose rows ({} bytes) a GPU copy cannot take (keep the host weights to use it both ways)",
+                self.name,
+                self.meta.shape,
+                self.meta.bytes() / tex.height.max(1) as u64
+            )));
+        };
+        device.scoped(&format!("copy of constant `{}` from its texture", self.name), || {
+            let buf = device.wgpu().create_buffer(&wgpu::BufferDescriptor {
+                label: Some(&self.name),
+                size,
+                usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let mut enc = device
+                .wgpu()
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+            enc.copy_texture_to_buffer(
+                tex.texture.as_image_copy(),
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &buf,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(pitch),
+                        rows_per_image: None,
+                    },
+                },
+                tex.texture.size(),
+            );
+            device.queue().submit([enc.finish()]);
+            buf
+        })
     }
 
     /// Drops the host bytes once the constant is on a device (no-op before upload).

@@ -25,6 +25,7 @@ use crate::kernel::{
     TensorMeta, WgslConst,
 };
 use crate::kernel_params;
+use crate::tune::Tunable;
 use huprior3r_core::{DType, HostTensor};
 
 kernel_params! {
@@ -118,7 +119,7 @@ const GPU_BINDINGS: [Binding; 5] = [
 /// `shaders/conv2d.wgsl`.
 pub static CONV2D: KernelFamily = KernelFamily {
     name: "conv2d",
-    source: crate::wgsl_source!("common", "weights", "conv2d"),
+    source: crate::wgsl_source!("common", "weights", "conv2d_common", "conv2d"),
     entries: &[
         EntryPoint::new("conv2d_lavapipe", ConvParams::LAYOUT, &LAVAPIPE_BINDINGS, [8, 1, 1]),
         EntryPoint::new(
@@ -137,6 +138,39 @@ pub static CONV2D: KernelFamily = KernelFamily {
         WgslConst { name: "TM", value: 64 },
         WgslConst { name: "TN", value: 64 },
     ],
+};
+
+/// Bindings of every `conv2d_texture` entry point: params, map and weight textures, bias, out.
+const TEXTURE_BINDINGS: &[Binding] = &[
+    Binding::PARAMS,
+    Binding::texture(1),
+    Binding::texture(2),
+    Binding::read(3),
+    Binding::read_write(4),
+];
+
+const fn texture_entry(name: &'static str) -> EntryPoint {
+    EntryPoint::new(name, ConvParams::LAYOUT, TEXTURE_BINDINGS, [8, 1, 1])
+}
+
+/// The variants of `shaders/conv2d_texture.wgsl` (written by `tools/gen_conv_texture.py`):
+/// (name, entry point, pixels per workgroup, vec4 per lane); the first is the default.
+pub const CONV2D_TEXTURE_VARIANTS: &[(&str, &str, usize, usize)] = &[
+    ("r32v1", "conv2d_texture_r32v1", 32, 1),
+    ("r16v2", "conv2d_texture_r16v2", 16, 2),
+    ("r32v2", "conv2d_texture_r32v2", 32, 2),
+];
+
+/// `shaders/conv2d_texture.wgsl` on top of `conv2d_common.wgsl`: the lavapipe texture convs.
+pub static CONV2D_TEXTURE: KernelFamily = KernelFamily {
+    name: "conv2d_texture",
+    source: crate::wgsl_source!("common", "conv2d_common", "conv2d_texture"),
+    entries: &[
+        texture_entry("conv2d_texture_r32v1"),
+        texture_entry("conv2d_texture_r16v2"),
+        texture_entry("conv2d_texture_r32v2"),
+    ],
+    constants: &[],
 };
 
 /// `shaders/conv_transpose2d.wgsl`.
@@ -185,6 +219,8 @@ pub struct Conv2dParams {
     pub padding: usize,
     /// Forced kernel tuning; `None` = the device's.
     pub tuning: Option<Tuning>,
+    /// Forced `conv2d_texture` variant (lavapipe; tests of every variant); `None` = measured.
+    pub variant: Option<&'static str>,
 }
 
 impl Conv2dParams {
@@ -195,7 +231,15 @@ impl Conv2dParams {
             stride,
             padding,
             tuning: None,
+            variant: None,
         }
+    }
+    /// With a forced `conv2d_texture` variant (one of [`CONV2D_TEXTURE_VARIANTS`]) on the
+    /// lavapipe tuning, where the texture path applies.
+    pub fn with_texture_variant(mut self, variant: &'static str) -> Conv2dParams {
+        self.tuning = Some(Tuning::Lavapipe);
+        self.variant = Some(variant);
+        self
     }
     /// With a forced tuning (tests of both kernels).
     pub fn with_tuning(mut self, tuning: Option<Tuning>) -> Conv2dParams {
@@ -278,6 +322,9 @@ pub struct Conv2d {
     pub tuning: Option<Tuning>,
     /// Output pixels per output row of the node (`Wo` for a map, 1 for tokens).
     pub pix_per_row: usize,
+    /// Force a `conv2d_texture` variant (tests of every variant, the tuner's timing runs);
+    /// `None` = the device's measured choice, else the default.
+    pub variant: Option<&'static str>,
 }
 
 /// The GPU tile (TM = TN, both convs).
@@ -331,6 +378,9 @@ pub fn all_kernels() -> Vec<Kernel> {
             }
         }
     }
+    for (_, entry, _, _) in CONV2D_TEXTURE_VARIANTS {
+        v.push(Kernel::new(&CONV2D_TEXTURE, entry));
+    }
     v
 }
 
@@ -364,6 +414,37 @@ impl Conv2d {
             InputRows::Whole
         }
     }
+    /// Whether the texture kernels take a window of `rows` input rows: a constant weight read
+    /// through a texture ([`super::matmul::weight_texture_ok`]), Cin % 64 == 0 (whole 256-byte
+    /// texel rows for the copy of the map), and the map's texture within the size limit.
+    fn texture_path(&self, ctx: &LaunchCtx, rows: usize) -> bool {
+        let max = ctx.max_texture_dim;
+        let tuning = self.tuning.unwrap_or(ctx.tuning);
+        ctx.constant_inputs.get(1) == Some(&true)
+            && self.cin.is_multiple_of(64)
+            && super::matmul::weight_texture_ok(
+                &[self.k * self.k * self.cin, self.cout],
+                self.w_dtype,
+                tuning,
+                ctx.subgroups,
+                max,
+            )
+            && self.w * self.cin / 4 <= max as usize
+            && rows <= max as usize
+    }
+    fn tune_key(&self) -> String {
+        format!(
+            "conv2d_texture/{}/{}x{}x{}->{}/k{}s{}p{}",
+            self.w_dtype.name(),
+            self.h,
+            self.w,
+            self.cin,
+            self.cout,
+            self.k,
+            self.stride,
+            self.pad
+        )
+    }
     pub(crate) fn chunk_launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
         let tuning = self.tuning.unwrap_or(ctx.tuning);
         let pix0 = ctx.chunk.out_row0 * self.pix_per_row;
@@ -387,6 +468,38 @@ impl Conv2d {
             _pad0: 0,
             _pad1: 0,
         };
+        let window = self.input_rows_for_pixels(pix0..pix0 + npix);
+        if self.texture_path(ctx, window.len()) {
+            let want = self.variant.or_else(|| ctx.variants.get(&self.tune_key()));
+            let &(_, entry, rows, vecs) = want
+                .and_then(|w| CONV2D_TEXTURE_VARIANTS.iter().find(|v| v.0 == w))
+                .unwrap_or(&CONV2D_TEXTURE_VARIANTS[0]);
+            // The window starts at in_row0 (the texture's row 0) and ends at the last row the
+            // chunk's pixels reach.
+            let height = window.end - in_row0;
+            let groups = npix.div_ceil(rows) * (self.cout / 4).div_ceil(8 * vecs);
+            return vec![Launch::new(
+                Kernel::new(&CONV2D_TEXTURE, entry),
+                &params,
+                vec![
+                    Bind::Texture {
+                        input: 0,
+                        offset: off_x,
+                        width: u32_of(self.w * self.cin / 4),
+                        height: u32_of(height),
+                    },
+                    Bind::Texture {
+                        input: 1,
+                        offset: 0,
+                        width: u32_of(self.cout / 4),
+                        height: u32_of(self.k * self.k * self.cin),
+                    },
+                    Bind::Input(if self.bias { 2 } else { 0 }),
+                    Bind::Output,
+                ],
+                grid_1d(groups),
+            )];
+        }
         let groups = match tuning {
             Tuning::Lavapipe => cpu_groups(npix, self.cout),
             Tuning::Gpu => npix.div_ceil(GPU_TILE) * self.cout.div_ceil(GPU_TILE),
@@ -423,6 +536,22 @@ impl Op for Conv2d {
     }
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
         self.chunk_launches(ctx)
+    }
+    fn tunable(&self, ctx: &LaunchCtx) -> Option<Tunable> {
+        if self.variant.is_some() || !self.texture_path(ctx, self.h) {
+            return None;
+        }
+        Some(Tunable {
+            key: self.tune_key(),
+            candidates: CONV2D_TEXTURE_VARIANTS.iter().map(|v| v.0).collect(),
+        })
+    }
+    fn with_variant(&self, name: &str) -> Option<Arc<dyn Op>> {
+        let v = CONV2D_TEXTURE_VARIANTS.iter().find(|v| v.0 == name)?;
+        Some(Arc::new(Conv2d {
+            variant: Some(v.0),
+            ..self.clone()
+        }))
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let bias = self.bias.then(|| &inputs[2].data[..]);
@@ -701,7 +830,23 @@ impl Graph {
             stride: s,
             padding: p,
             tuning,
+            variant,
         } = params;
+        if let Some(v) = variant {
+            let wm = self.meta(w).clone();
+            if !CONV2D_TEXTURE_VARIANTS.iter().any(|t| t.0 == v) {
+                return Err(err(format!("no texture variant `{v}`")));
+            }
+            if !cin.is_multiple_of(64)
+                || !super::matmul::weight_texture_ok(&wm.shape, wm.dtype, Tuning::Lavapipe, true, u32::MAX)
+            {
+                return Err(err(format!(
+                    "texture variant `{v}` forced, but Cin {cin} / weight {:?} {} do not take the texture path",
+                    wm.shape,
+                    wm.dtype.name()
+                )));
+            }
+        }
         if k == 0 || s == 0 {
             return Err(err(format!("kernel {k} and stride {s} must be at least 1")));
         }
@@ -726,6 +871,7 @@ impl Graph {
             bias: bias.is_some(),
             tuning,
             pix_per_row: 0,
+            variant,
         };
         let (ho, wo) = (op.ho(), op.wo());
         let op = Conv2d { pix_per_row: wo, ..op };
@@ -811,6 +957,39 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             Ok((ins, y))
         }));
     };
+    let conv_variant = |v: &mut Vec<OpCase>,
+                        [h, w, cin, cout]: [usize; 4],
+                        [k, s, p]: [usize; 3],
+                        bias: bool,
+                        dt: DType,
+                        variant: &'static str| {
+        let name = format!(
+            "conv2d/texture-{variant}/{}/{h}x{w}x{cin}->{cout}/k{k}s{s}p{p}{}",
+            dt.name(),
+            if bias { "+bias" } else { "" }
+        );
+        let tol = if dt == DType::F16 { Tol::F16 } else { Tol::F32 };
+        v.push(OpCase::new("conv2d", name, tol, move |g, rng| {
+            let mut ins = Vec::new();
+            let x = rand_input(g, rng, &mut ins, "x", &[h, w, cin], -1.0, 1.0)?;
+            let sc = 1.0 / ((k * k * cin) as f32).sqrt();
+            let wt = conv_weight_from_torch(&rng.tensor(&[cout, cin, k, k], -sc, sc))?;
+            let wt = g.weight("w", &wt, dt)?;
+            let b = if bias {
+                Some(g.weight("b", &rng.tensor(&[cout], -0.5, 0.5), DType::F32)?)
+            } else {
+                None
+            };
+            let y = g.conv2d(
+                "conv",
+                x,
+                wt,
+                b,
+                Conv2dParams::new(k, s, p).with_texture_variant(variant),
+            )?;
+            Ok((ins, y))
+        }));
+    };
     let convt = |v: &mut Vec<OpCase>,
                  [h, w, cin, cout]: [usize; 4],
                  k: usize,
@@ -887,6 +1066,18 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                 DType::F16,
                 Some(Tuning::Lavapipe),
             );
+            // The texture path (Cin % 64 == 0, Cout % 4 == 0): every variant, borders, strides,
+            // ragged pixel blocks and channel bands, both weight types.
+            let tex: [([usize; 4], [usize; 3], bool, DType); 3] = [
+                ([7, 9, 64, 64], [3, 1, 1], true, DType::F32),
+                ([9, 10, 128, 128], [3, 2, 1], false, DType::F16),
+                ([5, 6, 64, 192], [3, 1, 0], true, DType::F32),
+            ];
+            for &(name, ..) in CONV2D_TEXTURE_VARIANTS {
+                for &(hwc, ksp, bias, dt) in &tex {
+                    conv_variant(&mut v, hwc, ksp, bias, dt, name);
+                }
+            }
             let tshapes: [([usize; 4], usize, bool); 5] = [
                 ([1, 1, 1, 1], 2, true),
                 ([5, 7, 6, 9], 2, true),

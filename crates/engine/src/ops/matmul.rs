@@ -200,18 +200,20 @@ impl MatMul {
             t => t,
         }
     }
-    /// Whether `rows` rows of this matmul can take the texture path: lavapipe, a constant W, K a
-    /// multiple of 64 (whole 256-byte texel rows for the copy of A), N a multiple of 4, and both
-    /// textures within the device's size limit.
+    /// Whether this matmul takes the texture path: a constant W read through a texture
+    /// ([`weight_texture_ok`]) and K a multiple of 64 (whole 256-byte texel rows for the copy of
+    /// A). Chunks taller than the texture limit take several launches.
     fn texture_path(&self, ctx: &LaunchCtx, rows: usize) -> bool {
-        let max = ctx.max_texture_dim as usize;
-        self.tuning(ctx) == Tuning::Lavapipe
+        self.k.is_multiple_of(64)
             && ctx.constant_inputs.get(1) == Some(&true)
-            && self.k.is_multiple_of(64)
-            && self.n.is_multiple_of(4)
-            && self.k <= max
-            && self.n / 4 <= max
-            && rows <= max
+            && weight_texture_ok(
+                &[self.k, self.n],
+                self.w_dtype,
+                self.tuning(ctx),
+                ctx.subgroups,
+                ctx.max_texture_dim,
+            )
+            && rows > 0
     }
     fn tune_key(&self) -> String {
         format!(
@@ -232,6 +234,31 @@ impl MatMul {
         want.and_then(|w| MATMUL_TEXTURE_VARIANTS.iter().find(|t| t.0 == w))
             .unwrap_or(&MATMUL_TEXTURE_VARIANTS[0])
     }
+}
+
+/// Whether a `[K, N]` weight of `dtype` is read through a texture on a device of this tuning,
+/// subgroup support and texture limit: the lavapipe tuning with subgroups, both sides within the
+/// limit, and rows of a multiple of 256 bytes (N % 64 for f32, N % 128 for f16), so a GPU copy can
+/// always turn the texture into a buffer (or back) for an op that reads the weight the other way.
+/// Loaders upload exactly these weights as textures only; the texture kernels take exactly these.
+pub fn weight_texture_ok(shape: &[usize], dtype: DType, tuning: Tuning, subgroups: bool, max: u32) -> bool {
+    let max = max as usize;
+    tuning == Tuning::Lavapipe
+        && subgroups
+        && shape.len() == 2
+        && dtype
+            .buffer_bytes(shape[1])
+            .is_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT as u64)
+        && shape[1] / 4 <= max
+        && shape[0] <= max
+}
+
+/// The texture (texels wide × rows) a `[K, N]` weight is read through on `device`, if any
+/// ([`weight_texture_ok`]).
+pub fn weight_texture(device: &crate::device::Device, shape: &[usize], dtype: DType) -> Option<(u32, u32)> {
+    let subgroups = device.features().contains(wgpu::Features::SUBGROUP);
+    weight_texture_ok(shape, dtype, device.tuning(), subgroups, device.max_texture_dim())
+        .then(|| ((shape[1] / 4) as u32, shape[0] as u32))
 }
 
 /// Every pipeline variant (both tunings, f32/f16 weights, vector loads on/off, every texture
@@ -328,29 +355,44 @@ impl Op for MatMul {
         };
         if self.texture_path(ctx, m) {
             let &(_, entry, rows, vecs) = self.texture_variant(ctx);
-            let groups = m.div_ceil(rows) * (self.n / 4).div_ceil(8 * vecs);
-            return vec![Launch::new(
-                Kernel::new(&MATMUL_TEXTURE, entry),
-                &params,
-                vec![
-                    Bind::Texture {
-                        input: 0,
-                        offset: off_a,
-                        width: u32_of(self.k / 4),
-                        height: u32_of(m),
-                    },
-                    Bind::Texture {
-                        input: 1,
-                        offset: 0,
-                        width: u32_of(self.n / 4),
-                        height: u32_of(self.k),
-                    },
-                    Bind::Input(b.unwrap_or(0)),
-                    Bind::Input(r.unwrap_or(0)),
-                    Bind::Output,
-                ],
-                grid_1d(groups),
-            )];
+            // A's texture holds at most max_texture_dim rows: taller chunks take several launches.
+            let step = ctx.max_texture_dim as usize;
+            return (0..m)
+                .step_by(step)
+                .map(|row0| {
+                    let mr = step.min(m - row0);
+                    let p = MatmulParams {
+                        m: u32_of(mr),
+                        off_a: off_a + u32_of(row0 * self.k),
+                        off_r: off_r + u32_of(row0 * self.n),
+                        off_o: ctx.chunk.out_off + u32_of(row0 * self.n),
+                        ..params
+                    };
+                    let groups = mr.div_ceil(rows) * (self.n / 4).div_ceil(8 * vecs);
+                    Launch::new(
+                        Kernel::new(&MATMUL_TEXTURE, entry),
+                        &p,
+                        vec![
+                            Bind::Texture {
+                                input: 0,
+                                offset: p.off_a,
+                                width: u32_of(self.k / 4),
+                                height: u32_of(mr),
+                            },
+                            Bind::Texture {
+                                input: 1,
+                                offset: 0,
+                                width: u32_of(self.n / 4),
+                                height: u32_of(self.k),
+                            },
+                            Bind::Input(b.unwrap_or(0)),
+                            Bind::Input(r.unwrap_or(0)),
+                            Bind::Output,
+                        ],
+                        grid_1d(groups),
+                    )
+                })
+                .collect();
         }
         let groups = match tuning {
             Tuning::Lavapipe => m.div_ceil(CPU_ROWS) * self.n.div_ceil(CPU_BAND),
@@ -468,6 +510,19 @@ impl Graph {
     ) -> Result<TensorId> {
         if !MATMUL_TEXTURE_VARIANTS.iter().any(|v| v.0 == variant) {
             return Err(Error::shape("matmul", name, format!("no texture variant `{variant}`")));
+        }
+        let wm = self.meta(w).clone();
+        let k = wm.shape[0];
+        if !k.is_multiple_of(64) || !weight_texture_ok(&wm.shape, wm.dtype, Tuning::Lavapipe, true, u32::MAX) {
+            return Err(Error::shape(
+                "matmul",
+                name,
+                format!(
+                    "texture variant `{variant}` forced, but weight {:?} {} does not take the texture path",
+                    wm.shape,
+                    wm.dtype.name()
+                ),
+            ));
         }
         self.matmul_node(
             name,
@@ -640,10 +695,16 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             push(37, 45, 70, DType::F32, Some(Tuning::Gpu), true, true, true);
             // The texture path (K % 64 == 0, N % 4 == 0): every variant, ragged row blocks and
             // column bands, both weight types, every epilogue.
-            let tex_shapes = [(37, 64, 132), (130, 128, 260), (9, 192, 68), (50, 64, 4)];
+            // (f32 rows are whole 256 bytes at N % 64, f16 at N % 128; 192 and 320 leave a
+            // ragged last band for the wider variants.)
+            let tex_shapes = [
+                (37, 64, 192, DType::F32),
+                (130, 128, 320, DType::F32),
+                (9, 192, 128, DType::F16),
+                (50, 64, 384, DType::F16),
+            ];
             for (vi, &(variant, ..)) in MATMUL_TEXTURE_VARIANTS.iter().enumerate() {
-                for (si, &(m, k, n)) in tex_shapes.iter().enumerate() {
-                    let dt = if (vi + si) % 2 == 0 { DType::F32 } else { DType::F16 };
+                for (si, &(m, k, n, dt)) in tex_shapes.iter().enumerate() {
                     let e = (vi + si) % 3;
                     push_tex(&mut v, m, k, n, dt, variant, e != 1, e == 2, e != 0);
                 }

@@ -63,7 +63,7 @@ pub static FAMILIES: &[OpFamily] = &[
     },
     OpFamily {
         name: "conv2d",
-        shaders: &[&conv2d::CONV2D, &conv2d::CONV_TRANSPOSE2D],
+        shaders: &[&conv2d::CONV2D, &conv2d::CONV_TRANSPOSE2D, &conv2d::CONV2D_TEXTURE],
         variants: conv2d::all_kernels,
         cases: conv2d::cases,
     },

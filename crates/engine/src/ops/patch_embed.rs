@@ -151,6 +151,7 @@ impl Graph {
             bias: true,
             tuning,
             pix_per_row: 1,
+            variant: None,
         };
         let n = (h / patch) * (wd / patch);
         self.add_node(name, Arc::new(PatchEmbed { conv }), &[img, w, b], &[n, cout])
