@@ -12,9 +12,10 @@
 //            invocation i reads column i % width of rows i / width + k·rows
 //
 // Entry points:
-//   fma_c8, fma_c12, fma_c16  C independent scalar chains x ← fma(x, a, b), 4 steps per chain per
-//            loop iteration (written chain after chain, so no compiler has to find the
-//            independence), `iters` iterations; out = the chains' sum (so nothing is dead code).
+//   fma_c8, fma_c12, fma_c16  C independent scalar chains x ← fma(x, a, b), 8 steps per chain per
+//            loop iteration, `iters` iterations; out = the chains' sum (so nothing is dead code).
+//            On lavapipe (Zen 3, AVX2) 8 steps per iteration measured 15–30 % above 4 (the loop's
+//            per-iteration mask and branch work is not free there) and 16 was slower again.
 //            Chain c of invocation i starts at (i mod 1024)/1024 + c/8. With |a| < 1 the recurrence
 //            is contractive, so rounding differences between devices stay at the f32 noise level.
 //            Several chain counts because the best one depends on FMA latency × issue width and
@@ -73,38 +74,14 @@ fn fma_c8(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     var x6 = s + 0.75;
     var x7 = s + 0.875;
     for (var k = 0u; k < p.iters; k++) {
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
+        x0 = fma(fma(fma(fma(fma(fma(fma(fma(x0, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x1 = fma(fma(fma(fma(fma(fma(fma(fma(x1, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x2 = fma(fma(fma(fma(fma(fma(fma(fma(x2, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x3 = fma(fma(fma(fma(fma(fma(fma(fma(x3, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x4 = fma(fma(fma(fma(fma(fma(fma(fma(x4, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x5 = fma(fma(fma(fma(fma(fma(fma(fma(x5, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x6 = fma(fma(fma(fma(fma(fma(fma(fma(x6, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x7 = fma(fma(fma(fma(fma(fma(fma(fma(x7, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
     }
     out[i] = x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7;
 }
@@ -132,54 +109,18 @@ fn fma_c12(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     var x10 = s + 1.25;
     var x11 = s + 1.375;
     for (var k = 0u; k < p.iters; k++) {
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
+        x0 = fma(fma(fma(fma(fma(fma(fma(fma(x0, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x1 = fma(fma(fma(fma(fma(fma(fma(fma(x1, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x2 = fma(fma(fma(fma(fma(fma(fma(fma(x2, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x3 = fma(fma(fma(fma(fma(fma(fma(fma(x3, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x4 = fma(fma(fma(fma(fma(fma(fma(fma(x4, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x5 = fma(fma(fma(fma(fma(fma(fma(fma(x5, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x6 = fma(fma(fma(fma(fma(fma(fma(fma(x6, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x7 = fma(fma(fma(fma(fma(fma(fma(fma(x7, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x8 = fma(fma(fma(fma(fma(fma(fma(fma(x8, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x9 = fma(fma(fma(fma(fma(fma(fma(fma(x9, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x10 = fma(fma(fma(fma(fma(fma(fma(fma(x10, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x11 = fma(fma(fma(fma(fma(fma(fma(fma(x11, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
     }
     out[i] = x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7 + x8 + x9 + x10 + x11;
 }
@@ -211,70 +152,22 @@ fn fma_c16(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     var x14 = s + 1.75;
     var x15 = s + 1.875;
     for (var k = 0u; k < p.iters; k++) {
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
-        x12 = fma(x12, a, b);
-        x13 = fma(x13, a, b);
-        x14 = fma(x14, a, b);
-        x15 = fma(x15, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
-        x12 = fma(x12, a, b);
-        x13 = fma(x13, a, b);
-        x14 = fma(x14, a, b);
-        x15 = fma(x15, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
-        x12 = fma(x12, a, b);
-        x13 = fma(x13, a, b);
-        x14 = fma(x14, a, b);
-        x15 = fma(x15, a, b);
-        x0 = fma(x0, a, b);
-        x1 = fma(x1, a, b);
-        x2 = fma(x2, a, b);
-        x3 = fma(x3, a, b);
-        x4 = fma(x4, a, b);
-        x5 = fma(x5, a, b);
-        x6 = fma(x6, a, b);
-        x7 = fma(x7, a, b);
-        x8 = fma(x8, a, b);
-        x9 = fma(x9, a, b);
-        x10 = fma(x10, a, b);
-        x11 = fma(x11, a, b);
-        x12 = fma(x12, a, b);
-        x13 = fma(x13, a, b);
-        x14 = fma(x14, a, b);
-        x15 = fma(x15, a, b);
+        x0 = fma(fma(fma(fma(fma(fma(fma(fma(x0, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x1 = fma(fma(fma(fma(fma(fma(fma(fma(x1, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x2 = fma(fma(fma(fma(fma(fma(fma(fma(x2, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x3 = fma(fma(fma(fma(fma(fma(fma(fma(x3, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x4 = fma(fma(fma(fma(fma(fma(fma(fma(x4, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x5 = fma(fma(fma(fma(fma(fma(fma(fma(x5, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x6 = fma(fma(fma(fma(fma(fma(fma(fma(x6, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x7 = fma(fma(fma(fma(fma(fma(fma(fma(x7, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x8 = fma(fma(fma(fma(fma(fma(fma(fma(x8, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x9 = fma(fma(fma(fma(fma(fma(fma(fma(x9, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x10 = fma(fma(fma(fma(fma(fma(fma(fma(x10, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x11 = fma(fma(fma(fma(fma(fma(fma(fma(x11, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x12 = fma(fma(fma(fma(fma(fma(fma(fma(x12, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x13 = fma(fma(fma(fma(fma(fma(fma(fma(x13, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x14 = fma(fma(fma(fma(fma(fma(fma(fma(x14, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
+        x15 = fma(fma(fma(fma(fma(fma(fma(fma(x15, a, b), a, b), a, b), a, b), a, b), a, b), a, b), a, b);
     }
     out[i] = x0 + x1 + x2 + x3 + x4 + x5 + x6 + x7 + x8 + x9 + x10 + x11 + x12 + x13 + x14 + x15;
 }

@@ -8,12 +8,12 @@ use huprior3r_engine::roofline::{self, RooflineOptions};
 use huprior3r_engine::Error;
 
 /// The FMA kernels' output for invocation `i`: chain c starts at (i mod 1024)/1024 + c/8 and
-/// takes 4·iters steps of x ← x·a + b; the chains are summed in order.
+/// takes 8·iters steps of x ← x·a + b; the chains are summed in order.
 fn fma_want(i: u32, chains: u32, iters: u32, a: f32, b: f32) -> f32 {
     let mut sum = 0.0f32;
     for c in 0..chains {
         let mut x = (i % 1024) as f32 / 1024.0 + c as f32 / 8.0;
-        for _ in 0..4 * iters {
+        for _ in 0..8 * iters {
             x = x.mul_add(a, b);
         }
         sum += x;
@@ -25,7 +25,7 @@ fn fma_want(i: u32, chains: u32, iters: u32, a: f32, b: f32) -> f32 {
 fn fma_kernels_match_the_cpu_recurrence() {
     let (_lock, dev) = test_device();
     // 1100 invocations: a partial last workgroup, and start values that wrap at 1024.
-    let (count, iters, a, b) = (1100u32, 37u32, 0.99f32, 0.01f32);
+    let (count, iters, a, b) = (1100u32, 19u32, 0.99f32, 0.01f32);
     for chains in roofline::FMA_CHAINS {
         let got = roofline::run_fma(&dev, chains, count, iters, a, b).unwrap();
         assert_eq!(got.len(), count as usize);
@@ -35,7 +35,7 @@ fn fma_kernels_match_the_cpu_recurrence() {
             worst = worst.max((g - want).abs() / want.abs());
         }
         println!("fma_c{chains}: max relative error {worst:e}");
-        // 148 steps towards the fixed point 1 keep 0.99^148 ≈ 23 % of each start's distance from
+        // 152 steps towards the fixed point 1 keep 0.99^152 ≈ 22 % of each start's distance from
         // it: a fused or unfused FMA differs by a few ulps, a missing or extra step by ~1e-3.
         assert!(worst < 1e-5, "fma_c{chains}: max relative error {worst}");
     }
