@@ -85,12 +85,12 @@ impl Executable {
         let plan = plan(device, g, opts)?;
         let plan_ms = ms(t0);
 
-        let (pending, nodes) = collect_launches(device, g, &plan)?;
+        let (mut pending, nodes) = collect_launches(device, g, &plan)?;
 
         let t1 = Instant::now();
         let guard = opts.guard_bytes;
         let buffers = allocate(device, g, &plan, guard, &storage_buffers(g, &plan, &pending))?;
-        let (scratch, scratch_views) = scratch_textures(device, &pending)?;
+        let (scratch, scratch_views) = scratch_textures(device, &mut pending)?;
         device.wait()?;
         let upload_ms = ms(t1);
 
@@ -365,18 +365,29 @@ fn texture_bind(
 }
 
 /// The scratch textures activations are copied into before the launches that read them as
-/// textures: slot `i` is as large as the largest view any launch puts in its `i`-th slot.
-fn scratch_textures(device: &Device, pending: &[Pending]) -> Result<(Vec<wgpu::Texture>, Vec<wgpu::TextureView>)> {
+/// textures: one per (texture binding's ordinal within its launch, width), as tall as the
+/// tallest such view. Keying by width keeps a wide view and a tall view from making one huge
+/// texture; keying by ordinal keeps two inputs of one launch apart. Rewrites each
+/// [`PendingBind::Scratch`]'s slot to its texture's index.
+fn scratch_textures(device: &Device, pending: &mut [Pending]) -> Result<(Vec<wgpu::Texture>, Vec<wgpu::TextureView>)> {
+    let mut keys: Vec<(usize, u32)> = Vec::new();
     let mut sizes: Vec<(u32, u32)> = Vec::new();
-    for b in pending.iter().flat_map(|p| p.binds.iter()) {
+    for b in pending.iter_mut().flat_map(|p| p.binds.iter_mut()) {
         if let PendingBind::Scratch {
             slot, width, height, ..
-        } = *b
+        } = b
         {
-            if sizes.len() <= slot {
-                sizes.resize(slot + 1, (1, 1));
-            }
-            sizes[slot] = (sizes[slot].0.max(width), sizes[slot].1.max(height));
+            let key = (*slot, *width);
+            let i = match keys.iter().position(|k| *k == key) {
+                Some(i) => i,
+                None => {
+                    keys.push(key);
+                    sizes.push((*width, 1));
+                    keys.len() - 1
+                }
+            };
+            sizes[i].1 = sizes[i].1.max(*height);
+            *slot = i;
         }
     }
     device.scoped("scratch texture allocation", || {
