@@ -8,6 +8,8 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_engine::device::Device;
+use huprior3r_engine::graph::profile::Profile;
+use huprior3r_engine::roofline::Roofline;
 use huprior3r_model::{Config, LoadOptions, Network, PairPriors};
 
 /// Peak resident set of this process (VmHWM), bytes; 0 where /proc is unavailable.
@@ -43,7 +45,8 @@ pub fn is_prior_node(name: &str) -> bool {
 /// Benchmarks one pair of `(H, W)` images through `cfg` with random weights: load, compile, first
 /// and steady-state forward, the profile's `top` slowest nodes, and memory. With `batch` > 1 it
 /// also times `batch` pairs per run through the batched graph ([`Network::pairs_batched`]) and
-/// reports seconds per pair next to the single-pair number.
+/// reports seconds per pair next to the single-pair number. With a `roofline` the profile tables
+/// also give each node's and op's share of the FMA peak and of the read bandwidth.
 #[allow(clippy::too_many_arguments)]
 pub fn bench_pair(
     device: &Device,
@@ -53,6 +56,7 @@ pub fn bench_pair(
     iters: usize,
     top: usize,
     batch: usize,
+    roofline: Option<&Roofline>,
 ) -> Result<String> {
     if batch == 0 {
         return Err(Error::Input {
@@ -227,14 +231,30 @@ pub fn bench_pair(
             (gt + rt) / 1e9,
             (gt + rt) / plain.max(1.0)
         );
-        let _ = writeln!(s, "refinement pass, slowest {top} nodes:\n{}", rp.table_top_nodes(top));
+        let _ = writeln!(
+            s,
+            "refinement pass, slowest {top} nodes:\n{}",
+            top_nodes(&rp, top, roofline)
+        );
     }
     let _ = writeln!(
         s,
         "\nslowest {top} nodes ({}):\n{}",
         profile.source,
-        profile.table_top_nodes(top)
+        top_nodes(&profile, top, roofline)
     );
-    let _ = writeln!(s, "by op:\n{}", profile.table_by_op());
+    let by_op = match roofline {
+        Some(r) => crate::bench::profile_by_op(&profile, r),
+        None => profile.table_by_op(),
+    };
+    let _ = writeln!(s, "by op:\n{by_op}");
     Ok(s)
+}
+
+/// The `n` slowest nodes, with the roofline columns where there is a roofline.
+fn top_nodes(p: &Profile, n: usize, roofline: Option<&Roofline>) -> String {
+    match roofline {
+        Some(r) => crate::bench::profile_top_nodes(p, n, r),
+        None => p.table_top_nodes(n),
+    }
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use huprior3r::bench::{bench_table, BenchResult};
+use huprior3r::bench::{bench_table, measure_roofline, BenchReport, BenchResult, BenchRow, RooflineJson};
 use huprior3r::{DType, Error, PairOptions, PriorOptions, RefineMode, Result, ViewPriorFiles};
 use huprior3r_engine::device::{list_adapters, Device, DeviceOptions, Tuning};
 use huprior3r_geometry::prior::RansacParams;
@@ -61,9 +61,12 @@ enum Cmd {
         /// Timed iterations per case.
         #[arg(long, default_value_t = 5)]
         iters: usize,
-        /// Also write the results as JSON.
+        /// Also write the results as JSON (with the roofline and each case's fractions of it).
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Skip measuring the device's roofline (FMA peak, read bandwidth) at start-up.
+        #[arg(long)]
+        no_roofline: bool,
     },
     /// Reconstruct one image pair: `OUT/pair.safetensors` (view1.pts3d, view1.conf,
     /// view2.pts3d_in_other_view, view2.conf), the same as .npy files, and depth/confidence PNGs.
@@ -199,6 +202,9 @@ enum Cmd {
         /// the single-pair number).
         #[arg(long, default_value_t = 1)]
         batch: usize,
+        /// Measure the device's roofline first and give the profile's %FMA-peak and %bandwidth.
+        #[arg(long)]
+        roofline: bool,
     },
     /// Measure the kernel variants for a network's shapes on this device now, print the table
     /// (every candidate's time, the choice) and store the choices in the tuning cache.
@@ -224,6 +230,9 @@ enum Cmd {
         /// Where to write trace.json.
         #[arg(long, default_value = "selftest_out")]
         out: PathBuf,
+        /// Measure the device's roofline first and give the profile's %FMA-peak and %bandwidth.
+        #[arg(long)]
+        roofline: bool,
     },
 }
 
@@ -380,18 +389,40 @@ fn info(cli: &Cli) -> Result<()> {
     Ok(())
 }
 
-fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBuf>) -> Result<()> {
+fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBuf>, no_roofline: bool) -> Result<()> {
     let dev = device(cli)?;
+    let cpu = huprior3r::bench::cpu_description();
+    println!("cpu: {cpu}");
     println!(
         "adapter: {} ({:?}), tuning {}",
         dev.info().name,
         dev.info().device_type,
         dev.tuning().name()
     );
-    println!("{}", BenchResult::header());
-    let results = bench_table(&dev, filter, iters, |r| println!("{}", r.row()))?;
+    let roof = if no_roofline {
+        None
+    } else {
+        let r = measure_roofline(&dev)?;
+        print!("{}", r.report());
+        Some(r)
+    };
+    match &roof {
+        Some(_) => println!("{}", BenchResult::header_vs_roofline()),
+        None => println!("{}", BenchResult::header()),
+    }
+    let results = bench_table(&dev, filter, iters, |r| match &roof {
+        Some(x) => println!("{}", r.row_vs_roofline(x)),
+        None => println!("{}", r.row()),
+    })?;
     if let Some(p) = json {
-        let s = serde_json::to_string_pretty(&results).map_err(|e| Error::Output {
+        let report = BenchReport {
+            cpu,
+            adapter: dev.info().name.clone(),
+            tuning: dev.tuning().name().to_string(),
+            roofline: roof.as_ref().map(RooflineJson::new),
+            results: results.iter().map(|r| BenchRow::new(r, roof.as_ref())).collect(),
+        };
+        let s = serde_json::to_string_pretty(&report).map_err(|e| Error::Output {
             path: p.display().to_string(),
             msg: e.to_string(),
         })?;
@@ -400,13 +431,23 @@ fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBu
     Ok(())
 }
 
-fn selftest(cli: &Cli, out: &std::path::Path) -> Result<()> {
+fn selftest(cli: &Cli, out: &std::path::Path, roofline: bool) -> Result<()> {
     let dev = device(cli)?;
     print!("{}", dev.report());
+    let roof = roofline.then(|| measure_roofline(&dev)).transpose()?;
     let report = huprior3r::selftest::run(&dev)?;
     println!("\n{}", report.summary);
-    println!("{}", report.profile.table_by_op());
-    println!("{}", report.profile.table_by_node());
+    match &roof {
+        Some(r) => {
+            print!("{}", r.report());
+            println!("{}", huprior3r::bench::profile_by_op(&report.profile, r));
+            println!("{}", huprior3r::bench::profile_by_node(&report.profile, r));
+        }
+        None => {
+            println!("{}", report.profile.table_by_op());
+            println!("{}", report.profile.table_by_node());
+        }
+    }
     let trace = out.join("trace.json");
     write_atomic(&trace, report.profile.chrome_trace().as_bytes())?;
     println!("chrome trace: {}", trace.display());
@@ -492,7 +533,17 @@ fn pair(
     Ok(())
 }
 
-fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, top: usize, batch: usize) -> Result<()> {
+#[allow(clippy::too_many_arguments)]
+fn bench_pair(
+    cli: &Cli,
+    preset: &str,
+    size: &str,
+    dtype: &str,
+    iters: usize,
+    top: usize,
+    batch: usize,
+    roofline: bool,
+) -> Result<()> {
     if batch == 0 {
         return Err(Error::Input {
             name: "--batch".into(),
@@ -512,6 +563,11 @@ fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, to
         dev.info().device_type,
         dev.tuning().name()
     );
+    println!("cpu: {}", huprior3r::bench::cpu_description());
+    let roof = roofline.then(|| measure_roofline(&dev)).transpose()?;
+    if let Some(r) = &roof {
+        print!("{}", r.report());
+    }
     let r = huprior3r::pair::bench_pair(
         &dev,
         cfg,
@@ -523,6 +579,7 @@ fn bench_pair(cli: &Cli, preset: &str, size: &str, dtype: &str, iters: usize, to
         iters,
         top,
         batch,
+        roof.as_ref(),
     )?;
     print!("{r}");
     Ok(())
@@ -547,8 +604,13 @@ fn main() -> ExitCode {
     let r = match &cli.cmd {
         Cmd::Eval { cmd } => device_options(&cli).and_then(|d| huprior3r::eval::cli::run(cmd, &d)),
         Cmd::Info => info(&cli),
-        Cmd::BenchOps { filter, iters, json } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref()),
-        Cmd::Selftest { out } => selftest(&cli, out),
+        Cmd::BenchOps {
+            filter,
+            iters,
+            json,
+            no_roofline,
+        } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref(), *no_roofline),
+        Cmd::Selftest { out, roofline } => selftest(&cli, out, *roofline),
         Cmd::Pair {
             model,
             img1,
@@ -667,7 +729,8 @@ fn main() -> ExitCode {
             iters,
             top,
             batch,
-        } => bench_pair(&cli, preset, size, dtype, *iters, *top, *batch),
+            roofline,
+        } => bench_pair(&cli, preset, size, dtype, *iters, *top, *batch, *roofline),
         Cmd::Tune {
             preset,
             size,
