@@ -165,19 +165,93 @@ fn count_exact(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
     c
 }
 
+/// [`count_exact`] on the f32 copies: the f64 maths of the same (exactly widened) values, so the
+/// same bits, without touching the f64 arrays (10 MB at 1080p), which would evict the tile.
+#[inline(always)]
+fn count_exact32(x: &[f32], y: &[f32], s: f64, b: f64, tau: f64) -> usize {
+    let mut c = 0usize;
+    for (&xi, &yi) in x.iter().zip(y) {
+        c += ((f64::from(yi) - s * f64::from(xi) - b).abs() <= tau) as usize;
+    }
+    c
+}
+
+/// How a model is counted: precomputed once per model, not once per tile.
+#[derive(Clone, Copy)]
+enum Mode {
+    /// A non-finite model has no inliers.
+    Zero,
+    /// The f32 filter with an exact recount of undecided blocks.
+    Filtered { s32: f32, b32: f32, lo: f32, hi: f32 },
+    /// Magnitudes too large for the filter's bound: f64 throughout.
+    Exact,
+}
+
+/// One non-degenerate sample: its iteration, model and counting mode.
+#[derive(Clone, Copy)]
+struct Model {
+    t: usize,
+    s: f64,
+    b: f64,
+    mode: Mode,
+}
+
+impl Model {
+    fn new(t: usize, s: f64, b: f64, tau: f64, p: &Points) -> Model {
+        if !(s.is_finite() && b.is_finite()) {
+            return Model {
+                t,
+                s,
+                b,
+                mode: Mode::Zero,
+            };
+        }
+        // Bound on |r32 − r| for r32 = |fl32(fl32(y − fl32(ŝ·x)) − b̂)| with ŝ, b̂ the f32 roundings of
+        // S, B and x, y exact in f32 (u = 2^-24): model rounding ≤ u(|S|X + |B|) + 2^-149(X + 1), the
+        // three f32 operations ≤ u(3|ŝ|X + 2Y + |b̂|)(1 + u)^2. Both together are below
+        // 4u(|S|X + Y + |B|) + tiny, so δ = 8u(|S|X + Y + |B| + tau) + 1e-36 is at least twice that.
+        let mag = s.abs() * p.xmax + p.ymax + b.abs() + tau.abs();
+        let delta = 8.0 * f64::from(f32::EPSILON / 2.0) * mag + 1e-36;
+        let (lo, hi) = (tau - delta, tau + delta);
+        // Thresholds: r32 ≤ lo ⇒ r ≤ tau − δ + δ/2 + u(tau + δ) < tau − δ/4 ⇒ the f64 residual ≤ tau;
+        // r32 > hi ⇒ likewise > tau. In between the block is recounted in f64.
+        let mode = if mag < 1e30 && delta < 0.25 * tau {
+            Mode::Filtered {
+                s32: s as f32,
+                b32: b as f32,
+                lo: lo as f32,
+                hi: hi as f32,
+            }
+        } else {
+            Mode::Exact
+        };
+        Model { t, s, b, mode }
+    }
+}
+
 /// The filtered count. Every element is classified in f32 as surely in (`r32 ≤ lo`), surely out
 /// (`r32 > hi`) or undecided; a block holding an undecided element is recounted exactly in f64.
-/// `lo`/`hi` are `tau ∓ δ` with `δ` at least twice the bound on `|r32 − r|` (see [`Counter`]), so
-/// the count equals [`count_exact`] bit for bit.
+/// `lo`/`hi` are `tau ∓ δ` with `δ` at least twice the bound on `|r32 − r|` (see [`Model::new`]),
+/// so the count equals [`count_exact`] bit for bit.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn count_filtered_impl(t: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+fn count_filtered_impl(
+    x32: &[f32],
+    y32: &[f32],
+    s: f64,
+    b: f64,
+    tau: f64,
+    s32: f32,
+    b32: f32,
+    lo: f32,
+    hi: f32,
+) -> usize {
     let mut total = 0usize;
     let mut acc = [0u32; 16];
-    let xb = t.x32.chunks_exact(BLOCK);
-    let yb = t.y32.chunks_exact(BLOCK);
+    let xb = x32.chunks_exact(BLOCK);
+    let yb = y32.chunks_exact(BLOCK);
     let tail = xb.remainder().len();
-    for (k, (xs, ys)) in xb.zip(yb).enumerate() {
+    for (xs, ys) in xb.zip(yb) {
         let mut n_lo = [0u32; 16];
         let mut n_hi = [0u32; 16];
         for (xc, yc) in xs.chunks_exact(16).zip(ys.chunks_exact(16)) {
@@ -195,55 +269,38 @@ fn count_filtered_impl(t: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32
         }
         if diff != 0 {
             let lo_sum: u32 = n_lo.iter().sum();
-            let r = k * BLOCK..(k + 1) * BLOCK;
-            total += count_exact(&t.x[r.clone()], &t.y[r], s, b, tau);
+            total += count_exact32(xs, ys, s, b, tau);
             total -= lo_sum as usize;
         }
     }
     total += acc.iter().map(|&v| v as usize).sum::<usize>();
-    let n = t.x.len();
-    total + count_exact(&t.x[n - tail..], &t.y[n - tail..], s, b, tau)
+    let n = x32.len();
+    total + count_exact32(&x32[n - tail..], &y32[n - tail..], s, b, tau)
 }
 
-/// A contiguous range of the valid points (f32 and f64 copies of the same values).
-#[derive(Clone, Copy)]
-struct Tile<'a> {
-    x32: &'a [f32],
-    y32: &'a [f32],
-    x: &'a [f64],
-    y: &'a [f64],
+/// The counting kernels, one compilation per instruction set (same source, same bits).
+macro_rules! count_kernels {
+    ($filtered:ident, $exact:ident $(, $feat:literal)?) => {
+        $(#[target_feature(enable = $feat)])?
+        #[allow(clippy::too_many_arguments)]
+        fn $filtered(x32: &[f32], y32: &[f32], s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
+            count_filtered_impl(x32, y32, s, b, tau, s32, b32, lo, hi)
+        }
+        $(#[target_feature(enable = $feat)])?
+        fn $exact(x32: &[f32], y32: &[f32], s: f64, b: f64, tau: f64) -> usize {
+            count_exact32(x32, y32, s, b, tau)
+        }
+    };
 }
-
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn count_filtered_avx512(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
-    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
-}
-
+count_kernels!(
+    count_filtered_avx512,
+    count_exact_avx512,
+    "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma"
+);
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-fn count_filtered_avx2(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
-    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vl,avx512bw,avx512dq,avx2,fma")]
-fn count_exact_avx512(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
-    count_exact(x, y, s, b, tau)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn count_exact_avx2(x: &[f64], y: &[f64], s: f64, b: f64, tau: f64) -> usize {
-    count_exact(x, y, s, b, tau)
-}
-
-#[allow(clippy::too_many_arguments)]
-fn count_filtered_generic(p: Tile<'_>, s: f64, b: f64, tau: f64, s32: f32, b32: f32, lo: f32, hi: f32) -> usize {
-    count_filtered_impl(p, s, b, tau, s32, b32, lo, hi)
-}
+count_kernels!(count_filtered_avx2, count_exact_avx2, "avx2,fma");
+count_kernels!(count_filtered_generic, count_exact_generic);
 
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Isa {
@@ -270,50 +327,28 @@ fn detect_isa() -> Isa {
     Isa::Generic
 }
 
-/// Counts inliers of a model over the valid points, exactly.
-struct Counter<'a> {
-    p: &'a Points,
-    tau: f64,
-    isa: Isa,
-}
-
-impl Counter<'_> {
-    /// Exact inlier count of the model over the points `range`.
-    fn count(&self, s: f64, b: f64, range: std::ops::Range<usize>) -> usize {
-        let p = self.p;
-        let tile = Tile {
-            x32: &p.x32[range.clone()],
-            y32: &p.y32[range.clone()],
-            x: &p.x[range.clone()],
-            y: &p.y[range],
-        };
-        if !(s.is_finite() && b.is_finite()) {
-            return 0;
+/// Exact inlier count of model `m` over the points `(x32, y32)` (f32 copies of the valid points).
+fn count(isa: Isa, m: &Model, tau: f64, x32: &[f32], y32: &[f32]) -> usize {
+    let (s, b) = (m.s, m.b);
+    match (isa, m.mode) {
+        (_, Mode::Zero) => 0,
+        // SAFETY: the features were detected at run time.
+        #[cfg(target_arch = "x86_64")]
+        (Isa::Avx512, Mode::Filtered { s32, b32, lo, hi }) => unsafe {
+            count_filtered_avx512(x32, y32, s, b, tau, s32, b32, lo, hi)
+        },
+        #[cfg(target_arch = "x86_64")]
+        (Isa::Avx2, Mode::Filtered { s32, b32, lo, hi }) => unsafe {
+            count_filtered_avx2(x32, y32, s, b, tau, s32, b32, lo, hi)
+        },
+        #[cfg(target_arch = "x86_64")]
+        (Isa::Avx512, Mode::Exact) => unsafe { count_exact_avx512(x32, y32, s, b, tau) },
+        #[cfg(target_arch = "x86_64")]
+        (Isa::Avx2, Mode::Exact) => unsafe { count_exact_avx2(x32, y32, s, b, tau) },
+        (Isa::Generic, Mode::Filtered { s32, b32, lo, hi }) => {
+            count_filtered_generic(x32, y32, s, b, tau, s32, b32, lo, hi)
         }
-        // Bound on |r32 − r| for r32 = |fl32(fl32(y − fl32(ŝ·x)) − b̂)| with ŝ, b̂ the f32 roundings of
-        // S, B and x, y exact in f32 (u = 2^-24): model rounding ≤ u(|S|X + |B|) + 2^-149(X + 1), the
-        // three f32 operations ≤ u(3|ŝ|X + 2Y + |b̂|)(1 + u)^2. Both together are below
-        // 4u(|S|X + Y + |B|) + tiny, so δ = 8u(|S|X + Y + |B| + tau) + 1e-36 is at least twice that.
-        let mag = s.abs() * p.xmax + p.ymax + b.abs() + self.tau.abs();
-        let delta = 8.0 * f64::from(f32::EPSILON / 2.0) * mag + 1e-36;
-        let (lo, hi) = (self.tau - delta, self.tau + delta);
-        // Thresholds: r32 ≤ lo ⇒ r ≤ tau − δ + δ/2 + u(tau + δ) < tau − δ/4 ⇒ the f64 residual ≤ tau;
-        // r32 > hi ⇒ likewise > tau. In between the block is recounted in f64.
-        let filtered = mag < 1e30 && delta < 0.25 * self.tau;
-        let (s32, b32, lo32, hi32) = (s as f32, b as f32, lo as f32, hi as f32);
-        match (self.isa, filtered) {
-            // SAFETY: the features were detected at run time.
-            #[cfg(target_arch = "x86_64")]
-            (Isa::Avx512, true) => unsafe { count_filtered_avx512(tile, s, b, self.tau, s32, b32, lo32, hi32) },
-            #[cfg(target_arch = "x86_64")]
-            (Isa::Avx2, true) => unsafe { count_filtered_avx2(tile, s, b, self.tau, s32, b32, lo32, hi32) },
-            #[cfg(target_arch = "x86_64")]
-            (Isa::Avx512, false) => unsafe { count_exact_avx512(tile.x, tile.y, s, b, self.tau) },
-            #[cfg(target_arch = "x86_64")]
-            (Isa::Avx2, false) => unsafe { count_exact_avx2(tile.x, tile.y, s, b, self.tau) },
-            (Isa::Generic, true) => count_filtered_generic(tile, s, b, self.tau, s32, b32, lo32, hi32),
-            (Isa::Generic, false) => count_exact(tile.x, tile.y, s, b, self.tau),
-        }
+        (Isa::Generic, Mode::Exact) => count_exact_generic(x32, y32, s, b, tau),
     }
 }
 
@@ -322,9 +357,7 @@ fn inlier_residual_sum(p: &Points, s: f64, b: f64, tau: f64) -> f64 {
     let mut sum = 0.0;
     for (&xi, &yi) in p.x.iter().zip(&p.y) {
         let r = (yi - s * xi - b).abs();
-        if r <= tau {
-            sum += r;
-        }
+        sum += if r <= tau { r } else { 0.0 };
     }
     sum
 }
@@ -410,50 +443,269 @@ fn sample_model(rng: &mut Rng, p: &Points, n: usize) -> Option<(f64, f64)> {
     (s.is_finite() && b.is_finite()).then_some((s, b))
 }
 
+/// The valid points bucketed into columns of equal mono-depth width, each column sorted by
+/// `z = y − s_ref·x`, `s_ref` the slope most models agree on. A model's inliers in a column are
+/// the points whose z lies in a band about `B + (S − s_ref)·x ± tau`; over the column's x-range the
+/// band's edges move by `|S − s_ref|·Δx`, so binary searches split the column into points surely
+/// out, surely in (counted without looking at them) and the few near an edge, which get the exact
+/// f64 test. A model costs a few searches per column plus the points near its band's edges,
+/// instead of a pass over every point.
+struct Index {
+    s_ref: f64,
+    /// Column c holds the sorted points `start[c]..start[c + 1]`.
+    start: Vec<usize>,
+    /// The smallest and largest x of each column's points.
+    xlo: Vec<f64>,
+    xhi: Vec<f64>,
+    /// `z` rounded to f32, ascending within each column, and the points' coordinates in that order.
+    z: Vec<f32>,
+    x32: Vec<f32>,
+    y32: Vec<f32>,
+    /// A bound on `|z32 − (y − s_ref·x)|` (the f64 evaluation and the rounding to f32).
+    zerr: f64,
+}
+
+/// The slope most models agree on: the middle of the tightest run of a tenth of the sorted slopes
+/// (the models through two inliers cluster, the others scatter). Only the index's speed depends
+/// on it, never a count.
+fn dominant_slope(models: &[Model]) -> f64 {
+    let mut v: Vec<f64> = models.iter().map(|m| m.s).filter(|s| s.is_finite()).collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_unstable_by(f64::total_cmp);
+    let k = (v.len() / 10).max(1).min(v.len() - 1);
+    let mut best = (f64::INFINITY, v.len() / 2);
+    for i in 0..v.len() - k {
+        let w = v[i + k] - v[i];
+        if w < best.0 {
+            best = (w, i + k / 2);
+        }
+    }
+    v[best.1]
+}
+
+/// f32 bits mapped so that unsigned order is numeric order (finite values).
+fn order_key(z: f32) -> u32 {
+    let b = z.to_bits();
+    if b >> 31 == 1 {
+        !b
+    } else {
+        b | 1 << 31
+    }
+}
+
+/// For ascending `z` (non-empty): `#{v < t[0]}`, `#{v < t[1]}`, `#{v ≤ t[2]}`, `#{v ≤ t[3]}`. Four
+/// branchless binary searches in lockstep, so their cache misses overlap instead of queueing.
+#[inline]
+fn ranks(z: &[f32], t: [f64; 4]) -> [usize; 4] {
+    let pass = |k: usize, v: f32| {
+        if k < 2 {
+            f64::from(v) < t[k]
+        } else {
+            f64::from(v) <= t[k]
+        }
+    };
+    let mut base = [0usize; 4];
+    let mut size = z.len();
+    while size > 1 {
+        let half = size / 2;
+        for k in 0..4 {
+            let mid = base[k] + half;
+            base[k] = if pass(k, z[mid]) { mid } else { base[k] };
+        }
+        size -= half;
+    }
+    for k in 0..4 {
+        base[k] += pass(k, z[base[k]]) as usize;
+    }
+    base
+}
+
+/// Sorts `keys` by their high 32 bits (stable): an LSD radix sort in 11-bit digits, skipping a
+/// digit every key shares. `tmp` is scratch.
+fn radix_sort_hi32(keys: &mut Vec<u64>, tmp: &mut Vec<u64>) {
+    tmp.resize(keys.len(), 0);
+    for shift in [32u32, 43, 54] {
+        let mut hist = [0usize; 2048];
+        for &k in keys.iter() {
+            hist[(k >> shift) as usize & 2047] += 1;
+        }
+        if hist.contains(&keys.len()) {
+            continue;
+        }
+        let mut sum = 0;
+        for h in hist.iter_mut() {
+            let c = *h;
+            *h = sum;
+            sum += c;
+        }
+        for &k in keys.iter() {
+            let d = (k >> shift) as usize & 2047;
+            tmp[hist[d]] = k;
+            hist[d] += 1;
+        }
+        std::mem::swap(keys, tmp);
+    }
+}
+
+impl Index {
+    /// `None` when the magnitudes leave no room for the error bounds (the models are then counted
+    /// by full passes).
+    fn new(p: &Points, s_ref: f64) -> Option<Index> {
+        let n = p.x.len();
+        let g = (n / 8192).clamp(1, 32);
+        let xmin = p.x.iter().copied().fold(f64::INFINITY, f64::min);
+        let inv = if p.xmax > xmin { g as f64 / (p.xmax - xmin) } else { 0.0 };
+        let col: Vec<usize> = p.x.iter().map(|&x| (((x - xmin) * inv) as usize).min(g - 1)).collect();
+        let mut start = vec![0usize; g + 1];
+        for &c in &col {
+            start[c + 1] += 1;
+        }
+        for c in 0..g {
+            start[c + 1] += start[c];
+        }
+        // Into column order first (streaming reads), so the sort's gather stays inside a column.
+        let mut fill = start.clone();
+        let (mut cx, mut cy) = (vec![0f32; n], vec![0f32; n]);
+        for (i, &c) in col.iter().enumerate() {
+            cx[fill[c]] = p.x32[i];
+            cy[fill[c]] = p.y32[i];
+            fill[c] += 1;
+        }
+        let zf = |x: f32, y: f32| f64::from(y) - s_ref * f64::from(x);
+        let zmax = cx.iter().zip(&cy).map(|(&x, &y)| zf(x, y).abs()).fold(0.0, f64::max);
+        let zerr = zmax * f64::from(f32::EPSILON) + 1e-14 * (p.ymax + s_ref.abs() * p.xmax);
+        if !(zerr.is_finite() && zmax < 1e30 && n < 1 << 32) {
+            return None;
+        }
+        let (mut xlo, mut xhi) = (vec![f64::INFINITY; g], vec![f64::NEG_INFINITY; g]);
+        let (mut z, mut x32, mut y32) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+        let (mut keys, mut tmp): (Vec<u64>, Vec<u64>) = (Vec::new(), Vec::new());
+        for c in 0..g {
+            let (a0, a1) = (start[c], start[c + 1]);
+            keys.clear();
+            keys.extend((a0..a1).map(|i| u64::from(order_key(zf(cx[i], cy[i]) as f32)) << 32 | (i - a0) as u64));
+            radix_sort_hi32(&mut keys, &mut tmp);
+            for &k in &keys {
+                let i = a0 + (k & 0xffff_ffff) as usize;
+                z.push(zf(cx[i], cy[i]) as f32);
+                x32.push(cx[i]);
+                y32.push(cy[i]);
+                xlo[c] = xlo[c].min(f64::from(cx[i]));
+                xhi[c] = xhi[c].max(f64::from(cx[i]));
+            }
+        }
+        Some(Index {
+            s_ref,
+            start,
+            xlo,
+            xhi,
+            z,
+            x32,
+            y32,
+            zerr,
+        })
+    }
+
+    /// The exact inlier count of `m` (the count of [`count_exact`] over every point), or `None`
+    /// when its magnitudes leave no room for the error bounds.
+    fn count(&self, m: &Model, tau: f64, p: &Points, isa: Isa) -> Option<usize> {
+        let (s, b) = (m.s, m.b);
+        let d = s - self.s_ref;
+        // r = y − S·x − B = z − (S − s_ref)·x − B exactly. The margin covers z's error, the
+        // rounding of d and of d·x, of the band's edges, and the f64 evaluation of the reference
+        // test (each a few units of 2^-53 of the magnitudes; 1e-14 is some 90 of them).
+        let mag = p.ymax + (s.abs() + self.s_ref.abs() + d.abs()) * p.xmax + b.abs() + tau;
+        let margin = self.zerr + 1e-14 * mag;
+        if !(margin.is_finite() && mag < 1e30 && margin < 0.25 * tau) {
+            return None;
+        }
+        let exact = |r: std::ops::Range<usize>| count(isa, m, tau, &self.x32[r.clone()], &self.y32[r]);
+        let mut total = 0usize;
+        for c in 0..self.xlo.len() {
+            let (a0, a1) = (self.start[c], self.start[c + 1]);
+            if a0 == a1 {
+                continue;
+            }
+            let (u0, u1) = (d * self.xlo[c], d * self.xhi[c]);
+            let (lo, hi) = (u0.min(u1), u0.max(u1));
+            // below t1 or above t4: surely out; in [t2, t3]: surely in; otherwise undecided
+            let t1 = b - tau + lo - margin;
+            let t2 = b - tau + hi + margin;
+            let t3 = b + tau + lo - margin;
+            let t4 = b + tau + hi + margin;
+            let [i1, i2, i3, i4] = ranks(&self.z[a0..a1], [t1, t2, t3, t4]);
+            if i1 == i4 {
+                continue;
+            }
+            if t2 <= t3 {
+                total += (i3 - i2) + exact(a0 + i1..a0 + i2) + exact(a0 + i3..a0 + i4);
+            } else {
+                total += exact(a0 + i1..a0 + i4);
+            }
+        }
+        Some(total)
+    }
+}
+
 fn fit_points(p: &Points, n_invalid: usize, params: &RansacParams, isa: Isa) -> Fit {
     let n = p.x.len();
     let tau = params.tau;
-    let counter = Counter { p, tau, isa };
     if n == 0 {
         return finish(p, n_invalid, tau, 1.0, 0.0, Fallback::NoPrior, None);
     }
     if n < 2 {
         return median_fallback(p, n_invalid, tau);
     }
-
-    // Pass 1: the inlier count of every non-degenerate sample. All models are known up front, so the
-    // points are swept in cache-sized tiles, each tile against every model.
     let mut rng = Rng::new(params.seed);
-    let mut models: Vec<(usize, f64, f64, usize)> = Vec::with_capacity(params.iters.min(1 << 20));
+    let mut models: Vec<Model> = Vec::with_capacity(params.iters.min(1 << 20));
     for t in 0..params.iters {
         if let Some((s, b)) = sample_model(&mut rng, p, n) {
-            models.push((t, s, b, 0));
+            models.push(Model::new(t, s, b, tau, p));
+        }
+    }
+    // The exact inlier count of every non-degenerate sample: through the index where the error
+    // bounds allow, else by full passes, the points swept in cache-sized tiles, each tile against
+    // every such model.
+    let index = Index::new(p, dominant_slope(&models));
+    let mut counts: Vec<usize> = vec![0; models.len()];
+    let mut full: Vec<usize> = Vec::new();
+    for (k, m) in models.iter().enumerate() {
+        match index.as_ref().and_then(|ix| ix.count(m, tau, p, isa)) {
+            Some(c) => counts[k] = c,
+            None => full.push(k),
         }
     }
     let mut r0 = 0;
-    while r0 < n {
+    while r0 < n && !full.is_empty() {
         let r1 = (r0 + TILE).min(n);
-        for m in models.iter_mut() {
-            m.3 += counter.count(m.1, m.2, r0..r1);
+        for &k in &full {
+            counts[k] += count(isa, &models[k], tau, &p.x32[r0..r1], &p.y32[r0..r1]);
         }
         r0 = r1;
     }
-    let best_count = models.iter().map(|m| m.3).max().unwrap_or(0);
+    let best_count = counts.iter().copied().max().unwrap_or(0);
     if best_count == 0 {
         return median_fallback(p, n_invalid, tau);
     }
-    // Pass 2: among the samples with the most inliers, the smallest summed residual, then the earliest.
+    // Among the samples with the most inliers, the smallest summed residual, then the earliest
+    // (`models` is in iteration order).
+    let tied: Vec<&Model> = models
+        .iter()
+        .zip(&counts)
+        .filter(|(_, &c)| c == best_count)
+        .map(|(m, _)| m)
+        .collect();
     let mut best: Option<(usize, f64, f64, f64)> = None;
-    let tied = models.iter().filter(|m| m.3 == best_count);
-    let n_tied = tied.clone().count();
-    for &(t, s, b, _) in tied {
-        let sum = if n_tied > 1 {
-            inlier_residual_sum(p, s, b, tau)
+    for m in &tied {
+        let sum = if tied.len() > 1 {
+            inlier_residual_sum(p, m.s, m.b, tau)
         } else {
             0.0
         };
         if best.is_none_or(|bb| sum < bb.3) {
-            best = Some((t, s, b, sum));
+            best = Some((m.t, m.s, m.b, sum));
         }
     }
     let Some((t, s0, b0, _)) = best else {
@@ -489,25 +741,25 @@ fn median_fallback(p: &Points, n_invalid: usize, tau: f64) -> Fit {
 fn refit_and_finish(p: &Points, n_invalid: usize, tau: f64, t: usize, s0: f64, b0: f64) -> Fit {
     let (mut sx, mut sy, mut k) = (0.0f64, 0.0f64, 0usize);
     let (mut xmin, mut xmax) = (f64::INFINITY, f64::NEG_INFINITY);
+    // Branch-free (inliers and outliers interleave at random): adding +0 for an outlier leaves
+    // every sum's bits as skipping it would (no sum can be −0).
     for (&xi, &yi) in p.x.iter().zip(&p.y) {
-        if (yi - s0 * xi - b0).abs() <= tau {
-            sx += xi;
-            sy += yi;
-            k += 1;
-            xmin = xmin.min(xi);
-            xmax = xmax.max(xi);
-        }
+        let inl = (yi - s0 * xi - b0).abs() <= tau;
+        sx += if inl { xi } else { 0.0 };
+        sy += if inl { yi } else { 0.0 };
+        k += inl as usize;
+        xmin = if inl { xmin.min(xi) } else { xmin };
+        xmax = if inl { xmax.max(xi) } else { xmax };
     }
     let (mut s, mut b) = (s0, b0);
     if k >= 1 && xmin < xmax {
         let (mx, my) = (sx / k as f64, sy / k as f64);
         let (mut sxy, mut sxx) = (0.0f64, 0.0f64);
         for (&xi, &yi) in p.x.iter().zip(&p.y) {
-            if (yi - s0 * xi - b0).abs() <= tau {
-                let dx = xi - mx;
-                sxy += dx * (yi - my);
-                sxx += dx * dx;
-            }
+            let inl = (yi - s0 * xi - b0).abs() <= tau;
+            let dx = xi - mx;
+            sxy += if inl { dx * (yi - my) } else { 0.0 };
+            sxx += if inl { dx * dx } else { 0.0 };
         }
         s = sxy / sxx;
         b = my - s * mx;
@@ -812,4 +1064,78 @@ pub fn resize_points_to_network(pts: &HostTensor, size: usize) -> Result<HostTen
         out.extend_from_slice(&resized[(y * rw + l) * c..(y * rw + r) * c]);
     }
     Ok(HostTensor::new(&[ch, cw, c], out)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `n` points, a fraction `inl` on `y = s·x + b` with uniform noise `±noise`, the rest uniform
+    /// in `[0.5, 6)`; x optionally quantised to steps of `q` (many equal x, ties in the counts).
+    fn cloud(n: usize, s: f64, b: f64, noise: f64, inl: f64, q: f32, seed: u64) -> (Vec<f32>, Vec<f32>) {
+        let mut rng = Rng::new(seed);
+        let (mut x, mut y) = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for _ in 0..n {
+            let mut m = rng.range(1.5, 4.5);
+            if q > 0.0 {
+                m = (m / q).round() * q;
+            }
+            let v = if rng.uniform_f64() < inl {
+                (s * f64::from(m) + b + f64::from(rng.range(-1.0, 1.0)) * noise) as f32
+            } else {
+                rng.range(0.5, 6.0)
+            };
+            x.push(m);
+            y.push(v);
+        }
+        (x, y)
+    }
+
+    /// The column index against the plain f64 reference on frames big enough for many columns:
+    /// tight and loose inlier bands, no structure at all, quantised depths with tied counts, a
+    /// steep and a negative slope, noise right at tau. Every kernel, the same bits.
+    #[test]
+    fn index_counts_match_the_reference() {
+        let cases: [(usize, f64, f64, f64, f64, f32); 7] = [
+            (70_000, 1.3, 0.2, 8e-4, 0.7, 0.0),
+            (40_000, 0.9, -0.1, 3e-3, 0.4, 0.0),
+            (40_000, 1.0, 0.0, 0.0, 0.0, 0.0),
+            (50_000, 1.0, 0.05, 0.0, 0.6, 1.0 / 64.0),
+            (30_000, 25.0, -40.0, 5e-4, 0.5, 0.0),
+            (30_000, -0.7, 5.0, 5e-4, 0.5, 0.0),
+            (30_000, 1.1, 0.3, 1e-3, 0.8, 0.0),
+        ];
+        for (k, &(n, s, b, noise, inl, q)) in cases.iter().enumerate() {
+            let (x, y) = cloud(n, s, b, noise, inl, q, 40 + k as u64);
+            let p = RansacParams {
+                iters: 300,
+                ..RansacParams::default()
+            };
+            let want = fit_scale_shift_reference(&x, &y, &p);
+            for isa in ["generic", "avx2", "avx512"] {
+                if let Some(got) = fit_scale_shift_isa(&x, &y, &p, isa) {
+                    assert_eq!(got, want, "case {k} kernel {isa}");
+                }
+            }
+            eprintln!("case {k}: {}", report_line(&want));
+        }
+    }
+
+    /// Each model's count through the index equals the full f64 count, model by model.
+    #[test]
+    fn index_count_equals_full_count_per_model() {
+        let (x, y) = cloud(60_000, 1.3, 0.2, 8e-4, 0.7, 0.0, 3);
+        let mask: Vec<f32> = y.clone();
+        let (p, _) = collect_points(&x, &mask);
+        let tau = 1e-3;
+        let mut rng = Rng::new(9);
+        let models: Vec<Model> = (0..400)
+            .filter_map(|t| sample_model(&mut rng, &p, p.x.len()).map(|(s, b)| Model::new(t, s, b, tau, &p)))
+            .collect();
+        let ix = Index::new(&p, dominant_slope(&models)).expect("index");
+        for m in &models {
+            let got = ix.count(m, tau, &p, detect_isa()).expect("in range");
+            assert_eq!(got, count_exact(&p.x, &p.y, m.s, m.b, tau), "model {}", m.t);
+        }
+    }
 }
