@@ -317,7 +317,7 @@ fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: b
         return Err(Error::Usage("--batch must be at least 1".into()));
     }
     let dev = device(cli)?;
-    println!("device: {}", huprior3r_engine::tune::device_key(dev.info(), dev.tuning()));
+    println!("device: {}", huprior3r_engine::tune::device_key(dev.info(), dev.tuning().name()));
     let model = Network::random(&dev, cfg, 1, LoadOptions { dtype, keep_host: false })?;
     let mut graphs = vec![model.build_pair((h, w), (h, w), false)?];
     if batch > 1 {

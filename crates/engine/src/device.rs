@@ -21,7 +21,7 @@ pub struct DeviceOptions {
     /// Plan as if `max_storage_buffer_binding_size` were this small (tests of the split planner).
     pub binding_limit: Option<u64>,
     /// Where measured kernel-variant choices are kept between runs (a directory; the file in it
-    /// is named after the device key, [`crate::tune::device_key`]). `None`: choices live only as
+    /// is named after the device key, [`crate::choices::device_key`]). `None`: choices live only as
     /// long as the device.
     pub tuning_cache: Option<std::path::PathBuf>,
     /// Measure kernel variants the first time a graph needs a choice the cache does not hold
@@ -66,7 +66,7 @@ struct Inner {
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     pipelines: Mutex<HashMap<PipelineKey, Pipeline>>,
     /// Measured kernel-variant choices (loaded from, and saved to, `tuning_cache`).
-    choices: Mutex<Arc<crate::tune::Choices>>,
+    choices: Mutex<Arc<crate::choices::Choices>>,
     tuning_cache: Option<std::path::PathBuf>,
     autotune: bool,
 }
@@ -163,10 +163,10 @@ impl Device {
         });
         let hw_binding = limits.max_storage_buffer_binding_size as u64;
         let binding_limit = opts.binding_limit.map_or(hw_binding, |b| b.min(hw_binding));
-        let key = crate::tune::device_key(&info, tuning);
+        let key = crate::choices::device_key(&info, tuning.name());
         let choices = match &opts.tuning_cache {
-            Some(dir) => crate::tune::Choices::load(dir, &key)?,
-            None => crate::tune::Choices::new(&key),
+            Some(dir) => crate::choices::Choices::load(dir, &key)?,
+            None => crate::choices::Choices::new(&key),
         };
         Ok(Device {
             inner: Arc::new(Inner {
@@ -239,12 +239,12 @@ impl Device {
         self.inner.limits.max_buffer_size
     }
     /// The kernel-variant choices made so far (measured now or loaded from the cache).
-    pub fn choices(&self) -> Arc<crate::tune::Choices> {
+    pub fn choices(&self) -> Arc<crate::choices::Choices> {
         self.inner.choices.lock().unwrap().clone()
     }
     /// Records measured choices and writes them to the tuning cache, if there is one (atomically:
     /// a temporary file renamed over the old one).
-    pub fn set_choices(&self, c: crate::tune::Choices) -> Result<()> {
+    pub fn set_choices(&self, c: crate::choices::Choices) -> Result<()> {
         if let Some(dir) = &self.inner.tuning_cache {
             c.save(dir)?;
         }

@@ -225,7 +225,7 @@ pub struct LaunchCtx {
     pub constant_inputs: Vec<bool>,
     /// The kernel variants chosen by measurement for this device ([`crate::tune`]), by
     /// the op's tuning key; an op with no entry uses its default variant.
-    pub variants: std::sync::Arc<crate::tune::Choices>,
+    pub variants: std::sync::Arc<crate::choices::Choices>,
 }
 
 /// A graph node's operation: shapes are checked by its constructor; this is what planning,
@@ -255,11 +255,11 @@ pub trait Op: Debug + Send + Sync {
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch>;
     /// Whether this op has kernel variants worth measuring on this device, under which key
     /// ([`crate::tune`]). `ctx` is the whole node's. An op forced to one variant returns `None`.
-    fn tunable(&self, _ctx: &LaunchCtx) -> Option<crate::tune::Tunable> {
+    fn tunable(&self, _ctx: &LaunchCtx) -> Option<crate::choices::Tunable> {
         None
     }
     /// A copy of this op that always launches variant `name` (one of its
-    /// [`Tunable::candidates`](crate::tune::Tunable::candidates)).
+    /// [`Tunable::candidates`](crate::choices::Tunable::candidates)).
     fn with_variant(&self, _name: &str) -> Option<std::sync::Arc<dyn Op>> {
         None
     }

@@ -65,6 +65,7 @@ pub mod kernel;
 pub mod ops;
 pub mod roofline;
 pub mod shaders;
+pub mod choices;
 pub mod tune;
 
 pub use device::{Device, DeviceOptions, Tuning};

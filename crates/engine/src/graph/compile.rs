@@ -77,7 +77,7 @@ impl Executable {
     pub fn compile(device: &Device, g: &Graph, opts: &ExecOptions) -> Result<Executable> {
         let tt = Instant::now();
         if device.autotune() {
-            crate::tune::ensure(device, g)?;
+            super::tuner::ensure(device, g)?;
         }
         let tune_ms = ms(tt);
 

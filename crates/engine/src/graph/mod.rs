@@ -20,6 +20,7 @@ mod exec;
 mod plan;
 pub mod profile;
 mod run;
+pub mod tuner;
 
 pub use exec::{CompileTimes, ExecOptions, Executable, NodeInfo, Outputs, GUARD_WORD};
 pub use plan::{BufferRole, BufferSpec, Location, Plan, PlanLimits, StepPlan, Window};

@@ -19,7 +19,7 @@ use crate::kernel::{
     TensorMeta, WgslConst,
 };
 use crate::kernel_params;
-use crate::tune::Tunable;
+use crate::choices::Tunable;
 use huprior3r_core::{DType, HostTensor};
 
 kernel_params! {
