@@ -287,7 +287,7 @@ pub fn run_stream_storage(device: &Device, data: &[f32], count: u32) -> Result<V
 /// sum of column i % width at rows i / width + k · rows.
 pub fn run_stream_texture(device: &Device, data: &[f32], width: u32, rows: u32) -> Result<Vec<f32>> {
     let texels = data.len() / 4;
-    if width == 0 || texels % width as usize != 0 {
+    if width == 0 || !texels.is_multiple_of(width as usize) {
         return Err(Error::input(
             "data",
             format!("{} floats are not rows of {width} rgba texels", data.len()),
@@ -311,7 +311,7 @@ impl StreamShape {
     fn for_device(device: &Device, want_bytes: u64) -> Result<StreamShape> {
         let lim = device.limits();
         let cap = want_bytes
-            .min(lim.max_storage_buffer_binding_size as u64)
+            .min(lim.max_storage_buffer_binding_size)
             .min(device.max_buffer_size());
         let vec4s = cap / 16;
         // 2^18 invocations keep any GPU's memory system busy; fewer for a small stream.

@@ -47,7 +47,7 @@ impl Micro {
 
     pub(super) fn storage(device: &Device, n_floats: usize, count: u32, data: &dyn Fn(usize) -> f32) -> Result<Micro> {
         let per = count as usize * 16;
-        if count == 0 || count % WG != 0 || n_floats == 0 || n_floats % per != 0 {
+        if count == 0 || !count.is_multiple_of(WG) || n_floats == 0 || !n_floats.is_multiple_of(per) {
             return Err(Error::input(
                 "stream",
                 format!("{n_floats} floats: need count·iters·4 with count a multiple of {WG} and iters of 4 (count {count})"),
@@ -97,7 +97,12 @@ impl Micro {
         data: &dyn Fn(usize) -> f32,
     ) -> Result<Micro> {
         let count = width as u64 * rows as u64;
-        if width == 0 || rows == 0 || height % (4 * rows) != 0 || count % WG as u64 != 0 || count > u32::MAX as u64 {
+        if width == 0
+            || rows == 0
+            || !height.is_multiple_of(4 * rows)
+            || !count.is_multiple_of(WG as u64)
+            || count > u32::MAX as u64
+        {
             return Err(Error::input(
                 "stream",
                 format!("texture {width}×{height}, {rows} rows per step: need height = 4k·rows and width·rows a multiple of {WG}"),
