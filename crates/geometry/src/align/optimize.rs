@@ -557,12 +557,83 @@ fn obs_row_avx2<T: Elem, const F32_NORM: bool>(v: &Lanes<T>, c: RowCall, s: &mut
     out
 }
 
+/// The row kernel in AVX2 + FMA (selected at run time on CPUs without AVX-512): the AVX2 kernel
+/// with the affine map, the squared norm and the 10 product sums fused, which takes a third of
+/// its multiply and add instructions away. Not bit-equal to [`obs_row_body`] (one rounding less
+/// per fused pair; a test bounds the difference); the same bits on every CPU with FMA, as fused
+/// multiply-add, sqrt and divide are exactly rounded (no vendor-specific rsqrt approximation).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,f16c,fma")]
+fn obs_row_fma<T: Elem, const F32_NORM: bool>(v: &Lanes<T>, c: RowCall, s: &mut Scratch) -> RowSums {
+    use std::arch::x86_64::*;
+    const { assert!(LANES == 8) };
+    if !F32_NORM {
+        return obs_row_body::<T, false>(v, c, s);
+    }
+    let RowCall { t0, n, a, b, scale, .. } = c;
+    let [xs, ys, zs, wt] = c.view(v);
+    let (px, py, pz) = (&s.px[t0..t0 + n], &s.py[t0..t0 + n], &s.pz[t0..t0 + n]);
+    let body = n / LANES * LANES;
+    let mut acc = [_mm256_setzero_ps(); 13];
+    {
+        let (gxs, gys, gzs) = (&mut s.gx[t0..t0 + n], &mut s.gy[t0..t0 + n], &mut s.gz[t0..t0 + n]);
+        let av = a.map(|x| _mm256_set1_ps(x));
+        let bv = b.map(|x| _mm256_set1_ps(x));
+        let (sc, tiny) = (_mm256_set1_ps(scale), _mm256_set1_ps(1e-30));
+        let mut k = 0;
+        while k < body {
+            // SAFETY: k + 8 ≤ body ≤ n = every slice's length.
+            unsafe {
+                let ld = |p: &[f32]| _mm256_loadu_ps(p.as_ptr().add(k));
+                let lv = |p: &[T]| T::load8(p.as_ptr().add(k));
+                let (x, y, z, wk) = (lv(xs), lv(ys), lv(zs), lv(wt));
+                let lin = |r: usize| {
+                    _mm256_fmadd_ps(
+                        av[3 * r + 2],
+                        z,
+                        _mm256_fmadd_ps(av[3 * r + 1], y, _mm256_fmadd_ps(av[3 * r], x, bv[r])),
+                    )
+                };
+                let dx = _mm256_sub_ps(ld(px), lin(0));
+                let dy = _mm256_sub_ps(ld(py), lin(1));
+                let dz = _mm256_sub_ps(ld(pz), lin(2));
+                let n2 = _mm256_fmadd_ps(dz, dz, _mm256_fmadd_ps(dy, dy, _mm256_mul_ps(dx, dx)));
+                let nrm = _mm256_sqrt_ps(n2);
+                // max_ps returns its second operand for NaN, as f32::max(NaN, 1e-30) = 1e-30
+                let c = _mm256_div_ps(_mm256_mul_ps(sc, wk), _mm256_max_ps(nrm, tiny));
+                let (gx, gy, gz) = (_mm256_mul_ps(c, dx), _mm256_mul_ps(c, dy), _mm256_mul_ps(c, dz));
+                for (g, d) in [(&mut *gxs, gx), (&mut *gys, gy), (&mut *gzs, gz)] {
+                    let p = g.as_mut_ptr().add(k);
+                    _mm256_storeu_ps(p, _mm256_add_ps(_mm256_loadu_ps(p), d));
+                }
+                acc[0] = _mm256_fmadd_ps(wk, nrm, acc[0]);
+                for (q, gq) in [gx, gy, gz].into_iter().enumerate() {
+                    acc[1 + 3 * q] = _mm256_fmadd_ps(gq, x, acc[1 + 3 * q]);
+                    acc[2 + 3 * q] = _mm256_fmadd_ps(gq, y, acc[2 + 3 * q]);
+                    acc[3 + 3 * q] = _mm256_fmadd_ps(gq, z, acc[3 + 3 * q]);
+                    acc[10 + q] = _mm256_add_ps(acc[10 + q], gq);
+                }
+            }
+            k += LANES;
+        }
+    }
+    let mut out: RowSums = [[0f32; LANES]; 13];
+    for (o, r) in out.iter_mut().zip(acc) {
+        // SAFETY: o is 8 f32.
+        unsafe { _mm256_storeu_ps(o.as_mut_ptr(), r) };
+    }
+    obs_row_from::<T, true>(v, c, s, body, &mut out);
+    out
+}
+
 /// Which compilation of the row kernel this CPU runs.
 #[derive(Clone, Copy)]
 enum RowKernel {
     Generic,
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma,
     #[cfg(target_arch = "x86_64")]
     Avx512,
 }
@@ -574,6 +645,9 @@ impl RowKernel {
             let f = huprior3r_core::cpu::features();
             if f.avx2 && f.f16c && f.fma && f.avx512f {
                 return RowKernel::Avx512;
+            }
+            if f.avx2 && f.f16c && f.fma {
+                return RowKernel::Avx2Fma;
             }
             if f.avx2 && f.f16c {
                 return RowKernel::Avx2;
@@ -600,6 +674,10 @@ impl RowKernel {
             (RowKernel::Avx2, true) => unsafe { obs_row_avx2::<T, true>(v, c, s) },
             #[cfg(target_arch = "x86_64")]
             (RowKernel::Avx2, false) => unsafe { obs_row_avx2::<T, false>(v, c, s) },
+            #[cfg(target_arch = "x86_64")]
+            (RowKernel::Avx2Fma, true) => unsafe { obs_row_fma::<T, true>(v, c, s) },
+            #[cfg(target_arch = "x86_64")]
+            (RowKernel::Avx2Fma, false) => unsafe { obs_row_fma::<T, false>(v, c, s) },
             #[cfg(target_arch = "x86_64")]
             (RowKernel::Avx512, true) => unsafe { obs_row_avx512::<T, true>(v, c, s) },
             #[cfg(target_arch = "x86_64")]
@@ -1188,6 +1266,9 @@ mod kernel_tests {
         {
             if huprior3r_core::cpu::features().avx2 {
                 kernels.push((RowKernel::Avx2, 0.0));
+            }
+            if huprior3r_core::cpu::features().avx2 && huprior3r_core::cpu::features().fma {
+                kernels.push((RowKernel::Avx2Fma, 1e-5));
             }
             if matches!(RowKernel::detect(), RowKernel::Avx512) {
                 kernels.push((RowKernel::Avx512, 1e-5));
