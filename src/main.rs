@@ -301,7 +301,11 @@ fn default_tuning_cache() -> Option<PathBuf> {
     let base = std::env::var_os("XDG_CACHE_HOME")
         .filter(|v| !v.is_empty())
         .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").filter(|v| !v.is_empty()).map(|h| PathBuf::from(h).join(".cache")))?;
+        .or_else(|| {
+            std::env::var_os("HOME")
+                .filter(|v| !v.is_empty())
+                .map(|h| PathBuf::from(h).join(".cache"))
+        })?;
     Some(base.join("huprior3r"))
 }
 
@@ -317,8 +321,19 @@ fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: b
         return Err(Error::Usage("--batch must be at least 1".into()));
     }
     let dev = device(cli)?;
-    println!("device: {}", huprior3r_engine::tune::device_key(dev.info(), dev.tuning().name()));
-    let model = Network::random(&dev, cfg, 1, LoadOptions { dtype, keep_host: false })?;
+    println!(
+        "device: {}",
+        huprior3r_engine::tune::device_key(dev.info(), dev.tuning().name())
+    );
+    let model = Network::random(
+        &dev,
+        cfg,
+        1,
+        LoadOptions {
+            dtype,
+            keep_host: false,
+        },
+    )?;
     let mut graphs = vec![model.build_pair((h, w), (h, w), false)?];
     if batch > 1 {
         graphs.push(model.build_batched((h, w), (h, w), batch)?);
@@ -331,7 +346,11 @@ fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: b
     println!("{:<44} {:<8} candidates (best ms of one run)", "key", "chosen");
     for (key, c) in &choices.map {
         let times: Vec<String> = c.times.iter().map(|(n, ms)| format!("{n} {ms:.2}")).collect();
-        let now = if measured.iter().any(|(k, _)| k == key) { "" } else { " (cached)" };
+        let now = if measured.iter().any(|(k, _)| k == key) {
+            ""
+        } else {
+            " (cached)"
+        };
         println!("{key:<44} {:<8} {}{now}", c.variant, times.join(", "));
     }
     match cli.tuning_cache.clone().or_else(default_tuning_cache) {
@@ -340,7 +359,10 @@ fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: b
             measured.len(),
             huprior3r_engine::tune::Choices::path(&dir, &choices.device).display()
         ),
-        None => println!("{} measured now; no cache directory (set --tuning-cache)", measured.len()),
+        None => println!(
+            "{} measured now; no cache directory (set --tuning-cache)",
+            measured.len()
+        ),
     }
     Ok(())
 }

@@ -58,6 +58,7 @@
 
 #![warn(missing_docs)]
 
+pub mod choices;
 pub mod device;
 pub mod error;
 pub mod graph;
@@ -65,7 +66,6 @@ pub mod kernel;
 pub mod ops;
 pub mod roofline;
 pub mod shaders;
-pub mod choices;
 pub mod tune;
 
 pub use device::{Device, DeviceOptions, Tuning};

@@ -17,6 +17,7 @@ use std::sync::Arc;
 
 use super::cases::{Mode, OpCase};
 use super::matmul::Epilogue;
+use crate::choices::Tunable;
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
@@ -25,7 +26,6 @@ use crate::kernel::{
     TensorMeta, WgslConst,
 };
 use crate::kernel_params;
-use crate::choices::Tunable;
 use huprior3r_core::{DType, HostTensor};
 
 kernel_params! {

@@ -11,6 +11,7 @@ use std::ops::Range;
 use std::sync::Arc;
 
 use super::cases::{Mode, OpCase};
+use crate::choices::Tunable;
 use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
@@ -19,7 +20,6 @@ use crate::kernel::{
     TensorMeta, WgslConst,
 };
 use crate::kernel_params;
-use crate::choices::Tunable;
 use huprior3r_core::{DType, HostTensor};
 
 kernel_params! {
