@@ -57,6 +57,29 @@ impl Tol {
 /// the tensor to check.
 pub type Build = Box<dyn Fn(&mut Graph, &mut Rng) -> Result<(Vec<(String, HostTensor)>, TensorId)> + Send + Sync>;
 
+/// Which kernel an op case runs: the device's choice, a forced tuning, or a forced texture
+/// variant (the lavapipe `*_texture` kernels).
+#[derive(Clone, Copy, Debug)]
+pub enum CaseKernel {
+    /// The device's tuning (and, on lavapipe, its measured or default texture variant).
+    Device,
+    /// A forced tuning.
+    Tuning(Tuning),
+    /// A forced texture variant.
+    Texture(&'static str),
+}
+
+impl CaseKernel {
+    /// The case-name segment: `device`, the tuning's name, or `texture-VARIANT`.
+    pub fn label(self) -> String {
+        match self {
+            CaseKernel::Device => "device".to_string(),
+            CaseKernel::Tuning(t) => t.name().to_string(),
+            CaseKernel::Texture(v) => format!("texture-{v}"),
+        }
+    }
+}
+
 /// One case of the table.
 pub struct OpCase {
     /// Op family (`matmul`, `attention`, …): tests and benchmarks select by it.

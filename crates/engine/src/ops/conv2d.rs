@@ -15,7 +15,7 @@
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::cases::{Mode, OpCase};
+use super::cases::{CaseKernel, Mode, OpCase};
 use super::matmul::Epilogue;
 use crate::choices::Tunable;
 use crate::device::Tuning;
@@ -934,10 +934,10 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                 [k, s, p]: [usize; 3],
                 bias: bool,
                 dt: DType,
-                tuning: Option<Tuning>| {
+                kernel: CaseKernel| {
         let name = format!(
             "conv2d/{}/{}/{h}x{w}x{cin}->{cout}/k{k}s{s}p{p}{}",
-            tuning.map_or("device", |t| t.name()),
+            kernel.label(),
             dt.name(),
             if bias { "+bias" } else { "" }
         );
@@ -953,40 +953,13 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             } else {
                 None
             };
-            let y = g.conv2d("conv", x, wt, b, Conv2dParams::new(k, s, p).with_tuning(tuning))?;
-            Ok((ins, y))
-        }));
-    };
-    let conv_variant = |v: &mut Vec<OpCase>,
-                        [h, w, cin, cout]: [usize; 4],
-                        [k, s, p]: [usize; 3],
-                        bias: bool,
-                        dt: DType,
-                        variant: &'static str| {
-        let name = format!(
-            "conv2d/texture-{variant}/{}/{h}x{w}x{cin}->{cout}/k{k}s{s}p{p}{}",
-            dt.name(),
-            if bias { "+bias" } else { "" }
-        );
-        let tol = if dt == DType::F16 { Tol::F16 } else { Tol::F32 };
-        v.push(OpCase::new("conv2d", name, tol, move |g, rng| {
-            let mut ins = Vec::new();
-            let x = rand_input(g, rng, &mut ins, "x", &[h, w, cin], -1.0, 1.0)?;
-            let sc = 1.0 / ((k * k * cin) as f32).sqrt();
-            let wt = conv_weight_from_torch(&rng.tensor(&[cout, cin, k, k], -sc, sc))?;
-            let wt = g.weight("w", &wt, dt)?;
-            let b = if bias {
-                Some(g.weight("b", &rng.tensor(&[cout], -0.5, 0.5), DType::F32)?)
-            } else {
-                None
+            let params = Conv2dParams::new(k, s, p);
+            let params = match kernel {
+                CaseKernel::Device => params,
+                CaseKernel::Tuning(t) => params.with_tuning(Some(t)),
+                CaseKernel::Texture(variant) => params.with_texture_variant(variant),
             };
-            let y = g.conv2d(
-                "conv",
-                x,
-                wt,
-                b,
-                Conv2dParams::new(k, s, p).with_texture_variant(variant),
-            )?;
+            let y = g.conv2d("conv", x, wt, b, params)?;
             Ok((ins, y))
         }));
     };
@@ -1037,7 +1010,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             for (i, &(hwc, ksp, bias)) in shapes.iter().enumerate() {
                 for t in TUNINGS {
                     let dt = if i % 2 == 0 { DType::F32 } else { DType::F16 };
-                    conv(&mut v, hwc, ksp, bias, dt, Some(t));
+                    conv(&mut v, hwc, ksp, bias, dt, CaseKernel::Tuning(t));
                 }
             }
             conv(
@@ -1046,7 +1019,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                 [3, 1, 1],
                 true,
                 DType::F16,
-                Some(Tuning::Lavapipe),
+                CaseKernel::Tuning(Tuning::Lavapipe),
             );
             // Cout % 256 == 0: the CPU tuning's wide (256-channel band) kernels, interior and
             // border blocks, one and two bands.
@@ -1056,7 +1029,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                 [3, 1, 1],
                 true,
                 DType::F32,
-                Some(Tuning::Lavapipe),
+                CaseKernel::Tuning(Tuning::Lavapipe),
             );
             conv(
                 &mut v,
@@ -1064,7 +1037,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                 [3, 2, 1],
                 false,
                 DType::F16,
-                Some(Tuning::Lavapipe),
+                CaseKernel::Tuning(Tuning::Lavapipe),
             );
             // The texture path (Cin % 64 == 0, Cout % 4 == 0): every variant, borders, strides,
             // ragged pixel blocks and channel bands, both weight types.
@@ -1075,7 +1048,7 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             ];
             for &(name, ..) in CONV2D_TEXTURE_VARIANTS {
                 for &(hwc, ksp, bias, dt) in &tex {
-                    conv_variant(&mut v, hwc, ksp, bias, dt, name);
+                    conv(&mut v, hwc, ksp, bias, dt, CaseKernel::Texture(name));
                 }
             }
             let tshapes: [([usize; 4], usize, bool); 5] = [
@@ -1097,10 +1070,24 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
         Mode::Perf => {
             // refinenet RCU conv, head.2 (full resolution), act_postprocess.3.1, act_postprocess.0.1.
             for dt in [DType::F32, DType::F16] {
-                conv(&mut v, [72, 128, 256, 256], [3, 1, 1], true, dt, None);
+                conv(&mut v, [72, 128, 256, 256], [3, 1, 1], true, dt, CaseKernel::Device);
             }
-            conv(&mut v, [288, 512, 128, 128], [3, 1, 1], true, DType::F32, None);
-            conv(&mut v, [18, 32, 768, 768], [3, 2, 1], true, DType::F32, None);
+            conv(
+                &mut v,
+                [288, 512, 128, 128],
+                [3, 1, 1],
+                true,
+                DType::F32,
+                CaseKernel::Device,
+            );
+            conv(
+                &mut v,
+                [18, 32, 768, 768],
+                [3, 2, 1],
+                true,
+                DType::F32,
+                CaseKernel::Device,
+            );
             convt(&mut v, [18, 32, 96, 96], 4, true, DType::F32, None);
         }
     }

@@ -10,7 +10,7 @@
 use std::ops::Range;
 use std::sync::Arc;
 
-use super::cases::{Mode, OpCase};
+use super::cases::{CaseKernel, Mode, OpCase};
 use crate::choices::Tunable;
 use crate::device::Tuning;
 use crate::error::{Error, Result};
@@ -642,38 +642,12 @@ impl Graph {
 /// Op cases (see `ops::cases`): odd shapes × both tunings × both weight types × epilogues in the
 /// test table; the ViT-L shapes (M = 576, K = 1024, N ∈ {1024, 3072, 4096}) in the perf table.
 pub fn cases(mode: Mode) -> Vec<OpCase> {
-    use super::cases::{rand_input, Tol, TUNINGS};
+    use super::cases::TUNINGS;
     let mut v = Vec::new();
-    let mut push =
-        |m: usize, k: usize, n: usize, dt: DType, tuning: Option<Tuning>, bias: bool, gelu: bool, res: bool| {
-            let name = format!(
-                "matmul/{}/{}/m{m}k{k}n{n}{}{}{}",
-                tuning.map_or("device", |t| t.name()),
-                dt.name(),
-                if bias { "+bias" } else { "" },
-                if gelu { "+gelu" } else { "" },
-                if res { "+res" } else { "" }
-            );
-            let tol = if dt == DType::F16 { Tol::F16 } else { Tol::F32 };
-            v.push(OpCase::new("matmul", name, tol, move |g, rng| {
-                let mut ins = Vec::new();
-                let x = rand_input(g, rng, &mut ins, "x", &[m, k], -1.0, 1.0)?;
-                let s = 1.0 / (k as f32).sqrt();
-                let w = g.weight("w", &rng.tensor(&[k, n], -s, s), dt)?;
-                let b = if bias {
-                    Some(g.weight("b", &rng.tensor(&[n], -0.5, 0.5), DType::F32)?)
-                } else {
-                    None
-                };
-                let r = if res {
-                    Some(rand_input(g, rng, &mut ins, "res", &[m, n], -1.0, 1.0)?)
-                } else {
-                    None
-                };
-                let y = g.matmul_ext("mm", x, w, b, r, Epilogue { gelu }, tuning)?;
-                Ok((ins, y))
-            }));
-        };
+    let mut push = |m, k, n, dt, tuning: Option<Tuning>, bias, gelu, res| {
+        let kernel = tuning.map_or(CaseKernel::Device, CaseKernel::Tuning);
+        push_case(&mut v, m, k, n, dt, kernel, bias, gelu, res)
+    };
     match mode {
         Mode::Test => {
             let shapes = [
@@ -706,7 +680,17 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             for (vi, &(variant, ..)) in MATMUL_TEXTURE_VARIANTS.iter().enumerate() {
                 for (si, &(m, k, n, dt)) in tex_shapes.iter().enumerate() {
                     let e = (vi + si) % 3;
-                    push_tex(&mut v, m, k, n, dt, variant, e != 1, e == 2, e != 0);
+                    push_case(
+                        &mut v,
+                        m,
+                        k,
+                        n,
+                        dt,
+                        CaseKernel::Texture(variant),
+                        e != 1,
+                        e == 2,
+                        e != 0,
+                    );
                 }
             }
         }
@@ -736,22 +720,23 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
     v
 }
 
-/// One test case of `matmul_texture` variant `variant`.
+/// One matmul case: `x[m, k] · w[k, n]` with the given epilogues on `kernel`.
 #[allow(clippy::too_many_arguments)]
-fn push_tex(
+fn push_case(
     v: &mut Vec<OpCase>,
     m: usize,
     k: usize,
     n: usize,
     dt: DType,
-    variant: &'static str,
+    kernel: CaseKernel,
     bias: bool,
     gelu: bool,
     res: bool,
 ) {
     use super::cases::{rand_input, Tol};
+    let label = kernel.label();
     let name = format!(
-        "matmul/texture-{variant}/{}/m{m}k{k}n{n}{}{}{}",
+        "matmul/{label}/{}/m{m}k{k}n{n}{}{}{}",
         dt.name(),
         if bias { "+bias" } else { "" },
         if gelu { "+gelu" } else { "" },
@@ -773,7 +758,12 @@ fn push_tex(
         } else {
             None
         };
-        let y = g.matmul_texture_variant("mm", x, w, b, r, Epilogue { gelu }, variant)?;
+        let epilogue = Epilogue { gelu };
+        let y = match kernel {
+            CaseKernel::Device => g.matmul_ext("mm", x, w, b, r, epilogue, None)?,
+            CaseKernel::Tuning(t) => g.matmul_ext("mm", x, w, b, r, epilogue, Some(t))?,
+            CaseKernel::Texture(variant) => g.matmul_texture_variant("mm", x, w, b, r, epilogue, variant)?,
+        };
         Ok((ins, y))
     }));
 }
