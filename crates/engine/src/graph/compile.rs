@@ -18,7 +18,7 @@ use super::plan::{BufferRole, Plan, PlanLimits, Window};
 use super::{Constant, Graph, Source};
 use crate::device::{BindKind, Device, Pipeline, PipelineKey};
 use crate::error::{Error, Result};
-use crate::kernel::{Bind, Kernel, LaunchCtx, TensorMeta};
+use crate::kernel::{Bind, Kernel, TensorMeta};
 
 /// What one binding ≥ 1 of a pending launch sees.
 enum PendingBind {
@@ -247,20 +247,7 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
         let node_idx = nodes.len();
         let mut count = 0;
         for (chunk, windows) in &step.chunks {
-            let ctx = LaunchCtx {
-                tuning: device.tuning(),
-                subgroups: device.features().contains(wgpu::Features::SUBGROUP),
-                inputs: in_meta.clone(),
-                output: out_meta.clone(),
-                chunk: chunk.clone(),
-                max_texture_dim: device.max_texture_dim(),
-                constant_inputs: node
-                    .inputs
-                    .iter()
-                    .map(|&t| matches!(g.tensors[t.0].source, Source::Constant(_)))
-                    .collect(),
-                variants: variants.clone(),
-            };
+            let ctx = super::launch_ctx(device, g, node, chunk.clone(), variants.clone());
             for l in node.op.launches(&ctx) {
                 if l.workgroups.iter().any(|&w| w > max_wg) {
                     return Err(Error::DeviceLimit(format!(

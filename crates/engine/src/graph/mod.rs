@@ -492,3 +492,28 @@ fn check_shape(name: &str, shape: &[usize]) -> Result<()> {
     }
     Ok(())
 }
+
+/// The launch context of `node` for `chunk` on `device`: what compile asks each chunk's launches
+/// with, and what the tuner asks `Op::tunable` with (the whole node's chunk).
+pub(crate) fn launch_ctx(
+    device: &crate::device::Device,
+    g: &Graph,
+    node: &Node,
+    chunk: crate::kernel::Chunk,
+    variants: Arc<crate::choices::Choices>,
+) -> crate::kernel::LaunchCtx {
+    crate::kernel::LaunchCtx {
+        tuning: device.tuning(),
+        subgroups: device.features().contains(wgpu::Features::SUBGROUP),
+        inputs: node.inputs.iter().map(|&t| g.meta(t).clone()).collect(),
+        output: g.meta(node.output).clone(),
+        chunk,
+        max_texture_dim: device.max_texture_dim(),
+        constant_inputs: node
+            .inputs
+            .iter()
+            .map(|&t| matches!(g.tensors[t.0].source, Source::Constant(_)))
+            .collect(),
+        variants,
+    }
+}

@@ -24,22 +24,8 @@ use huprior3r_core::{HostTensor, Rng};
 
 /// What the tuner asks an op: the launch context of the whole (unsplit) node.
 fn whole_ctx(device: &Device, g: &Graph, node: &crate::graph::Node) -> LaunchCtx {
-    let inputs: Vec<_> = node.inputs.iter().map(|&t| g.meta(t).clone()).collect();
-    let output = g.meta(node.output).clone();
-    LaunchCtx {
-        tuning: device.tuning(),
-        subgroups: device.features().contains(wgpu::Features::SUBGROUP),
-        chunk: Chunk::whole(output.rows(), inputs.len()),
-        inputs,
-        output,
-        max_texture_dim: device.max_texture_dim(),
-        constant_inputs: node
-            .inputs
-            .iter()
-            .map(|&t| matches!(g.tensors[t.0].source, Source::Constant(_)))
-            .collect(),
-        variants: Arc::new(Choices::default()),
-    }
+    let chunk = Chunk::whole(g.meta(node.output).rows(), node.inputs.len());
+    super::launch_ctx(device, g, node, chunk, Arc::new(Choices::default()))
 }
 
 /// Measures every tunable key of `g` the device has no choice for, and records the choices on
