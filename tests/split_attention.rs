@@ -83,7 +83,9 @@ fn attention_query_rows_split() {
             } else {
                 None
             };
-            let y = g.attention_ext("attn", q, k, v, heads, 0.25, r, Some(tuning)).unwrap();
+            let y = g
+                .attention_ext("attn", q, k, v, heads, 0.25, r, Some(tuning), true)
+                .unwrap();
             g.output("out", y).unwrap();
             let name = format!("attention/{}/rope={rope}", tuning.name());
             check_split(&name, &g, &ins, &small, &normal);

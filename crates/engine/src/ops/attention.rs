@@ -7,7 +7,14 @@
 //!   each head-major `h·dh + d` (docs/model.md §5), read in place (no split copy).
 //!
 //! Channels are head-major (`h·dh + d`) in and out, so the output feeds `attn.proj` directly.
-//! Shader: `shaders/attention.wgsl`, three entry points:
+//! Shaders: `shaders/attention_common.wgsl` (the kernels) under two binding modules —
+//! `shaders/attention.wgsl` (q, k, v in storage buffers) and `shaders/attention_texture.wgsl`
+//! (q, k, v copied into textures; lavapipe only). Four entry points:
+//! - `attention_texture` (`Tuning::Lavapipe`, dh ≤ 64, row strides multiples of 64 elements so a
+//!   token row is whole 256-byte texel rows, at most `max_texture_dim` rows): the
+//!   `attention_lavapipe` kernel reading q, k, v through `textureLoad`, ~10× cheaper than a storage
+//!   load on lavapipe (docs/engine.md §10); the same arithmetic, so the same bits. Every ViT-L
+//!   attention (C = 1024, 768) takes it.
 //! - `attention_lavapipe` (`Tuning::Lavapipe`, dh ≤ 64): 8 lanes × 12 queries of one head per workgroup,
 //!   q and accumulators in registers, keys/values read once per workgroup as vec4 broadcasts, keys
 //!   in blocks of 8 with one rescale per block, RoPE of q at load and of each key once per
@@ -90,10 +97,21 @@ const ATTENTION_BINDINGS: [Binding; 7] = [
     Binding::read_write(6),
 ];
 
-/// `shaders/attention.wgsl`.
+/// The bindings of `attention_texture`: q, k, v as textures.
+const ATTENTION_TEXTURE_BINDINGS: [Binding; 7] = [
+    Binding::PARAMS,
+    Binding::texture(1),
+    Binding::texture(2),
+    Binding::texture(3),
+    Binding::read(4),
+    Binding::read(5),
+    Binding::read_write(6),
+];
+
+/// `shaders/attention.wgsl` on top of `attention_common.wgsl`: q, k, v in storage buffers.
 pub static ATTENTION: KernelFamily = KernelFamily {
     name: "attention",
-    source: crate::wgsl_source!("common", "attention"),
+    source: crate::wgsl_source!("common", "attention_common", "attention"),
     entries: &[
         EntryPoint::new(
             "attention_lavapipe",
@@ -121,6 +139,19 @@ pub static ATTENTION: KernelFamily = KernelFamily {
     ],
 };
 
+/// `shaders/attention_texture.wgsl` on top of `attention_common.wgsl`: q, k, v through textures.
+pub static ATTENTION_TEXTURE: KernelFamily = KernelFamily {
+    name: "attention_texture",
+    source: crate::wgsl_source!("common", "attention_common", "attention_texture"),
+    entries: &[EntryPoint::new(
+        "attention_texture",
+        AttentionParams::LAYOUT,
+        &ATTENTION_TEXTURE_BINDINGS,
+        [8, 1, 1],
+    )],
+    constants: &[WgslConst { name: "CQ", value: 96 }],
+};
+
 /// Largest head dim the kernels hold in registers (`NQ = dh/4 ≤ 64`).
 pub const MAX_HEAD_DIM: usize = 256;
 
@@ -143,18 +174,36 @@ pub struct Attention {
     pub fused: bool,
     /// Force a tuning (tests of both kernels); `None` = the device's.
     pub tuning: Option<Tuning>,
+    /// `false` keeps q, k, v in storage buffers where the texture kernel would apply (tests of
+    /// both lavapipe kernels).
+    pub allow_texture: bool,
 }
 
 /// Head dims up to this use the unrolled lavapipe kernel (`attention_lavapipe`, NQ ≤ 16).
 const CPU_UNROLLED_MAX_DH: usize = 64;
 
-fn kernel(tuning: Tuning, dh: usize, rope: bool) -> Kernel {
-    let entry = match tuning {
-        Tuning::Lavapipe if dh <= CPU_UNROLLED_MAX_DH => "attention_lavapipe",
-        Tuning::Lavapipe => "attention_lavapipe_loop",
-        Tuning::Gpu => "attention_gpu",
+/// Elements per row stride that make a token row whole 256-byte rows of rgba32float texels (the
+/// buffer-to-texture copy's row pitch).
+const TEXTURE_STRIDE_MULTIPLE: usize = 64;
+
+/// Whether an attention of `c` channels per q/k/v row (`3c`-element rows for the fused qkv) with
+/// head dim `dh` over `rows` query or key rows takes `attention_texture` on this tuning and
+/// texture limit.
+pub fn texture_path_ok(tuning: Tuning, c: usize, dh: usize, rows: usize, max_texture_dim: u32) -> bool {
+    tuning == Tuning::Lavapipe
+        && dh <= CPU_UNROLLED_MAX_DH
+        && c.is_multiple_of(TEXTURE_STRIDE_MULTIPLE)
+        && rows <= max_texture_dim as usize
+}
+
+fn kernel(tuning: Tuning, dh: usize, rope: bool, texture: bool) -> Kernel {
+    let (family, entry) = match tuning {
+        Tuning::Lavapipe if texture => (&ATTENTION_TEXTURE, "attention_texture"),
+        Tuning::Lavapipe if dh <= CPU_UNROLLED_MAX_DH => (&ATTENTION, "attention_lavapipe"),
+        Tuning::Lavapipe => (&ATTENTION, "attention_lavapipe_loop"),
+        Tuning::Gpu => (&ATTENTION, "attention_gpu"),
     };
-    Kernel::new(&ATTENTION, entry)
+    Kernel::new(family, entry)
         .with("NQ", (dh / 4) as u32)
         .with("ROPE", rope as u32)
 }
@@ -165,6 +214,7 @@ fn queries_per_workgroup(kernel: &Kernel) -> usize {
     let c = |name| ATTENTION.constant(name) as usize;
     match kernel.entry {
         "attention_lavapipe" => c("CQ"),
+        "attention_texture" => ATTENTION_TEXTURE.constant("CQ") as usize,
         "attention_lavapipe_loop" => kernel.entry_point().workgroup_size[0] as usize * c("QL"),
         _ => c("GQ"),
     }
@@ -176,7 +226,10 @@ pub fn all_kernels() -> Vec<Kernel> {
     for t in [Tuning::Lavapipe, Tuning::Gpu] {
         for dh in (4..=MAX_HEAD_DIM).step_by(4) {
             for rope in [false, true] {
-                v.push(kernel(t, dh, rope));
+                v.push(kernel(t, dh, rope, false));
+                if t == Tuning::Lavapipe && dh <= CPU_UNROLLED_MAX_DH {
+                    v.push(kernel(t, dh, rope, true));
+                }
             }
         }
     }
@@ -273,14 +326,42 @@ impl Op for Attention {
                 Bind::Output,
             ]
         };
-        let kernel = kernel(tuning, self.dh, rope);
+        let texture = self.allow_texture && texture_path_ok(tuning, c, self.dh, rows.max(self.nk), ctx.max_texture_dim);
+        let kernel = kernel(tuning, self.dh, rope, texture);
         let per = queries_per_workgroup(&kernel);
-        vec![Launch::new(
-            kernel,
-            &params,
-            bindings,
-            grid_1d(rows.div_ceil(per) * self.heads),
-        )]
+        let grid = grid_1d(rows.div_ceil(per) * self.heads);
+        if !texture {
+            return vec![Launch::new(kernel, &params, bindings, grid)];
+        }
+        // One texture row per token row: the row part of each base goes into the texture's
+        // offset, the column part stays in the params (attention_texture.wgsl).
+        let view = |input: usize, base: usize, stride: usize, height: usize| {
+            let row0 = base / stride * stride;
+            (
+                Bind::Texture {
+                    input,
+                    offset: u32_of(row0),
+                    width: u32_of(stride / 4),
+                    height: u32_of(height),
+                },
+                u32_of(base - row0),
+            )
+        };
+        let (q_in, k_in, v_in) = if self.fused { (0, 0, 0) } else { (0, 1, 2) };
+        let (qt, q_col) = view(q_in, qb, qs, rows);
+        let (kt, k_col) = view(k_in, kb, ks, self.nk);
+        let (vt, v_col) = view(v_in, vb, vs, self.nk);
+        let params = AttentionParams {
+            q_base: q_col,
+            k_base: k_col,
+            v_base: v_col,
+            ..params
+        };
+        let mut bindings = bindings;
+        bindings[0] = qt;
+        bindings[1] = kt;
+        bindings[2] = vt;
+        vec![Launch::new(kernel, &params, bindings, grid)]
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let c = self.c();
@@ -430,10 +511,11 @@ impl Graph {
         scale: f32,
         rope: Option<(TensorId, TensorId, f32)>,
     ) -> Result<TensorId> {
-        self.attention_ext(name, q, k, v, heads, scale, rope, None)
+        self.attention_ext(name, q, k, v, heads, scale, rope, None, true)
     }
 
-    /// [`Graph::attention`] with an optional forced kernel tuning.
+    /// [`Graph::attention`] with an optional forced kernel tuning; `allow_texture: false` keeps
+    /// the storage-buffer kernel where `attention_texture` would apply.
     #[allow(clippy::too_many_arguments)]
     pub fn attention_ext(
         &mut self,
@@ -445,6 +527,7 @@ impl Graph {
         scale: f32,
         rope: Option<(TensorId, TensorId, f32)>,
         tuning: Option<Tuning>,
+        allow_texture: bool,
     ) -> Result<TensorId> {
         self.metas(&[q, k, v])?;
         if let Some((qp, kp, _)) = rope {
@@ -479,6 +562,7 @@ impl Graph {
             rope: rope.map(|r| r.2),
             fused: false,
             tuning,
+            allow_texture,
         };
         self.add_node(name, Arc::new(op), &inputs, &[nq, c])
     }
@@ -494,10 +578,11 @@ impl Graph {
         scale: f32,
         rope: Option<(TensorId, f32)>,
     ) -> Result<TensorId> {
-        self.attention_qkv_ext(name, qkv, heads, scale, rope, None)
+        self.attention_qkv_ext(name, qkv, heads, scale, rope, None, true)
     }
 
-    /// [`Graph::attention_qkv`] with an optional forced kernel tuning.
+    /// [`Graph::attention_qkv`] with an optional forced kernel tuning and texture choice (as
+    /// [`Graph::attention_ext`]).
     pub fn attention_qkv_ext(
         &mut self,
         name: &str,
@@ -506,6 +591,7 @@ impl Graph {
         scale: f32,
         rope: Option<(TensorId, f32)>,
         tuning: Option<Tuning>,
+        allow_texture: bool,
     ) -> Result<TensorId> {
         self.metas(&[qkv])?;
         if let Some((p, _)) = rope {
@@ -536,6 +622,7 @@ impl Graph {
             rope: rope.map(|r| r.1),
             fused: true,
             tuning,
+            allow_texture,
         };
         self.add_node(name, Arc::new(op), &inputs, &[n, c])
     }
@@ -565,6 +652,8 @@ struct Case {
     grid_w: usize,
     scale: f32,
     tuning: Option<Tuning>,
+    /// Whether `attention_texture` may run (`false`: the storage kernel, always).
+    texture: bool,
 }
 
 fn push_case(v: &mut Vec<OpCase>, cs: Case) {
@@ -580,10 +669,18 @@ fn push_case(v: &mut Vec<OpCase>, cs: Case) {
         grid_w,
         scale,
         tuning,
+        texture,
     } = cs;
     let c = heads * dh;
+    // Which lavapipe kernel the case runs (on a device whose texture limit holds its rows);
+    // the GPU tuning has one.
+    let path = match tuning {
+        Some(Tuning::Gpu) => "",
+        _ if texture && texture_path_ok(Tuning::Lavapipe, c, dh, nq.max(nk), u32::MAX) => "/texture",
+        _ => "/storage",
+    };
     let name = format!(
-        "attention/{}/{}/q{nq}k{nk}h{heads}d{dh}{}/amp{amp}/scale{scale}/w{grid_w}",
+        "attention/{}{path}/{}/q{nq}k{nk}h{heads}d{dh}{}/amp{amp}/scale{scale}/w{grid_w}",
         tuning.map_or("device", |t| t.name()),
         if fused { "qkv" } else { "sep" },
         if rope { "+rope" } else { "" },
@@ -600,7 +697,7 @@ fn push_case(v: &mut Vec<OpCase>, cs: Case) {
             } else {
                 None
             };
-            g.attention_qkv_ext("attn", qkv, heads, scale, r, tuning)?
+            g.attention_qkv_ext("attn", qkv, heads, scale, r, tuning, texture)?
         } else {
             let q = rand_input(g, rng, &mut ins, "q", &[nq, c], -amp, amp)?;
             let k = rand_input(g, rng, &mut ins, "k", &[nk, c], -amp, amp)?;
@@ -614,16 +711,18 @@ fn push_case(v: &mut Vec<OpCase>, cs: Case) {
             } else {
                 None
             };
-            g.attention_ext("attn", q, k, vv, heads, scale, r, tuning)?
+            g.attention_ext("attn", q, k, vv, heads, scale, r, tuning, texture)?
         };
         Ok((ins, out))
     }));
 }
 
 /// Op cases: self (fused and separate) and cross attention, odd token counts (not multiples of
-/// 8/16), size-1 edges, head dims 4/24/32/64, with and without RoPE, both tunings; the network's
-/// encoder self-attention (576 tokens × 16 heads × 64, RoPE) and decoder cross-attention (576 ×
-/// 12 heads × 64) in the perf table.
+/// 8/16), size-1 edges, head dims 4/24/32/64, with and without RoPE, both tunings, and on
+/// lavapipe both the storage and the texture kernel wherever the texture kernel applies (C a
+/// multiple of 64: the contiguous and the quarter layout, fused and separate, ragged query
+/// blocks); the network's encoder self-attention (576 tokens × 16 heads × 64, RoPE) and decoder
+/// cross-attention (576 × 12 heads × 64) in the perf table.
 pub fn cases(mode: Mode) -> Vec<OpCase> {
     use super::cases::TUNINGS;
     let mut v = Vec::new();
@@ -640,6 +739,17 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             grid_w: 9,
             scale,
             tuning,
+            texture: true,
+        }
+    };
+    // Every lavapipe case whose shape the texture kernel takes also runs on the storage kernel.
+    let push = |v: &mut Vec<OpCase>, cs: Case| {
+        push_case(v, cs);
+        let c = cs.heads * cs.dh;
+        if cs.tuning == Some(Tuning::Lavapipe)
+            && texture_path_ok(Tuning::Lavapipe, c, cs.dh, cs.nq.max(cs.nk), u32::MAX)
+        {
+            push_case(v, Case { texture: false, ..cs });
         }
     };
     match mode {
@@ -662,23 +772,43 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                     // dh > 64: the loop kernel on lavapipe.
                     case(11, 19, 1, 96, false, true, 1.0, t),
                 ] {
-                    push_case(&mut v, cs);
+                    push(&mut v, cs);
                 }
                 // A peaked softmax: large scale.
                 let mut cs = case(23, 41, 2, 16, false, true, 2.0, t);
                 cs.scale = 2.0;
-                push_case(&mut v, cs);
+                push(&mut v, cs);
                 // Wide grid: x positions up to 63 (large RoPE angles).
                 let mut cs = case(40, 130, 2, 64, false, true, 1.0, t);
                 cs.grid_w = 64;
-                push_case(&mut v, cs);
+                push(&mut v, cs);
+            }
+            // Shapes for the texture kernel (C % 64 == 0): the quarter layout (dh 24 and 4 with
+            // RoPE), dh 16/32/48 contiguous, fused and separate, no RoPE, more than one query
+            // block (97 > 96 queries) with a ragged last block.
+            let t = Some(Tuning::Lavapipe);
+            for cs in [
+                case(37, 37, 8, 24, true, true, 2.0, t),
+                case(5, 11, 16, 4, false, true, 1.0, t),
+                case(97, 31, 4, 16, false, true, 1.5, t),
+                case(33, 33, 2, 32, true, false, 1.0, t),
+                case(21, 64, 4, 48, false, true, 1.0, t),
+                case(130, 130, 1, 64, true, true, 1.0, t),
+            ] {
+                push(&mut v, cs);
             }
             push_case(&mut v, case(21, 29, 2, 32, false, true, 1.0, None));
         }
         Mode::Perf => {
-            // Encoder self-attention (fused qkv, RoPE) and decoder cross-attention (RoPE).
-            push_case(&mut v, case(576, 576, 16, 64, true, true, 1.0, None));
-            push_case(&mut v, case(576, 576, 12, 64, false, true, 1.0, None));
+            // Encoder self-attention (fused qkv, RoPE) and decoder cross-attention (RoPE), on the
+            // device's kernel and, on lavapipe, the storage kernel beside it.
+            for cs in [
+                case(576, 576, 16, 64, true, true, 1.0, None),
+                case(576, 576, 12, 64, false, true, 1.0, None),
+            ] {
+                push_case(&mut v, cs);
+                push_case(&mut v, Case { texture: false, ..cs });
+            }
         }
     }
     v

@@ -51,7 +51,7 @@ pub static FAMILIES: &[OpFamily] = &[
     },
     OpFamily {
         name: "attention",
-        shaders: &[&attention::ATTENTION],
+        shaders: &[&attention::ATTENTION, &attention::ATTENTION_TEXTURE],
         variants: attention::all_kernels,
         cases: attention::cases,
     },
