@@ -38,20 +38,20 @@ pub fn decode_image_bytes(bytes: &[u8], name: &str) -> Result<RgbImage> {
     } else if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
         decode_png(bytes, name)
     } else {
-        match image::guess_format(bytes) {
-            Ok(f) => Err(Error::input(
-                name,
-                format!("{f:?} images are not supported (PNG or JPEG expected)"),
-            )),
-            Err(_) => Err(Error::input(
-                name,
-                "not a PNG or JPEG image (unrecognised file contents)",
-            )),
-        }
+        Err(unsupported_format(bytes, name))
     }
 }
 
-fn check_size(name: &str, w: usize, h: usize) -> Result<()> {
+/// The error for bytes that are neither PNG nor JPEG, naming the format when it is known.
+fn unsupported_format(bytes: &[u8], name: &str) -> Error {
+    match image::guess_format(bytes) {
+        Ok(f) => Error::input(name, format!("{f:?} images are not supported (PNG or JPEG expected)")),
+        Err(_) => Error::input(name, "not a PNG or JPEG image (unrecognised file contents)"),
+    }
+}
+
+/// Refuses an empty image or one above [`MAX_PIXELS`], from its header's dimensions.
+pub(crate) fn check_size(name: &str, w: usize, h: usize) -> Result<()> {
     if w == 0 || h == 0 {
         return Err(Error::input(name, format!("image is empty ({w}×{h} px)")));
     }
@@ -66,6 +66,38 @@ fn check_size(name: &str, w: usize, h: usize) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// The `(W, H)` an image file's header declares (before the EXIF orientation), checked against
+/// [`MAX_PIXELS`], without decoding its pixels: what a job checks of every input image before it
+/// opens the device or writes anything.
+pub fn probe_image_bytes(bytes: &[u8], name: &str) -> Result<(usize, usize)> {
+    if bytes.is_empty() {
+        return Err(Error::input(name, "file is empty, not an image"));
+    }
+    let (w, h) = if bytes.starts_with(&[0xFF, 0xD8, 0xFF]) {
+        let mut dec = turbojpeg::Decompressor::new()
+            .map_err(|e| Error::input(name, format!("cannot start the JPEG decoder ({e})")))?;
+        let header = dec
+            .read_header(bytes)
+            .map_err(|e| Error::input(name, format!("cannot read the JPEG header (libjpeg-turbo: {e})")))?;
+        (header.width, header.height)
+    } else if bytes.starts_with(b"\x89PNG\r\n\x1a\n") {
+        let dec = PngDecoder::new(Cursor::new(bytes))
+            .map_err(|e| Error::input(name, format!("cannot read the PNG header (damaged?): {e}")))?;
+        let (w, h) = dec.dimensions();
+        (w as usize, h as usize)
+    } else {
+        return Err(unsupported_format(bytes, name));
+    };
+    check_size(name, w, h)?;
+    Ok((w, h))
+}
+
+/// [`probe_image_bytes`] of a file (read under [`crate::limits::MAX_IMAGE_FILE_BYTES`]).
+pub fn probe_image(path: &std::path::Path) -> Result<(usize, usize)> {
+    let bytes = crate::limits::read_capped(path, crate::limits::MAX_IMAGE_FILE_BYTES, "image")?;
+    probe_image_bytes(&bytes, &path.display().to_string())
 }
 
 fn decode_jpeg(bytes: &[u8], name: &str) -> Result<RgbImage> {
@@ -254,7 +286,7 @@ fn orient(img: RgbImage, orientation: Option<Orientation>) -> RgbImage {
 }
 
 fn decode_png(bytes: &[u8], name: &str) -> Result<RgbImage> {
-    let mut dec = PngDecoder::new(Cursor::new(bytes))
+    let mut dec = PngDecoder::with_limits(Cursor::new(bytes), crate::limits::image_limits())
         .map_err(|e| Error::input(name, format!("cannot read the PNG header (damaged?): {e}")))?;
     let (w, h) = dec.dimensions();
     check_size(name, w as usize, h as usize)?;

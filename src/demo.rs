@@ -146,12 +146,46 @@ pub fn render(n: usize, w: usize, h: usize, seed: u64) -> Scene {
     Scene { w, h, focal, frames }
 }
 
+/// The fewest frames the demo scores: Sim(3) pose alignment needs three poses.
+pub const MIN_DEMO_FRAMES: usize = 3;
+/// The most frames the demo renders.
+pub const MAX_DEMO_FRAMES: usize = 100_000;
+
+/// The demo's flags and output folder, checked before anything is rendered or written.
+pub fn check_demo_args(out: &Path, n_frames: usize) -> Result<()> {
+    if !(MIN_DEMO_FRAMES..=MAX_DEMO_FRAMES).contains(&n_frames) {
+        return Err(Error::input(
+            "--frames",
+            format!(
+                "must be between {MIN_DEMO_FRAMES} (the pose metrics need three poses) and {MAX_DEMO_FRAMES}, got {n_frames}"
+            ),
+        ));
+    }
+    crate::validate::out_dir(out)?;
+    for sub in ["inputs", "reconstruction"] {
+        crate::validate::out_dir(&out.join(sub))?;
+    }
+    Ok(())
+}
+
 /// Renders the scene into `out/inputs`, reconstructs it into `out/reconstruction`, scores it.
 pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize) -> Result<String> {
+    run_demo_from(model, None, out, n_frames, align_iters)
+}
+
+/// [`run_demo`] with the model's path, whose weights' digest keys the pair cache.
+pub fn run_demo_from(
+    model: &Network,
+    model_path: Option<&Path>,
+    out: &Path,
+    n_frames: usize,
+    align_iters: usize,
+) -> Result<String> {
     let io = |p: &Path, e| Error::Io {
         path: p.display().to_string(),
         source: e,
     };
+    check_demo_args(out, n_frames)?;
     if model.prior_config().is_none() {
         return Err(Error::input(
             "--model",
@@ -195,6 +229,7 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
         frames: dirs[0].clone(),
         frame_list: None,
         out: rec.clone(),
+        model_path: model_path.map(Path::to_path_buf),
         graph: "swinstride-3-noncyclic".into(),
         stride: 1,
         max_frames: None,
@@ -203,6 +238,7 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
             mono_dir: dirs[1].clone(),
             smpl_dir: Some(dirs[2].clone()),
             focals: Some(focals_path),
+            default_focal: None,
             opts: PriorOptions {
                 depth_scale: None,
                 resize_priors: false,

@@ -28,15 +28,15 @@ fn err(name: &str, msg: impl Into<String>) -> Error {
 /// Load a depth map as `[H, W]` f32 (see the module docs for formats and errors).
 pub fn load_depth(path: &Path, depth_scale: Option<f64>) -> Result<HostTensor> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
-        path: name.clone(),
-        source,
-    })?;
     if let Some(s) = depth_scale {
-        if !s.is_finite() {
-            return Err(err(&name, format!("depth scale must be finite, got {s}")));
+        if !(s.is_finite() && s > 0.0) {
+            return Err(err(
+                "--depth-scale",
+                format!("depth scale must be a finite number > 0, got {s} (reading {name})"),
+            ));
         }
     }
+    let bytes = crate::limits::read_capped(path, crate::limits::MAX_IMAGE_FILE_BYTES, "depth map")?;
     if bytes.starts_with(b"\x93NUMPY") {
         let a = crate::npy::parse_npy(&bytes, &name)?;
         let (h, w) = match a.shape.as_slice() {
@@ -77,9 +77,15 @@ fn scale(mut t: HostTensor, s: f64) -> HostTensor {
 }
 
 fn decode_png(bytes: &[u8], name: &str) -> Result<HostTensor> {
-    let img = ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png)
-        .decode()
-        .map_err(|e| err(name, format!("cannot decode PNG: {e}")))?;
+    let mut r = ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
+    r.limits(crate::limits::image_limits());
+    let (w, h) = r
+        .into_dimensions()
+        .map_err(|e| err(name, format!("cannot read the PNG header: {e}")))?;
+    crate::decode::check_size(name, w as usize, h as usize)?;
+    let mut r = ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
+    r.limits(crate::limits::image_limits());
+    let img = r.decode().map_err(|e| err(name, format!("cannot decode PNG: {e}")))?;
     let (w, h) = (img.width() as usize, img.height() as usize);
     let data: Vec<f32> = match img {
         DynamicImage::ImageLuma16(b) => b.into_raw().into_iter().map(f32::from).collect(),

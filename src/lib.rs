@@ -46,11 +46,17 @@ mod error;
 pub mod eval;
 mod frame;
 #[doc(hidden)]
+pub mod limits;
+#[doc(hidden)]
 pub mod npy;
+#[doc(hidden)]
+pub mod out_dir;
 #[doc(hidden)]
 pub mod outputs;
 #[doc(hidden)]
 pub mod pair;
+#[doc(hidden)]
+pub mod pair_cache;
 mod pair_options;
 #[doc(hidden)]
 pub mod pil_resize;
@@ -63,6 +69,8 @@ pub mod reconstruct;
 mod refine;
 #[doc(hidden)]
 pub mod selftest;
+#[doc(hidden)]
+pub mod validate;
 
 pub use error::{Error, Result};
 pub use frame::{Frame, PixelMapping};

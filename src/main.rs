@@ -141,9 +141,13 @@ enum Cmd {
         /// Folder of per-frame SMPL depths.
         #[arg(long)]
         smpl_depth: Option<PathBuf>,
-        /// JSON object {"<frame stem>": focal} of the SMPL focals.
+        /// JSON object {"<frame stem>": focal} of the SMPL focals (every frame needs an entry).
         #[arg(long)]
         focals: Option<PathBuf>,
+        /// The focal (pixels) of frames the --focals file has no entry for (each one is warned
+        /// about and counted in summary.json); without it such a frame is an error.
+        #[arg(long)]
+        default_focal: Option<f64>,
         #[command(flatten)]
         prior: PriorFlags,
         /// Adam iterations of the global alignment.
@@ -528,6 +532,7 @@ fn pair(
     opts: &PairOptions,
 ) -> Result<()> {
     let dtype = DType::parse(dtype)?;
+    huprior3r::pair::preflight(model, [img1, img2], out, priors, opts)?;
     let dev = device(cli)?;
     let t = std::time::Instant::now();
     let m = load_model(
@@ -663,11 +668,16 @@ fn main() -> ExitCode {
                     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
                 }
             });
+            huprior3r::demo::check_demo_args(out, *frames)?;
+            huprior3r::validate::model_path(&path)?;
             let dev = device(&cli)?;
             print!("{}", dev.report());
             let m = load_model(&cli, &dev, &path, LoadOptions::default())?;
             println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
-            println!("{}", huprior3r::demo::run_demo(&m, out, *frames, *align_iters)?);
+            println!(
+                "{}",
+                huprior3r::demo::run_demo_from(&m, Some(&path), out, *frames, *align_iters)?
+            );
             Ok(())
         })(),
         Cmd::Reconstruct {
@@ -682,6 +692,7 @@ fn main() -> ExitCode {
             mono_depth,
             smpl_depth,
             focals,
+            default_focal,
             prior,
             align_iters,
             fast,
@@ -689,22 +700,6 @@ fn main() -> ExitCode {
             quiet,
             batch_size,
         } => (|| {
-            if *batch_size == 0 {
-                return Err(Error::Input {
-                    name: "--batch-size".into(),
-                    msg: "must be at least 1 (the number of pairs run together)".into(),
-                });
-            }
-            let dev = device(&cli)?;
-            let m = load_model(
-                &cli,
-                &dev,
-                model,
-                LoadOptions {
-                    dtype: DType::parse(dtype)?,
-                    keep_host: false,
-                },
-            )?;
             let mut opts = huprior3r::ReconstructOptions::new(frames, out)
                 .graph(graph.clone())
                 .align(huprior3r_geometry::align::AlignOptions {
@@ -718,12 +713,36 @@ fn main() -> ExitCode {
             opts.stride = *stride;
             opts.max_frames = *max_frames;
             opts.image_size = *image_size;
-            opts.priors = mono_depth.as_ref().map(|d| huprior3r::FramePriors {
-                mono_dir: d.clone(),
-                smpl_dir: smpl_depth.clone(),
-                focals: focals.clone(),
-                opts: prior.options(),
-            });
+            opts.model_path = Some(model.clone());
+            opts.priors = match mono_depth {
+                Some(d) => Some(huprior3r::FramePriors {
+                    mono_dir: d.clone(),
+                    smpl_dir: smpl_depth.clone(),
+                    focals: focals.clone(),
+                    default_focal: *default_focal,
+                    opts: prior.options(),
+                }),
+                None if smpl_depth.is_some() || focals.is_some() || default_focal.is_some() => {
+                    return Err(Error::Usage(
+                        "--smpl-depth / --focals / --default-focal need --mono-depth".into(),
+                    ))
+                }
+                None => None,
+            };
+            // everything that can be checked without the model, before the device opens
+            let dtype = DType::parse(dtype)?;
+            huprior3r::validate::model_path(model)?;
+            huprior3r::reconstruct::preflight(&opts)?;
+            let dev = device(&cli)?;
+            let m = load_model(
+                &cli,
+                &dev,
+                model,
+                LoadOptions {
+                    dtype,
+                    keep_host: false,
+                },
+            )?;
             println!("{}", huprior3r::reconstruct(&m, &opts)?.summary());
             Ok(())
         })(),

@@ -32,10 +32,7 @@ fn err(name: &str, msg: impl Into<String>) -> Error {
 /// Reads an NPY file.
 pub fn read_npy(path: &Path) -> Result<NpyArray> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
-        path: name.clone(),
-        source,
-    })?;
+    let bytes = crate::limits::read_capped(path, crate::limits::MAX_ARRAY_FILE_BYTES, "NPY array")?;
     parse_npy(&bytes, &name)
 }
 

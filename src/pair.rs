@@ -299,6 +299,38 @@ pub fn pair_files(
     Ok(r)
 }
 
+/// What `huprior3r pair` checks before it opens the device: the model path, both images'
+/// headers, the prior files, every option's range and the output path.
+pub fn preflight(
+    model: &Path,
+    imgs: [&Path; 2],
+    out: &Path,
+    priors: Option<&[ViewPriorFiles; 2]>,
+    opts: &PairOptions,
+) -> Result<()> {
+    crate::validate::model_path(model)?;
+    if let Some(s) = opts.image_size {
+        crate::validate::image_size(s)?;
+    }
+    crate::validate::refine_params(&opts.refine_params)?;
+    crate::validate::prior_options(&opts.prior)?;
+    for img in imgs {
+        crate::decode::probe_image(img)?;
+    }
+    if let Some(views) = priors {
+        for v in views {
+            crate::validate::input_file(&v.mono, "mono depth")?;
+            if let Some(p) = &v.smpl {
+                crate::validate::input_file(p, "SMPL depth")?;
+            }
+            if let Some(f) = v.focal {
+                crate::validate::focal("--focal", f)?;
+            }
+        }
+    }
+    crate::validate::out_dir(out)
+}
+
 /// Runs one pair on views already decoded (and their priors built): the plain forward, or with
 /// priors and [`RefineMode`] allowing it, the global pass and the refinement. The views are only
 /// read, so one view can take part in many pairs.

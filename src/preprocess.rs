@@ -106,10 +106,7 @@ pub(crate) fn preprocess_named(img: &RgbImage, size: usize, name: &str) -> Resul
 /// Decodes an image file (EXIF orientation applied, RGB8) without preprocessing it.
 pub fn decode_image(path: &Path) -> Result<RgbImage> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| Error::Io {
-        path: name.clone(),
-        source,
-    })?;
+    let bytes = crate::limits::read_capped(path, crate::limits::MAX_IMAGE_FILE_BYTES, "image")?;
     crate::decode::decode_image_bytes(&bytes, &name)
 }
 

@@ -89,15 +89,18 @@ pub fn prepare_view(
     size: usize,
     opts: &PriorOptions,
 ) -> Result<ViewPrior> {
+    crate::validate::prior_options(opts)?;
     if let Some(f) = files.focal {
-        if !(f.is_finite() && f > 0.0) {
-            return Err(Error::Input {
-                name: "--focal".into(),
-                msg: format!("focal {f} must be a positive number of pixels"),
-            });
-        }
+        crate::validate::focal("--focal", f)?;
     }
     let (mono, mono_resized) = depth_at(&files.mono, original, opts)?;
+    if !mono.data.iter().any(|&d| d.is_finite() && d > 0.0) {
+        // the fit would silently fall back to no prior at all
+        return Err(Error::Input {
+            name: files.mono.display().to_string(),
+            msg: "mono depth has no finite positive value (all NaN, infinite, zero or negative): no prior can be built from it".into(),
+        });
+    }
     let smpl = match &files.smpl {
         Some(p) => depth_at(p, original, opts)?.0,
         None => HostTensor::zeros(&mono.shape),
@@ -146,6 +149,10 @@ pub fn run_prior_job(
     opts: &PriorOptions,
     out: &Path,
 ) -> Result<String> {
+    crate::validate::image_size(size)?;
+    crate::validate::prior_options(opts)?;
+    crate::validate::out_dir(out)?;
+    crate::decode::probe_image(image)?;
     let img = crate::preprocess::load_image(image, size)?;
     let vp = prepare_view(files, img.original, size, opts)?;
     let mut rep = report_json(&vp.report, vp.focal_defaulted);

@@ -21,30 +21,34 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::error::{to_json, Error, Result};
-use crate::outputs::{
-    conf_preview_png, depth_preview_png, write_all_atomically, write_npy, write_safetensors, FileWriter,
-};
+use crate::out_dir::OutputLock;
+use crate::outputs::{conf_preview_png, depth_preview_png, write_npy, FileWriter};
 use crate::pair::prediction;
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use huprior3r_core::HostTensor;
 use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, PairGraph};
-use huprior3r_model::weights::{SafetensorsFile, WeightSource};
 use huprior3r_model::{Network, PairPriors};
 
 /// 16-bit depth PNGs store depth / this.
 pub const DEPTH_PNG_SCALE: f64 = 0.001;
 
 /// Per-frame prior files: `<stem>.npy` or `<stem>.png` in each folder, focals from a JSON object
-/// `{ "<stem>": focal, … }` (a frame without an entry uses the default focal).
+/// `{ "<stem>": focal, … }`. A frame without an entry is an error naming the file and the frame,
+/// unless `default_focal` is set (then that frame uses it, with a warning, and the summary counts
+/// it).
 #[derive(Clone, Debug)]
 pub struct FramePriors {
     /// The folder of mono depths.
     pub mono_dir: PathBuf,
     /// The folder of SMPL depths; `None`: no human prior.
     pub smpl_dir: Option<PathBuf>,
-    /// The JSON object of SMPL focals; `None`: [`crate::DEFAULT_FOCAL`] for every frame.
+    /// The JSON object of SMPL focals; `None`: `default_focal`, else [`crate::DEFAULT_FOCAL`],
+    /// for every frame.
     pub focals: Option<PathBuf>,
+    /// The focal of the frames `focals` has no entry for (`--default-focal`); `None`: such a
+    /// frame is an error.
+    pub default_focal: Option<f64>,
     /// How the depth files are read and aligned.
     pub opts: PriorOptions,
 }
@@ -56,6 +60,7 @@ impl FramePriors {
             mono_dir: mono_dir.into(),
             smpl_dir: None,
             focals: None,
+            default_focal: None,
             opts: PriorOptions::default(),
         }
     }
@@ -72,6 +77,9 @@ pub struct ReconstructOptions {
     pub frame_list: Option<Vec<PathBuf>>,
     /// The output folder (created; its `cache/` makes a re-run resume).
     pub out: PathBuf,
+    /// The model's folder or file, whose weights' digest is part of the cache key; `None`: only
+    /// the model's config and dtype identify it (docs/pipeline.md §3).
+    pub model_path: Option<PathBuf>,
     /// Pair graph (docs/pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
     pub graph: String,
     /// Every `stride`-th frame.
@@ -100,6 +108,7 @@ impl ReconstructOptions {
             frames: frames.into(),
             frame_list: None,
             out: out.into(),
+            model_path: None,
             graph: "swinstride-5-noncyclic".into(),
             stride: 1,
             max_frames: None,
@@ -173,6 +182,12 @@ pub struct Reconstruction {
     pub pairs_computed: usize,
     /// Pairs read from `OUT/cache`.
     pub pairs_cached: usize,
+    /// Cache files made from other inputs or options, recomputed.
+    pub cache_stale: usize,
+    /// Cache files that did not read back or failed their checksum, recomputed.
+    pub cache_damaged: usize,
+    /// Why the alignment is taken to have diverged (see [`divergence`]); `None`: it did not.
+    pub divergence: Option<String>,
     /// Depth maps `[H, W]`, alignment units.
     pub depths: Vec<HostTensor>,
     /// The alignment's per-pixel confidence `[H, W]`.
@@ -306,6 +321,9 @@ pub fn list_frames(dir: &Path, stride: usize, max_frames: Option<usize>) -> Resu
             msg: "is not a folder of frames".into(),
         });
     }
+    if stride == 0 {
+        return Err(Error::input("--stride", "must be at least 1 (every stride-th frame)"));
+    }
     let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
         .map_err(io)?
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -318,7 +336,7 @@ pub fn list_frames(dir: &Path, stride: usize, max_frames: Option<usize>) -> Resu
     v.sort_by(|a, b| natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
     let v: Vec<PathBuf> = v
         .into_iter()
-        .step_by(stride.max(1))
+        .step_by(stride)
         .take(max_frames.unwrap_or(usize::MAX))
         .collect();
     if v.len() < 2 {
@@ -352,6 +370,208 @@ fn prior_file(dir: &Path, frame: &Path, what: &str) -> Result<PathBuf> {
         name: frame.display().to_string(),
         msg: format!("no {what} depth `{s}.npy` or `{s}.png` in {}", dir.display()),
     })
+}
+
+/// Whether `name` is one of the files a reconstruction writes into its output folder (an earlier
+/// run's copy of it, not rewritten by this run, is stale).
+fn is_output_name(name: &str) -> bool {
+    let indexed = |prefix: &str, suffix: &str| {
+        name.strip_prefix(prefix)
+            .and_then(|r| r.strip_suffix(suffix))
+            .is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
+    };
+    matches!(name, "poses_tum.txt" | "intrinsics.json" | "fused.ply" | "summary.json")
+        || indexed("depth_", ".npy")
+        || indexed("depth_", ".png")
+        || indexed("depth_", "_preview.png")
+        || indexed("conf_", ".npy")
+        || indexed("conf_", "_preview.png")
+        || indexed("cloud_", ".ply")
+}
+
+/// The alignment's sane range: a final loss that is not finite or above 100× the initial one,
+/// or depths that are not finite, not positive or beyond 1e6 (alignment units are O(1)), mean it
+/// diverged. Returns why.
+pub fn divergence(init_loss: f64, final_loss: f64, depths: &[Vec<f32>]) -> Option<String> {
+    if !final_loss.is_finite() {
+        return Some(format!("the final loss is {final_loss}"));
+    }
+    if init_loss.is_finite() && final_loss > 100.0 * init_loss.max(1e-12) {
+        return Some(format!("the loss grew from {init_loss:.4e} to {final_loss:.4e}"));
+    }
+    let mut max = 0f32;
+    let mut bad = 0usize;
+    for d in depths.iter().flatten() {
+        if d.is_finite() && *d > 0.0 {
+            max = max.max(*d);
+        } else {
+            bad += 1;
+        }
+    }
+    if bad > 0 {
+        return Some(format!("{bad} depth value(s) are not finite and positive"));
+    }
+    if max > 1e6 {
+        return Some(format!("depths reach {max:.3e} (alignment units are of order 1)"));
+    }
+    None
+}
+
+/// The options' ranges and the output path, checked before anything is read or written.
+pub fn check_options(opts: &ReconstructOptions) -> Result<()> {
+    if opts.batch_size == 0 {
+        return Err(Error::Input {
+            name: "--batch-size".into(),
+            msg: "must be at least 1 (the number of pairs run together)".into(),
+        });
+    }
+    if opts.stride == 0 {
+        return Err(Error::input("--stride", "must be at least 1 (every stride-th frame)"));
+    }
+    if let Some(m) = opts.max_frames {
+        if m < 2 {
+            return Err(Error::input(
+                "--max-frames",
+                format!("must be at least 2 (a reconstruction needs 2 frames), got {m}"),
+            ));
+        }
+    }
+    if let Some(s) = opts.image_size {
+        crate::validate::image_size(s)?;
+    }
+    PairGraph::parse(&opts.graph)?;
+    if let Some(p) = &opts.priors {
+        crate::validate::prior_options(&p.opts)?;
+        if let Some(f) = p.default_focal {
+            crate::validate::focal("--default-focal", f)?;
+        }
+        for (d, flag) in [
+            (Some(&p.mono_dir), "--mono-depth"),
+            (p.smpl_dir.as_ref(), "--smpl-depth"),
+        ] {
+            if let Some(d) = d {
+                if !d.is_dir() {
+                    return Err(Error::input(
+                        d.display().to_string(),
+                        format!("{flag} must be a folder of per-frame depth maps"),
+                    ));
+                }
+            }
+        }
+        if let Some(f) = &p.focals {
+            crate::validate::input_file(f, "focals")?;
+        }
+    }
+    crate::validate::out_dir(&opts.out)
+}
+
+/// What [`reconstruct`] checks of its inputs before it needs the model: the options, the frames
+/// (listed, and each image's header), the prior files of every frame and the focals. A CLI runs
+/// it before opening the device, so bad input fails at once. A video input is only checked to
+/// be a file (its frames exist once it is decoded).
+pub fn preflight(opts: &ReconstructOptions) -> Result<()> {
+    check_options(opts)?;
+    if opts.frames.is_file() && opts.frame_list.is_none() {
+        return Ok(());
+    }
+    let frames = select_frames(opts, &opts.frames)?;
+    for f in &frames {
+        crate::decode::probe_image(f)?;
+    }
+    if let Some(fp) = &opts.priors {
+        resolve_prior_files(fp, &frames)?;
+    }
+    Ok(())
+}
+
+/// The frames of the run: the explicit list or the folder's, strided and capped; two frames
+/// whose names differ only in the extension are refused (their priors would be one file).
+fn select_frames(opts: &ReconstructOptions, frame_dir: &Path) -> Result<Vec<PathBuf>> {
+    let frames: Vec<PathBuf> = match &opts.frame_list {
+        Some(list) if list.len() >= 2 => list
+            .iter()
+            .step_by(opts.stride.max(1))
+            .take(opts.max_frames.unwrap_or(usize::MAX))
+            .cloned()
+            .collect(),
+        Some(list) => {
+            return Err(Error::Input {
+                name: frame_dir.display().to_string(),
+                msg: format!("{} frame(s) given; reconstruction needs at least 2", list.len()),
+            })
+        }
+        None => list_frames(frame_dir, opts.stride, opts.max_frames)?,
+    };
+    if frames.len() < 2 {
+        return Err(Error::Input {
+            name: frame_dir.display().to_string(),
+            msg: format!(
+                "{} frame(s) after stride and max-frames; reconstruction needs at least 2",
+                frames.len()
+            ),
+        });
+    }
+    let mut seen = std::collections::BTreeMap::new();
+    for f in &frames {
+        if let Some(prev) = seen.insert(stem(f), f) {
+            return Err(Error::input(
+                f.display().to_string(),
+                format!(
+                    "frame has the same name as {} but for the extension: their priors and focals would be one entry",
+                    prev.display()
+                ),
+            ));
+        }
+    }
+    Ok(frames)
+}
+
+/// Each frame's prior files and focal, and whether the focal is a default: every file must
+/// exist, and with a focals file every frame needs an entry unless `default_focal` is set.
+fn resolve_prior_files(fp: &FramePriors, frames: &[PathBuf]) -> Result<Vec<(ViewPriorFiles, bool)>> {
+    let focals = fp.focals.as_deref().map(crate::validate::read_focals).transpose()?;
+    if focals.is_none() && fp.default_focal.is_none() {
+        log::warn!(
+            "no --focals file: every frame's SMPL focal is {} px (Align3R's default)",
+            crate::DEFAULT_FOCAL
+        );
+    }
+    let mut out = Vec::with_capacity(frames.len());
+    for f in frames {
+        let s = stem(f);
+        let (focal, defaulted) = match (&focals, fp.default_focal) {
+            (Some(map), default) => match (map.get(&s), default) {
+                (Some(&v), _) => (v, false),
+                (None, Some(d)) => {
+                    log::warn!(
+                        "{}: no focal for frame `{s}`; using --default-focal {d}",
+                        fp.focals.as_deref().map(|p| p.display().to_string()).unwrap_or_default()
+                    );
+                    (d, true)
+                }
+                (None, None) => {
+                    return Err(Error::input(
+                        fp.focals.as_deref().map(|p| p.display().to_string()).unwrap_or_default(),
+                        format!(
+                            "no focal for frame `{s}` ({}); give every frame a focal, or pass --default-focal F for the frames without one",
+                            f.display()
+                        ),
+                    ))
+                }
+            },
+            (None, Some(d)) => (d, true),
+            (None, None) => (crate::DEFAULT_FOCAL, true),
+        };
+        out.push((
+            ViewPriorFiles {
+                mono: prior_file(&fp.mono_dir, f, "mono")?,
+                smpl: fp.smpl_dir.as_ref().map(|d| prior_file(d, f, "SMPL")).transpose()?,
+                focal: Some(focal),
+            },
+            defaulted,
+        ));
+    }
+    Ok(out)
 }
 
 fn cache_name(i: usize, j: usize) -> String {
@@ -424,39 +644,44 @@ fn progress_bar(quiet: bool, len: usize, what: &str) -> Result<indicatif::Progre
 /// ```
 pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconstruction> {
     let t0 = Instant::now();
-    if opts.batch_size == 0 {
-        return Err(Error::Input {
-            name: "--batch-size".into(),
-            msg: "must be at least 1".into(),
-        });
-    }
-    if opts.out.exists() && !opts.out.is_dir() {
-        return Err(Error::Input {
-            name: opts.out.display().to_string(),
-            msg: "output path exists and is not a folder".into(),
-        });
-    }
-    let frame_dir = if opts.frames.is_file() {
+    check_options(opts)?;
+    let size = opts.image_size.unwrap_or(model.cfg.img_size.0);
+    // A video is decoded into the output folder, so its lock comes first; a folder of frames is
+    // read and checked completely before anything is written.
+    let video = opts.frames.is_file();
+    let mut lock = if video {
+        Some(OutputLock::acquire(&opts.out)?)
+    } else {
+        None
+    };
+    let frame_dir = if video {
         extract_video(&opts.frames, &opts.out.join("video_frames"))?
     } else {
         opts.frames.clone()
     };
-    let frames = match &opts.frame_list {
-        Some(list) if list.len() >= 2 => list
-            .iter()
-            .step_by(opts.stride.max(1))
-            .take(opts.max_frames.unwrap_or(usize::MAX))
-            .cloned()
-            .collect(),
-        Some(list) => {
-            return Err(Error::Input {
-                name: frame_dir.display().to_string(),
-                msg: format!("{} frame(s) given; reconstruction needs at least 2", list.len()),
-            })
-        }
-        None => list_frames(&frame_dir, opts.stride, opts.max_frames)?,
-    };
-    let size = opts.image_size.unwrap_or(model.cfg.img_size.0);
+    let frames = select_frames(opts, &frame_dir)?;
+    let n = frames.len();
+    let pairs = PairGraph::parse(&opts.graph)?.pairs(n)?;
+    let prior_files =
+        match (&opts.priors, model.prior_config()) {
+            (Some(fp), Some(_)) => Some(resolve_prior_files(fp, &frames)?),
+            (None, Some(_)) => return Err(Error::Input {
+                name: "--mono-depth".into(),
+                msg:
+                    "this model has a depth-prior branch: give --mono-depth DIR (and --smpl-depth DIR, --focals F.json)"
+                        .into(),
+            }),
+            (Some(_), None) => {
+                return Err(Error::Input {
+                    name: "--mono-depth".into(),
+                    msg: "this model has no depth-prior branch; run without priors".into(),
+                })
+            }
+            (None, None) => None,
+        };
+    for f in &frames {
+        crate::decode::probe_image(f)?;
+    }
     let imgs: Vec<Preprocessed> = frames.iter().map(|f| load_image(f, size)).collect::<Result<_>>()?;
     let (h, w) = imgs[0].true_shape;
     for (f, im) in frames.iter().zip(&imgs) {
@@ -470,75 +695,88 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
             });
         }
     }
-    let n = frames.len();
     // Priors, once per frame.
     let mut priors: Vec<Option<(HostTensor, HostTensor)>> = vec![None; n];
     let mut prior_reports = Vec::new();
-    match (&opts.priors, model.prior_config()) {
-        (Some(fp), Some(_)) => {
-            let focals: serde_json::Value = match &fp.focals {
-                Some(p) => serde_json::from_str(&std::fs::read_to_string(p).map_err(|e| Error::Io {
-                    path: p.display().to_string(),
-                    source: e,
-                })?)
-                .map_err(|e| Error::Input {
-                    name: p.display().to_string(),
-                    msg: format!("not a JSON object of focals: {e}"),
-                })?,
-                None => serde_json::Value::Null,
-            };
-            for (k, f) in frames.iter().enumerate() {
-                let files = ViewPriorFiles {
-                    mono: prior_file(&fp.mono_dir, f, "mono")?,
-                    smpl: fp.smpl_dir.as_ref().map(|d| prior_file(d, f, "SMPL")).transpose()?,
-                    focal: focals.get(stem(f)).and_then(|v| v.as_f64()),
-                };
-                let vp = prepare_view(&files, imgs[k].original, size, &fp.opts)?;
-                prior_reports
-                    .push(serde_json::json!({"frame": stem(f), "report": report_json(&vp.report, vp.focal_defaulted)}));
-                priors[k] = Some((vp.pts_mono_net, vp.pts_smpl_net));
+    let mut focals_defaulted = 0usize;
+    if let (Some(fp), Some(files)) = (&opts.priors, &prior_files) {
+        for (k, (f, (files, defaulted))) in frames.iter().zip(files).enumerate() {
+            let vp = prepare_view(files, imgs[k].original, size, &fp.opts).map_err(|e| match e {
+                // the frame a prior error belongs to, when the message does not name its files
+                Error::Input { name, msg } if name.starts_with("--") || name == "focal" => Error::Input {
+                    name,
+                    msg: format!("{msg} (frame {})", f.display()),
+                },
+                other => other,
+            })?;
+            if *defaulted {
+                focals_defaulted += 1;
             }
+            prior_reports.push(serde_json::json!({"frame": stem(f), "report": report_json(&vp.report, *defaulted)}));
+            priors[k] = Some((vp.pts_mono_net, vp.pts_smpl_net));
         }
-        (None, Some(_)) => {
-            return Err(Error::Input {
-                name: "--mono-depth".into(),
-                msg:
-                    "this model has a depth-prior branch: give --mono-depth DIR (and --smpl-depth DIR, --focals F.json)"
-                        .into(),
-            })
-        }
-        (Some(_), None) => {
-            return Err(Error::Input {
-                name: "--mono-depth".into(),
-                msg: "this model has no depth-prior branch; run without priors".into(),
-            })
-        }
-        (None, None) => {}
     }
-    let pairs = PairGraph::parse(&opts.graph)?.pairs(n)?;
+    // Everything is read and checked: the output folder is ours from here.
+    if lock.is_none() {
+        lock = Some(OutputLock::acquire(&opts.out)?);
+    }
     let cache = opts.out.join("cache");
     std::fs::create_dir_all(&cache).map_err(|e| Error::Io {
         path: cache.display().to_string(),
         source: e,
     })?;
+    // The cache key: the model, every prediction-changing option, each frame's network input
+    // and priors (the batch size changes no bit, so it is not part of it).
+    let model_id = crate::pair_cache::model_identity(model, opts.model_path.as_deref())?;
+    let key_opts = serde_json::json!({
+        "network_hw": [h, w],
+        "image_size": size,
+        "dtype": model.dtype().name(),
+        "refine": false,
+        "priors": opts.priors.as_ref().map(|p| serde_json::json!({
+            "depth_scale": p.opts.depth_scale, "resize_priors": p.opts.resize_priors,
+            "ransac": {"iters": p.opts.ransac.iters, "tau": p.opts.ransac.tau, "seed": p.opts.ransac.seed},
+        })),
+        "engine": env!("CARGO_PKG_VERSION"),
+    })
+    .to_string();
+    let frame_digests: Vec<[u8; 32]> = (0..n)
+        .map(|k| crate::pair_cache::frame_digest(&imgs[k].tensor, priors[k].as_ref()))
+        .collect();
+    let key_of =
+        |i: usize, j: usize| crate::pair_cache::pair_key(&model_id, &key_opts, &frame_digests[i], &frame_digests[j]);
     let batch_size = opts.batch_size;
     let t_inf = Instant::now();
     let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
     let (mut cached, mut computed) = (0, 0);
+    let (mut stale, mut damaged) = (0usize, 0usize);
     log::info!(
         "{n} frames at {w}×{h}, pair graph {}: {} directed pairs, batch size {batch_size}",
         opts.graph,
         pairs.len()
     );
     let bar = progress_bar(opts.quiet, pairs.len(), "pairs")?;
-    let from_cache = |i: usize, j: usize| -> Option<Prediction> {
-        let f = SafetensorsFile::open(&cache.join(cache_name(i, j))).ok()?;
-        Some([
-            f.get("view1.pts3d", &[h, w, 3]).ok()?,
-            f.get("view1.conf", &[h, w]).ok()?,
-            f.get("view2.pts3d_in_other_view", &[h, w, 3]).ok()?,
-            f.get("view2.conf", &[h, w]).ok()?,
-        ])
+    let mut from_cache = |i: usize, j: usize| -> Option<Prediction> {
+        let path = cache.join(cache_name(i, j));
+        match crate::pair_cache::read(&path, &key_of(i, j), (h, w)) {
+            crate::pair_cache::Lookup::Hit(p) => Some(p),
+            crate::pair_cache::Lookup::Missing => None,
+            crate::pair_cache::Lookup::Stale => {
+                stale += 1;
+                bar.suspend(|| {
+                    log::info!(
+                        "{}: made from other inputs or options; recomputing pair ({i}, {j})",
+                        path.display()
+                    )
+                });
+                None
+            }
+            crate::pair_cache::Lookup::Damaged(why) => {
+                damaged += 1;
+                bar.suspend(|| log::warn!("{}: damaged ({why}); recomputing pair ({i}, {j})", path.display()));
+                None
+            }
+        }
     };
     let pair_priors = |i: usize, j: usize| match (&priors[i], &priors[j]) {
         (Some(a), Some(b)) => Some(PairPriors {
@@ -583,17 +821,14 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
             let outs = model.pairs_batched(&inputs)?;
             bar.suspend(|| log::debug!("pairs {batch:?}: {:.2} s", t_batch.elapsed().as_secs_f64()));
             for (&(i, j), o) in batch.iter().zip(outs) {
-                write_safetensors(
+                crate::pair_cache::write(
                     &cache.join(cache_name(i, j)),
-                    &[
-                        ("view1.pts3d", &o.pts3d),
-                        ("view1.conf", &o.conf),
-                        ("view2.pts3d_in_other_view", &o.pts3d_in_other_view),
-                        ("view2.conf", &o.conf2),
-                    ],
-                    None,
+                    &key_of(i, j),
+                    (i, j),
+                    [&o.pts3d, &o.conf, &o.pts3d_in_other_view, &o.conf2],
                 )?;
                 computed += 1;
+                crate::out_dir::pause_point(&format!("cached-{computed}"));
                 ready.push(((i, j), [o.pts3d, o.conf, o.pts3d_in_other_view, o.conf2]));
             }
             if let Some(a) = after {
@@ -611,6 +846,13 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
     bar.finish_and_clear();
     let inference_s = t_inf.elapsed().as_secs_f64();
     log::info!("pairs: {computed} computed, {cached} read from the cache, {inference_s:.1} s");
+    if stale + damaged > 0 {
+        log::warn!(
+            "{}: {stale} cached pair(s) were made from other inputs or options and {damaged} were damaged; all {} recomputed",
+            cache.display(),
+            stale + damaged
+        );
+    }
     let t_al = Instant::now();
     let iters = if opts.align.fast_init_only { 0 } else { opts.align.iters };
     let abar = progress_bar(opts.quiet || iters == 0, iters, "align")?;
@@ -620,13 +862,19 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
     })?;
     abar.finish_and_clear();
     let align_s = t_al.elapsed().as_secs_f64();
+    let final_loss = al.loss_history.last().copied().unwrap_or(al.init_loss);
     log::info!(
-        "alignment: initialisation {:.2} s, {iters} Adam iterations {:.2} s, loss {:.4e} → {:.4e}",
+        "alignment: initialisation {:.2} s, {iters} Adam iterations {:.2} s, loss {:.4e} → {final_loss:.4e}",
         al.init_s,
         al.optimize_s,
         al.init_loss,
-        al.loss_history.last().copied().unwrap_or(al.init_loss)
     );
+    let divergence = divergence(al.init_loss, final_loss, &al.depths);
+    if let Some(d) = &divergence {
+        log::warn!(
+            "the global alignment diverged: {d}; the depths and poses are not usable (fewer --align-iters, --fast, or check the inputs)"
+        );
+    }
     // Outputs.
     let t_io = Instant::now();
     let mut tum = String::new();
@@ -722,10 +970,15 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         "network_hw": [h, w],
         "pair_graph": opts.graph,
         "config": {"batch_size": batch_size, "stride": opts.stride, "max_frames": opts.max_frames,
-                   "image_size": opts.image_size},
+                   "image_size": opts.image_size, "default_focal": opts.priors.as_ref().and_then(|p| p.default_focal),
+                   "ransac": opts.priors.as_ref().map(|p| serde_json::json!({"iters": p.opts.ransac.iters, "tau": p.opts.ransac.tau, "seed": p.opts.ransac.seed})),
+                   "depth_scale": opts.priors.as_ref().and_then(|p| p.opts.depth_scale)},
         "pairs": pairs.len(),
         "pairs_computed": computed,
         "pairs_cached": cached,
+        "cache": {"key_mismatch_recomputed": stale, "damaged_recomputed": damaged},
+        "focals_defaulted": focals_defaulted,
+        "divergence": divergence,
         "align": {"iters": opts.align.iters, "fast_init_only": opts.align.fast_init_only,
                    "lr": opts.align.lr, "lr_min": opts.align.lr_min, "schedule": format!("{:?}", opts.align.schedule),
                    "shared_focal": opts.align.shared_focal, "temporal_smoothing": opts.align.temporal_smoothing,
@@ -737,9 +990,23 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         "peak_rss_mb": crate::pair::peak_rss_bytes() as f64 / 1e6,
         "priors": prior_reports,
     });
-    files.push(("summary.json".into(), text(to_json("summary.json", &summary)?)));
-    let names: Vec<PathBuf> = files.iter().map(|(name, _)| opts.out.join(name)).collect();
-    write_all_atomically(&opts.out, files)?;
+    let mut names: Vec<PathBuf> = files.iter().map(|(name, _)| opts.out.join(name)).collect();
+    names.push(opts.out.join(crate::out_dir::COMMIT_NAME));
+    crate::out_dir::publish(
+        &opts.out,
+        files,
+        |manifest| {
+            let mut summary = summary;
+            summary["files"] = manifest
+                .iter()
+                .map(|(n, d)| (n.clone(), serde_json::json!(d)))
+                .collect::<serde_json::Map<_, _>>()
+                .into();
+            to_json("summary.json", &summary)
+        },
+        is_output_name,
+    )?;
+    drop(lock);
     let io_s = t_io.elapsed().as_secs_f64();
     let total = t0.elapsed().as_secs_f64();
     let poses_c2w = al.poses_c2w.clone();
@@ -750,12 +1017,15 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         pairs: pairs.len(),
         pairs_computed: computed,
         pairs_cached: cached,
+        cache_stale: stale,
+        cache_damaged: damaged,
+        divergence,
         depths,
         confidences: confs,
         poses_c2w,
         intrinsics,
         clouds,
-        loss: (al.init_loss, al.loss_history.last().copied().unwrap_or(al.init_loss)),
+        loss: (al.init_loss, final_loss),
         timings: ReconstructTimings {
             inference_s,
             alignment_s: align_s,

@@ -2,7 +2,6 @@
 //! must be stored uncompressed (what `np.savez` writes); `np.savez_compressed` is rejected with a
 //! clear message.
 
-use std::fs;
 use std::path::Path;
 
 use crate::{Error, Result};
@@ -23,11 +22,13 @@ pub fn write_npy_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<()> {
 
 /// Read one member `<name>.npy` of an uncompressed NPZ (zip) archive.
 pub fn read_npz_member(path: &Path, name: &str) -> Result<NpyArray> {
-    let what = path.display().to_string();
-    let bytes = fs::read(path).map_err(|e| Error::Io {
-        path: what.clone(),
-        source: e,
-    })?;
+    let bytes = crate::limits::read_capped(path, crate::limits::MAX_ARRAY_FILE_BYTES, "NPZ archive")?;
+    parse_npz_member(&bytes, &path.display().to_string(), name)
+}
+
+/// [`read_npz_member`] on the archive's bytes; `what` names the archive in errors.
+pub fn parse_npz_member(bytes: &[u8], what: &str, name: &str) -> Result<NpyArray> {
+    let what = what.to_string();
     let want = format!("{name}.npy");
     let mut names = Vec::new();
     let mut p = 0usize;
@@ -46,15 +47,20 @@ pub fn read_npz_member(path: &Path, name: &str) -> Result<NpyArray> {
             break;
         }
         let fname = String::from_utf8_lossy(&bytes[p + 30..fname_end]).to_string();
-        let mut data0 = fname_end + elen;
+        let data0 = fname_end + elen;
         // zip64 extra field: sizes live there when the 32-bit fields are 0xffffffff
         if csize == 0xffff_ffff {
             let mut e = fname_end;
-            while e + 4 <= fname_end + elen {
+            // a cut-off extra field ends the walk (the member is then reported missing or cut)
+            while e + 4 <= (fname_end + elen).min(bytes.len()) {
                 let id = u16::from_le_bytes([bytes[e], bytes[e + 1]]);
                 let sz = u16::from_le_bytes([bytes[e + 2], bytes[e + 3]]) as usize;
                 if id == 1 && sz >= 16 {
-                    csize = u64::from_le_bytes(bytes[e + 12..e + 20].try_into().unwrap_or([0; 8])) as usize;
+                    let v = bytes
+                        .get(e + 12..e + 20)
+                        .and_then(|b| <[u8; 8]>::try_from(b).ok())
+                        .unwrap_or([0; 8]);
+                    csize = usize::try_from(u64::from_le_bytes(v)).unwrap_or(usize::MAX);
                 }
                 e += 4 + sz;
             }
@@ -75,12 +81,11 @@ pub fn read_npz_member(path: &Path, name: &str) -> Result<NpyArray> {
                     format!("member {want} is compressed (np.savez_compressed); re-save it with np.savez"),
                 ));
             }
-            let end = (data0 + csize).min(bytes.len());
+            let end = data0.saturating_add(csize).min(bytes.len());
             return parse_npy(&bytes[data0..end], &format!("{what}:{want}"));
         }
         names.push(fname);
-        data0 += csize;
-        p = data0;
+        p = data0.saturating_add(csize);
     }
     Err(bad(
         &what,

@@ -177,10 +177,7 @@ pub fn parse_tum(text: &str, what: &str) -> Result<Trajectory> {
 
 /// Reads a TUM trajectory file (`timestamp tx ty tz qx qy qz qw` per line; `#` comments).
 pub fn read_tum(path: &Path) -> Result<Trajectory> {
-    let text = fs::read_to_string(path).map_err(|e| Error::Io {
-        path: path.display().to_string(),
-        source: e,
-    })?;
+    let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_BYTES, "TUM trajectory")?;
     let t = parse_tum(&text, &path.display().to_string())?;
     if t.is_empty() {
         return Err(err(format!("{}: no pose in the trajectory file", path.display())));

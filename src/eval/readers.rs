@@ -188,7 +188,7 @@ fn name_of(p: &Path) -> String {
 /// A 16-bit single-channel PNG divided by `divisor` (TUM/Bonn 5000, BEHAVE 1000). 8-bit files are
 /// rejected (MonST3R asserts max > 255 for the same reason: an 8-bit depth PNG is a preview).
 pub fn read_depth_png16(path: &Path, divisor: f64) -> Result<(usize, usize, Vec<f32>)> {
-    let img = image::open(path).map_err(|e| err(format!("{}: {e}", path.display())))?;
+    let img = crate::limits::open_image(path)?;
     let img = match img {
         image::DynamicImage::ImageLuma16(b) => b,
         other => {
@@ -206,7 +206,7 @@ pub fn read_depth_png16(path: &Path, divisor: f64) -> Result<(usize, usize, Vec<
 
 /// `timestamp filename` lists (TUM rgb.txt / depth.txt), `#` comments skipped.
 pub fn read_stamp_list(path: &Path) -> Result<Vec<(f64, String)>> {
-    let text = fs::read_to_string(path).map_err(|e| io(path, e))?;
+    let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_BYTES, "stamp list")?;
     let mut out = Vec::new();
     for (ln, l) in text.lines().enumerate() {
         let l = l.trim();
@@ -308,8 +308,7 @@ pub fn gta_decode(rgb: &[u8], near: f64, far: f64) -> Vec<f32> {
 fn gta_clips(seq: &Path, n: usize, o: &ReaderOptions) -> Result<Vec<(f64, f64)>> {
     let side = seq.join("info_frames.json");
     if side.is_file() {
-        let text = fs::read_to_string(&side).map_err(|e| io(&side, e))?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| err(format!("{}: {e}", side.display())))?;
+        let v = crate::limits::read_json(&side, "GTA-IM info_frames")?;
         let arr = v
             .as_array()
             .ok_or_else(|| err(format!("{}: want a JSON list of per-frame objects", side.display())))?;
@@ -353,7 +352,7 @@ pub fn read_gta_depth(seq: &Path, sel: FrameSel, o: &ReaderOptions) -> Result<De
         let &(near, far) = clips
             .get(idx)
             .ok_or_else(|| err(format!("{}: no clip planes for frame {idx}", seq.display())))?;
-        let img = image::open(&f).map_err(|e| err(format!("{}: {e}", f.display())))?;
+        let img = crate::limits::open_image(&f)?;
         let img = match img {
             image::DynamicImage::ImageRgb8(b) => b,
             other => {
@@ -481,7 +480,7 @@ pub fn read_bedlam_poses(scene: &Path, seq: &str, sel: FrameSel) -> Result<Traje
         .join("ground_truth")
         .join("camera")
         .join(format!("{seq}_camera.csv"));
-    let text = fs::read_to_string(&path).map_err(|e| io(&path, e))?;
+    let text = crate::limits::read_text_capped(&path, crate::limits::MAX_TEXT_BYTES, "BEDLAM camera CSV")?;
     let mut lines = text.lines().filter(|l| !l.trim().is_empty());
     let header: Vec<String> = lines
         .next()

@@ -89,6 +89,7 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
             frames: s.dir.join("rgb"),
             frame_list: Some(rgb.clone()),
             out: out.clone(),
+            model_path: Some(opts.model.clone()),
             graph: opts.graph.clone(),
             stride: 1,
             max_frames: None,
