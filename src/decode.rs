@@ -286,10 +286,12 @@ fn orient(img: RgbImage, orientation: Option<Orientation>) -> RgbImage {
 }
 
 fn decode_png(bytes: &[u8], name: &str) -> Result<RgbImage> {
-    let mut dec = PngDecoder::with_limits(Cursor::new(bytes), crate::limits::image_limits())
-        .map_err(|e| Error::input(name, format!("cannot read the PNG header (damaged?): {e}")))?;
-    let (w, h) = dec.dimensions();
+    let header_err = |e| Error::input(name, format!("cannot read the PNG header (damaged?): {e}"));
+    // the header alone first, for a message with the declared size; then the decoder that
+    // allocates, under the limits
+    let (w, h) = PngDecoder::new(Cursor::new(bytes)).map_err(header_err)?.dimensions();
     check_size(name, w as usize, h as usize)?;
+    let mut dec = PngDecoder::with_limits(Cursor::new(bytes), crate::limits::image_limits()).map_err(header_err)?;
     // IHDR is the first chunk (the decoder above checked it): bit depth at 24, colour type at 25.
     let grey16 = bytes.get(24..26) == Some(&[16, 0]);
     // A damaged EXIF block only loses the orientation, as in Pillow.

@@ -78,7 +78,7 @@ fn scale(mut t: HostTensor, s: f64) -> HostTensor {
 
 fn decode_png(bytes: &[u8], name: &str) -> Result<HostTensor> {
     let mut r = ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
-    r.limits(crate::limits::image_limits());
+    r.no_limits();
     let (w, h) = r
         .into_dimensions()
         .map_err(|e| err(name, format!("cannot read the PNG header: {e}")))?;

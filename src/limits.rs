@@ -110,7 +110,8 @@ pub fn decode_limited(bytes: &[u8], name: &str) -> Result<DynamicImage> {
     if r.format().is_none() {
         return Err(Error::input(name, "not an image (unrecognised file contents)"));
     }
-    r.limits(image_limits());
+    // the header's size first, with no limit, so the refusal can say what it declares
+    r.no_limits();
     let (w, h) = r
         .into_dimensions()
         .map_err(|e| Error::input(name, format!("cannot read the image header: {e}")))?;

@@ -96,7 +96,7 @@ enum Cmd {
         #[arg(long, num_args = 2, value_names = ["A", "B"])]
         smpl_depth: Option<Vec<PathBuf>>,
         /// Focal (pixels, at the original resolution) of each view's SMPL estimate (default 200).
-        #[arg(long, num_args = 2, value_names = ["FA", "FB"])]
+        #[arg(long, num_args = 2, value_names = ["FA", "FB"], allow_negative_numbers = true)]
         focal: Option<Vec<f64>>,
         #[command(flatten)]
         prior: PriorFlags,
@@ -127,7 +127,7 @@ enum Cmd {
         /// Pair graph: complete, swin-K, swinstride-K, logwin-K, oneref, oneref-mid (+ -noncyclic).
         #[arg(long, default_value = "swinstride-5-noncyclic")]
         graph: String,
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
         stride: usize,
         #[arg(long)]
         max_frames: Option<usize>,
@@ -146,7 +146,7 @@ enum Cmd {
         focals: Option<PathBuf>,
         /// The focal (pixels) of frames the --focals file has no entry for (each one is warned
         /// about and counted in summary.json); without it such a frame is an error.
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         default_focal: Option<f64>,
         #[command(flatten)]
         prior: PriorFlags,
@@ -176,7 +176,7 @@ enum Cmd {
         mono_depth: PathBuf,
         #[arg(long)]
         smpl_depth: Option<PathBuf>,
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true)]
         focal: Option<f64>,
         /// Network size the maps are resized to (as the image would be).
         #[arg(long, default_value_t = 512)]
@@ -244,7 +244,7 @@ enum Cmd {
 #[derive(clap::Args, Clone)]
 struct PriorFlags {
     /// Multiplier of depth values (required for PNG depth maps).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     depth_scale: Option<f64>,
     /// Resize depth maps whose size differs from their image (bilinear) instead of failing.
     #[arg(long)]
@@ -252,7 +252,7 @@ struct PriorFlags {
     #[arg(long, default_value_t = 1000)]
     ransac_iters: usize,
     /// RANSAC inlier threshold, in SMPL depth units (metres).
-    #[arg(long, default_value_t = 0.001)]
+    #[arg(long, default_value_t = 0.001, allow_negative_numbers = true)]
     ransac_tau: f64,
     #[arg(long, default_value_t = 0)]
     ransac_seed: u64,
@@ -260,10 +260,10 @@ struct PriorFlags {
     #[arg(long, default_value = "auto")]
     refine: String,
     /// Refinement triggers when the mask box covers less than this fraction of the frame.
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, allow_negative_numbers = true)]
     refine_area_frac: f64,
     /// Crop margin, as a fraction of the mask box size per axis.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
     refine_margin: f64,
     /// Dilation radius (network pixels) of the paste-back mask.
     #[arg(long, default_value_t = 2)]
@@ -731,8 +731,8 @@ fn main() -> ExitCode {
             };
             // everything that can be checked without the model, before the device opens
             let dtype = DType::parse(dtype)?;
-            huprior3r::validate::model_path(model)?;
             huprior3r::reconstruct::preflight(&opts)?;
+            huprior3r::validate::model_path(model)?;
             let dev = device(&cli)?;
             let m = load_model(
                 &cli,

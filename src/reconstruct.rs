@@ -479,7 +479,7 @@ pub fn preflight(opts: &ReconstructOptions) -> Result<()> {
         crate::decode::probe_image(f)?;
     }
     if let Some(fp) = &opts.priors {
-        resolve_prior_files(fp, &frames)?;
+        resolve_prior_files(fp, &frames, false)?;
     }
     Ok(())
 }
@@ -528,9 +528,10 @@ fn select_frames(opts: &ReconstructOptions, frame_dir: &Path) -> Result<Vec<Path
 
 /// Each frame's prior files and focal, and whether the focal is a default: every file must
 /// exist, and with a focals file every frame needs an entry unless `default_focal` is set.
-fn resolve_prior_files(fp: &FramePriors, frames: &[PathBuf]) -> Result<Vec<(ViewPriorFiles, bool)>> {
+/// `warn`: say which frames use a default (once per run: [`preflight`] does not).
+fn resolve_prior_files(fp: &FramePriors, frames: &[PathBuf], warn: bool) -> Result<Vec<(ViewPriorFiles, bool)>> {
     let focals = fp.focals.as_deref().map(crate::validate::read_focals).transpose()?;
-    if focals.is_none() && fp.default_focal.is_none() {
+    if warn && focals.is_none() && fp.default_focal.is_none() {
         log::warn!(
             "no --focals file: every frame's SMPL focal is {} px (Align3R's default)",
             crate::DEFAULT_FOCAL
@@ -543,10 +544,12 @@ fn resolve_prior_files(fp: &FramePriors, frames: &[PathBuf]) -> Result<Vec<(View
             (Some(map), default) => match (map.get(&s), default) {
                 (Some(&v), _) => (v, false),
                 (None, Some(d)) => {
-                    log::warn!(
+                    if warn {
+                        log::warn!(
                         "{}: no focal for frame `{s}`; using --default-focal {d}",
                         fp.focals.as_deref().map(|p| p.display().to_string()).unwrap_or_default()
                     );
+                    }
                     (d, true)
                 }
                 (None, None) => {
@@ -582,8 +585,8 @@ fn cache_name(i: usize, j: usize) -> String {
 /// and confidence.
 type Prediction = [HostTensor; 4];
 
-/// A binary PLY of coloured points.
-fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])]) -> Result<()> {
+/// A binary little-endian PLY of coloured points (`x y z` float, `red green blue` uchar).
+pub fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])]) -> Result<()> {
     let mut b = format!(
         "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
         pts.len()
@@ -599,6 +602,35 @@ fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])]) -> Result<()> {
         path: path.display().to_string(),
         source: e,
     })
+}
+
+/// A 16-bit depth PNG of a `[H, W]` map: value = round(depth / [`DEPTH_PNG_SCALE`]), clamped to
+/// 65535; non-finite and non-positive depths are 0 (no depth).
+pub fn write_depth_png(p: &Path, d: &HostTensor) -> Result<()> {
+    let (h, w) = match d.shape[..] {
+        [h, w] if h * w == d.data.len() => (h, w),
+        _ => {
+            return Err(Error::output(
+                p,
+                format!("a depth PNG needs an [H, W] map, got {:?}", d.shape),
+            ))
+        }
+    };
+    let px: Vec<u16> = d
+        .data
+        .iter()
+        .map(|&z| {
+            if z.is_finite() && z > 0.0 {
+                (z as f64 / DEPTH_PNG_SCALE).round().min(65535.0) as u16
+            } else {
+                0
+            }
+        })
+        .collect();
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, px)
+        .ok_or_else(|| Error::output(p, "depth PNG buffer size mismatch"))?;
+    img.save_with_format(p, image::ImageFormat::Png)
+        .map_err(|e| Error::output(p, e))
 }
 
 fn colour(img: &HostTensor, k: usize) -> [u8; 3] {
@@ -664,7 +696,7 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
     let pairs = PairGraph::parse(&opts.graph)?.pairs(n)?;
     let prior_files =
         match (&opts.priors, model.prior_config()) {
-            (Some(fp), Some(_)) => Some(resolve_prior_files(fp, &frames)?),
+            (Some(fp), Some(_)) => Some(resolve_prior_files(fp, &frames, true)?),
             (None, Some(_)) => return Err(Error::Input {
                 name: "--mono-depth".into(),
                 msg:
@@ -920,23 +952,7 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         files.push((format!("depth_{k:04}.npy"), Box::new(move |p: &Path| write_npy(p, d))));
         files.push((
             format!("depth_{k:04}.png"),
-            Box::new(move |p: &Path| {
-                let px: Vec<u16> = d
-                    .data
-                    .iter()
-                    .map(|&z| {
-                        if z.is_finite() && z > 0.0 {
-                            (z as f64 / DEPTH_PNG_SCALE).round().min(65535.0) as u16
-                        } else {
-                            0
-                        }
-                    })
-                    .collect();
-                let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, px)
-                    .ok_or_else(|| Error::output(p, "depth PNG buffer size mismatch"))?;
-                img.save_with_format(p, image::ImageFormat::Png)
-                    .map_err(|e| Error::output(p, e))
-            }),
+            Box::new(move |p: &Path| write_depth_png(p, d)),
         ));
         files.push((
             format!("depth_{k:04}_preview.png"),

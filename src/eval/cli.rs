@@ -260,7 +260,12 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
             if let (Some(pn), Some(gn)) = (pred_npy, gt_npy) {
                 let pr = read_npy_stack(pn)?;
                 let g = read_npy_stack(gn)?;
-                let m = evaluate_depth_stacks(&pr, &g, &opts).map_err(|e| other(format!("{}: {e}", gn.display())))?;
+                // blame the file the fault is in: the prediction's, unless the ground truth's
+                let m = evaluate_depth_stacks(&pr, &g, &opts).map_err(|e| {
+                    let msg = e.to_string();
+                    let at = if msg.starts_with("prediction") { pn } else { gn };
+                    other(format!("{}: {msg}", at.display()))
+                })?;
                 rows.push(("stack".to_string(), m));
             } else {
                 let (Some(pred), Some(gt)) = (pred, gt) else {
@@ -277,7 +282,12 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
                         let g = read_gt_depth(p.format, s, sel, &ro)?;
                         let pp = find_prediction(pred, s, single)?;
                         let pr = read_prediction(&pp)?;
-                        evaluate_depth_stacks(&pr, &g, &opts)
+                        evaluate_depth_stacks(&pr, &g, &opts).map_err(|e| match e {
+                            Error::Eval(m) if m.starts_with("prediction") => {
+                                Error::Eval(format!("{}: {m}", pp.display()))
+                            }
+                            other => other,
+                        })
                     })();
                     match r {
                         Ok(m) => rows.push((s.name.clone(), m)),

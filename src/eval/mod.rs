@@ -335,6 +335,19 @@ pub fn evaluate_depth_stacks(pred: &DepthStack, gt: &DepthStack, opts: &DepthOpt
     for i in 0..pred.t {
         resized.extend(resize_cubic(pred.frame(i), pred.h, pred.w, gt.h, gt.w));
     }
+    // A non-finite prediction at a valid pixel is the prediction's fault: say which frame.
+    let px = gt.h * gt.w;
+    for (k, (&a, &b)) in resized.iter().zip(&gt.data).enumerate() {
+        let b = b as f64;
+        if !a.is_finite() && b > opts.min_depth && opts.max_depth.is_none_or(|m| b < m) && b.is_finite() {
+            return Err(Error::Eval(format!(
+                "prediction frame {} has a non-finite value ({a}) at a valid ground-truth pixel ({}, {})",
+                k / px.max(1),
+                k % px.max(1) % gt.w.max(1),
+                k % px.max(1) / gt.w.max(1)
+            )));
+        }
+    }
     evaluate_sequence(&resized, &gt.data, opts)
 }
 

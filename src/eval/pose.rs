@@ -138,11 +138,11 @@ impl Trajectory {
 
 /// Parse a TUM trajectory (`timestamp tx ty tz qx qy qz qw` per line, `#` comments, blank lines
 /// skipped; commas are accepted as separators). Quaternions are normalised; a zero one is an error.
+/// The poses come back sorted by timestamp (a file out of order is sorted, with a warning, since
+/// the metrics pair and difference poses in time order); two poses with one timestamp are an
+/// error naming both lines.
 pub fn parse_tum(text: &str, what: &str) -> Result<Trajectory> {
-    let mut tr = Trajectory {
-        stamps: Vec::new(),
-        poses: Vec::new(),
-    };
+    let mut rows: Vec<(f64, usize, Matrix4<f64>)> = Vec::new();
     for (ln, line) in text.lines().enumerate() {
         let l = line.trim();
         if l.is_empty() || l.starts_with('#') {
@@ -169,10 +169,22 @@ pub fn parse_tum(text: &str, what: &str) -> Result<Trajectory> {
             return Err(err(format!("{what}:{}: zero quaternion", ln + 1)));
         }
         let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix().into_inner();
-        tr.stamps.push(v[0]);
-        tr.poses.push(pose(&r, &Vector3::new(v[1], v[2], v[3])));
+        rows.push((v[0], ln + 1, pose(&r, &Vector3::new(v[1], v[2], v[3]))));
     }
-    Ok(tr)
+    if rows.windows(2).any(|w| w[1].0 < w[0].0) {
+        log::warn!("{what}: timestamps are not in increasing order; the poses are sorted by timestamp");
+        rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    if let Some(w) = rows.windows(2).find(|w| w[1].0 == w[0].0) {
+        return Err(err(format!(
+            "{what}: timestamp {} appears twice (lines {} and {}); a trajectory has one pose per time",
+            w[0].0, w[0].1, w[1].1
+        )));
+    }
+    Ok(Trajectory {
+        stamps: rows.iter().map(|r| r.0).collect(),
+        poses: rows.into_iter().map(|r| r.2).collect(),
+    })
 }
 
 /// Reads a TUM trajectory file (`timestamp tx ty tz qx qy qz qw` per line; `#` comments).

@@ -71,10 +71,19 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
         },
         ..sel
     };
+    if opts.max_frames.is_some_and(|m| m < 3) {
+        return Err(Error::input(
+            "--max-frames",
+            "must be at least 3 (a trajectory needs three poses)",
+        ));
+    }
+    crate::validate::model_path(&opts.model)?;
+    crate::validate::out_dir(&opts.out)?;
+    let seqs = find_sequences(&p, &opts.root, &opts.seqs)?;
     let device = huprior3r_engine::device::Device::new(&opts.device)?;
     let model = Network::load(&device, &opts.model, LoadOptions::default())?;
     let mut scores = Vec::new();
-    for s in find_sequences(&p, &opts.root, &opts.seqs)? {
+    for s in seqs {
         let rgb = sel.apply(&sorted_files(&s.dir.join("rgb"), |n| {
             n.ends_with(".png") || n.ends_with(".jpg")
         })?);
