@@ -3,7 +3,7 @@
 //   1 qs  array<vec4<f32>>  q rows, element (n, c) at q_base + n*q_stride + c (c = h·dh + d)
 //   2 ks  array<vec4<f32>>  k rows, likewise with k_base, k_stride
 //   3 vs  array<vec4<f32>>  v rows, likewise with v_base, v_stride
-// Entry points: attention_lavapipe (lavapipe tuning, dh ≤ 64), attention_lavapipe_loop (lavapipe
+// Entry points: attention_lavapipe (lavapipe tuning, dh ≤ 96), attention_lavapipe_loop (lavapipe
 // tuning, any dh), attention_gpu (shared-memory key/value tiles, any dh).
 
 @group(0) @binding(1) var<storage, read> qs: array<vec4<f32>>;
@@ -55,7 +55,7 @@ fn attention_lavapipe(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
     attention_lavapipe_body(wid, nwg, lane);
 }
 
-// ---- CPU-device tuning, dh > 64: attention_lavapipe_loop ------------------------------------------------
+// ---- CPU-device tuning, dh > 96: attention_lavapipe_loop ------------------------------------------------
 // The same scheme with loops (2 queries per lane, 16 per workgroup): correct for every head dim,
 // fast only where the driver unrolls the head-dim loops.
 const QL: u32 = 2u;

@@ -105,7 +105,7 @@ fn load4_rc(sel: u32, row: u32, ecol: u32, j: u32) -> vec4<f32> {
                      elem_rc(sel, row, ecol + 2u * NQ + j), elem_rc(sel, row, ecol + 3u * NQ + j));
 }
 
-// ---- CPU-device (lavapipe) tuning, dh ≤ 64 (NQ ≤ 16): attention_lavapipe_body -------------------------------
+// ---- CPU-device (lavapipe) tuning, dh ≤ 96 (NQ ≤ 24): attention_lavapipe_body -------------------------------
 // A workgroup is 8 lanes = 96 queries of one head; lane l owns queries q0 + l + 8i (i < 12), holding
 // their rotated, pre-scaled q (qv) and output accumulators (av) in registers. Every lane reads the
 // same key and value, so each loaded element feeds 12 queries per lane. Keys go in blocks of 8: the
@@ -128,10 +128,11 @@ fn load4_rc(sel: u32, row: u32, ecol: u32, j: u32) -> vec4<f32> {
 const CQ: u32 = 96u;                       // queries per workgroup (8 lanes × 12)
 override G: u32 = NQ / 4u;
 override QUARTER: bool = ROPE && (NQ % 4u != 0u);
-var<private> qv: array<vec4<f32>, 192>;    // [i*16 + u]: query i, vec4 u (rotated, scaled)
-var<private> av: array<vec4<f32>, 192>;    // [i*16 + u]: accumulators, contiguous layout
-var<private> tq: array<vec4<f32>, 16>;     // one query row on its way in or out
-var<private> th4: array<vec4<f32>, 4>;     // θ_{4g+e}
+const QS: u32 = 24u;                       // vec4 slots per query: NQ ≤ 24 (dh ≤ 96, the FFM's heads)
+var<private> qv: array<vec4<f32>, 288>;    // [i*QS + u]: query i, vec4 u (rotated, scaled)
+var<private> av: array<vec4<f32>, 288>;    // [i*QS + u]: accumulators, contiguous layout
+var<private> tq: array<vec4<f32>, 24>;     // one query row on its way in or out
+var<private> th4: array<vec4<f32>, 6>;     // θ_{4g+e}
 var<private> dp: array<vec4<f32>, 12>;     // partial dot products of the 12 queries
 var<private> sk: array<vec4<f32>, 3>;      // one key's scores, a vec4 = 4 queries
 var<private> sc: array<array<vec4<f32>, 8>, 3>;  // block scores [query group][key]
@@ -238,11 +239,21 @@ fn stage_query(n: u32) {
         tq_u(13u, nc, ecol / 4u);
         tq_u(14u, nc, ecol / 4u);
         tq_u(15u, nc, ecol / 4u);
+        tq_u(16u, nc, ecol / 4u);
+        tq_u(17u, nc, ecol / 4u);
+        tq_u(18u, nc, ecol / 4u);
+        tq_u(19u, nc, ecol / 4u);
+        tq_u(20u, nc, ecol / 4u);
+        tq_u(21u, nc, ecol / 4u);
+        tq_u(22u, nc, ecol / 4u);
+        tq_u(23u, nc, ecol / 4u);
     } else if (!QUARTER) {
         tq_g(0u, nc, ecol / 4u, pq);
         tq_g(1u, nc, ecol / 4u, pq);
         tq_g(2u, nc, ecol / 4u, pq);
         tq_g(3u, nc, ecol / 4u, pq);
+        tq_g(4u, nc, ecol / 4u, pq);
+        tq_g(5u, nc, ecol / 4u, pq);
     } else {
         tq_j(0u, nc, ecol, pq);
         tq_j(1u, nc, ecol, pq);
@@ -260,50 +271,74 @@ fn stage_query(n: u32) {
         tq_j(13u, nc, ecol, pq);
         tq_j(14u, nc, ecol, pq);
         tq_j(15u, nc, ecol, pq);
+        tq_j(16u, nc, ecol, pq);
+        tq_j(17u, nc, ecol, pq);
+        tq_j(18u, nc, ecol, pq);
+        tq_j(19u, nc, ecol, pq);
+        tq_j(20u, nc, ecol, pq);
+        tq_j(21u, nc, ecol, pq);
+        tq_j(22u, nc, ecol, pq);
+        tq_j(23u, nc, ecol, pq);
     }
 }
 
 fn put_q(i: u32) {
-    if (0u < NQ) { qv[i * 16u + 0u] = tq[0u]; av[i * 16u + 0u] = vec4<f32>(0.0); }
-    if (1u < NQ) { qv[i * 16u + 1u] = tq[1u]; av[i * 16u + 1u] = vec4<f32>(0.0); }
-    if (2u < NQ) { qv[i * 16u + 2u] = tq[2u]; av[i * 16u + 2u] = vec4<f32>(0.0); }
-    if (3u < NQ) { qv[i * 16u + 3u] = tq[3u]; av[i * 16u + 3u] = vec4<f32>(0.0); }
-    if (4u < NQ) { qv[i * 16u + 4u] = tq[4u]; av[i * 16u + 4u] = vec4<f32>(0.0); }
-    if (5u < NQ) { qv[i * 16u + 5u] = tq[5u]; av[i * 16u + 5u] = vec4<f32>(0.0); }
-    if (6u < NQ) { qv[i * 16u + 6u] = tq[6u]; av[i * 16u + 6u] = vec4<f32>(0.0); }
-    if (7u < NQ) { qv[i * 16u + 7u] = tq[7u]; av[i * 16u + 7u] = vec4<f32>(0.0); }
-    if (8u < NQ) { qv[i * 16u + 8u] = tq[8u]; av[i * 16u + 8u] = vec4<f32>(0.0); }
-    if (9u < NQ) { qv[i * 16u + 9u] = tq[9u]; av[i * 16u + 9u] = vec4<f32>(0.0); }
-    if (10u < NQ) { qv[i * 16u + 10u] = tq[10u]; av[i * 16u + 10u] = vec4<f32>(0.0); }
-    if (11u < NQ) { qv[i * 16u + 11u] = tq[11u]; av[i * 16u + 11u] = vec4<f32>(0.0); }
-    if (12u < NQ) { qv[i * 16u + 12u] = tq[12u]; av[i * 16u + 12u] = vec4<f32>(0.0); }
-    if (13u < NQ) { qv[i * 16u + 13u] = tq[13u]; av[i * 16u + 13u] = vec4<f32>(0.0); }
-    if (14u < NQ) { qv[i * 16u + 14u] = tq[14u]; av[i * 16u + 14u] = vec4<f32>(0.0); }
-    if (15u < NQ) { qv[i * 16u + 15u] = tq[15u]; av[i * 16u + 15u] = vec4<f32>(0.0); }
+    if (0u < NQ) { qv[i * QS + 0u] = tq[0u]; av[i * QS + 0u] = vec4<f32>(0.0); }
+    if (1u < NQ) { qv[i * QS + 1u] = tq[1u]; av[i * QS + 1u] = vec4<f32>(0.0); }
+    if (2u < NQ) { qv[i * QS + 2u] = tq[2u]; av[i * QS + 2u] = vec4<f32>(0.0); }
+    if (3u < NQ) { qv[i * QS + 3u] = tq[3u]; av[i * QS + 3u] = vec4<f32>(0.0); }
+    if (4u < NQ) { qv[i * QS + 4u] = tq[4u]; av[i * QS + 4u] = vec4<f32>(0.0); }
+    if (5u < NQ) { qv[i * QS + 5u] = tq[5u]; av[i * QS + 5u] = vec4<f32>(0.0); }
+    if (6u < NQ) { qv[i * QS + 6u] = tq[6u]; av[i * QS + 6u] = vec4<f32>(0.0); }
+    if (7u < NQ) { qv[i * QS + 7u] = tq[7u]; av[i * QS + 7u] = vec4<f32>(0.0); }
+    if (8u < NQ) { qv[i * QS + 8u] = tq[8u]; av[i * QS + 8u] = vec4<f32>(0.0); }
+    if (9u < NQ) { qv[i * QS + 9u] = tq[9u]; av[i * QS + 9u] = vec4<f32>(0.0); }
+    if (10u < NQ) { qv[i * QS + 10u] = tq[10u]; av[i * QS + 10u] = vec4<f32>(0.0); }
+    if (11u < NQ) { qv[i * QS + 11u] = tq[11u]; av[i * QS + 11u] = vec4<f32>(0.0); }
+    if (12u < NQ) { qv[i * QS + 12u] = tq[12u]; av[i * QS + 12u] = vec4<f32>(0.0); }
+    if (13u < NQ) { qv[i * QS + 13u] = tq[13u]; av[i * QS + 13u] = vec4<f32>(0.0); }
+    if (14u < NQ) { qv[i * QS + 14u] = tq[14u]; av[i * QS + 14u] = vec4<f32>(0.0); }
+    if (15u < NQ) { qv[i * QS + 15u] = tq[15u]; av[i * QS + 15u] = vec4<f32>(0.0); }
+    if (16u < NQ) { qv[i * QS + 16u] = tq[16u]; av[i * QS + 16u] = vec4<f32>(0.0); }
+    if (17u < NQ) { qv[i * QS + 17u] = tq[17u]; av[i * QS + 17u] = vec4<f32>(0.0); }
+    if (18u < NQ) { qv[i * QS + 18u] = tq[18u]; av[i * QS + 18u] = vec4<f32>(0.0); }
+    if (19u < NQ) { qv[i * QS + 19u] = tq[19u]; av[i * QS + 19u] = vec4<f32>(0.0); }
+    if (20u < NQ) { qv[i * QS + 20u] = tq[20u]; av[i * QS + 20u] = vec4<f32>(0.0); }
+    if (21u < NQ) { qv[i * QS + 21u] = tq[21u]; av[i * QS + 21u] = vec4<f32>(0.0); }
+    if (22u < NQ) { qv[i * QS + 22u] = tq[22u]; av[i * QS + 22u] = vec4<f32>(0.0); }
+    if (23u < NQ) { qv[i * QS + 23u] = tq[23u]; av[i * QS + 23u] = vec4<f32>(0.0); }
 }
 
 fn get_a(i: u32) {
-    if (0u < NQ) { tq[0u] = av[i * 16u + 0u]; }
-    if (1u < NQ) { tq[1u] = av[i * 16u + 1u]; }
-    if (2u < NQ) { tq[2u] = av[i * 16u + 2u]; }
-    if (3u < NQ) { tq[3u] = av[i * 16u + 3u]; }
-    if (4u < NQ) { tq[4u] = av[i * 16u + 4u]; }
-    if (5u < NQ) { tq[5u] = av[i * 16u + 5u]; }
-    if (6u < NQ) { tq[6u] = av[i * 16u + 6u]; }
-    if (7u < NQ) { tq[7u] = av[i * 16u + 7u]; }
-    if (8u < NQ) { tq[8u] = av[i * 16u + 8u]; }
-    if (9u < NQ) { tq[9u] = av[i * 16u + 9u]; }
-    if (10u < NQ) { tq[10u] = av[i * 16u + 10u]; }
-    if (11u < NQ) { tq[11u] = av[i * 16u + 11u]; }
-    if (12u < NQ) { tq[12u] = av[i * 16u + 12u]; }
-    if (13u < NQ) { tq[13u] = av[i * 16u + 13u]; }
-    if (14u < NQ) { tq[14u] = av[i * 16u + 14u]; }
-    if (15u < NQ) { tq[15u] = av[i * 16u + 15u]; }
+    if (0u < NQ) { tq[0u] = av[i * QS + 0u]; }
+    if (1u < NQ) { tq[1u] = av[i * QS + 1u]; }
+    if (2u < NQ) { tq[2u] = av[i * QS + 2u]; }
+    if (3u < NQ) { tq[3u] = av[i * QS + 3u]; }
+    if (4u < NQ) { tq[4u] = av[i * QS + 4u]; }
+    if (5u < NQ) { tq[5u] = av[i * QS + 5u]; }
+    if (6u < NQ) { tq[6u] = av[i * QS + 6u]; }
+    if (7u < NQ) { tq[7u] = av[i * QS + 7u]; }
+    if (8u < NQ) { tq[8u] = av[i * QS + 8u]; }
+    if (9u < NQ) { tq[9u] = av[i * QS + 9u]; }
+    if (10u < NQ) { tq[10u] = av[i * QS + 10u]; }
+    if (11u < NQ) { tq[11u] = av[i * QS + 11u]; }
+    if (12u < NQ) { tq[12u] = av[i * QS + 12u]; }
+    if (13u < NQ) { tq[13u] = av[i * QS + 13u]; }
+    if (14u < NQ) { tq[14u] = av[i * QS + 14u]; }
+    if (15u < NQ) { tq[15u] = av[i * QS + 15u]; }
+    if (16u < NQ) { tq[16u] = av[i * QS + 16u]; }
+    if (17u < NQ) { tq[17u] = av[i * QS + 17u]; }
+    if (18u < NQ) { tq[18u] = av[i * QS + 18u]; }
+    if (19u < NQ) { tq[19u] = av[i * QS + 19u]; }
+    if (20u < NQ) { tq[20u] = av[i * QS + 20u]; }
+    if (21u < NQ) { tq[21u] = av[i * QS + 21u]; }
+    if (22u < NQ) { tq[22u] = av[i * QS + 22u]; }
+    if (23u < NQ) { tq[23u] = av[i * QS + 23u]; }
 }
 
 // -- key side: one key's scores against the 12 queries, into sk --------------------------------
 fn qk_i(i: u32, u: u32, t: vec4<f32>) {
-    dp[i] = fma(qv[i * 16u + u], t, dp[i]);
+    dp[i] = fma(qv[i * QS + u], t, dp[i]);
 }
 
 fn qk_u(u: u32, row: u32, c4: u32) {
@@ -326,10 +361,10 @@ fn qk_u(u: u32, row: u32, c4: u32) {
 }
 
 fn qk_gi(i: u32, g: u32, y0: vec4<f32>, y1: vec4<f32>, x0: vec4<f32>, x1: vec4<f32>) {
-    var d = fma(qv[i * 16u + g], y0, dp[i]);
-    d = fma(qv[i * 16u + G + g], y1, d);
-    d = fma(qv[i * 16u + 2u * G + g], x0, d);
-    dp[i] = fma(qv[i * 16u + 3u * G + g], x1, d);
+    var d = fma(qv[i * QS + g], y0, dp[i]);
+    d = fma(qv[i * QS + G + g], y1, d);
+    d = fma(qv[i * QS + 2u * G + g], x0, d);
+    dp[i] = fma(qv[i * QS + 3u * G + g], x1, d);
 }
 
 fn qk_g(g: u32, row: u32, c4: u32, pk: vec2<f32>) {
@@ -421,11 +456,21 @@ fn score(key: u32) {
         qk_u(13u, kc, ecol / 4u);
         qk_u(14u, kc, ecol / 4u);
         qk_u(15u, kc, ecol / 4u);
+        qk_u(16u, kc, ecol / 4u);
+        qk_u(17u, kc, ecol / 4u);
+        qk_u(18u, kc, ecol / 4u);
+        qk_u(19u, kc, ecol / 4u);
+        qk_u(20u, kc, ecol / 4u);
+        qk_u(21u, kc, ecol / 4u);
+        qk_u(22u, kc, ecol / 4u);
+        qk_u(23u, kc, ecol / 4u);
     } else if (!QUARTER) {
         qk_g(0u, kc, ecol / 4u, pk);
         qk_g(1u, kc, ecol / 4u, pk);
         qk_g(2u, kc, ecol / 4u, pk);
         qk_g(3u, kc, ecol / 4u, pk);
+        qk_g(4u, kc, ecol / 4u, pk);
+        qk_g(5u, kc, ecol / 4u, pk);
     } else {
         qk_j(0u, kc, ecol, pk);
         qk_j(1u, kc, ecol, pk);
@@ -443,6 +488,14 @@ fn score(key: u32) {
         qk_j(13u, kc, ecol, pk);
         qk_j(14u, kc, ecol, pk);
         qk_j(15u, kc, ecol, pk);
+        qk_j(16u, kc, ecol, pk);
+        qk_j(17u, kc, ecol, pk);
+        qk_j(18u, kc, ecol, pk);
+        qk_j(19u, kc, ecol, pk);
+        qk_j(20u, kc, ecol, pk);
+        qk_j(21u, kc, ecol, pk);
+        qk_j(22u, kc, ecol, pk);
+        qk_j(23u, kc, ecol, pk);
     }
     let valid = key < p.nk;
     sk[0] = select(vec4<f32>(NEG_BIG), vec4<f32>(hsum(dp[4 * 0]), hsum(dp[4 * 0 + 1]), hsum(dp[4 * 0 + 2]), hsum(dp[4 * 0 + 3])), valid);
@@ -476,18 +529,18 @@ fn weights_g(g: u32, mn: vec4<f32>) -> vec4<f32> {
 
 fn rescale_u(u: u32, c: array<vec4<f32>, 3>) {
     if (u < NQ) {
-        av[0u * 16u + u] = av[0u * 16u + u] * c[0u / 4u][0u % 4u];
-        av[1u * 16u + u] = av[1u * 16u + u] * c[1u / 4u][1u % 4u];
-        av[2u * 16u + u] = av[2u * 16u + u] * c[2u / 4u][2u % 4u];
-        av[3u * 16u + u] = av[3u * 16u + u] * c[3u / 4u][3u % 4u];
-        av[4u * 16u + u] = av[4u * 16u + u] * c[4u / 4u][4u % 4u];
-        av[5u * 16u + u] = av[5u * 16u + u] * c[5u / 4u][5u % 4u];
-        av[6u * 16u + u] = av[6u * 16u + u] * c[6u / 4u][6u % 4u];
-        av[7u * 16u + u] = av[7u * 16u + u] * c[7u / 4u][7u % 4u];
-        av[8u * 16u + u] = av[8u * 16u + u] * c[8u / 4u][8u % 4u];
-        av[9u * 16u + u] = av[9u * 16u + u] * c[9u / 4u][9u % 4u];
-        av[10u * 16u + u] = av[10u * 16u + u] * c[10u / 4u][10u % 4u];
-        av[11u * 16u + u] = av[11u * 16u + u] * c[11u / 4u][11u % 4u];
+        av[0u * QS + u] = av[0u * QS + u] * c[0u / 4u][0u % 4u];
+        av[1u * QS + u] = av[1u * QS + u] * c[1u / 4u][1u % 4u];
+        av[2u * QS + u] = av[2u * QS + u] * c[2u / 4u][2u % 4u];
+        av[3u * QS + u] = av[3u * QS + u] * c[3u / 4u][3u % 4u];
+        av[4u * QS + u] = av[4u * QS + u] * c[4u / 4u][4u % 4u];
+        av[5u * QS + u] = av[5u * QS + u] * c[5u / 4u][5u % 4u];
+        av[6u * QS + u] = av[6u * QS + u] * c[6u / 4u][6u % 4u];
+        av[7u * QS + u] = av[7u * QS + u] * c[7u / 4u][7u % 4u];
+        av[8u * QS + u] = av[8u * QS + u] * c[8u / 4u][8u % 4u];
+        av[9u * QS + u] = av[9u * QS + u] * c[9u / 4u][9u % 4u];
+        av[10u * QS + u] = av[10u * QS + u] * c[10u / 4u][10u % 4u];
+        av[11u * QS + u] = av[11u * QS + u] * c[11u / 4u][11u % 4u];
     }
 }
 
@@ -497,18 +550,18 @@ fn pv_u(u: u32, row: u32, c4: u32, e: array<vec4<f32>, 3>) {
         return;
     }
     let t = v_at(row, c4 + u);
-    av[0u * 16u + u] = fma(vec4<f32>(e[0u / 4u][0u % 4u]), t, av[0u * 16u + u]);
-    av[1u * 16u + u] = fma(vec4<f32>(e[1u / 4u][1u % 4u]), t, av[1u * 16u + u]);
-    av[2u * 16u + u] = fma(vec4<f32>(e[2u / 4u][2u % 4u]), t, av[2u * 16u + u]);
-    av[3u * 16u + u] = fma(vec4<f32>(e[3u / 4u][3u % 4u]), t, av[3u * 16u + u]);
-    av[4u * 16u + u] = fma(vec4<f32>(e[4u / 4u][4u % 4u]), t, av[4u * 16u + u]);
-    av[5u * 16u + u] = fma(vec4<f32>(e[5u / 4u][5u % 4u]), t, av[5u * 16u + u]);
-    av[6u * 16u + u] = fma(vec4<f32>(e[6u / 4u][6u % 4u]), t, av[6u * 16u + u]);
-    av[7u * 16u + u] = fma(vec4<f32>(e[7u / 4u][7u % 4u]), t, av[7u * 16u + u]);
-    av[8u * 16u + u] = fma(vec4<f32>(e[8u / 4u][8u % 4u]), t, av[8u * 16u + u]);
-    av[9u * 16u + u] = fma(vec4<f32>(e[9u / 4u][9u % 4u]), t, av[9u * 16u + u]);
-    av[10u * 16u + u] = fma(vec4<f32>(e[10u / 4u][10u % 4u]), t, av[10u * 16u + u]);
-    av[11u * 16u + u] = fma(vec4<f32>(e[11u / 4u][11u % 4u]), t, av[11u * 16u + u]);
+    av[0u * QS + u] = fma(vec4<f32>(e[0u / 4u][0u % 4u]), t, av[0u * QS + u]);
+    av[1u * QS + u] = fma(vec4<f32>(e[1u / 4u][1u % 4u]), t, av[1u * QS + u]);
+    av[2u * QS + u] = fma(vec4<f32>(e[2u / 4u][2u % 4u]), t, av[2u * QS + u]);
+    av[3u * QS + u] = fma(vec4<f32>(e[3u / 4u][3u % 4u]), t, av[3u * QS + u]);
+    av[4u * QS + u] = fma(vec4<f32>(e[4u / 4u][4u % 4u]), t, av[4u * QS + u]);
+    av[5u * QS + u] = fma(vec4<f32>(e[5u / 4u][5u % 4u]), t, av[5u * QS + u]);
+    av[6u * QS + u] = fma(vec4<f32>(e[6u / 4u][6u % 4u]), t, av[6u * QS + u]);
+    av[7u * QS + u] = fma(vec4<f32>(e[7u / 4u][7u % 4u]), t, av[7u * QS + u]);
+    av[8u * QS + u] = fma(vec4<f32>(e[8u / 4u][8u % 4u]), t, av[8u * QS + u]);
+    av[9u * QS + u] = fma(vec4<f32>(e[9u / 4u][9u % 4u]), t, av[9u * QS + u]);
+    av[10u * QS + u] = fma(vec4<f32>(e[10u / 4u][10u % 4u]), t, av[10u * QS + u]);
+    av[11u * QS + u] = fma(vec4<f32>(e[11u / 4u][11u % 4u]), t, av[11u * QS + u]);
 }
 
 fn accum(key: u32, e: array<vec4<f32>, 3>) {
@@ -530,6 +583,14 @@ fn accum(key: u32, e: array<vec4<f32>, 3>) {
     pv_u(13u, kc, c4, e);
     pv_u(14u, kc, c4, e);
     pv_u(15u, kc, c4, e);
+    pv_u(16u, kc, c4, e);
+    pv_u(17u, kc, c4, e);
+    pv_u(18u, kc, c4, e);
+    pv_u(19u, kc, c4, e);
+    pv_u(20u, kc, c4, e);
+    pv_u(21u, kc, c4, e);
+    pv_u(22u, kc, c4, e);
+    pv_u(23u, kc, c4, e);
 }
 
 fn out_u(u: u32, b4: u32, inv: f32) {
@@ -552,6 +613,8 @@ fn attention_lavapipe_body(wid: vec3<u32>, nwg: vec3<u32>, lane: u32) {
         th_g(1u);
         th_g(2u);
         th_g(3u);
+        th_g(4u);
+        th_g(5u);
     }
     for (var i = 0u; i < 12u; i++) {
         stage_query(q0 + 8u * i);
@@ -620,6 +683,14 @@ fn attention_lavapipe_body(wid: vec3<u32>, nwg: vec3<u32>, lane: u32) {
         rescale_u(13u, c);
         rescale_u(14u, c);
         rescale_u(15u, c);
+        rescale_u(16u, c);
+        rescale_u(17u, c);
+        rescale_u(18u, c);
+        rescale_u(19u, c);
+        rescale_u(20u, c);
+        rescale_u(21u, c);
+        rescale_u(22u, c);
+        rescale_u(23u, c);
         for (var b = 0u; b < 8u; b++) {
             var e: array<vec4<f32>, 3>;
             switch (b) {
@@ -672,6 +743,14 @@ fn attention_lavapipe_body(wid: vec3<u32>, nwg: vec3<u32>, lane: u32) {
             out_u(13u, b4, inv);
             out_u(14u, b4, inv);
             out_u(15u, b4, inv);
+            out_u(16u, b4, inv);
+            out_u(17u, b4, inv);
+            out_u(18u, b4, inv);
+            out_u(19u, b4, inv);
+            out_u(20u, b4, inv);
+            out_u(21u, b4, inv);
+            out_u(22u, b4, inv);
+            out_u(23u, b4, inv);
         }
     }
 }

@@ -8,7 +8,7 @@
 //   3 vt  texture_2d<f32>  v: texel (c4, m) of value row m
 // One texture row per token row (q_stride/4, k_stride/4, v_stride/4 texels wide), so q_base,
 // k_base and v_base are the column of channel 0 inside a row (0, C, 2C for the fused qkv) and
-// the strides are not read. Entry point: attention_texture (lavapipe tuning, dh ≤ 64).
+// the strides are not read. Entry point: attention_texture (lavapipe tuning, dh ≤ 96).
 
 @group(0) @binding(1) var qt: texture_2d<f32>;
 @group(0) @binding(2) var kt: texture_2d<f32>;

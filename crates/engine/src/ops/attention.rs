@@ -10,19 +10,19 @@
 //! Shaders: `shaders/attention_common.wgsl` (the kernels) under two binding modules —
 //! `shaders/attention.wgsl` (q, k, v in storage buffers) and `shaders/attention_texture.wgsl`
 //! (q, k, v copied into textures; lavapipe only). Four entry points:
-//! - `attention_texture` (`Tuning::Lavapipe`, dh ≤ 64, row strides multiples of 64 elements so a
+//! - `attention_texture` (`Tuning::Lavapipe`, dh ≤ 96, row strides multiples of 64 elements so a
 //!   token row is whole 256-byte texel rows, at most `max_texture_dim` rows): the
 //!   `attention_lavapipe` kernel reading q, k, v through `textureLoad`, ~10× cheaper than a storage
 //!   load on lavapipe (docs/engine.md §10); the same arithmetic, so the same bits. Every ViT-L
-//!   attention (C = 1024, 768) takes it.
-//! - `attention_lavapipe` (`Tuning::Lavapipe`, dh ≤ 64): 8 lanes × 12 queries of one head per workgroup,
+//!   attention (C = 1024, 768) and the FFM's 8 × 96 heads take it.
+//! - `attention_lavapipe` (`Tuning::Lavapipe`, dh ≤ 96): 8 lanes × 12 queries of one head per workgroup,
 //!   q and accumulators in registers, keys/values read once per workgroup as vec4 broadcasts, keys
 //!   in blocks of 8 with one rescale per block, RoPE of q at load and of each key once per
 //!   workgroup (polynomial sin/cos). On lavapipe (Mesa 22.3) a storage load is a per-lane loop
 //!   unless its address is a compile-time constant, so the speed is set by how many queries share
 //!   each loaded key element; and registers stay registers only with literal indices (the kernel
 //!   spells its loops out, see the shader).
-//! - `attention_lavapipe_loop` (`Tuning::Lavapipe`, 64 < dh ≤ 256): the same scheme with loops; correct,
+//! - `attention_lavapipe_loop` (`Tuning::Lavapipe`, 96 < dh ≤ 256): the same scheme with loops; correct,
 //!   slow on lavapipe.
 //! - `attention_gpu` (`Tuning::Gpu`): one query per thread, 64 per workgroup, key/value tiles in
 //!   shared memory, keys rotated while the tile loads.
@@ -179,8 +179,9 @@ pub struct Attention {
     pub allow_texture: bool,
 }
 
-/// Head dims up to this use the unrolled lavapipe kernel (`attention_lavapipe`, NQ ≤ 16).
-const CPU_UNROLLED_MAX_DH: usize = 64;
+/// Head dims up to this use the unrolled lavapipe kernel (`attention_lavapipe_body`, NQ ≤ 24 =
+/// `QS` in attention_common.wgsl): the FFM's 96-dim heads included.
+const CPU_UNROLLED_MAX_DH: usize = 96;
 
 /// Elements per row stride that make a token row whole 256-byte rows of rgba32float texels (the
 /// buffer-to-texture copy's row pitch).
@@ -718,7 +719,7 @@ fn push_case(v: &mut Vec<OpCase>, cs: Case) {
 }
 
 /// Op cases: self (fused and separate) and cross attention, odd token counts (not multiples of
-/// 8/16), size-1 edges, head dims 4/24/32/64, with and without RoPE, both tunings, and on
+/// 8/16), size-1 edges, head dims 4 to 128, with and without RoPE, both tunings, and on
 /// lavapipe both the storage and the texture kernel wherever the texture kernel applies (C a
 /// multiple of 64: the contiguous and the quarter layout, fused and separate, ragged query
 /// blocks); the network's encoder self-attention (576 tokens × 16 heads × 64, RoPE) and decoder
@@ -769,8 +770,10 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                     case(9, 9, 5, 8, false, true, 1.0, t),
                     case(29, 29, 2, 48, true, true, 1.0, t),
                     case(13, 22, 2, 24, false, false, 1.0, t),
-                    // dh > 64: the loop kernel on lavapipe.
+                    // dh 96: the largest of the unrolled lavapipe kernel (G = 6 with RoPE); dh > 96:
+                    // the loop kernel. (On lavapipe each of these compiles for ~15–25 s: few cases.)
                     case(11, 19, 1, 96, false, true, 1.0, t),
+                    case(11, 19, 1, 128, false, true, 1.0, t),
                 ] {
                     push(&mut v, cs);
                 }
@@ -797,14 +800,19 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             ] {
                 push(&mut v, cs);
             }
+            // The FFM's heads, 8 × 96 without RoPE, on the texture kernel only: the storage
+            // kernel runs the same body at dh 96 above.
+            push_case(&mut v, case(29, 41, 8, 96, false, false, 1.5, t));
             push_case(&mut v, case(21, 29, 2, 32, false, true, 1.0, None));
         }
         Mode::Perf => {
-            // Encoder self-attention (fused qkv, RoPE) and decoder cross-attention (RoPE), on the
-            // device's kernel and, on lavapipe, the storage kernel beside it.
+            // Encoder self-attention (fused qkv, RoPE), decoder cross-attention (RoPE) and the
+            // FFM's cross-attention (8 × 96, no RoPE), on the device's kernel and, on lavapipe, the
+            // storage kernel beside it.
             for cs in [
                 case(576, 576, 16, 64, true, true, 1.0, None),
                 case(576, 576, 12, 64, false, true, 1.0, None),
+                case(576, 576, 8, 96, false, false, 1.0, None),
             ] {
                 push_case(&mut v, cs);
                 push_case(&mut v, Case { texture: false, ..cs });
