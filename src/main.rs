@@ -412,6 +412,17 @@ fn info(cli: &Cli) -> Result<()> {
     let dev = device(cli)?;
     println!("\nselected:");
     print!("{}", dev.report());
+    println!("cpu:          {}", huprior3r::bench::cpu_description());
+    match cli.tuning_cache.clone().or_else(default_tuning_cache) {
+        Some(dir) => {
+            let key = huprior3r_engine::tune::device_key(dev.info(), dev.tuning().name());
+            let path = huprior3r_engine::tune::Choices::path(&dir, &key);
+            let held = huprior3r_engine::tune::Choices::load(&dir, &key)?.map.len();
+            let held = format!("{held} measured kernel choices");
+            println!("tuning cache: {} ({held})", path.display());
+        }
+        None => println!("tuning cache: none (set --tuning-cache)"),
+    }
     Ok(())
 }
 
