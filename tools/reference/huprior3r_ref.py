@@ -11,11 +11,14 @@ State-dict key names equal the checkpoint keys:
   HuPrior3R:    pm_mono.proj.*, pm_mono.blocks.i.*, pm_smpl.*, ffm{1,2}.{q,k,v,proj,gate.0,gate.2}.*,
                 dec_blocks_pc.*, zero_convs.*, (fusion=add) dec_blocks_pc_smpl.*, zero_convs_smpl.*
 
-Only the linear head is implemented (no DPT head).
+Heads: linear (`LinearPts3d`, docs/model.md §7.1) or DPT (`DPTOutputAdapter_fix`, §7.2) under
+  downstream_head{1,2}.dpt.{act_postprocess,scratch,head}.* (the scratch.layer_rn.{k} alias keys of a
+  .pth map to scratch.layer{k+1}_rn: canonical_keys()).
 """
 from __future__ import annotations
 
 import math
+import re
 
 import torch
 import torch.nn as nn
@@ -187,6 +190,129 @@ class LinearHead(nn.Module):
         return feat, raw  # [B,N,1024], [B,4,H,W]
 
 
+# ----------------------------------------------------------------------------------------------
+# DPT head (docs/model.md §7.2)
+# ----------------------------------------------------------------------------------------------
+DPT_LAYER_DIMS = (96, 192, 384, 768)
+DPT_FEATURES = 256
+DPT_LAST = 128
+
+
+def dpt_hooks(dec_depth):
+    """Indices into the L + 1 head inputs [enc_norm(enc), block 0, ..., dec_norm(block L-1)]."""
+    return [0, dec_depth * 2 // 4, dec_depth * 3 // 4, dec_depth]
+
+
+def up2(x):
+    return F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=True)
+
+
+class ResidualConvUnit(nn.Module):
+    """conv2(relu(conv1(relu(x)))) + x; 3x3 convs with bias; the skip adds the pre-ReLU input."""
+
+    def __init__(self, f):
+        super().__init__()
+        self.conv1 = nn.Conv2d(f, f, 3, padding=1, bias=True)
+        self.conv2 = nn.Conv2d(f, f, 3, padding=1, bias=True)
+
+    def forward(self, x):
+        return self.conv2(F.relu(self.conv1(F.relu(x)))) + x
+
+
+class FeatureFusionBlock(nn.Module):
+    """out_conv(up2(RCU2(a [+ RCU1(b)]))). refinenet4 carries resConfUnit1 weights it never runs."""
+
+    def __init__(self, f):
+        super().__init__()
+        self.resConfUnit1 = ResidualConvUnit(f)
+        self.resConfUnit2 = ResidualConvUnit(f)
+        self.out_conv = nn.Conv2d(f, f, 1, bias=True)
+
+    def forward(self, a, b=None):
+        x = a if b is None else a + self.resConfUnit1(b)
+        return self.out_conv(up2(self.resConfUnit2(x)))
+
+
+class DPTScratch(nn.Module):
+    def __init__(self):
+        super().__init__()
+        for k, c in enumerate(DPT_LAYER_DIMS):
+            # The only bias-free convs of the head.
+            setattr(self, f"layer{k + 1}_rn", nn.Conv2d(c, DPT_FEATURES, 3, padding=1, bias=False))
+        for k in range(1, 5):
+            setattr(self, f"refinenet{k}", FeatureFusionBlock(DPT_FEATURES))
+
+
+class DPT(nn.Module):
+    """DPTOutputAdapter_fix: hooks -> act_postprocess -> scratch.layer{k}_rn -> refinenet4..1 -> head."""
+
+    def __init__(self, enc_dim, dec_dim, dec_depth):
+        super().__init__()
+        self.hooks = dpt_hooks(dec_depth)
+        d0, d1, d2, d3 = DPT_LAYER_DIMS
+        # Transposed-conv weights are [Cin, Cout, k, k]; kernel = stride, so no overlap.
+        self.act_postprocess = nn.ModuleList([
+            nn.Sequential(nn.Conv2d(enc_dim, d0, 1), nn.ConvTranspose2d(d0, d0, 4, stride=4)),
+            nn.Sequential(nn.Conv2d(dec_dim, d1, 1), nn.ConvTranspose2d(d1, d1, 2, stride=2)),
+            nn.Sequential(nn.Conv2d(dec_dim, d2, 1)),
+            nn.Sequential(nn.Conv2d(dec_dim, d3, 1), nn.Conv2d(d3, d3, 3, stride=2, padding=1)),
+        ])
+        self.scratch = DPTScratch()
+        f, last = DPT_FEATURES, DPT_LAST
+        # head.1 is the align-corners x2 upsample, head.3 a ReLU (no parameters).
+        self.head = nn.Sequential(nn.Conv2d(f, f // 2, 3, padding=1), Up2(), nn.Conv2d(f // 2, last, 3, padding=1),
+                                  nn.ReLU(), nn.Conv2d(last, 4, 1))
+
+    def forward(self, entries, H, W):
+        """entries: the L + 1 head inputs, each [B, N, C] on the (H/16) x (W/16) grid -> raw [B, 4, H, W]."""
+        h, w = H // PATCH, W // PATCH
+        layers = []
+        for k, hook in enumerate(self.hooks):
+            t = entries[hook]
+            x = t.transpose(1, 2).reshape(t.shape[0], t.shape[2], h, w)
+            x = self.act_postprocess[k](x)
+            layers.append(getattr(self.scratch, f"layer{k + 1}_rn")(x))
+        s = self.scratch
+        # refinenet4 upsamples first, then crops to L3's grid (odd h or w).
+        p4 = s.refinenet4(layers[3])[:, :, : layers[2].shape[2], : layers[2].shape[3]]
+        p3 = s.refinenet3(p4, layers[2])
+        p2 = s.refinenet2(p3, layers[1])
+        p1 = s.refinenet1(p2, layers[0])
+        return self.head(p1)
+
+
+class Up2(nn.Module):
+    def forward(self, x):
+        return up2(x)
+
+
+class DPTHead(nn.Module):
+    """downstream_head{V} of a DPT model: its tensors under .dpt (the official wrapper has none)."""
+
+    def __init__(self, enc_dim, dec_dim, dec_depth):
+        super().__init__()
+        self.dpt = DPT(enc_dim, dec_dim, dec_depth)
+
+    def forward(self, entries, H, W):
+        return self.dpt(entries, H, W)
+
+
+def canonical_keys(sd):
+    """A .pth state dict registers scratch.layer_rn.{k} as an alias of scratch.layer{k+1}_rn (shared
+    storage); keep the layer{k}_rn name only, as Hugging Face safetensors do (docs/model.md §1, §16)."""
+    out = {}
+    for k, v in sd.items():
+        m = re.search(r"\.dpt\.scratch\.layer_rn\.(\d)\.", k)
+        if m:
+            k = k.replace(f".dpt.scratch.layer_rn.{m.group(1)}.", f".dpt.scratch.layer{int(m.group(1)) + 1}_rn.")
+            if k in out or k in sd:
+                if k in sd and not torch.equal(sd[k], v):
+                    raise ValueError(f"{k}: the layer_rn alias differs from the tensor it aliases")
+                continue
+        out[k] = v
+    return out
+
+
 def postprocess(raw):
     """depth_mode ('exp',-inf,inf), conf_mode ('exp',1,inf). raw [B,4,H,W] -> pts [B,H,W,3], conf [B,H,W]."""
     fmap = raw.permute(0, 2, 3, 1)
@@ -254,10 +380,12 @@ class Model(nn.Module):
     fusion 'none' | 'add' | 'ffm' (pm_mono/pm_smpl with pm_depth blocks)."""
 
     def __init__(self, enc_embed_dim=1024, enc_depth=24, enc_num_heads=16, dec_embed_dim=768,
-                 dec_depth=12, dec_num_heads=12, variant="dust3r", pm_depth=0, ffm_heads=8):
+                 dec_depth=12, dec_num_heads=12, variant="dust3r", pm_depth=0, ffm_heads=8, head_type="linear"):
         super().__init__()
         assert variant in ("dust3r", "align3r", "none", "add", "ffm")
+        assert head_type in ("linear", "dpt"), head_type
         self.variant = variant
+        self.head_type = head_type
         ce, cd = enc_embed_dim, dec_embed_dim
         cp = cd
         self.dec_depth = dec_depth
@@ -269,8 +397,12 @@ class Model(nn.Module):
         self.dec_blocks = nn.ModuleList([DecoderBlock(cd, dec_num_heads) for _ in range(dec_depth)])
         self.dec_blocks2 = nn.ModuleList([DecoderBlock(cd, dec_num_heads) for _ in range(dec_depth)])
         self.dec_norm = layer_norm(cd)
-        self.downstream_head1 = LinearHead(cd)
-        self.downstream_head2 = LinearHead(cd)
+        if head_type == "linear":
+            self.downstream_head1 = LinearHead(cd)
+            self.downstream_head2 = LinearHead(cd)
+        else:
+            self.downstream_head1 = DPTHead(ce, cd, dec_depth)
+            self.downstream_head2 = DPTHead(ce, cd, dec_depth)
 
         self.n_pc = 0
         if variant == "dust3r":
@@ -348,6 +480,7 @@ class Model(nn.Module):
                 f1 = f1 + apply_zero_conv(self.zero_convs_smpl[0], Ps[:B])
                 f2 = f2 + apply_zero_conv(self.zero_convs_smpl[0], Ps[B:])
         out["view1.dec.inject0"], out["view2.dec.inject0"] = f1, f2
+        entries1, entries2 = [e1], [e2]  # the DPT head's inputs (docs/model.md §15.6)
 
         for l in range(self.dec_depth):
             g1 = self.dec_blocks[l](f1, f2, pos1, pos2)
@@ -364,13 +497,20 @@ class Model(nn.Module):
                     g2 = g2 + apply_zero_conv(self.zero_convs_smpl[l + 1], Ps[B:])
             f1, f2 = g1, g2
             out[f"view1.dec.block{l}"], out[f"view2.dec.block{l}"] = f1, f2
+            entries1.append(f1)
+            entries2.append(f2)
 
         o1, o2 = self.dec_norm(f1), self.dec_norm(f2)
         out["view1.dec.out"], out["view2.dec.out"] = o1, o2
 
-        feat1, raw1 = self.downstream_head1(o1, H1, W1)
-        feat2, raw2 = self.downstream_head2(o2, H2, W2)
-        out["view1.head.proj"], out["view2.head.proj"] = feat1, feat2
+        if self.head_type == "linear":
+            feat1, raw1 = self.downstream_head1(o1, H1, W1)
+            feat2, raw2 = self.downstream_head2(o2, H2, W2)
+            out["view1.head.proj"], out["view2.head.proj"] = feat1, feat2
+        else:
+            entries1[-1], entries2[-1] = o1, o2
+            raw1 = self.downstream_head1(entries1, H1, W1)
+            raw2 = self.downstream_head2(entries2, H2, W2)
         out["view1.head.raw"], out["view2.head.raw"] = raw1, raw2
         pts1, conf1 = postprocess(raw1)
         pts2, conf2 = postprocess(raw2)
@@ -383,9 +523,9 @@ def model_from_config(cfg: dict, variant: str | None = None) -> Model:
     """cfg: the HF-style config dict. variant defaults to cfg['fusion'] if present, else 'dust3r'."""
     if variant is None:
         variant = cfg.get("fusion", "dust3r")
-    assert cfg.get("head_type", "linear") == "linear", "only the linear head is implemented"
     return Model(cfg["enc_embed_dim"], cfg["enc_depth"], cfg["enc_num_heads"], cfg["dec_embed_dim"],
-                 cfg["dec_depth"], cfg["dec_num_heads"], variant=variant, pm_depth=cfg.get("pm_depth", 0))
+                 cfg["dec_depth"], cfg["dec_num_heads"], variant=variant, pm_depth=cfg.get("pm_depth", 0),
+                 head_type=cfg.get("head_type", "linear"))
 
 
 def detect_variant(keys) -> tuple[str, int]:
@@ -413,7 +553,7 @@ def load_case(case_dir: str, dtype=torch.float64) -> Model:
     from safetensors.torch import load_file
 
     cfg = json.load(open(os.path.join(case_dir, "config.json")))
-    sd = load_file(os.path.join(case_dir, "model.safetensors"))
+    sd = canonical_keys(load_file(os.path.join(case_dir, "model.safetensors")))
     variant, pm_depth = detect_variant(sd)
     if variant == "none" and pm_depth == 0 and "patch_embed_point_cloud.proj.weight" in sd:
         variant = "align3r"
