@@ -62,6 +62,36 @@ pub struct OutputLock {
     path: PathBuf,
 }
 
+/// The live run that holds `dir`'s lock, if one does: `(pid, lock file)`.
+fn holder(dir: &Path) -> Option<(u32, PathBuf)> {
+    let path = dir.join(LOCK_NAME);
+    let text = fs::read_to_string(&path).ok()?;
+    let mut it = text.split_whitespace();
+    let pid: u32 = it.next().and_then(|p| p.parse().ok()).unwrap_or(0);
+    let started: Option<u64> = it.next().and_then(|p| p.parse().ok()).filter(|&t| t != 0);
+    (pid != std::process::id() && alive(pid, started)).then_some((pid, path))
+}
+
+fn in_use(dir: &Path, pid: u32, lock: &Path) -> Error {
+    Error::input(
+        dir.display().to_string(),
+        format!(
+            "output folder is in use by another run (pid {pid}, lock file {}); wait for it or use another -o",
+            lock.display()
+        ),
+    )
+}
+
+/// Fails, naming the holder's pid, when a live run holds `dir`'s lock; writes nothing. A job
+/// calls it first, so a second run into a busy folder fails before reading its inputs (the lock
+/// itself is taken later, by [`OutputLock::acquire`]).
+pub fn check_not_locked(dir: &Path) -> Result<()> {
+    match holder(dir) {
+        Some((pid, lock)) => Err(in_use(dir, pid, &lock)),
+        None => Ok(()),
+    }
+}
+
 impl OutputLock {
     /// Creates `dir` if needed and takes its lock: fails at once, naming the holder's pid, when
     /// a live run holds it; takes over a lock whose run is gone. Then removes the staging folders
@@ -80,19 +110,11 @@ impl OutputLock {
                     return Ok(lock);
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let text = fs::read_to_string(&path).unwrap_or_default();
-                    let mut it = text.split_whitespace();
-                    let pid: u32 = it.next().and_then(|p| p.parse().ok()).unwrap_or(0);
-                    let started: Option<u64> = it.next().and_then(|p| p.parse().ok()).filter(|&t| t != 0);
-                    if pid != me && alive(pid, started) {
-                        return Err(Error::input(
-                            dir.display().to_string(),
-                            format!(
-                                "output folder is in use by another run (pid {pid}, lock file {}); wait for it or use another -o",
-                                path.display()
-                            ),
-                        ));
+                    if let Some((pid, lock)) = holder(dir) {
+                        return Err(in_use(dir, pid, &lock));
                     }
+                    let text = fs::read_to_string(&path).unwrap_or_default();
+                    let pid = text.split_whitespace().next().unwrap_or("?").to_string();
                     log::warn!(
                         "{}: taking over the lock of a run that is gone (pid {pid})",
                         dir.display()

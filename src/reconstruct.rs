@@ -419,6 +419,7 @@ pub fn divergence(init_loss: f64, final_loss: f64, depths: &[Vec<f32>]) -> Optio
 
 /// The options' ranges and the output path, checked before anything is read or written.
 pub fn check_options(opts: &ReconstructOptions) -> Result<()> {
+    crate::out_dir::check_not_locked(&opts.out)?;
     if opts.batch_size == 0 {
         return Err(Error::Input {
             name: "--batch-size".into(),
