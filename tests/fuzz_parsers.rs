@@ -202,7 +202,7 @@ fn npz_members_round_trip_and_survive_mutation() {
         5,
         |rng| {
             let mut b = mutate(rng, &base);
-            if rng.below(4) == 0 && b.len() > 22 {
+            if rng.below(4) == 0 && b.len() > 30 {
                 // the 32-bit size field set to the zip64 marker, with or without an extra field
                 b[18..22].copy_from_slice(&[0xff; 4]);
                 // and an extra field that may run past the end of the file
