@@ -312,3 +312,89 @@ fn load_w_cols(row: u32, c: u32) -> vec4<f32> {
 }
 
 // ---- end generated ----
+
+// ---- the narrow kernel: N ≤ 16 output columns (hand-written) ---------------------------------
+// The broadcast kernel above spreads a workgroup's lanes along the columns, so at N = 4 (the DPT
+// head's last 1×1 conv) seven of its eight lanes compute clamped columns and each useful FMA pays
+// for ~20 load instructions: 0.05 GFLOP/s. Here the lanes run along the rows: lane l owns rows
+// r0 + l + 8i (i < 4) and all NV = N/4 column vectors of them. A k step (4 k) is one A vec4 per
+// row (one load instruction serves the 8 lanes' rows) and 4·NV W vectors every lane shares.
+// Needs A_VEC and W_VEC (K % 4 == 0, N % 4 == 0). As in the attention kernel, private arrays are
+// indexed only by literals (helpers called with literal arguments), so they stay in registers.
+const NARROW_ROWS: u32 = 32u;   // 8 lanes × 4 rows
+override NV: u32 = 1u;          // N / 4, 1…4
+
+var<private> nacc: array<vec4<f32>, 16>;   // [i*4 + j]: row i, columns 4j … 4j+3
+var<private> nw: array<vec4<f32>, 16>;     // [kk*4 + j]: W row k+kk, columns 4j … 4j+3
+
+fn narrow_w(kk: u32, j: u32, k: u32) {
+    if (j < NV) {
+        nw[kk * 4u + j] = load_w4((k + kk) * p.n + 4u * j);
+    }
+}
+
+fn narrow_fma(i: u32, j: u32, a: vec4<f32>) {
+    if (j < NV) {
+        var acc = nacc[i * 4u + j];
+        acc = fma(vec4<f32>(a.x), nw[0u * 4u + j], acc);
+        acc = fma(vec4<f32>(a.y), nw[1u * 4u + j], acc);
+        acc = fma(vec4<f32>(a.z), nw[2u * 4u + j], acc);
+        nacc[i * 4u + j] = fma(vec4<f32>(a.w), nw[3u * 4u + j], acc);
+    }
+}
+
+fn narrow_row(i: u32, a: vec4<f32>) {
+    narrow_fma(i, 0u, a);
+    narrow_fma(i, 1u, a);
+    narrow_fma(i, 2u, a);
+    narrow_fma(i, 3u, a);
+}
+
+fn narrow_store(i: u32, row: u32) {
+    if (row >= p.m) {
+        return;
+    }
+    for (var j = 0u; j < NV; j++) {
+        var v = vec4<f32>(0.0);
+        switch (j) {
+            case 0u: { v = nacc[i * 4u + 0u]; }
+            case 1u: { v = nacc[i * 4u + 1u]; }
+            case 2u: { v = nacc[i * 4u + 2u]; }
+            default: { v = nacc[i * 4u + 3u]; }
+        }
+        epilogue(row, 4u * j, v.x);
+        epilogue(row, 4u * j + 1u, v.y);
+        epilogue(row, 4u * j + 2u, v.z);
+        epilogue(row, 4u * j + 3u, v.w);
+    }
+}
+
+@compute @workgroup_size(8)
+fn matmul_narrow(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                 @builtin(local_invocation_index) lane: u32) {
+    let flat = flat_workgroup(wid, nwg);
+    let r0 = flat * NARROW_ROWS + lane;
+    if (flat * NARROW_ROWS >= p.m) {
+        return;
+    }
+    // nacc starts at zero: private variables are zero-initialised per invocation.
+    // Rows past the end read the last row (their results are never stored).
+    let ra0 = p.off_a + min(r0, p.m - 1u) * p.k;
+    let ra1 = p.off_a + min(r0 + 8u, p.m - 1u) * p.k;
+    let ra2 = p.off_a + min(r0 + 16u, p.m - 1u) * p.k;
+    let ra3 = p.off_a + min(r0 + 24u, p.m - 1u) * p.k;
+    for (var k = 0u; k < p.k; k += 4u) {
+        narrow_w(0u, 0u, k); narrow_w(0u, 1u, k); narrow_w(0u, 2u, k); narrow_w(0u, 3u, k);
+        narrow_w(1u, 0u, k); narrow_w(1u, 1u, k); narrow_w(1u, 2u, k); narrow_w(1u, 3u, k);
+        narrow_w(2u, 0u, k); narrow_w(2u, 1u, k); narrow_w(2u, 2u, k); narrow_w(2u, 3u, k);
+        narrow_w(3u, 0u, k); narrow_w(3u, 1u, k); narrow_w(3u, 2u, k); narrow_w(3u, 3u, k);
+        narrow_row(0u, load_a4(ra0 + k));
+        narrow_row(1u, load_a4(ra1 + k));
+        narrow_row(2u, load_a4(ra2 + k));
+        narrow_row(3u, load_a4(ra3 + k));
+    }
+    narrow_store(0u, r0);
+    narrow_store(1u, r0 + 8u);
+    narrow_store(2u, r0 + 16u);
+    narrow_store(3u, r0 + 24u);
+}

@@ -71,22 +71,10 @@ pub static MATMUL: KernelFamily = KernelFamily {
 pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
     name: "matmul_lavapipe",
     source: crate::wgsl_source!("common", "weights", "matmul_common", "matmul", "matmul_lavapipe"),
-    entries: &[EntryPoint::new(
-        "matmul_lavapipe",
-        MatmulParams::LAYOUT,
-        &[
-            Binding::PARAMS,
-            Binding::read(1),
-            Binding::read(2),
-            Binding::read(3),
-            Binding::read(4),
-            Binding::read_write(5),
-            Binding::read(6),
-            Binding::read(7),
-            Binding::read(8),
-        ],
-        [8, 1, 1],
-    )],
+    entries: &[
+        EntryPoint::new("matmul_lavapipe", MatmulParams::LAYOUT, &LAVAPIPE_BINDINGS, [8, 1, 1]),
+        EntryPoint::new("matmul_narrow", MatmulParams::LAYOUT, &LAVAPIPE_BINDINGS, [8, 1, 1]),
+    ],
     constants: &[
         WgslConst {
             name: "CPU_ROWS",
@@ -96,8 +84,29 @@ pub static MATMUL_LAVAPIPE: KernelFamily = KernelFamily {
             name: "CPU_BAND",
             value: 128,
         },
+        WgslConst {
+            name: "NARROW_ROWS",
+            value: 32,
+        },
     ],
 };
+
+/// The bindings of the `matmul_lavapipe` entry points.
+const LAVAPIPE_BINDINGS: [Binding; 9] = [
+    Binding::PARAMS,
+    Binding::read(1),
+    Binding::read(2),
+    Binding::read(3),
+    Binding::read(4),
+    Binding::read_write(5),
+    Binding::read(6),
+    Binding::read(7),
+    Binding::read(8),
+];
+
+/// Widest output the lavapipe narrow kernel serves (`NV = N/4 ≤ 4`): below this the broadcast
+/// kernel's column lanes sit mostly idle.
+const NARROW_MAX_N: usize = 16;
 
 /// The bindings of every `matmul_texture` entry point: params, A and W textures, bias, residual, out.
 const TEXTURE_BINDINGS: &[Binding] = &[
@@ -174,6 +183,7 @@ pub struct MatMul {
 /// Rows × columns of one lavapipe workgroup (written by `tools/gen_matmul_lavapipe.py`).
 const CPU_ROWS: usize = MATMUL_LAVAPIPE.constant("CPU_ROWS") as usize;
 const CPU_BAND: usize = MATMUL_LAVAPIPE.constant("CPU_BAND") as usize;
+const NARROW_ROWS: usize = MATMUL_LAVAPIPE.constant("NARROW_ROWS") as usize;
 /// The GPU tile (TM = TN).
 const GPU_TILE: usize = MATMUL.constant("TM") as usize;
 
@@ -187,6 +197,14 @@ impl MatMul {
         };
         k.with("W_F16", (self.w_dtype == DType::F16) as u32)
             .with("W_VEC", self.n.is_multiple_of(4) as u32)
+    }
+    /// `matmul_narrow` (lavapipe, N ≤ 16, N and K multiples of 4).
+    fn narrow_kernel(&self) -> Kernel {
+        Kernel::new(&MATMUL_LAVAPIPE, "matmul_narrow")
+            .with("A_VEC", 1)
+            .with("W_F16", (self.w_dtype == DType::F16) as u32)
+            .with("W_VEC", 1)
+            .with("NV", (self.n / 4) as u32)
     }
     fn input_index(&self) -> (Option<usize>, Option<usize>) {
         let b = self.bias.then_some(2);
@@ -288,7 +306,28 @@ pub fn all_kernels() -> Vec<Kernel> {
     for (_, entry, _, _) in MATMUL_TEXTURE_VARIANTS {
         v.push(Kernel::new(&MATMUL_TEXTURE, entry));
     }
+    for d in [DType::F32, DType::F16] {
+        for n in (4..=NARROW_MAX_N).step_by(4) {
+            let op = MatMul {
+                m: 1,
+                k: 4,
+                n,
+                w_dtype: d,
+                bias: false,
+                gelu: false,
+                residual: false,
+                tuning: None,
+                variant: None,
+            };
+            v.push(op.narrow_kernel());
+        }
+    }
     v
+}
+
+/// Whether an output of `n` columns takes the lavapipe narrow kernel (with K a multiple of 4).
+fn narrow_ok(n: usize) -> bool {
+    n <= NARROW_MAX_N && n.is_multiple_of(4)
 }
 
 impl Op for MatMul {
@@ -394,13 +433,20 @@ impl Op for MatMul {
                 })
                 .collect();
         }
+        let a_vec = self.k.is_multiple_of(4) && off_a.is_multiple_of(4);
+        let narrow = tuning == Tuning::Lavapipe && a_vec && narrow_ok(self.n);
         let groups = match tuning {
+            Tuning::Lavapipe if narrow => m.div_ceil(NARROW_ROWS),
             Tuning::Lavapipe => m.div_ceil(CPU_ROWS) * self.n.div_ceil(CPU_BAND),
             Tuning::Gpu => m.div_ceil(GPU_TILE) * self.n.div_ceil(GPU_TILE),
         };
-        let a_vec = self.k.is_multiple_of(4) && off_a.is_multiple_of(4);
+        let kernel = if narrow {
+            self.narrow_kernel()
+        } else {
+            self.kernel(tuning, a_vec)
+        };
         vec![Launch::new(
-            self.kernel(tuning, a_vec),
+            kernel,
             &params,
             vec![
                 Bind::Input(0),
@@ -667,6 +713,16 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             }
             push(37, 45, 70, DType::F32, Some(Tuning::Lavapipe), true, true, true);
             push(37, 45, 70, DType::F32, Some(Tuning::Gpu), true, true, true);
+            // Narrow outputs (N ≤ 16, N and K multiples of 4): the lavapipe narrow kernel, every
+            // NV, ragged row blocks (not multiples of 32), both weight types, every epilogue.
+            let narrow = [(1000, 32, 4), (37, 8, 12), (65, 36, 16), (33, 4, 8), (1, 12, 4)];
+            for (i, &(m, k, n)) in narrow.iter().enumerate() {
+                for t in TUNINGS {
+                    for dt in [DType::F32, DType::F16] {
+                        push(m, k, n, dt, Some(t), i % 2 == 0, i % 3 == 1, i % 3 != 0);
+                    }
+                }
+            }
             // The texture path (K % 64 == 0, N % 4 == 0): every variant, ragged row blocks and
             // column bands, both weight types, every epilogue.
             // (f32 rows are whole 256 bytes at N % 64, f16 at N % 128; 192 and 320 leave a
@@ -715,6 +771,8 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                     }
                 }
             }
+            // The DPT head's last 1×1 conv (32 → 4 channels at 512×288): the narrow kernel.
+            push(512 * 288, 32, 4, DType::F32, None, true, false, false);
         }
     }
     v
