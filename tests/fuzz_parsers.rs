@@ -478,7 +478,8 @@ fn ply_and_depth_writers_round_trip() {
             assert_eq!(back.shape, d.shape);
             for (x, y) in back.data.iter().zip(&d.data) {
                 let want = if y.is_finite() && *y > 0.0 { y.min(65.535) } else { 0.0 };
-                assert!((x - want).abs() <= 0.0005 + 1e-6, "{x} vs {y}");
+                // half a PNG step, plus the f32 spacing of both sides near 65
+                assert!((x - want).abs() <= 0.0005 + 2e-5, "{x} vs {y}");
             }
         },
     );
