@@ -182,7 +182,7 @@ pub fn depth_table(rows: &[(String, DepthMetrics)], avg: Option<&DepthMetrics>) 
 }
 
 /// Swap a MonST3R wxyz trajectory (read as if xyzw) back into proper order.
-fn reread_wxyz(path: &PathBuf) -> Result<Trajectory> {
+fn reread_wxyz(path: &std::path::Path) -> Result<Trajectory> {
     let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_BYTES, "TUM trajectory")?;
     let mut out = String::new();
     for l in text.lines() {
