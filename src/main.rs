@@ -639,6 +639,13 @@ fn main() -> ExitCode {
         .format_target(false)
         .parse_default_env()
         .init();
+    // the crash tests' hook (tests/crash_resume.rs): pause at a named point to be killed there
+    if let (Some(at), Some(file)) = (
+        std::env::var_os("HUPRIOR3R_PAUSE_AT"),
+        std::env::var_os("HUPRIOR3R_PAUSE_FILE"),
+    ) {
+        huprior3r::out_dir::set_pause_point(at.to_string_lossy().into_owned(), file.into());
+    }
     let r = match &cli.cmd {
         Cmd::Eval { cmd } => device_options(&cli).and_then(|d| huprior3r::eval::cli::run(cmd, &d)),
         Cmd::Info => info(&cli),

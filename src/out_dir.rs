@@ -46,14 +46,22 @@ fn alive(pid: u32, started: Option<u64>) -> bool {
     }
 }
 
-/// Test hook: when `HUPRIOR3R_PAUSE_AT` names `point`, create the file `HUPRIOR3R_PAUSE_FILE`
-/// and sleep, so a test can SIGKILL the process exactly there.
-pub fn pause_point(point: &str) {
-    if std::env::var("HUPRIOR3R_PAUSE_AT").ok().as_deref() == Some(point) {
-        if let Some(f) = std::env::var_os("HUPRIOR3R_PAUSE_FILE") {
-            let _ = fs::write(f, point);
+static PAUSE: std::sync::OnceLock<(String, PathBuf)> = std::sync::OnceLock::new();
+
+/// Test hook (the CLI sets it from `HUPRIOR3R_PAUSE_AT` / `HUPRIOR3R_PAUSE_FILE`): at the named
+/// point the job creates `file` and sleeps, so a test can SIGKILL it exactly there. Points:
+/// `cached-N` (after the N-th computed pair is cached), `staged`, `uncommitted`,
+/// `half-published`, `before-commit`.
+pub fn set_pause_point(point: String, file: PathBuf) {
+    let _ = PAUSE.set((point, file));
+}
+
+pub(crate) fn pause_point(point: &str) {
+    if let Some((p, file)) = PAUSE.get() {
+        if p == point {
+            let _ = fs::write(file, point);
+            std::thread::sleep(std::time::Duration::from_secs(120));
         }
-        std::thread::sleep(std::time::Duration::from_secs(120));
     }
 }
 

@@ -5,7 +5,7 @@
 //! inputs) or whose payload does not match its checksum (damage) is recomputed, never used.
 //!
 //! The batch size is not part of the key: batched and unbatched runs give the same bits
-//! (docs/pipeline.md §2).
+//! (docs/pipeline.md §1.4).
 
 use std::collections::HashMap;
 use std::io::Read;

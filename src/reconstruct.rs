@@ -78,7 +78,7 @@ pub struct ReconstructOptions {
     /// The output folder (created; its `cache/` makes a re-run resume).
     pub out: PathBuf,
     /// The model's folder or file, whose weights' digest is part of the cache key; `None`: only
-    /// the model's config and dtype identify it (docs/pipeline.md §3).
+    /// the model's config and dtype identify it (docs/pipeline.md §1.4).
     pub model_path: Option<PathBuf>,
     /// Pair graph (docs/pipeline.md §1), e.g. `swinstride-5-noncyclic`, `complete`, `oneref`.
     pub graph: String,
