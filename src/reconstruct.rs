@@ -1054,3 +1054,55 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         files: names,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn divergence_is_told_from_a_sane_alignment() {
+        let sane = vec![vec![0.5f32, 1.0, 2.0]; 3];
+        assert_eq!(divergence(845.8, 821.1, &sane), None);
+        // the 300-frame demo: loss 2.3e29, depths 1.9e28
+        let e = divergence(1.0, 2.3e29, &sane).unwrap();
+        assert!(e.contains("2.3000e29"), "{e}");
+        let e = divergence(1.0, f64::NAN, &sane).unwrap();
+        assert!(e.contains("NaN"), "{e}");
+        let far = vec![vec![1.0f32, 1.9e28]];
+        assert!(divergence(1.0, 0.9, &far).unwrap().contains("1.900e28"));
+        let bad = vec![vec![1.0f32, f32::NAN, -1.0]];
+        assert!(divergence(1.0, 0.9, &bad).unwrap().contains("2 depth value(s)"));
+        // a loss that grows but stays within 100× is a slow start, not a divergence
+        assert_eq!(divergence(1.0, 99.0, &sane), None);
+    }
+
+    #[test]
+    fn output_names_are_ours_and_nothing_else() {
+        for n in [
+            "depth_0007.npy",
+            "depth_0012.png",
+            "depth_0001_preview.png",
+            "conf_0003.npy",
+            "conf_0000_preview.png",
+            "cloud_0100.ply",
+            "fused.ply",
+            "poses_tum.txt",
+            "intrinsics.json",
+            "summary.json",
+        ] {
+            assert!(is_output_name(n), "{n}");
+        }
+        for n in [
+            "notes.txt",
+            "depth_.npy",
+            "depth_00a1.npy",
+            "cloud_0001.ply.bak",
+            ".lock",
+            "cache",
+            "video_frames",
+            "depth_0001.tiff",
+        ] {
+            assert!(!is_output_name(n), "{n}");
+        }
+    }
+}
