@@ -3,8 +3,8 @@
 // register tiles of matmul_texture.wgsl, for the same reason (docs/engine.md §10: a textureLoad
 // costs about a tenth of a storage-buffer load on llvmpipe). Compiled with common.wgsl and
 // conv2d_common.wgsl prepended (Params, bias, out, store()). The op (`Conv2d`, ops/conv2d.rs) takes
-// this path on the lavapipe tuning when Cin % 64 == 0 (whole 256-byte texel rows for the copy of
-// the map), Cout % 4 == 0 and the textures fit the device.
+// this path on the lavapipe tuning when Cin % 4 == 0 and W·Cin % 64 == 0 (whole texels per pixel,
+// whole 256-byte texel rows for the copy of the map), Cout % 4 == 0 and the textures fit the device.
 //
 // Bindings (group 0), besides conv2d_common.wgsl's 0, 3, 4:
 //   1 x_tex    texture_2d<f32>  the launch's window of input rows: texel (ix·Cin/4 + c, iy − in_row0)

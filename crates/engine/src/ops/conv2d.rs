@@ -415,13 +415,14 @@ impl Conv2d {
         }
     }
     /// Whether the texture kernels take a window of `rows` input rows: a constant weight read
-    /// through a texture ([`super::matmul::weight_texture_ok`]), Cin % 64 == 0 (whole 256-byte
-    /// texel rows for the copy of the map), and the map's texture within the size limit.
+    /// through a texture ([`super::matmul::weight_texture_ok`]), Cin % 4 == 0 and W·Cin % 64 == 0
+    /// (whole texels per pixel and whole 256-byte texel rows for the copy of the map: the DPT's
+    /// 96-channel `layer1_rn` qualifies), and the map's texture within the size limit.
     fn texture_path(&self, ctx: &LaunchCtx, rows: usize) -> bool {
         let max = ctx.max_texture_dim;
         let tuning = self.tuning.unwrap_or(ctx.tuning);
         ctx.constant_inputs.get(1) == Some(&true)
-            && self.cin.is_multiple_of(64)
+            && map_texture_ok(self.w, self.cin)
             && super::matmul::weight_texture_ok(
                 &[self.k * self.k * self.cin, self.cout],
                 self.w_dtype,
@@ -568,6 +569,12 @@ impl Op for Conv2d {
             data,
         }
     }
+}
+
+/// Whether an `[H, W, Cin]` map can be copied into the texture the conv2d texture kernels read
+/// (texel (ix·Cin/4 + c, iy)): whole texels per pixel and rows of whole 256 bytes.
+fn map_texture_ok(w: usize, cin: usize) -> bool {
+    cin.is_multiple_of(4) && (w * cin).is_multiple_of(64)
 }
 
 /// CPU reference of conv2d from its definition, f64 accumulation:
@@ -837,7 +844,7 @@ impl Graph {
             if !CONV2D_TEXTURE_VARIANTS.iter().any(|t| t.0 == v) {
                 return Err(err(format!("no texture variant `{v}`")));
             }
-            if !cin.is_multiple_of(64)
+            if !map_texture_ok(wd, cin)
                 || !super::matmul::weight_texture_ok(&wm.shape, wm.dtype, Tuning::Lavapipe, true, u32::MAX)
             {
                 return Err(err(format!(
@@ -1039,12 +1046,15 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
                 DType::F16,
                 CaseKernel::Tuning(Tuning::Lavapipe),
             );
-            // The texture path (Cin % 64 == 0, Cout % 4 == 0): every variant, borders, strides,
-            // ragged pixel blocks and channel bands, both weight types.
-            let tex: [([usize; 4], [usize; 3], bool, DType); 3] = [
+            // The texture path (W·Cin % 64 == 0, Cin % 4 == 0, Cout % 4 == 0): every variant,
+            // borders, strides, ragged pixel blocks and channel bands, both weight types, Cin not
+            // a multiple of 64 (96 as the DPT's layer1_rn, and 12).
+            let tex: [([usize; 4], [usize; 3], bool, DType); 5] = [
                 ([7, 9, 64, 64], [3, 1, 1], true, DType::F32),
                 ([9, 10, 128, 128], [3, 2, 1], false, DType::F16),
                 ([5, 6, 64, 192], [3, 1, 0], true, DType::F32),
+                ([6, 8, 96, 64], [3, 1, 1], true, DType::F32),
+                ([5, 16, 12, 64], [3, 2, 1], false, DType::F32),
             ];
             for &(name, ..) in CONV2D_TEXTURE_VARIANTS {
                 for &(hwc, ksp, bias, dt) in &tex {
@@ -1068,10 +1078,19 @@ pub fn cases(mode: Mode) -> Vec<OpCase> {
             convt(&mut v, [2, 3, 5, 512], 4, false, DType::F16, Some(Tuning::Lavapipe));
         }
         Mode::Perf => {
-            // refinenet RCU conv, head.2 (full resolution), act_postprocess.3.1, act_postprocess.0.1.
+            // refinenet RCU conv, layer1_rn (96 → 256, no bias), head.2 (full resolution),
+            // act_postprocess.3.1, act_postprocess.0.1.
             for dt in [DType::F32, DType::F16] {
                 conv(&mut v, [72, 128, 256, 256], [3, 1, 1], true, dt, CaseKernel::Device);
             }
+            conv(
+                &mut v,
+                [72, 128, 96, 256],
+                [3, 1, 1],
+                false,
+                DType::F32,
+                CaseKernel::Device,
+            );
             conv(
                 &mut v,
                 [288, 512, 128, 128],
