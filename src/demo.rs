@@ -196,9 +196,19 @@ pub fn run_demo_from(
     let (w, h) = (2 * size, 2 * size * 3 / 4);
     let scene = render(n_frames, w, h, 7);
     let inp = out.join("inputs");
+    if inp.exists() && !inp.join("focals.json").is_file() {
+        return Err(Error::input(
+            inp.display().to_string(),
+            "exists and is not a demo's inputs folder (no focals.json): not replacing it",
+        ));
+    }
+    // The inputs are rendered into a staging folder that then replaces the last run's, so a
+    // smaller run does not reconstruct a bigger one's leftover frames.
+    let staged = out.join(format!(".inputs.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staged);
     let dirs: Vec<PathBuf> = ["frames", "mono", "smpl", "gt_depth"]
         .iter()
-        .map(|d| inp.join(d))
+        .map(|d| staged.join(d))
         .collect();
     for d in &dirs {
         std::fs::create_dir_all(d).map_err(|e| io(d, e))?;
@@ -222,8 +232,17 @@ pub fn run_demo_from(
         )?;
         focals.insert(name, serde_json::json!(scene.focal));
     }
+    let staged_focals = staged.join("focals.json");
+    std::fs::write(&staged_focals, serde_json::Value::Object(focals).to_string()).map_err(|e| io(&staged_focals, e))?;
+    if inp.exists() {
+        std::fs::remove_dir_all(&inp).map_err(|e| io(&inp, e))?;
+    }
+    std::fs::rename(&staged, &inp).map_err(|e| io(&inp, e))?;
+    let dirs: Vec<PathBuf> = ["frames", "mono", "smpl", "gt_depth"]
+        .iter()
+        .map(|d| inp.join(d))
+        .collect();
     let focals_path = inp.join("focals.json");
-    std::fs::write(&focals_path, serde_json::Value::Object(focals).to_string()).map_err(|e| io(&focals_path, e))?;
     let rec = out.join("reconstruction");
     let opts = ReconstructOptions {
         frames: dirs[0].clone(),

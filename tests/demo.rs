@@ -59,3 +59,38 @@ fn the_demo_runs_and_writes_everything() {
     assert_eq!(summary["priors"].as_array().unwrap().len(), 4);
     assert!(Path::new(&out.join("inputs/frames/frame_0000.png")).is_file());
 }
+
+/// A smaller demo into a bigger one's folder reconstructs and keeps only its own frames.
+#[test]
+fn a_rerun_with_fewer_frames_replaces_the_inputs_and_results() {
+    let out = std::env::temp_dir().join(format!("huprior3r-demo-rerun-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    for n in ["5", "3"] {
+        let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .env("HUPRIOR3R_NO_AUTOTUNE", "1")
+            .args(["demo", "--frames", n, "--align-iters", "5", "-o"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    }
+    let count = |d: &Path, ext: &str| {
+        std::fs::read_dir(d)
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == ext))
+            .count()
+    };
+    assert_eq!(count(&out.join("inputs/frames"), "png"), 3);
+    assert_eq!(count(&out.join("inputs/mono"), "npy"), 3);
+    assert_eq!(
+        count(&out.join("reconstruction"), "npy"),
+        6,
+        "3 depth + 3 confidence maps"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("reconstruction/summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["frames"].as_array().unwrap().len(), 3);
+    assert!(summary["divergence"].is_null(), "{}", summary["divergence"]);
+    let _ = std::fs::remove_dir_all(&out);
+}
