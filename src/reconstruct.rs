@@ -216,8 +216,18 @@ impl Reconstruction {
         let (h, w) = self.network_hw;
         let n = self.frames.len();
         let t = &self.timings;
+        let mut notes = String::new();
+        if self.cache_stale + self.cache_damaged > 0 {
+            notes.push_str(&format!(
+                "\ncache: {} pair(s) made from other inputs and {} damaged were recomputed",
+                self.cache_stale, self.cache_damaged
+            ));
+        }
+        if let Some(d) = &self.divergence {
+            notes.push_str(&format!("\nwarning: the alignment diverged ({d})"));
+        }
         format!(
-            "{n} frames {w}×{h}, {} pairs ({} computed, {} cached): inference {:.2} s, alignment {:.2} s, output {:.2} s, total {:.2} s ({:.3} s per frame), peak RSS {:.1} MB\nwrote {}",
+            "{n} frames {w}×{h}, {} pairs ({} computed, {} cached): inference {:.2} s, alignment {:.2} s, output {:.2} s, total {:.2} s ({:.3} s per frame), peak RSS {:.1} MB{notes}\nwrote {}",
             self.pairs,
             self.pairs_computed,
             self.pairs_cached,
