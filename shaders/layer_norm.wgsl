@@ -1,36 +1,14 @@
-// layer_norm.wgsl — LayerNorm over the last dimension (docs/model.md §5, §15.3):
-//   out[r, c] = (x[r, c] − mean_r) / sqrt(var_r + eps) · weight[c] + bias[c]
-// with the biased variance, statistics in f32. The rows are every leading index of the tensor
-// ([N, C] tokens or an [H, W, C] map seen as [H·W, C]).
-//
-// Bindings (group 0):
-//   0 params   uniform Params
+// layer_norm.wgsl — LayerNorm with x, weight and bias in storage buffers, on top of
+// layer_norm_common.wgsl (the formula, Params):
 //   1 x        array<f32>  [R, C] row-major, element (r, c) at off_x + r*C + c
 //   2 weight   array<u32>  [C] gamma: f32 bits, or (W_F16) two f16 per word, element 2i low
 //   3 bias     array<u32>  [C] beta, same storage type as weight
 //   4 out      array<f32>  [R, C] at off_o + r*C + c
-//
-// Accuracy for rows with a large mean: a provisional mean m0 (pass 1), then the sums of d = x − m0
-// and d² (pass 2), which gives the exact correction dm = Σd/C and var = Σd²/C − dm² with no
-// cancellation; the output uses (x − m0) − dm. Partial sums are kept in several accumulators.
-//
 // Entry points:
 //   layer_norm_lavapipe  lavapipe tuning: one row per invocation, 8 invocations per workgroup, no
 //                   shared memory or barriers.
 //   layer_norm_gpu  one row per workgroup of 64 invocations, tree reductions in shared memory.
 
-struct Params {
-    rows: u32,
-    c: u32,
-    off_x: u32,
-    off_o: u32,
-    eps: f32,
-    _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read> weight: array<u32>;
 @group(0) @binding(3) var<storage, read> bias: array<u32>;

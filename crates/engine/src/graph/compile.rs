@@ -246,6 +246,7 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
         let out_meta = g.meta(node.output).clone();
         let node_idx = nodes.len();
         let mut count = 0;
+        let mut entries: Vec<&'static str> = Vec::new();
         for (chunk, windows) in &step.chunks {
             let ctx = super::launch_ctx(device, g, node, chunk.clone(), variants.clone());
             for l in node.op.launches(&ctx) {
@@ -279,6 +280,9 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
                         } => texture_bind(g, node, input, windows[input], offset, width, height, &mut scratch_slot)?,
                     });
                 }
+                if !entries.contains(&l.kernel.entry) {
+                    entries.push(l.kernel.entry);
+                }
                 pending.push(Pending {
                     kernel: l.kernel,
                     params: l.params,
@@ -295,6 +299,7 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
             flops: node.op.flops(&in_meta, &out_meta),
             bytes: node.op.bytes(&in_meta, &out_meta),
             launches: count,
+            entry_points: entries,
         });
     }
     Ok((pending, nodes))

@@ -89,6 +89,8 @@ pub struct NodeInfo {
     pub bytes: u64,
     /// Dispatches the node compiled to (several when it was split or has several passes).
     pub launches: usize,
+    /// The WGSL entry points its dispatches run, in first-use order (which kernel a shape took).
+    pub entry_points: Vec<&'static str>,
 }
 
 /// Times of the compile phases, in milliseconds.

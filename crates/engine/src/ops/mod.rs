@@ -39,7 +39,7 @@ pub static FAMILIES: &[OpFamily] = &[
     },
     OpFamily {
         name: "layer_norm",
-        shaders: &[&layer_norm::LAYER_NORM],
+        shaders: &[&layer_norm::LAYER_NORM, &layer_norm::LAYER_NORM_TEXTURE],
         variants: layer_norm::all_kernels,
         cases: layer_norm::cases,
     },
