@@ -1,5 +1,5 @@
-//! The lavapipe texture kernels of attention and LayerNorm (`attention_texture`,
-//! `layer_norm_texture`) give exactly the bits of the storage-buffer kernels they replace: same
+//! The lavapipe texture kernels of attention, LayerNorm and bilinear resize (`attention_texture`,
+//! `layer_norm_texture`, `resize_bilinear_texture`) give exactly the bits of the storage-buffer kernels they replace: same
 //! arithmetic in the same order, only the loads differ (docs/engine.md §10.2). Their accuracy
 //! against the f64 references is in the op-case tables (tests/ops.rs); this file pins the
 //! equality, so switching a shape between the two paths never changes a result.
@@ -124,5 +124,31 @@ fn layer_norm_texture_kernel_gives_the_storage_kernel_bits() {
             outs.push(run(&dev, &g, &[("x".to_string(), xt)], entry));
         }
         assert_same_bits(&format!("layer_norm {rows}x{c} {}", dt.name()), &outs[0], &outs[1]);
+    }
+}
+
+#[test]
+fn resize_texture_kernel_gives_the_storage_kernel_bits() {
+    use huprior3r_engine::ops::resize::Interp;
+    let (_lock, dev) = test_device();
+    assert_eq!(
+        dev.tuning(),
+        Tuning::Lavapipe,
+        "these kernels exist on the lavapipe tuning"
+    );
+    // The DPT's ×2 upsamples (align_corners) and a downsample without align.
+    for (inp, out, align) in [([9, 16, 128], (18, 32), true), ([7, 20, 16], (3, 9), false)] {
+        let mut outs = Vec::new();
+        for texture in [true, false] {
+            let mut g = Graph::new();
+            let x = g.input("x", &inp).unwrap();
+            let interp = Interp::Bilinear { align_corners: align };
+            let y = g.resize_ext("rs", x, out, interp, texture).unwrap();
+            g.output("out", y).unwrap();
+            let xt = Rng::new(8).tensor(&inp, -2.0, 2.0);
+            let entry = if texture { "resize_bilinear_texture" } else { "resize" };
+            outs.push(run(&dev, &g, &[("x".to_string(), xt)], entry));
+        }
+        assert_same_bits(&format!("resize {inp:?} -> {out:?}"), &outs[0], &outs[1]);
     }
 }

@@ -75,7 +75,7 @@ pub static FAMILIES: &[OpFamily] = &[
     },
     OpFamily {
         name: "resize",
-        shaders: &[&resize::RESIZE],
+        shaders: &[&resize::RESIZE, &resize::RESIZE_TEXTURE],
         variants: resize::all_kernels,
         cases: resize::cases,
     },

@@ -16,6 +16,7 @@
 use std::ops::Range;
 use std::sync::Arc;
 
+use crate::device::Tuning;
 use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
 use crate::kernel::{
@@ -55,10 +56,10 @@ kernel_params! {
     }
 }
 
-/// `shaders/resize.wgsl`.
+/// `shaders/resize.wgsl` on top of `resize_common.wgsl`: storage buffers, every interpolation.
 pub static RESIZE: KernelFamily = KernelFamily {
     name: "resize",
-    source: crate::wgsl_source!("common", "resize"),
+    source: crate::wgsl_source!("common", "resize_common", "resize"),
     entries: &[EntryPoint::new(
         "resize",
         ResizeParams::LAYOUT,
@@ -67,6 +68,26 @@ pub static RESIZE: KernelFamily = KernelFamily {
     )],
     constants: &[WgslConst { name: "WG", value: 64 }],
 };
+
+/// `shaders/resize_texture.wgsl` on top of `resize_common.wgsl`: bilinear on lavapipe with the
+/// input map read through a texture (same bits as `resize`).
+pub static RESIZE_TEXTURE: KernelFamily = KernelFamily {
+    name: "resize_texture",
+    source: crate::wgsl_source!("common", "resize_common", "resize_texture"),
+    entries: &[EntryPoint::new(
+        "resize_bilinear_texture",
+        ResizeParams::LAYOUT,
+        &[Binding::PARAMS, Binding::texture(1), Binding::read_write(2)],
+        [8, 1, 1],
+    )],
+    constants: &[WgslConst {
+        name: "TEX_PX",
+        value: 8,
+    }],
+};
+
+/// Output pixels per `resize_bilinear_texture` workgroup.
+const TEX_PX: usize = RESIZE_TEXTURE.constant("TEX_PX") as usize;
 
 /// Interpolation kernel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -95,6 +116,9 @@ pub struct Resize {
     pub ho: usize,
     /// Output width.
     pub wo: usize,
+    /// `false` keeps the storage kernel where `resize_bilinear_texture` would apply (tests of
+    /// both lavapipe kernels).
+    pub allow_texture: bool,
 }
 
 /// Threads per workgroup.
@@ -125,6 +149,7 @@ pub fn all_kernels() -> Vec<Kernel> {
             v.push(kernel(bicubic, lanes));
         }
     }
+    v.push(Kernel::new(&RESIZE_TEXTURE, "resize_bilinear_texture"));
     v
 }
 
@@ -215,6 +240,20 @@ pub fn resize_ref(x: &[f32], (h, w, c): (usize, usize, usize), (ho, wo): (usize,
 }
 
 impl Resize {
+    /// Whether a launch reading `rows` input rows takes `resize_bilinear_texture`: bilinear on
+    /// lavapipe, whole texels per pixel (C % 4 == 0) and 256-byte texel rows (W·C % 64 == 0) for
+    /// the copy of the map, within the texture limit.
+    fn texture_path(&self, ctx: &LaunchCtx, rows: usize) -> bool {
+        let max = ctx.max_texture_dim as usize;
+        self.allow_texture
+            && matches!(self.interp, Interp::Bilinear { .. })
+            && ctx.tuning == Tuning::Lavapipe
+            && self.c.is_multiple_of(4)
+            && (self.w * self.c).is_multiple_of(64)
+            && self.w * self.c / 4 <= max
+            && rows <= max
+    }
+
     /// The input rows that output rows `out` read (taps are monotone in the output index).
     pub fn input_window(&self, out: Range<usize>) -> Range<usize> {
         let last = self.h as i64 - 1;
@@ -273,6 +312,23 @@ impl Op for Resize {
             align: align as u32,
             _pad: 0,
         };
+        let window = self.input_window(c.out_row0..c.out_row0 + c.out_rows);
+        if self.texture_path(ctx, window.len()) {
+            return vec![Launch::new(
+                Kernel::new(&RESIZE_TEXTURE, "resize_bilinear_texture"),
+                &params,
+                vec![
+                    Bind::Texture {
+                        input: 0,
+                        offset: params.off_in,
+                        width: u32_of(self.w * self.c / 4),
+                        height: u32_of(window.len()),
+                    },
+                    Bind::Output,
+                ],
+                grid_1d(c.out_rows * self.wo.div_ceil(TEX_PX)),
+            )];
+        }
         let px_per_wg = WG / lanes as usize;
         let groups = c.out_rows * self.wo.div_ceil(px_per_wg);
         vec![Launch::new(
@@ -297,7 +353,20 @@ impl Op for Resize {
 
 impl Graph {
     /// Resizes a channels-last map `[H, W, C]` to `[ho, wo, C]` with `interp`.
-    pub fn resize(&mut self, name: &str, x: TensorId, (ho, wo): (usize, usize), interp: Interp) -> Result<TensorId> {
+    pub fn resize(&mut self, name: &str, x: TensorId, size: (usize, usize), interp: Interp) -> Result<TensorId> {
+        self.resize_ext(name, x, size, interp, true)
+    }
+
+    /// [`Graph::resize`]; `allow_texture: false` keeps the storage kernel where the lavapipe
+    /// texture kernel would apply.
+    pub fn resize_ext(
+        &mut self,
+        name: &str,
+        x: TensorId,
+        (ho, wo): (usize, usize),
+        interp: Interp,
+        allow_texture: bool,
+    ) -> Result<TensorId> {
         let op_name = match interp {
             Interp::Bilinear { .. } => "resize_bilinear",
             Interp::Bicubic => "resize_bicubic",
@@ -337,6 +406,7 @@ impl Graph {
             c,
             ho,
             wo,
+            allow_texture,
         };
         self.add_node(name, Arc::new(op), &[x], &[ho, wo, c])
     }
@@ -378,18 +448,34 @@ impl Graph {
 pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
     use super::cases::{rand_input, Mode, OpCase, Tol};
     let mut v = Vec::new();
-    let mut push = |inp: [usize; 3], out: (usize, usize), interp: Interp| {
+    let mut one = |inp: [usize; 3], out: (usize, usize), interp: Interp, texture: bool| {
         let tag = match interp {
             Interp::Bilinear { align_corners: true } => "bilinear_ac",
             Interp::Bilinear { align_corners: false } => "bilinear",
             Interp::Bicubic => "bicubic",
         };
-        let name = format!("resize/{tag}/{}x{}x{}->{}x{}", inp[0], inp[1], inp[2], out.0, out.1);
+        let name = format!(
+            "resize/{tag}{}/{}x{}x{}->{}x{}",
+            if texture { "" } else { "/storage" },
+            inp[0],
+            inp[1],
+            inp[2],
+            out.0,
+            out.1
+        );
         v.push(OpCase::new("resize", name, Tol::F32, move |g, rng| {
             let mut ins = Vec::new();
             let x = rand_input(g, rng, &mut ins, "x", &inp, -2.0, 2.0)?;
-            Ok((ins, g.resize("rs", x, out, interp)?))
+            Ok((ins, g.resize_ext("rs", x, out, interp, texture)?))
         }));
+    };
+    // Shapes the lavapipe texture kernel takes (bilinear, C % 4, W·C % 64) run on the storage
+    // kernel as well.
+    let mut push = |inp: [usize; 3], out: (usize, usize), interp: Interp| {
+        one(inp, out, interp, true);
+        if matches!(interp, Interp::Bilinear { .. }) && inp[2] % 4 == 0 && (inp[1] * inp[2]) % 64 == 0 {
+            one(inp, out, interp, false);
+        }
     };
     let bl = |a| Interp::Bilinear { align_corners: a };
     match mode {
@@ -405,9 +491,15 @@ pub fn cases(mode: super::cases::Mode) -> Vec<super::cases::OpCase> {
             }
             push([18, 32, 3], (36, 64), Interp::Bicubic);
             push([5, 8, 4], (10, 16), bl(true));
+            // The texture kernel: up and down, both align modes, ragged pixel blocks (Wo % 8).
+            push([6, 16, 8], (13, 35), bl(false));
+            push([9, 4, 64], (4, 3), bl(true));
+            push([5, 8, 32], (10, 16), bl(false));
         }
         Mode::Perf => {
             push([72, 128, 256], (144, 256), bl(true));
+            // The DPT head's head.1: ×2 to full resolution, 128 channels.
+            push([144, 256, 128], (288, 512), bl(true));
             push([288, 512, 3], (576, 1024), Interp::Bicubic);
         }
     }
@@ -568,6 +660,7 @@ mod tests {
                     c: 1,
                     ho: n_out,
                     wo: 1,
+                    allow_texture: true,
                 };
                 for a in 0..n_out {
                     for b in a + 1..=n_out.min(a + 5) {
