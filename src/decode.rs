@@ -24,8 +24,8 @@ use image::{DynamicImage, ImageDecoder, RgbImage};
 
 use crate::error::{Error, Result};
 
-/// Refuse images above this many pixels (64 Mpx, 192 MiB of RGB8) rather than allocate them.
-pub const MAX_PIXELS: usize = 1 << 26;
+use crate::limits::check_size;
+pub use crate::limits::MAX_PIXELS;
 
 /// Decode a PNG or JPEG by content (not by extension), apply the orientation, convert to RGB8.
 /// `name` is only used in error messages.
@@ -48,24 +48,6 @@ fn unsupported_format(bytes: &[u8], name: &str) -> Error {
         Ok(f) => Error::input(name, format!("{f:?} images are not supported (PNG or JPEG expected)")),
         Err(_) => Error::input(name, "not a PNG or JPEG image (unrecognised file contents)"),
     }
-}
-
-/// Refuses an empty image or one above [`MAX_PIXELS`], from its header's dimensions.
-pub(crate) fn check_size(name: &str, w: usize, h: usize) -> Result<()> {
-    if w == 0 || h == 0 {
-        return Err(Error::input(name, format!("image is empty ({w}×{h} px)")));
-    }
-    if w.saturating_mul(h) > MAX_PIXELS {
-        return Err(Error::input(
-            name,
-            format!(
-                "image is {w}×{h} px ({:.0} Mpx), above the {} Mpx decode limit",
-                (w as f64) * (h as f64) / 1e6,
-                MAX_PIXELS >> 20
-            ),
-        ));
-    }
-    Ok(())
 }
 
 /// The `(W, H)` an image file's header declares (before the EXIF orientation), checked against

@@ -82,7 +82,7 @@ fn decode_png(bytes: &[u8], name: &str) -> Result<HostTensor> {
     let (w, h) = r
         .into_dimensions()
         .map_err(|e| err(name, format!("cannot read the PNG header: {e}")))?;
-    crate::decode::check_size(name, w as usize, h as usize)?;
+    crate::limits::check_size(name, w as usize, h as usize)?;
     let mut r = ImageReader::with_format(Cursor::new(bytes), image::ImageFormat::Png);
     r.limits(crate::limits::image_limits());
     let img = r.decode().map_err(|e| err(name, format!("cannot decode PNG: {e}")))?;

@@ -10,6 +10,27 @@ use image::{DynamicImage, ImageReader};
 
 use crate::error::{Error, Result};
 
+/// Refuse images above this many pixels (64 Mpx, 192 MiB of RGB8) rather than allocate them.
+pub const MAX_PIXELS: usize = 1 << 26;
+
+/// Refuses an empty image or one above [`MAX_PIXELS`], from its header's dimensions.
+pub fn check_size(name: &str, w: usize, h: usize) -> Result<()> {
+    if w == 0 || h == 0 {
+        return Err(Error::input(name, format!("image is empty ({w}×{h} px)")));
+    }
+    if w.saturating_mul(h) > MAX_PIXELS {
+        return Err(Error::input(
+            name,
+            format!(
+                "image is {w}×{h} px ({:.0} Mpx), above the {} Mpx decode limit",
+                (w as f64) * (h as f64) / 1e6,
+                MAX_PIXELS >> 20
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// JSON inputs (focals, configs, dataset side files) larger than this are refused: the biggest
 /// legitimate one, a per-frame focal table of a long video, is a few hundred KiB.
 pub const MAX_JSON_BYTES: u64 = 16 << 20;
@@ -95,7 +116,7 @@ pub fn image_limits() -> image::Limits {
 }
 
 /// Decodes an image file with the `image` crate under [`image_limits`] (the dimensions are
-/// checked against [`crate::decode::MAX_PIXELS`] from the header first); errors name the file.
+/// checked against [`MAX_PIXELS`] from the header first); errors name the file.
 /// For the dataset and depth readers, which take the crate's pixel layouts as they are.
 pub fn open_image(path: &Path) -> Result<DynamicImage> {
     let bytes = read_capped(path, MAX_IMAGE_FILE_BYTES, "image")?;
@@ -115,7 +136,7 @@ pub fn decode_limited(bytes: &[u8], name: &str) -> Result<DynamicImage> {
     let (w, h) = r
         .into_dimensions()
         .map_err(|e| Error::input(name, format!("cannot read the image header: {e}")))?;
-    crate::decode::check_size(name, w as usize, h as usize)?;
+    check_size(name, w as usize, h as usize)?;
     let mut r = ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| Error::input(name, format!("cannot read the image: {e}")))?;

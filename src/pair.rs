@@ -313,7 +313,7 @@ pub fn preflight(
         crate::validate::image_size(s)?;
     }
     crate::validate::refine_params(&opts.refine_params)?;
-    crate::validate::prior_options(&opts.prior)?;
+    crate::validate::prior_options(opts.prior.depth_scale, &opts.prior.ransac)?;
     for img in imgs {
         crate::decode::probe_image(img)?;
     }

@@ -89,7 +89,7 @@ pub fn prepare_view(
     size: usize,
     opts: &PriorOptions,
 ) -> Result<ViewPrior> {
-    crate::validate::prior_options(opts)?;
+    crate::validate::prior_options(opts.depth_scale, &opts.ransac)?;
     if let Some(f) = files.focal {
         crate::validate::focal("--focal", f)?;
     }
@@ -150,7 +150,7 @@ pub fn run_prior_job(
     out: &Path,
 ) -> Result<String> {
     crate::validate::image_size(size)?;
-    crate::validate::prior_options(opts)?;
+    crate::validate::prior_options(opts.depth_scale, &opts.ransac)?;
     crate::validate::out_dir(out)?;
     crate::decode::probe_image(image)?;
     let img = crate::preprocess::load_image(image, size)?;

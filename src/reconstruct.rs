@@ -452,7 +452,7 @@ pub fn check_options(opts: &ReconstructOptions) -> Result<()> {
     }
     PairGraph::parse(&opts.graph)?;
     if let Some(p) = &opts.priors {
-        crate::validate::prior_options(&p.opts)?;
+        crate::validate::prior_options(p.opts.depth_scale, &p.opts.ransac)?;
         if let Some(f) = p.default_focal {
             crate::validate::focal("--default-focal", f)?;
         }

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::prior_job::PriorOptions;
+use huprior3r_geometry::prior::RansacParams;
 use huprior3r_geometry::refine_geom::RefineParams;
 
 fn flag(name: &str, msg: impl Into<String>) -> Error {
@@ -23,21 +23,21 @@ pub fn positive(name: &str, v: f64) -> Result<()> {
     }
 }
 
-/// The depth scale and the RANSAC parameters.
-pub fn prior_options(o: &PriorOptions) -> Result<()> {
-    if let Some(s) = o.depth_scale {
+/// The depth scale and the RANSAC parameters of the prior options.
+pub fn prior_options(depth_scale: Option<f64>, ransac: &RansacParams) -> Result<()> {
+    if let Some(s) = depth_scale {
         positive("--depth-scale", s)?;
     }
-    if o.ransac.iters == 0 {
+    if ransac.iters == 0 {
         return Err(flag("--ransac-iters", "must be at least 1"));
     }
     // a threshold over 1 km of depth accepts every sample: surely a unit mistake
-    if !(o.ransac.tau.is_finite() && o.ransac.tau > 0.0 && o.ransac.tau <= 1000.0) {
+    if !(ransac.tau.is_finite() && ransac.tau > 0.0 && ransac.tau <= 1000.0) {
         return Err(flag(
             "--ransac-tau",
             format!(
                 "must be a finite threshold in (0, 1000] depth units (metres), got {}",
-                o.ransac.tau
+                ransac.tau
             ),
         ));
     }
