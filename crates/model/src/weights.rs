@@ -107,6 +107,24 @@ impl SafetensorsFile {
             .collect()
     }
 
+    /// Drops the mapped pages of a tensor already copied out. Without this the checkpoint's pages
+    /// stay resident beside the uploaded weights until the file is closed: a ViT-L checkpoint
+    /// added its whole size to the peak RSS of `pair`. The advice can only fail on a range
+    /// outside the map (it is inside) and merely leaves the pages cached if it does.
+    fn release_pages(&self, offset: usize, len: usize) {
+        #[cfg(unix)]
+        // SAFETY: the map is a read-only shared map of a file, so dropped pages fault back in
+        // with the same bytes if anything reads them again (a rounded-down page start may cover
+        // the end of a neighbouring tensor); nothing is written and no byte changes.
+        unsafe {
+            let _ = self
+                .mmap
+                .unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, offset, len);
+        }
+        #[cfg(not(unix))]
+        let _ = (offset, len);
+    }
+
     /// Total bytes of tensor data in the file.
     pub fn data_bytes(&self) -> usize {
         self.mmap.len() - self.data_start
@@ -152,6 +170,7 @@ impl WeightSource for SafetensorsFile {
                 ))
             }
         };
+        self.release_pages(self.data_start + a, b - a);
         if let Some(i) = data.iter().position(|x| !x.is_finite()) {
             return Err(Error::input(
                 name,
