@@ -151,6 +151,17 @@ pub enum Bind {
     },
 }
 
+/// What [`Op::tuning_proxy`] returns: the smaller op, its input shapes (in input order) and its
+/// output shape.
+pub struct TuningProxy {
+    /// The op to time.
+    pub op: std::sync::Arc<dyn Op>,
+    /// Its input shapes.
+    pub inputs: Vec<Vec<usize>>,
+    /// Its output shape.
+    pub output: Vec<usize>,
+}
+
 /// One compute dispatch.
 #[derive(Clone, Debug)]
 pub struct Launch {
@@ -261,6 +272,12 @@ pub trait Op: Debug + Send + Sync {
     /// A copy of this op that always launches variant `name` (one of its
     /// [`Tunable::candidates`](crate::choices::Tunable::candidates)).
     fn with_variant(&self, _name: &str) -> Option<std::sync::Arc<dyn Op>> {
+        None
+    }
+    /// A smaller instance the tuner times the variants on instead of this op: fewer output rows,
+    /// the same work per row (so the same ranking, in a fraction of the time). `None`: time the
+    /// op itself.
+    fn tuning_proxy(&self, _inputs: &[TensorMeta], _output: &TensorMeta) -> Option<TuningProxy> {
         None
     }
     /// The CPU reference: plain Rust, f64 accumulation where it matters. Inputs are the values the

@@ -62,13 +62,26 @@ pub fn ensure(device: &Device, g: &Graph) -> Result<()> {
 /// Runs in a timed run of one candidate.
 const TIMED_RUNS: usize = 2;
 
-/// Times each candidate of `t` on a one-node graph with `node`'s shapes (random inputs, random
-/// constants of the same storage type) and returns the fastest.
+/// Times each candidate of `t` on a one-node graph with `node`'s shapes — or those of the op's
+/// [`tuning_proxy`](crate::kernel::Op::tuning_proxy), fewer rows of the same work — (random
+/// inputs, random constants of the same storage type, generated once for all candidates) and
+/// returns the fastest.
 fn measure(device: &Device, g: &Graph, node: &crate::graph::Node, t: &Tunable) -> Result<Choice> {
     let mut rng = Rng::new(0x7475_6e65);
+    let in_meta: Vec<_> = node.inputs.iter().map(|&i| g.meta(i).clone()).collect();
+    let proxy = node.op.tuning_proxy(&in_meta, g.meta(node.output));
+    let (base, in_shapes, out_shape) = match proxy {
+        Some(p) => (p.op, p.inputs, p.output),
+        None => (
+            node.op.clone(),
+            in_meta.iter().map(|m| m.shape.clone()).collect(),
+            g.meta(node.output).shape.clone(),
+        ),
+    };
+    let data: Vec<HostTensor> = in_shapes.iter().map(|s| rng.tensor(s, -1.0, 1.0)).collect();
     let mut times = Vec::new();
     for &cand in &t.candidates {
-        let op = node.op.with_variant(cand).ok_or_else(|| {
+        let op = base.with_variant(cand).ok_or_else(|| {
             Error::Graph(format!(
                 "node `{}`: its op offers variant `{cand}` but cannot launch it",
                 node.name
@@ -78,20 +91,17 @@ fn measure(device: &Device, g: &Graph, node: &crate::graph::Node, t: &Tunable) -
         let mut feeds: Vec<(String, HostTensor)> = Vec::new();
         let mut ins = Vec::new();
         for (i, &tid) in node.inputs.iter().enumerate() {
-            let meta = g.meta(tid).clone();
-            let data = rng.tensor(&meta.shape, -1.0, 1.0);
             let id = match &g.tensors[tid.0].source {
-                Source::Constant(_) => mini.constant(Constant::new(&format!("c{i}"), &data, meta.dtype))?,
+                Source::Constant(_) => mini.constant(Constant::new(&format!("c{i}"), &data[i], in_meta[i].dtype))?,
                 _ => {
                     let name = format!("in{i}");
-                    let id = mini.input(&name, &meta.shape)?;
-                    feeds.push((name, data));
+                    let id = mini.input(&name, &in_shapes[i])?;
+                    feeds.push((name, data[i].clone()));
                     id
                 }
             };
             ins.push(id);
         }
-        let out_shape = g.meta(node.output).shape.clone();
         let y = mini.add_node(&node.name, op, &ins, &out_shape)?;
         mini.output("y", y)?;
         let exe = Executable::compile(device, &mini, &ExecOptions::default())?;

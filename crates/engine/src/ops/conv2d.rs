@@ -23,7 +23,7 @@ use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
 use crate::kernel::{
     grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
-    TensorMeta, WgslConst,
+    TensorMeta, TuningProxy, WgslConst,
 };
 use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
@@ -327,6 +327,10 @@ pub struct Conv2d {
     pub variant: Option<&'static str>,
 }
 
+/// Output pixels the tuner times a large conv's variants on (whole output rows, at least this
+/// many; a multiple of every variant's pixel block).
+const TUNING_PIXELS: usize = 4096;
+
 /// The GPU tile (TM = TN, both convs).
 const GPU_TILE: usize = CONV2D.constant("TM") as usize;
 
@@ -553,6 +557,33 @@ impl Op for Conv2d {
             variant: Some(v.0),
             ..self.clone()
         }))
+    }
+    fn tuning_proxy(&self, inputs: &[TensorMeta], output: &TensorMeta) -> Option<TuningProxy> {
+        // A band of whole output rows holding at least TUNING_PIXELS pixels, from the input rows
+        // it reads: the same work per pixel, the width and channels (which set how the tiles fit)
+        // unchanged.
+        let (ho, wo) = (self.ho(), self.wo());
+        let rows = TUNING_PIXELS.div_ceil(wo);
+        if 2 * rows >= ho || inputs[0].shape.len() != 3 {
+            return None;
+        }
+        let h = (rows - 1) * self.stride + self.k - 2 * self.pad;
+        if h == 0 || h > self.h {
+            return None;
+        }
+        let op = Conv2d { h, ..self.clone() };
+        let mut shapes: Vec<Vec<usize>> = inputs.iter().map(|m| m.shape.clone()).collect();
+        shapes[0] = vec![h, self.w, self.cin];
+        let out = if output.shape.len() == 3 {
+            vec![op.ho(), wo, self.cout]
+        } else {
+            vec![op.ho() * wo, self.cout]
+        };
+        Some(TuningProxy {
+            op: Arc::new(op),
+            inputs: shapes,
+            output: out,
+        })
     }
     fn reference(&self, inputs: &[&HostTensor], output: &TensorMeta) -> HostTensor {
         let bias = self.bias.then(|| &inputs[2].data[..]);

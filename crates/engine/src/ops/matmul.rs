@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 use crate::graph::{Graph, TensorId};
 use crate::kernel::{
     grid_1d, u32_of, Bind, Binding, EntryPoint, InputRows, Kernel, KernelFamily, KernelParams, Launch, LaunchCtx, Op,
-    TensorMeta, WgslConst,
+    TensorMeta, TuningProxy, WgslConst,
 };
 use crate::kernel_params;
 use huprior3r_core::{DType, HostTensor};
@@ -103,6 +103,10 @@ const LAVAPIPE_BINDINGS: [Binding; 9] = [
     Binding::read(7),
     Binding::read(8),
 ];
+
+/// Rows the tuner times a tall matmul's variants on (a multiple of 16, 24, 32 and 48, the
+/// variants' row blocks).
+const TUNING_ROWS: usize = 192;
 
 /// Widest output the lavapipe narrow kernel serves (`NV = N/4 ≤ 4`): below this the broadcast
 /// kernel's column lanes sit mostly idle.
@@ -364,6 +368,26 @@ impl Op for MatMul {
             variant: Some(v.0),
             ..self.clone()
         }))
+    }
+    fn tuning_proxy(&self, inputs: &[TensorMeta], _output: &TensorMeta) -> Option<TuningProxy> {
+        // TUNING_ROWS rows (a multiple of every variant's row block) in place of M: each row is
+        // the same work, and the shape's K and N (which set how the tiles fit) stay.
+        if self.m <= 2 * TUNING_ROWS {
+            return None;
+        }
+        let mut shapes: Vec<Vec<usize>> = inputs.iter().map(|m| m.shape.clone()).collect();
+        shapes[0] = vec![TUNING_ROWS, self.k];
+        if let (_, Some(r)) = self.input_index() {
+            shapes[r] = vec![TUNING_ROWS, self.n];
+        }
+        Some(TuningProxy {
+            op: Arc::new(MatMul {
+                m: TUNING_ROWS,
+                ..self.clone()
+            }),
+            inputs: shapes,
+            output: vec![TUNING_ROWS, self.n],
+        })
     }
     fn launches(&self, ctx: &LaunchCtx) -> Vec<Launch> {
         let tuning = self.tuning(ctx);
