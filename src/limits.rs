@@ -58,7 +58,7 @@ pub fn read_capped(path: &Path, cap: u64, what: &str) -> Result<Vec<u8>> {
     if meta.is_dir() {
         return Err(Error::input(
             path.display().to_string(),
-            format!("is a folder, expected a {what} file"),
+            format!("is a folder, not a file ({what})"),
         ));
     }
     let too_big = |n: u64| {

@@ -176,7 +176,7 @@ pub fn input_file(path: &Path, what: &str) -> Result<()> {
     } else if path.is_dir() {
         Err(Error::input(
             path.display().to_string(),
-            format!("is a folder, expected a {what} file"),
+            format!("is a folder, not a file ({what})"),
         ))
     } else {
         Err(Error::input(path.display().to_string(), format!("no such {what} file")))

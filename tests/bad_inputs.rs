@@ -26,8 +26,12 @@ enum Out {
     Absent,
     /// It holds a finished earlier run (a copy per case) that must be unchanged, byte for byte.
     Previous,
-    /// The run succeeds (cache damage): the pairs named are recomputed, none read damaged.
+    /// The run succeeds (cache damage): the pairs named are recomputed, none read damaged, and
+    /// the results are the undamaged run's.
     Recomputed { damaged: u64, stale: u64 },
+    /// The run succeeds on other inputs over an earlier run's cache: `stale` pairs are
+    /// recomputed, none taken from the old inputs.
+    Rekeyed { stale: u64, pairs: u64 },
 }
 
 struct Case {
@@ -967,6 +971,24 @@ fn cases(fx: &Fx) -> Vec<Case> {
             6,
             &["6 cached pair(s) were made from other inputs"],
         ),
+        Case {
+            out: Out::Rekeyed { stale: 2, pairs: 2 },
+            exit: 0,
+            ..c(
+                "cache: re-run with --stride 2 (pair (0, 1) is now frames 0 and 2)",
+                rec(&["--stride", "2"]),
+                &["2 cached pair(s) were made from other inputs"],
+            )
+        },
+        Case {
+            out: Out::Rekeyed { stale: 6, pairs: 6 },
+            exit: 0,
+            ..c(
+                "cache: re-run with --dtype f16",
+                rec(&["--dtype", "f16"]),
+                &["6 cached pair(s) were made from other inputs"],
+            )
+        },
         // Eval files.
         c(
             "eval pose: duplicate timestamp",
@@ -1075,7 +1097,7 @@ fn run_case(fx: &Fx, k: usize, case: &Case) -> Option<String> {
     match case.out {
         Out::Absent => {}
         Out::Previous => copy_dir(&fx.previous, &out),
-        Out::Recomputed { .. } => copy_dir(&fx.previous, &out),
+        Out::Recomputed { .. } | Out::Rekeyed { .. } => copy_dir(&fx.previous, &out),
     }
     if let Some(prep) = case.prepare {
         prep(&out);
@@ -1143,6 +1165,22 @@ fn run_case(fx: &Fx, k: usize, case: &Case) -> Option<String> {
                     "the output folder changed: before {:?}, after {:?}",
                     before.map(|m| m.keys().cloned().collect::<Vec<_>>()),
                     snapshot(&out).map(|m| m.keys().cloned().collect::<Vec<_>>())
+                ));
+            }
+        }
+        Out::Rekeyed { stale, pairs } => {
+            let s: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+            if s["cache"]["key_mismatch_recomputed"] != stale || s["pairs"] != pairs {
+                return Some(format!(
+                    "summary cache {} pairs {}, expected stale {stale} of {pairs}",
+                    s["cache"], s["pairs"]
+                ));
+            }
+            if s["pairs_computed"] != pairs || s["pairs_cached"] != 0 {
+                return Some(format!(
+                    "{} pairs computed and {} cached: a pair of the old inputs was used",
+                    s["pairs_computed"], s["pairs_cached"]
                 ));
             }
         }
