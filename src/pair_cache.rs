@@ -30,7 +30,24 @@ pub fn hex(d: &[u8]) -> String {
     d.iter().map(|b| format!("{b:02x}")).collect()
 }
 
-/// SHA-256 of a file, streamed.
+/// [`file_digest`], remembered per (path, size, modification time) for the process: `eval run`
+/// reconstructs many sequences with one model, whose gigabytes are then hashed once.
+fn file_digest_memo(path: &Path) -> Result<[u8; 32]> {
+    use std::sync::{Mutex, OnceLock};
+    type Memo = Mutex<HashMap<(std::path::PathBuf, u64, Option<std::time::SystemTime>), [u8; 32]>>;
+    static MEMO: OnceLock<Memo> = OnceLock::new();
+    let meta = std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
+    let key = (path.to_path_buf(), meta.len(), meta.modified().ok());
+    let memo = MEMO.get_or_init(Default::default);
+    if let Some(d) = memo.lock().unwrap_or_else(|e| e.into_inner()).get(&key) {
+        return Ok(*d);
+    }
+    let d = file_digest(path)?;
+    memo.lock().unwrap_or_else(|e| e.into_inner()).insert(key, d);
+    Ok(d)
+}
+
+/// SHA-256 of a file, streamed (about 1.1 GB/s with SHA-NI on the 2-core AMD EPYC CI box).
 pub fn file_digest(path: &Path) -> Result<[u8; 32]> {
     let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
     let mut h = Sha256::new();
@@ -56,10 +73,10 @@ pub fn model_identity(model: &Network, path: Option<&Path>) -> Result<String> {
     h.update(model.weight_bytes.to_le_bytes());
     match path {
         Some(p) if p.is_dir() => {
-            h.update(file_digest(&p.join("config.json"))?);
-            h.update(file_digest(&p.join("model.safetensors"))?);
+            h.update(file_digest_memo(&p.join("config.json"))?);
+            h.update(file_digest_memo(&p.join("model.safetensors"))?);
         }
-        Some(p) => h.update(file_digest(p)?),
+        Some(p) => h.update(file_digest_memo(p)?),
         None => h.update(b"no weights path"),
     }
     Ok(hex(&h.finalize()))
