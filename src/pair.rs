@@ -245,6 +245,8 @@ pub fn write_pair(
         "view2_conf.png".into(),
         Box::new(|p: &Path| conf_preview_png(p, &out.conf2)),
     ));
+    // one run at a time in the folder (docs/pipeline.md §7.1); the lock goes when this returns
+    let _lock = crate::out_dir::OutputLock::acquire(out_dir)?;
     write_all_atomically(out_dir, files)
 }
 
@@ -328,7 +330,8 @@ pub fn preflight(
             }
         }
     }
-    crate::validate::out_dir(out)
+    crate::validate::out_dir(out)?;
+    crate::out_dir::check_not_locked(out)
 }
 
 /// Runs one pair on views already decoded (and their priors built): the plain forward, or with

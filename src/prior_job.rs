@@ -152,6 +152,7 @@ pub fn run_prior_job(
     crate::validate::image_size(size)?;
     crate::validate::prior_options(opts.depth_scale, &opts.ransac)?;
     crate::validate::out_dir(out)?;
+    crate::out_dir::check_not_locked(out)?;
     crate::decode::probe_image(image)?;
     let img = crate::preprocess::load_image(image, size)?;
     let vp = prepare_view(files, img.original, size, opts)?;
@@ -179,6 +180,7 @@ pub fn run_prior_job(
             Box::new(move |p: &Path| std::fs::write(p, json.as_bytes()).map_err(|e| Error::io(p, e))),
         ),
     ];
+    let _lock = crate::out_dir::OutputLock::acquire(out)?;
     write_all_atomically(out, files)?;
     Ok(format!("{}\nwrote {}", vp.report.line(), out.display()))
 }

@@ -915,6 +915,28 @@ fn cases(fx: &Fx) -> Vec<Case> {
                 &["in use by another run", "pid"],
             )
         },
+        Case {
+            prepare: Some(|out: &Path| {
+                std::fs::create_dir_all(out).unwrap();
+                std::fs::write(out.join(".lock"), format!("{} 0\n", std::process::id())).unwrap();
+            }),
+            ..c(
+                "pair into a locked folder",
+                pair(&img, &img1, &[]),
+                &["in use by another run", "pid"],
+            )
+        },
+        Case {
+            prepare: Some(|out: &Path| {
+                std::fs::create_dir_all(out).unwrap();
+                std::fs::write(out.join(".lock"), format!("{} 0\n", std::process::id())).unwrap();
+            }),
+            ..c(
+                "prior into a locked folder",
+                prior_cmd(&img, &mono0, &[]),
+                &["in use by another run", "pid"],
+            )
+        },
         // Cache damage: recomputed, said so, counted.
         damage(
             "cache: a payload byte flipped",
