@@ -56,28 +56,15 @@ fn resize(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
             out[ob + ch] = acc;
         }
     } else {
-        var y0 = sy.i;
-        var ty = sy.t;
-        if (y0 < 0) {
-            y0 = 0;
-            ty = 0.0;
-        }
-        var x0 = sx.i;
-        var tx = sx.t;
-        if (x0 < 0) {
-            x0 = 0;
-            tx = 0.0;
-        }
-        let y1 = min(y0 + 1, hmax);
-        let x1 = min(x0 + 1, wmax);
-        let r0 = p.off_in + u32(y0 - row0) * p.w * c;
-        let r1 = p.off_in + u32(y1 - row0) * p.w * c;
-        let c0 = u32(x0) * c;
-        let c1 = u32(x1) * c;
+        let t = bilinear_taps(p.out_row0 + yl, ox);
+        let r0 = p.off_in + t.y0 * p.w * c;
+        let r1 = p.off_in + t.y1 * p.w * c;
+        let c0 = t.x0 * c;
+        let c1 = t.x1 * c;
         for (var ch = cl; ch < c; ch += CH_LANES) {
-            let top = mix(x[r0 + c0 + ch], x[r0 + c1 + ch], tx);
-            let bot = mix(x[r1 + c0 + ch], x[r1 + c1 + ch], tx);
-            out[ob + ch] = mix(top, bot, ty);
+            let top = mix(x[r0 + c0 + ch], x[r0 + c1 + ch], t.tx);
+            let bot = mix(x[r1 + c0 + ch], x[r1 + c1 + ch], t.tx);
+            out[ob + ch] = mix(top, bot, t.ty);
         }
     }
 }

@@ -84,3 +84,35 @@ fn cubic_weights(t: f32) -> vec4<f32> {
         A * u * t * t,
     );
 }
+
+// The bilinear taps of output pixel (oy, ox): rows y0, y1 relative to the launch's first input
+// row, columns x0, x1, and the fractions (a source coordinate below 0 clamps to tap 0, weight 0).
+struct Taps {
+    y0: u32,
+    y1: u32,
+    x0: u32,
+    x1: u32,
+    ty: f32,
+    tx: f32,
+}
+
+fn bilinear_taps(oy: u32, ox: u32) -> Taps {
+    let sy = source(oy, p.h, p.ho);
+    let sx = source(ox, p.w, p.wo);
+    var y0 = sy.i;
+    var ty = sy.t;
+    if (y0 < 0) {
+        y0 = 0;
+        ty = 0.0;
+    }
+    var x0 = sx.i;
+    var tx = sx.t;
+    if (x0 < 0) {
+        x0 = 0;
+        tx = 0.0;
+    }
+    let row0 = i32(p.in_row0);
+    let y1 = min(y0 + 1, i32(p.h) - 1);
+    let x1 = min(x0 + 1, i32(p.w) - 1);
+    return Taps(u32(y0 - row0), u32(y1 - row0), u32(x0), u32(x1), ty, tx);
+}

@@ -27,33 +27,13 @@ fn resize_bilinear_texture(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_w
         return;
     }
     let c4n = p.c / 4u;
-    let sy = source(p.out_row0 + yl, p.h, p.ho);
-    let sx = source(ox, p.w, p.wo);
-    let hmax = i32(p.h) - 1;
-    let wmax = i32(p.w) - 1;
-    let row0 = i32(p.in_row0);
-    var y0 = sy.i;
-    var ty = sy.t;
-    if (y0 < 0) {
-        y0 = 0;
-        ty = 0.0;
-    }
-    var x0 = sx.i;
-    var tx = sx.t;
-    if (x0 < 0) {
-        x0 = 0;
-        tx = 0.0;
-    }
-    let y1 = min(y0 + 1, hmax);
-    let x1 = min(x0 + 1, wmax);
-    let r0 = u32(y0 - row0);
-    let r1 = u32(y1 - row0);
-    let c0 = u32(x0) * c4n;
-    let c1 = u32(x1) * c4n;
+    let t = bilinear_taps(p.out_row0 + yl, ox);
+    let c0 = t.x0 * c4n;
+    let c1 = t.x1 * c4n;
     let ob = p.off_out / 4u + (yl * p.wo + ox) * c4n;
     for (var k = 0u; k < c4n; k++) {
-        let top = mix(textureLoad(x_tex, vec2<u32>(c0 + k, r0), 0), textureLoad(x_tex, vec2<u32>(c1 + k, r0), 0), vec4<f32>(tx));
-        let bot = mix(textureLoad(x_tex, vec2<u32>(c0 + k, r1), 0), textureLoad(x_tex, vec2<u32>(c1 + k, r1), 0), vec4<f32>(tx));
-        out4[ob + k] = mix(top, bot, vec4<f32>(ty));
+        let top = mix(textureLoad(x_tex, vec2<u32>(c0 + k, t.y0), 0), textureLoad(x_tex, vec2<u32>(c1 + k, t.y0), 0), vec4<f32>(t.tx));
+        let bot = mix(textureLoad(x_tex, vec2<u32>(c0 + k, t.y1), 0), textureLoad(x_tex, vec2<u32>(c1 + k, t.y1), 0), vec4<f32>(t.tx));
+        out4[ob + k] = mix(top, bot, vec4<f32>(t.ty));
     }
 }
