@@ -277,7 +277,11 @@ fn collect_launches(device: &Device, g: &Graph, plan: &Plan) -> Result<(Vec<Pend
                             offset,
                             width,
                             height,
-                        } => texture_bind(g, node, input, windows[input], offset, width, height, &mut scratch_slot)?,
+                        } => {
+                            let bind =
+                                texture_bind(g, node, input, windows[input], offset, width, height, &mut scratch_slot)?;
+                            share_scratch(&binds, bind, &mut scratch_slot)
+                        }
                     });
                 }
                 if !entries.contains(&l.kernel.entry) {
@@ -354,6 +358,45 @@ fn texture_bind(
         width,
         height,
     })
+}
+
+/// A scratch view identical to an earlier one of the same launch (the fused qkv bound as q, k
+/// and v) takes that view's slot, so the launch copies it once: its copy is the earlier one's
+/// (`bind` records one copy per scratch texture of a launch), and the slot just taken is given back.
+fn share_scratch(earlier: &[PendingBind], bind: PendingBind, scratch_slot: &mut usize) -> PendingBind {
+    let PendingBind::Scratch {
+        window,
+        offset,
+        width,
+        height,
+        ..
+    } = bind
+    else {
+        return bind;
+    };
+    let same = earlier.iter().find_map(|e| match *e {
+        PendingBind::Scratch {
+            slot,
+            window: w,
+            offset: o,
+            width: wd,
+            height: h,
+        } if (w, o, wd, h) == (window, offset, width, height) => Some(slot),
+        _ => None,
+    });
+    match same {
+        Some(slot) => {
+            *scratch_slot -= 1;
+            PendingBind::Scratch {
+                slot,
+                window,
+                offset,
+                width,
+                height,
+            }
+        }
+        None => bind,
+    }
 }
 
 /// The scratch textures activations are copied into before the launches that read them as
@@ -510,13 +553,16 @@ fn bind(
                             width,
                             height,
                         } => {
-                            copies.push(TextureCopy {
-                                buffer: window.buffer,
-                                offset: payload_offset(plan, guard, window.buffer) + window.offset + offset,
-                                texture: *slot,
-                                width: *width,
-                                height: *height,
-                            });
+                            // A view shared by two bindings (share_scratch) is copied once.
+                            if !copies.iter().any(|c: &TextureCopy| c.texture == *slot) {
+                                copies.push(TextureCopy {
+                                    buffer: window.buffer,
+                                    offset: payload_offset(plan, guard, window.buffer) + window.offset + offset,
+                                    texture: *slot,
+                                    width: *width,
+                                    height: *height,
+                                });
+                            }
                             wgpu::BindingResource::TextureView(&scratch[*slot])
                         }
                     };
