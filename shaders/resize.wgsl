@@ -30,13 +30,13 @@ fn resize(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: v
     }
     let cl = lid % CH_LANES;
     let c = p.c;
-    let sy = source(p.out_row0 + yl, p.h, p.ho);
-    let sx = source(ox, p.w, p.wo);
     let ob = p.off_out + (yl * p.wo + ox) * c;
-    let hmax = i32(p.h) - 1;
-    let wmax = i32(p.w) - 1;
-    let row0 = i32(p.in_row0);
     if (BICUBIC) {
+        let sy = source(p.out_row0 + yl, p.h, p.ho);
+        let sx = source(ox, p.w, p.wo);
+        let hmax = i32(p.h) - 1;
+        let wmax = i32(p.w) - 1;
+        let row0 = i32(p.in_row0);
         let wy = cubic_weights(sy.t);
         let wx = cubic_weights(sx.t);
         var rb: array<u32, 4>;
