@@ -357,12 +357,8 @@ fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: b
         };
         println!("{key:<44} {:<8} {}{now}", c.variant, times.join(", "));
     }
-    match cli.tuning_cache.clone().or_else(default_tuning_cache) {
-        Some(dir) => println!(
-            "{} measured now; cache: {}",
-            measured.len(),
-            huprior3r_engine::tune::Choices::path(&dir, &choices.device).display()
-        ),
+    match dev.tuning_cache_file() {
+        Some(file) => println!("{} measured now; cache: {}", measured.len(), file.display()),
         None => println!(
             "{} measured now; no cache directory (set --tuning-cache)",
             measured.len()
@@ -413,14 +409,13 @@ fn info(cli: &Cli) -> Result<()> {
     println!("\nselected:");
     print!("{}", dev.report());
     println!("cpu:          {}", huprior3r::bench::cpu_description());
-    match cli.tuning_cache.clone().or_else(default_tuning_cache) {
-        Some(dir) => {
-            let key = huprior3r_engine::tune::device_key(dev.info(), dev.tuning().name());
-            let path = huprior3r_engine::tune::Choices::path(&dir, &key);
-            let held = huprior3r_engine::tune::Choices::load(&dir, &key)?.map.len();
-            let held = format!("{held} measured kernel choices");
-            println!("tuning cache: {} ({held})", path.display());
-        }
+    // The device loaded its choices from the cache when it opened: report those.
+    match dev.tuning_cache_file() {
+        Some(file) => println!(
+            "tuning cache: {} ({} measured kernel choices)",
+            file.display(),
+            dev.choices().map.len()
+        ),
         None => println!("tuning cache: none (set --tuning-cache)"),
     }
     Ok(())

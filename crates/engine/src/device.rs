@@ -251,6 +251,11 @@ impl Device {
         *self.inner.choices.lock().unwrap() = Arc::new(c);
         Ok(())
     }
+    /// The file the kernel-variant choices are kept in, when there is a tuning cache.
+    pub fn tuning_cache_file(&self) -> Option<std::path::PathBuf> {
+        let dir = self.inner.tuning_cache.as_ref()?;
+        Some(crate::choices::Choices::path(dir, &self.choices().device))
+    }
     /// Whether graphs measure missing kernel-variant choices when they are compiled.
     pub fn autotune(&self) -> bool {
         self.inner.autotune
