@@ -58,21 +58,27 @@ pub struct ViewPrior {
     pub focal_defaulted: bool,
 }
 
-/// Loads a depth map and brings it to the image's `(W0, H0)`: bilinear with `resize_priors`, an
-/// error naming the file and both sizes otherwise. Returns the original `(H, W)` if resized.
-fn depth_at(
-    path: &Path,
+/// Brings the depth map `d` (called `name` in errors) to the image's `(W0, H0)`: bilinear with
+/// `resize_priors`, an error naming it and both sizes otherwise. Returns the original `(H, W)` if
+/// resized.
+fn depth_to_image(
+    d: HostTensor,
+    name: &str,
     (w0, h0): (usize, usize),
     opts: &PriorOptions,
 ) -> Result<(HostTensor, Option<(usize, usize)>)> {
-    let d = load_depth(path, opts.depth_scale)?;
-    let (h, w) = (d.shape[0], d.shape[1]);
+    let &[h, w] = d.shape.as_slice() else {
+        return Err(Error::input(
+            name,
+            format!("expected an H×W depth map, got shape {:?}", d.shape),
+        ));
+    };
     if (h, w) == (h0, w0) {
         return Ok((d, None));
     }
     if !opts.resize_priors {
         return Err(Error::Input {
-            name: path.display().to_string(),
+            name: name.to_string(),
             msg: format!(
                 "depth map is {w}×{h} but its image is {w0}×{h0} (W×H); pass --resize-priors to resize it bilinearly"
             ),
@@ -93,19 +99,52 @@ pub fn prepare_view(
     if let Some(f) = files.focal {
         crate::validate::focal("--focal", f)?;
     }
-    let (mono, mono_resized) = depth_at(&files.mono, original, opts)?;
+    let mono = load_depth(&files.mono, opts.depth_scale)?;
+    let smpl = files
+        .smpl
+        .as_ref()
+        .map(|p| load_depth(p, opts.depth_scale))
+        .transpose()?;
+    let mono_name = files.mono.display().to_string();
+    let smpl_name = files.smpl.as_ref().map(|p| p.display().to_string());
+    prepare_view_maps(
+        (mono, &mono_name),
+        smpl.zip(smpl_name.as_deref()),
+        files.focal,
+        original,
+        size,
+        opts,
+    )
+}
+
+/// [`prepare_view`] on depth maps already in memory (`[H, W]`, each with the name its errors
+/// use): the path of the Python package and of any embedder that has its depths as arrays.
+pub fn prepare_view_maps(
+    (mono, mono_name): (HostTensor, &str),
+    smpl: Option<(HostTensor, &str)>,
+    focal: Option<f64>,
+    original: (usize, usize),
+    size: usize,
+    opts: &PriorOptions,
+) -> Result<ViewPrior> {
+    crate::validate::prior_options(opts.depth_scale, &opts.ransac)?;
+    if let Some(f) = focal {
+        crate::validate::focal("--focal", f)?;
+    }
+    let (mono, mono_resized) = depth_to_image(mono, mono_name, original, opts)?;
     if !mono.data.iter().any(|&d| d.is_finite() && d > 0.0) {
         // the fit would silently fall back to no prior at all
         return Err(Error::Input {
-            name: files.mono.display().to_string(),
+            name: mono_name.to_string(),
             msg: "mono depth has no finite positive value (all NaN, infinite, zero or negative): no prior can be built from it".into(),
         });
     }
-    let smpl = match &files.smpl {
-        Some(p) => depth_at(p, original, opts)?.0,
+    let smpl = match smpl {
+        Some((d, name)) => depth_to_image(d, name, original, opts)?.0,
         None => HostTensor::zeros(&mono.shape),
     };
-    let focal = files.focal.unwrap_or(DEFAULT_FOCAL);
+    let focal_defaulted = focal.is_none();
+    let focal = focal.unwrap_or(DEFAULT_FOCAL);
     let hp = hybrid_prior(&mono, &smpl, focal, &opts.ransac)?;
     let pts_mono_net = resize_points_to_network(&hp.pts_mono, size)?;
     let pts_smpl_net = resize_points_to_network(&hp.pts_smpl, size)?;
@@ -121,7 +160,7 @@ pub fn prepare_view(
         pts_smpl: hp.pts_smpl,
         pts_mono_net,
         pts_smpl_net,
-        focal_defaulted: files.focal.is_none(),
+        focal_defaulted,
     })
 }
 
