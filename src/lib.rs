@@ -69,6 +69,7 @@ pub mod reconstruct;
 mod refine;
 #[doc(hidden)]
 pub mod selftest;
+pub mod synth;
 #[doc(hidden)]
 pub mod validate;
 

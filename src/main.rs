@@ -210,6 +210,21 @@ enum Cmd {
         #[arg(long)]
         roofline: bool,
     },
+    /// Generate synthetic human scenes (rooms, walking people, moving cameras) with ground truth
+    /// and mono / SMPL depth priors, one folder per scene (docs/training.md §1).
+    Synth {
+        #[arg(short = 'o', long = "out")]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        scenes: usize,
+        #[arg(long, default_value_t = 20)]
+        frames: usize,
+        /// Frame size as WxH.
+        #[arg(long, default_value = "128x96")]
+        size: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Measure the kernel variants for a network's shapes on this device now, print the table
     /// (every candidate's time, the choice) and store the choices in the tuning cache.
     Tune {
@@ -792,6 +807,23 @@ fn main() -> ExitCode {
             batch,
             force,
         } => tune(&cli, preset, size, dtype, *batch, *force),
+        Cmd::Synth {
+            out,
+            scenes,
+            frames,
+            size,
+            seed,
+        } => huprior3r::synth::parse_size(size).and_then(|(w, h)| {
+            let o = huprior3r::synth::SynthOptions {
+                out: out.clone(),
+                scenes: *scenes,
+                frames: *frames,
+                w,
+                h,
+                seed: *seed,
+            };
+            huprior3r::synth::run(&o).map(|s| println!("{s}"))
+        }),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
