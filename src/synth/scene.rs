@@ -294,11 +294,11 @@ impl Person {
     pub fn perturbed(&self, rng: &mut Rng) -> Person {
         let mut p = self.clone();
         p.height *= 1.0 + 0.02 * gauss(rng);
-        p.girth *= 1.0 + 0.08 * gauss(rng);
-        p.start.0 += 0.025 * gauss(rng);
-        p.start.1 += 0.025 * gauss(rng);
-        p.heading += 0.05 * gauss(rng);
-        p.phase += 0.15 * gauss(rng);
+        p.girth *= 1.0 + 0.05 * gauss(rng);
+        p.start.0 += 0.02 * gauss(rng);
+        p.start.1 += 0.02 * gauss(rng);
+        p.heading += 0.04 * gauss(rng);
+        p.phase += 0.07 * gauss(rng);
         p
     }
 }
