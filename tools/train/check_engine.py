@@ -26,6 +26,19 @@ import huprior3r_ref as ref  # noqa: E402
 import prior_ref  # noqa: E402
 
 
+def load_global(model_dir):
+    """The global network of a model folder (a refinement branch's ref.* tensors are left out: the
+    engine runs with --refine off here)."""
+    from safetensors.torch import load_file as load_t
+
+    cfg = json.load(open(os.path.join(model_dir, "config.json")))
+    sd = {k: v for k, v in load_t(os.path.join(model_dir, "model.safetensors")).items() if not k.startswith("ref.")}
+    variant, pm_depth = ref.detect_variant(sd)
+    m = ref.model_from_config(dict(cfg, pm_depth=pm_depth), variant)
+    m.load_state_dict({k: v.to(torch.float32) for k, v in sd.items()}, strict=True)
+    return m.to(torch.float64).eval()
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("model")
@@ -48,7 +61,7 @@ def main():
         if r.returncode != 0:
             raise SystemExit(f"{' '.join(cmd)}\n{r.stderr}")
         eng = load_file(os.path.join(td, "pair.safetensors"))
-    m = ref.load_case(a.model, torch.float64)
+    m = load_global(a.model)
     img = [torch.from_numpy(((np.asarray(Image.open(p).convert("RGB"), np.float64) / 255 - 0.5) / 0.5)
                             .transpose(2, 0, 1).copy())[None] for p in rgb]
     pri = [prior_ref.hybrid_prior(np.load(mo), np.load(sm), f) for mo, sm in zip(mono, smpl)]

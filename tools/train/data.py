@@ -78,13 +78,15 @@ def load_scene(scene_dir, ransac_tau=1e-3, ransac_iters=1000):
     img = np.zeros((n, 3, H, W), np.float32)
     pts = np.zeros((n, H, W, 3), np.float32)  # camera-frame GT points
     mask = np.zeros((n, H, W), np.bool_)
+    smask = np.zeros((n, H, W), np.bool_)  # the engine's human mask: SMPL depth > 0
     for k in range(n):
         rgb = np.asarray(Image.open(os.path.join(scene_dir, "rgb", f"{k:06d}.png")).convert("RGB"), np.float32)
         img[k] = ((rgb / 255.0 - 0.5) / 0.5).transpose(2, 0, 1)
         d = np.asarray(Image.open(os.path.join(scene_dir, "depth", f"{k:06d}.png")), np.float64) / 5000.0
         pts[k] = unproject(d, f, cx, cy)
         mask[k] = np.asarray(Image.open(os.path.join(scene_dir, "mask", f"{k:06d}.png"))) > 127
-    return dict(img=img, pts=pts, pm=pm, ps=ps, mask=mask, poses=np.stack(poses), n=n, H=H, W=W, focal=f,
+        smask[k] = np.load(os.path.join(scene_dir, "smpl", f"{k:06d}.npy")) > 0
+    return dict(img=img, pts=pts, pm=pm, ps=ps, mask=mask, smask=smask, poses=np.stack(poses), n=n, H=H, W=W, focal=f,
                 name=os.path.basename(scene_dir))
 
 
