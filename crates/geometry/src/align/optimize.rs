@@ -579,7 +579,10 @@ fn obs_row_fma<T: Elem, const F32_NORM: bool>(v: &Lanes<T>, c: RowCall, s: &mut 
         let (gxs, gys, gzs) = (&mut s.gx[t0..t0 + n], &mut s.gy[t0..t0 + n], &mut s.gz[t0..t0 + n]);
         let av = a.map(|x| _mm256_set1_ps(x));
         let bv = b.map(|x| _mm256_set1_ps(x));
-        let (sc, tiny) = (_mm256_set1_ps(scale), _mm256_set1_ps(1e-30));
+        let sc = _mm256_set1_ps(scale);
+        // a normal number: rsqrtps takes denormals as 0 (→ inf)
+        let floor = _mm256_set1_ps(1e-30);
+        let (half, three_halves) = (_mm256_set1_ps(0.5), _mm256_set1_ps(1.5));
         let mut k = 0;
         while k < body {
             // SAFETY: k + 8 ≤ body ≤ n = every slice's length.
@@ -587,20 +590,25 @@ fn obs_row_fma<T: Elem, const F32_NORM: bool>(v: &Lanes<T>, c: RowCall, s: &mut 
                 let ld = |p: &[f32]| _mm256_loadu_ps(p.as_ptr().add(k));
                 let lv = |p: &[T]| T::load8(p.as_ptr().add(k));
                 let (x, y, z, wk) = (lv(xs), lv(ys), lv(zs), lv(wt));
-                let lin = |r: usize| {
-                    _mm256_fmadd_ps(
-                        av[3 * r + 2],
-                        z,
-                        _mm256_fmadd_ps(av[3 * r + 1], y, _mm256_fmadd_ps(av[3 * r], x, bv[r])),
-                    )
+                // p − (A x + b) as two half-chains joined by one subtraction, and ‖r‖² likewise:
+                // the loop is bound by its dependency chain's latency (the out-of-order window
+                // holds about two blocks of it), not by the FMA ports, so shorter chains pay
+                let d = |r: usize, p: __m256| {
+                    let u = _mm256_fnmadd_ps(av[3 * r], x, _mm256_sub_ps(p, bv[r]));
+                    let v = _mm256_fmadd_ps(av[3 * r + 2], z, _mm256_mul_ps(av[3 * r + 1], y));
+                    _mm256_sub_ps(u, v)
                 };
-                let dx = _mm256_sub_ps(ld(px), lin(0));
-                let dy = _mm256_sub_ps(ld(py), lin(1));
-                let dz = _mm256_sub_ps(ld(pz), lin(2));
-                let n2 = _mm256_fmadd_ps(dz, dz, _mm256_fmadd_ps(dy, dy, _mm256_mul_ps(dx, dx)));
-                let nrm = _mm256_sqrt_ps(n2);
-                // max_ps returns its second operand for NaN, as f32::max(NaN, 1e-30) = 1e-30
-                let c = _mm256_div_ps(_mm256_mul_ps(sc, wk), _mm256_max_ps(nrm, tiny));
+                let (dx, dy, dz) = (d(0, ld(px)), d(1, ld(py)), d(2, ld(pz)));
+                let n2 = _mm256_add_ps(_mm256_fmadd_ps(dz, dz, _mm256_mul_ps(dx, dx)), _mm256_mul_ps(dy, dy));
+                // 1/‖r‖ from rsqrt and one Newton step (the divider's sqrt + div chain cost a
+                // quarter of the loop); the floor keeps r = 0 finite: ‖r‖ = 0·1e15, g = c·0 = 0,
+                // and max_ps passes its second operand for NaN, which n2 then carries on
+                let n2c = _mm256_max_ps(n2, floor);
+                let r0 = _mm256_rsqrt_ps(n2c);
+                let hn = _mm256_mul_ps(half, n2c);
+                let rinv = _mm256_mul_ps(r0, _mm256_fnmadd_ps(_mm256_mul_ps(hn, r0), r0, three_halves));
+                let nrm = _mm256_mul_ps(n2, rinv);
+                let c = _mm256_mul_ps(_mm256_mul_ps(sc, wk), rinv);
                 let (gx, gy, gz) = (_mm256_mul_ps(c, dx), _mm256_mul_ps(c, dy), _mm256_mul_ps(c, dz));
                 for (g, d) in [(&mut *gxs, gx), (&mut *gys, gy), (&mut *gzs, gz)] {
                     let p = g.as_mut_ptr().add(k);
@@ -1346,5 +1354,57 @@ mod kernel_tests {
             "gradual underflow"
         );
         assert_eq!(exp_f32(f32::NEG_INFINITY), 0.0);
+    }
+}
+
+#[cfg(test)]
+mod row_timing {
+    use super::*;
+    /// `cargo test --release -p huprior3r-geometry row_timing -- --ignored --nocapture`: ns per
+    /// pixel of each row kernel on one in-cache 512-pixel row (f16 store).
+    #[test]
+    #[ignore]
+    fn row_kernel_ns_per_pixel() {
+        let n = 512;
+        let mut rng = huprior3r_core::Rng::new(5);
+        let mut u = || rng.uniform();
+        let mut s = Scratch::new(n);
+        let mut v = Lanes {
+            xs: vec![],
+            ys: vec![],
+            zs: vec![],
+            wt: vec![],
+        };
+        for k in 0..n {
+            let h = |x: f32| half::f16::from_f32(x).to_bits();
+            v.xs.push(h(u() - 0.5));
+            v.ys.push(h(u() - 0.5));
+            v.zs.push(h(1.0 + u()));
+            v.wt.push(h(0.1 + u()));
+            (s.px[k], s.py[k], s.pz[k]) = (u() - 0.5, u() - 0.5, 1.0 + u());
+        }
+        let call = RowCall {
+            q0: 0,
+            t0: 0,
+            n,
+            a: [0.93, 0.1, -0.02, -0.1, 0.95, 0.05, 0.01, -0.03, 1.02],
+            b: [0.01, -0.02, 0.05],
+            scale: 0.37,
+        };
+        let k = RowKernel::detect();
+        let reps = 200_000;
+        // this thread's time on a CPU (the box is shared: wall time would count the others)
+        let cpu_ns = || -> f64 {
+            let s = std::fs::read_to_string("/proc/thread-self/schedstat").unwrap_or_default();
+            s.split_whitespace().next().and_then(|x| x.parse().ok()).unwrap_or(0.0)
+        };
+        let t = cpu_ns();
+        let mut tot = 0f32;
+        for _ in 0..reps {
+            let acc = k.run_on(true, &v, call, &mut s);
+            tot += acc[0][0];
+        }
+        let ns = (cpu_ns() - t) / (reps * n) as f64;
+        eprintln!("row kernel: {ns:.3} ns per pixel ({tot})");
     }
 }
