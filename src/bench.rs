@@ -17,17 +17,48 @@ use huprior3r_engine::graph::{ExecOptions, Executable};
 use huprior3r_engine::ops::cases::{self, Mode, OpCase};
 use huprior3r_engine::roofline::{self, Roofline, RooflineOptions};
 
-/// User + system CPU seconds of this process so far.
+/// User + system CPU seconds of this process so far; NaN where the platform gives no process
+/// CPU time (the tables then print NaN for every CPU column rather than a made-up zero).
 pub fn process_cpu_seconds() -> f64 {
+    cpu_seconds().unwrap_or(f64::NAN)
+}
+
+#[cfg(unix)]
+fn cpu_seconds() -> Option<f64> {
     // SAFETY: getrusage only writes the struct we pass.
     unsafe {
         let mut u: libc::rusage = std::mem::zeroed();
         if libc::getrusage(libc::RUSAGE_SELF, &mut u) != 0 {
-            return 0.0;
+            return None;
         }
         let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-        tv(u.ru_utime) + tv(u.ru_stime)
+        Some(tv(u.ru_utime) + tv(u.ru_stime))
     }
+}
+
+#[cfg(windows)]
+fn cpu_seconds() -> Option<f64> {
+    use windows_sys::Win32::Foundation::FILETIME;
+    use windows_sys::Win32::System::Threading::{GetCurrentProcess, GetProcessTimes};
+    let zero = FILETIME {
+        dwLowDateTime: 0,
+        dwHighDateTime: 0,
+    };
+    let (mut created, mut exited, mut kernel, mut user) = (zero, zero, zero, zero);
+    // SAFETY: GetProcessTimes writes the four FILETIMEs we pass; the pseudo-handle of the
+    // current process needs no closing.
+    let ok = unsafe { GetProcessTimes(GetCurrentProcess(), &mut created, &mut exited, &mut kernel, &mut user) };
+    if ok == 0 {
+        return None;
+    }
+    // FILETIME counts 100 ns ticks
+    let secs = |t: FILETIME| ((t.dwHighDateTime as u64) << 32 | t.dwLowDateTime as u64) as f64 * 1e-7;
+    Some(secs(kernel) + secs(user))
+}
+
+#[cfg(not(any(unix, windows)))]
+fn cpu_seconds() -> Option<f64> {
+    None
 }
 
 /// The CPU this runs on, for every benchmark report (speed differs several-fold between the

@@ -5,8 +5,9 @@
 //! (`reconstruct` with priors) runs on it with a bundled tiny HuPrior3R model and the results are
 //! scored against the ground truth (depth Abs Rel / δ<1.25 after median scaling, ATE / RTE / RRE).
 //!
-//! The bundled weights (`tests/fixtures/huprior3r_tiny_ffm`) are seeded random, not trained: the
-//! demo exercises every stage and its outputs, but its metrics say nothing about accuracy yet.
+//! The bundled weights (`tests/fixtures/huprior3r_tiny_ffm`, compiled into the binary so an
+//! installed `huprior3r demo` needs no source tree) are seeded random, not trained: the demo
+//! exercises every stage and its outputs, but its metrics say nothing about accuracy yet.
 
 use std::path::{Path, PathBuf};
 
@@ -16,9 +17,10 @@ use nalgebra::{Matrix3, Matrix4, Vector3};
 use crate::error::{Error, Result};
 use crate::eval::depth::{evaluate_sequence, Align, DepthOptions};
 use crate::eval::pose::{evaluate_poses, pose, read_tum, PoseOptions, Trajectory};
+use crate::export::{ExportFormat, OutputOptions};
 use crate::outputs::write_npy;
 use crate::prior_job::PriorOptions;
-use crate::reconstruct::{reconstruct, FramePriors, ReconstructOptions};
+use crate::reconstruct::{reconstruct_with, FramePriors, ReconstructOptions};
 use huprior3r_core::{HostTensor, Rng};
 use huprior3r_geometry::align::AlignOptions;
 use huprior3r_geometry::prior::RansacParams;
@@ -146,6 +148,55 @@ pub fn render(n: usize, w: usize, h: usize, seed: u64) -> Scene {
     Scene { w, h, focal, frames }
 }
 
+/// The bundled tiny HuPrior3R model's config and weights, compiled in (2.5 MB).
+const BUNDLED_CONFIG: &[u8] = include_bytes!("../tests/fixtures/huprior3r_tiny_ffm/config.json");
+const BUNDLED_WEIGHTS: &[u8] = include_bytes!("../tests/fixtures/huprior3r_tiny_ffm/model.safetensors");
+
+/// A model folder holding the bundled tiny model, unpacked once into `cache_dir` (else the
+/// system's temp folder) as `huprior3r_tiny_ffm-<digest>/`; a folder whose files differ from the
+/// compiled-in bytes is rewritten. The loader reads model folders from disk, so the bytes go there
+/// rather than being parsed in memory.
+pub fn bundled_model(cache_dir: Option<&Path>) -> Result<PathBuf> {
+    use sha2::{Digest, Sha256};
+    let io = |p: &Path, e| Error::Io {
+        path: p.display().to_string(),
+        source: e,
+    };
+    let digest = Sha256::new()
+        .chain_update(BUNDLED_CONFIG)
+        .chain_update(BUNDLED_WEIGHTS)
+        .finalize();
+    let hex: String = digest.iter().take(8).map(|b| format!("{b:02x}")).collect();
+    let base = cache_dir.map_or_else(std::env::temp_dir, Path::to_path_buf);
+    let dir = base.join(format!("huprior3r_tiny_ffm-{hex}"));
+    let same = |name: &str, bytes: &[u8]| std::fs::read(dir.join(name)).is_ok_and(|b| b == bytes);
+    if same("config.json", BUNDLED_CONFIG) && same("model.safetensors", BUNDLED_WEIGHTS) {
+        return Ok(dir);
+    }
+    // unpacked beside the target and renamed into place, so a concurrent run never sees half a model
+    std::fs::create_dir_all(&base).map_err(|e| io(&base, e))?;
+    let tmp = base.join(format!(".huprior3r_tiny_ffm-{hex}.partial-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    for (name, bytes) in [("config.json", BUNDLED_CONFIG), ("model.safetensors", BUNDLED_WEIGHTS)] {
+        let p = tmp.join(name);
+        std::fs::write(&p, bytes).map_err(|e| io(&p, e))?;
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    match std::fs::rename(&tmp, &dir) {
+        Ok(()) => Ok(dir),
+        // another run unpacked it first
+        Err(_) if same("config.json", BUNDLED_CONFIG) && same("model.safetensors", BUNDLED_WEIGHTS) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Ok(dir)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Err(io(&dir, e))
+        }
+    }
+}
+
 /// The fewest frames the demo scores: Sim(3) pose alignment needs three poses.
 pub const MIN_DEMO_FRAMES: usize = 3;
 /// The most frames the demo renders.
@@ -173,7 +224,34 @@ pub fn run_demo(model: &Network, out: &Path, n_frames: usize, align_iters: usize
     run_demo_from(model, None, out, n_frames, align_iters)
 }
 
-/// [`run_demo`] with the model's path, whose weights' digest keys the pair cache.
+/// How the demo runs: its size, whether it shows progress, and what it writes beyond the
+/// reconstruction's fixed outputs.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    /// Frames rendered and reconstructed (≥ [`MIN_DEMO_FRAMES`]).
+    pub frames: usize,
+    /// Adam iterations of the global alignment.
+    pub align_iters: usize,
+    /// No progress bars.
+    pub quiet: bool,
+    /// The reconstruction's extra outputs; the default writes `scene.glb`.
+    pub outputs: OutputOptions,
+}
+
+impl DemoOptions {
+    /// `frames` frames, `align_iters` iterations, progress shown, `scene.glb` written.
+    pub fn new(frames: usize, align_iters: usize) -> DemoOptions {
+        DemoOptions {
+            frames,
+            align_iters,
+            quiet: false,
+            outputs: OutputOptions::default().with(ExportFormat::Glb),
+        }
+    }
+}
+
+/// [`run_demo`] with the model's path, whose weights' digest keys the pair cache (no progress
+/// bars; `scene.glb` written).
 pub fn run_demo_from(
     model: &Network,
     model_path: Option<&Path>,
@@ -181,6 +259,16 @@ pub fn run_demo_from(
     n_frames: usize,
     align_iters: usize,
 ) -> Result<String> {
+    let opts = DemoOptions {
+        quiet: true,
+        ..DemoOptions::new(n_frames, align_iters)
+    };
+    run_demo_with(model, model_path, out, &opts)
+}
+
+/// The demo with its options: renders, reconstructs, scores.
+pub fn run_demo_with(model: &Network, model_path: Option<&Path>, out: &Path, demo: &DemoOptions) -> Result<String> {
+    let (n_frames, align_iters) = (demo.frames, demo.align_iters);
     let io = |p: &Path, e| Error::Io {
         path: p.display().to_string(),
         source: e,
@@ -271,10 +359,10 @@ pub fn run_demo_from(
             iters: align_iters,
             ..AlignOptions::default()
         },
-        quiet: true,
+        quiet: demo.quiet,
         batch_size: 1,
     };
-    let text = reconstruct(model, &opts)?.summary();
+    let text = reconstruct_with(model, &opts, &demo.outputs)?.summary();
     // Depth: ground truth downsampled to the network resolution (the demo's frames are 2× it,
     // no crop), median-scaled over the sequence.
     let (nw, nh) = (w / 2, h / 2);

@@ -44,6 +44,7 @@ pub mod demo;
 pub mod depth_io;
 mod error;
 pub mod eval;
+pub mod export;
 mod frame;
 #[doc(hidden)]
 pub mod limits;
@@ -80,5 +81,8 @@ pub use huprior3r_engine::{Device, DeviceOptions, Tuning};
 pub use huprior3r_model::{LoadOptions, Network, PairOutput};
 pub use pair::{pair_files, run_pair, PairOptions, PairResult, PairTimings, RefineMode, View, ViewSummary};
 pub use prior_job::{prepare_view, PriorOptions, ViewPrior, ViewPriorFiles, DEFAULT_FOCAL};
-pub use reconstruct::{reconstruct, CloudPoint, FramePriors, ReconstructOptions, ReconstructTimings, Reconstruction};
+pub use export::{ExportFormat, OutputOptions};
+pub use reconstruct::{
+    reconstruct, reconstruct_with, CloudPoint, FramePriors, ReconstructOptions, ReconstructTimings, Reconstruction,
+};
 pub use refine::RefinedView;

@@ -1,287 +1,509 @@
-//! `huprior3r` command line: a thin client of the library.
+//! `huprior3r` command line: a thin client of the library. The user commands come first in
+//! `--help`; the developer tools (benchmarks, kernel tuning, the self-test) live under
+//! `huprior3r dev`, and their old top-level names still work, hidden from `--help`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::builder::TypedValueParser;
+use clap::{Parser, Subcommand, ValueEnum};
 use huprior3r::bench::{bench_table, measure_roofline, BenchReport, BenchResult, BenchRow, RooflineJson};
 use huprior3r::{DType, Error, PairOptions, PriorOptions, RefineMode, Result, ViewPriorFiles};
-use huprior3r_engine::device::{list_adapters, Device, DeviceOptions, Tuning};
+use huprior3r_engine::device::{list_adapters_on, Backend, Device, DeviceOptions, Tuning};
+use huprior3r_geometry::align::PointStore;
 use huprior3r_geometry::prior::RansacParams;
 use huprior3r_geometry::refine_geom::RefineParams;
+use huprior3r_model::config::PRESETS;
 use huprior3r_model::{Config, LoadOptions, Network};
+
+const DEVICE: &str = "Global options (every command)";
 
 #[derive(Parser)]
 #[command(
     name = "huprior3r",
     version,
-    about = "HuPrior3R reconstruction engine on wgpu (Vulkan / lavapipe)"
+    about = "HuPrior3R reconstruction engine on wgpu (Vulkan, Metal, DX12; lavapipe for headless runs)",
+    after_help = "Developer tools (benchmarks, kernel tuning, the self-test): huprior3r dev --help"
 )]
 struct Cli {
     /// Adapter: an index from `huprior3r info` or a substring of its name.
-    #[arg(long, global = true, env = "HUPRIOR3R_ADAPTER")]
+    #[arg(long, global = true, env = "HUPRIOR3R_ADAPTER", help_heading = DEVICE)]
     adapter: Option<String>,
-    /// Kernel tuning: gpu or lavapipe (default: from the adapter's device type).
-    #[arg(long, global = true, env = "HUPRIOR3R_TUNING")]
-    tuning: Option<String>,
+    /// wgpu backend to open adapters on (default: Vulkan, Metal and DX12, whichever this
+    /// platform has; gl only when asked for).
+    #[arg(long, global = true, env = "HUPRIOR3R_BACKEND", value_enum, ignore_case = true, help_heading = DEVICE)]
+    backend: Option<BackendArg>,
+    /// Kernel tuning (default: from the adapter's device type; `cpu` is the old name of lavapipe).
+    #[arg(long, global = true, env = "HUPRIOR3R_TUNING", value_enum, ignore_case = true, help_heading = DEVICE)]
+    tuning: Option<TuningArg>,
     /// Directory of the kernel-tuning cache: the kernel variants measured fastest on this device
     /// (one file per adapter, driver, CPU model and engine version). Default:
     /// $XDG_CACHE_HOME/huprior3r, else ~/.cache/huprior3r.
-    #[arg(long, global = true, env = "HUPRIOR3R_TUNING_CACHE")]
+    #[arg(long, global = true, env = "HUPRIOR3R_TUNING_CACHE", value_name = "DIR", help_heading = DEVICE)]
     tuning_cache: Option<PathBuf>,
     /// Do not measure kernel variants the cache lacks (use each op's default variant instead).
-    #[arg(long, global = true, env = "HUPRIOR3R_NO_AUTOTUNE", value_parser = clap::builder::BoolishValueParser::new())]
+    #[arg(long, global = true, env = "HUPRIOR3R_NO_AUTOTUNE", value_parser = clap::builder::BoolishValueParser::new(), help_heading = DEVICE)]
     no_autotune: bool,
     /// Give every graph node its own buffer (no buffer reuse): a debug switch for aliasing bugs.
-    #[arg(long, global = true, env = "HUPRIOR3R_NO_REUSE", value_parser = clap::builder::BoolishValueParser::new())]
+    #[arg(long, global = true, env = "HUPRIOR3R_NO_REUSE", value_parser = clap::builder::BoolishValueParser::new(), help_heading = DEVICE)]
     no_reuse: bool,
-    /// This program's messages on stderr at or above this level: error, warn, info, debug or trace
-    /// (`--quiet` lowers it to warn; dependencies log warnings only). RUST_LOG, when set, adds
-    /// its own directives (e.g. RUST_LOG=wgpu_core=info).
-    #[arg(long, global = true, default_value = "info")]
+    /// This program's messages on stderr at or above this level (`--quiet` lowers it to warn;
+    /// dependencies log warnings only). RUST_LOG, when set, adds its own directives (e.g.
+    /// RUST_LOG=wgpu_core=info).
+    #[arg(long, global = true, default_value = "info", value_name = "LEVEL", help_heading = DEVICE,
+          value_parser = clap::builder::PossibleValuesParser::new(["off", "error", "warn", "info", "debug", "trace"])
+              .map(|s| s.parse::<log::LevelFilter>().expect("a listed level")))]
     log_level: log::LevelFilter,
     #[command(subcommand)]
     cmd: Cmd,
 }
 
+/// `--backend` values.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum BackendArg {
+    /// Vulkan (Linux, Windows, Android; lavapipe).
+    #[value(alias = "vk")]
+    Vulkan,
+    /// Metal (macOS).
+    Metal,
+    /// Direct3D 12 (Windows).
+    #[value(alias = "d3d12")]
+    Dx12,
+    /// OpenGL ES 3.1+ through EGL/WGL (refused, naming why, where it cannot run the kernels).
+    #[value(alias = "gles")]
+    Gl,
+}
+
+impl From<BackendArg> for Backend {
+    fn from(b: BackendArg) -> Backend {
+        match b {
+            BackendArg::Vulkan => Backend::Vulkan,
+            BackendArg::Metal => Backend::Metal,
+            BackendArg::Dx12 => Backend::Dx12,
+            BackendArg::Gl => Backend::Gl,
+        }
+    }
+}
+
+/// `--tuning` values.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum TuningArg {
+    /// Kernel variants for real GPUs.
+    Gpu,
+    /// Kernel variants for Mesa's lavapipe (CPU) Vulkan driver.
+    #[value(alias = "cpu")]
+    Lavapipe,
+}
+
+/// Weight storage on the device (`--dtype`).
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum DtypeArg {
+    /// 32-bit floats (the checkpoint's values exactly when it is f32).
+    F32,
+    /// 16-bit floats, two per 32-bit word (half the weight memory and bandwidth).
+    F16,
+}
+
+impl DtypeArg {
+    fn dtype(self) -> DType {
+        match self {
+            DtypeArg::F32 => DType::F32,
+            DtypeArg::F16 => DType::F16,
+        }
+    }
+}
+
+/// `--refine` values.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum RefineArg {
+    /// Refine when both views' people are small (docs/model.md §13).
+    Auto,
+    /// Always refine (the checkpoint must have the `ref.*` network).
+    On,
+    /// Never refine.
+    Off,
+}
+
+impl From<RefineArg> for RefineMode {
+    fn from(r: RefineArg) -> RefineMode {
+        match r {
+            RefineArg::Auto => RefineMode::Auto,
+            RefineArg::On => RefineMode::On,
+            RefineArg::Off => RefineMode::Off,
+        }
+    }
+}
+
+/// `--align-store` values.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum StoreArg {
+    /// Half precision: 8 bytes per pixel per view, coordinates to 2⁻¹² relative, faster.
+    F16,
+    /// f32: 16 bytes per pixel per view, exact.
+    F32,
+}
+
+/// The standard formats `--export` writes.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum ExportArg {
+    /// scene.glb: binary glTF with the fused coloured points and a frustum per camera.
+    Glb,
+    /// cameras.txt, images.txt, points3D.txt: a COLMAP text model of the rgb_KKKK.png frames.
+    Colmap,
+    /// transforms.json: nerfstudio's cameras (OpenGL axes) for the rgb_KKKK.png frames.
+    Nerfstudio,
+}
+
+impl From<ExportArg> for huprior3r::ExportFormat {
+    fn from(a: ExportArg) -> Self {
+        match a {
+            ExportArg::Glb => huprior3r::ExportFormat::Glb,
+            ExportArg::Colmap => huprior3r::ExportFormat::Colmap,
+            ExportArg::Nerfstudio => huprior3r::ExportFormat::Nerfstudio,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// Render a small synthetic human scene, reconstruct it with the bundled tiny HuPrior3R model
+    /// and score it against the ground truth (writes ./demo_out, with scene.glb).
+    Demo(DemoArgs),
+    /// Reconstruct a folder of frames: pair graph → pairwise predictions (cached in OUT/cache,
+    /// resumable) → CPU global alignment → depth, confidence, TUM poses, intrinsics, PLY clouds.
+    Reconstruct(ReconstructArgs),
+    /// Reconstruct one image pair: `OUT/pair.safetensors` (view1.pts3d, view1.conf,
+    /// view2.pts3d_in_other_view, view2.conf), the same as .npy files, and depth/confidence PNGs.
+    Pair(PairArgs),
+    /// The hybrid depth prior of one image alone (docs/model.md §11): RANSAC alignment of the mono
+    /// depth to the SMPL depth, both point maps at full and at network resolution, prior.json.
+    Prior(PriorArgs),
     /// Depth and pose metrics (MonST3R / Align3R / evo definitions) and dataset readers.
     Eval {
         #[command(subcommand)]
         cmd: huprior3r::eval::cli::EvalCmd,
     },
-    /// List the adapters and print the chosen one's report (features, limits, tuning).
+    /// List the adapters and print the chosen one's report (backend, features, limits, tuning).
     Info,
+    /// Developer tools: kernel and pair benchmarks, kernel tuning, the self-test.
+    Dev {
+        #[command(subcommand)]
+        cmd: DevCmd,
+    },
+    // The developer tools' old top-level names (scripts call them), hidden from --help.
+    #[command(hide = true)]
+    BenchOps(BenchOpsArgs),
+    #[command(hide = true)]
+    BenchPair(BenchPairArgs),
+    #[command(hide = true)]
+    Tune(TuneArgs),
+    #[command(hide = true)]
+    Selftest(SelftestArgs),
+}
+
+#[derive(Subcommand)]
+enum DevCmd {
     /// Benchmark every kernel at the network's shapes (the op-case table's perf mode).
-    BenchOps {
-        /// Only cases whose name contains this.
-        #[arg(long)]
-        filter: Option<String>,
-        /// Timed iterations per case.
-        #[arg(long, default_value_t = 5)]
-        iters: usize,
-        /// Also write the results as JSON (with the roofline and each case's fractions of it).
-        #[arg(long)]
-        json: Option<PathBuf>,
-        /// Skip measuring the device's roofline (FMA peak, read bandwidth) at start-up.
-        #[arg(long)]
-        no_roofline: bool,
-    },
-    /// Reconstruct one image pair: `OUT/pair.safetensors` (view1.pts3d, view1.conf,
-    /// view2.pts3d_in_other_view, view2.conf), the same as .npy files, and depth/confidence PNGs.
-    Pair {
-        /// A model folder (config.json + model.safetensors) or a .safetensors with a `config`
-        /// metadata entry.
-        #[arg(long)]
-        model: PathBuf,
-        img1: PathBuf,
-        img2: PathBuf,
-        #[arg(short = 'o', long = "out")]
-        out: PathBuf,
-        /// Also write the encoder output and every decoder layer's output of both views.
-        #[arg(long)]
-        dump_intermediates: bool,
-        /// Weight storage on the device: f32 or f16.
-        #[arg(long, default_value = "f32")]
-        dtype: String,
-        /// Preprocessing size (default: the model's img_size; 224 selects the square-crop rule).
-        #[arg(long)]
-        image_size: Option<usize>,
-        /// Mono depth of each view (.npy, or 16-bit PNG with --depth-scale); for Align3R /
-        /// HuPrior3R models.
-        #[arg(long, num_args = 2, value_names = ["A", "B"])]
-        mono_depth: Option<Vec<PathBuf>>,
-        /// SMPL (body) depth of each view, 0 = no body; for HuPrior3R models.
-        #[arg(long, num_args = 2, value_names = ["A", "B"])]
-        smpl_depth: Option<Vec<PathBuf>>,
-        /// Focal (pixels, at the original resolution) of each view's SMPL estimate (default 200).
-        #[arg(long, num_args = 2, value_names = ["FA", "FB"], allow_negative_numbers = true)]
-        focal: Option<Vec<f64>>,
-        #[command(flatten)]
-        prior: PriorFlags,
-    },
-    /// Render a small synthetic human scene, reconstruct it with the bundled tiny HuPrior3R model
-    /// and score it against the ground truth (writes ./demo_out).
-    Demo {
-        /// A HuPrior3R model (default: the bundled tiny one, seeded random weights).
-        #[arg(long)]
-        model: Option<PathBuf>,
-        #[arg(short = 'o', long = "out", default_value = "demo_out")]
-        out: PathBuf,
-        #[arg(long, default_value_t = 8)]
-        frames: usize,
-        #[arg(long, default_value_t = 100)]
-        align_iters: usize,
-    },
-    /// Reconstruct a folder of frames: pair graph → pairwise predictions (cached in OUT/cache,
-    /// resumable) → CPU global alignment → depth, confidence, TUM poses, intrinsics, PLY clouds.
-    Reconstruct {
-        #[arg(long)]
-        model: PathBuf,
-        /// Folder of PNG/JPEG frames (natural sort).
-        #[arg(long)]
-        frames: PathBuf,
-        #[arg(short = 'o', long = "out")]
-        out: PathBuf,
-        /// Pair graph: complete, swin-K, swinstride-K, logwin-K, oneref, oneref-mid (+ -noncyclic).
-        #[arg(long, default_value = "swinstride-5-noncyclic")]
-        graph: String,
-        #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
-        stride: usize,
-        #[arg(long)]
-        max_frames: Option<usize>,
-        #[arg(long)]
-        image_size: Option<usize>,
-        #[arg(long, default_value = "f32")]
-        dtype: String,
-        /// Folder of per-frame mono depths (<frame stem>.npy / .png), for Align3R / HuPrior3R.
-        #[arg(long)]
-        mono_depth: Option<PathBuf>,
-        /// Folder of per-frame SMPL depths.
-        #[arg(long)]
-        smpl_depth: Option<PathBuf>,
-        /// JSON object {"<frame stem>": focal} of the SMPL focals (every frame needs an entry).
-        #[arg(long)]
-        focals: Option<PathBuf>,
-        /// The focal (pixels) of frames the --focals file has no entry for (each one is warned
-        /// about and counted in summary.json); without it such a frame is an error.
-        #[arg(long, allow_negative_numbers = true)]
-        default_focal: Option<f64>,
-        #[command(flatten)]
-        prior: PriorFlags,
-        /// Adam iterations of the global alignment.
-        #[arg(long, default_value_t = 300)]
-        align_iters: usize,
-        /// Stop the alignment after its initialisation.
-        #[arg(long)]
-        fast: bool,
-        /// Precision of the alignment's prediction store: f16 (8 B per pixel per view, the
-        /// default, faster) or f32 (16 B, exact).
-        #[arg(long, default_value = "f16")]
-        align_store: String,
-        /// No progress bars, warnings and errors only.
-        #[arg(long)]
-        quiet: bool,
-        /// Uncached pairs run together as one batched graph (≥ 1; results do not depend on it).
-        #[arg(long, default_value_t = 1)]
-        batch_size: usize,
-    },
-    /// The hybrid depth prior of one image alone (docs/model.md §11): RANSAC alignment of the mono
-    /// depth to the SMPL depth, both point maps at full and at network resolution, prior.json.
-    Prior {
-        #[arg(long)]
-        image: PathBuf,
-        #[arg(long)]
-        mono_depth: PathBuf,
-        #[arg(long)]
-        smpl_depth: Option<PathBuf>,
-        #[arg(long, allow_negative_numbers = true)]
-        focal: Option<f64>,
-        /// Network size the maps are resized to (as the image would be).
-        #[arg(long, default_value_t = 512)]
-        image_size: usize,
-        #[command(flatten)]
-        prior: PriorFlags,
-        #[arg(short = 'o', long = "out")]
-        out: PathBuf,
-    },
+    BenchOps(BenchOpsArgs),
     /// Benchmark one pair with random weights: seconds per pair, slowest nodes, memory.
-    BenchPair {
-        /// Architecture preset (dust3r_224_linear, dust3r_512_linear, dust3r_512_dpt, monst3r_512_dpt).
-        #[arg(long, default_value = "dust3r_224_linear")]
-        preset: String,
-        /// Image size as WxH.
-        #[arg(long, default_value = "224x224")]
-        size: String,
-        #[arg(long, default_value = "f32")]
-        dtype: String,
-        /// Timed steady-state pairs.
-        #[arg(long, default_value_t = 1)]
-        iters: usize,
-        /// Nodes in the profile table.
-        #[arg(long, default_value_t = 10)]
-        top: usize,
-        /// Also time this many pairs per run through the batched graph (seconds per pair next to
-        /// the single-pair number).
-        #[arg(long, default_value_t = 1)]
-        batch: usize,
-        /// Measure the device's roofline first and give the profile's %FMA-peak and %bandwidth.
-        #[arg(long)]
-        roofline: bool,
-    },
-    /// Generate synthetic human scenes (rooms, walking people, moving cameras) with ground truth
-    /// and mono / SMPL depth priors, one folder per scene (docs/training.md §1).
-    Synth {
-        #[arg(short = 'o', long = "out")]
-        out: PathBuf,
-        #[arg(long, default_value_t = 1)]
-        scenes: usize,
-        #[arg(long, default_value_t = 20)]
-        frames: usize,
-        /// Frame size as WxH.
-        #[arg(long, default_value = "128x96")]
-        size: String,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-    },
+    BenchPair(BenchPairArgs),
     /// Measure the kernel variants for a network's shapes on this device now, print the table
     /// (every candidate's time, the choice) and store the choices in the tuning cache.
-    Tune {
-        /// Architecture preset (dust3r_224_linear, dust3r_512_linear, dust3r_512_dpt, monst3r_512_dpt).
-        #[arg(long, default_value = "dust3r_224_linear")]
-        preset: String,
-        /// Image size as WxH.
-        #[arg(long, default_value = "224x224")]
-        size: String,
-        #[arg(long, default_value = "f32")]
-        dtype: String,
-        /// Also tune the batched graph of this many pairs.
-        #[arg(long, default_value_t = 1)]
-        batch: usize,
-        /// Re-measure keys the cache already holds.
-        #[arg(long)]
-        force: bool,
-    },
+    Tune(TuneArgs),
     /// Run a small end-to-end graph on the device, check it against the CPU reference, and
     /// print its profile (by op and by node) and a Chrome trace.
-    Selftest {
-        /// Where to write trace.json.
-        #[arg(long, default_value = "selftest_out")]
-        out: PathBuf,
-        /// Measure the device's roofline first and give the profile's %FMA-peak and %bandwidth.
-        #[arg(long)]
-        roofline: bool,
-    },
+    Selftest(SelftestArgs),
+}
+
+#[derive(clap::Args)]
+struct DemoArgs {
+    /// A HuPrior3R model (default: the tiny one built into this binary, seeded random weights).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Output folder (inputs/ and reconstruction/ in it).
+    #[arg(short = 'o', long = "out", default_value = "demo_out")]
+    out: PathBuf,
+    /// Frames rendered and reconstructed (≥ 3: the pose metrics need three poses).
+    #[arg(long, default_value_t = 8)]
+    frames: usize,
+    /// Adam iterations of the global alignment.
+    #[arg(long, default_value_t = 100)]
+    align_iters: usize,
+    /// No progress bars, warnings and errors only.
+    #[arg(long)]
+    quiet: bool,
+    /// Do not write reconstruction/scene.glb.
+    #[arg(long)]
+    no_glb: bool,
+    #[command(flatten)]
+    outputs: OutputFlags,
+}
+
+#[derive(clap::Args)]
+struct ReconstructArgs {
+    /// A model folder (config.json + model.safetensors) or a .safetensors with a `config`
+    /// metadata entry.
+    #[arg(long)]
+    model: PathBuf,
+    /// Folder of PNG/JPEG frames (natural sort), or a video file (needs ffmpeg on PATH).
+    #[arg(long)]
+    frames: PathBuf,
+    /// Output folder.
+    #[arg(short = 'o', long = "out")]
+    out: PathBuf,
+    /// Pair graph: complete, swin-K, swinstride-K, logwin-K, oneref, oneref-mid (+ -noncyclic).
+    #[arg(long, default_value = "swinstride-5-noncyclic")]
+    graph: String,
+    /// Every K-th frame.
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true, value_name = "K")]
+    stride: usize,
+    /// At most this many frames (after the stride; ≥ 2).
+    #[arg(long, value_name = "N")]
+    max_frames: Option<usize>,
+    /// Preprocessing size (default: the model's img_size; 224 selects the square-crop rule).
+    #[arg(long, value_name = "N")]
+    image_size: Option<usize>,
+    /// Weight storage on the device.
+    #[arg(long, value_enum, default_value = "f32")]
+    dtype: DtypeArg,
+    /// Folder of per-frame mono depths (<frame stem>.npy / .png), for Align3R / HuPrior3R.
+    #[arg(long, value_name = "DIR")]
+    mono_depth: Option<PathBuf>,
+    /// Folder of per-frame SMPL depths (<frame stem>.npy / .png; 0 = no body).
+    #[arg(long, value_name = "DIR")]
+    smpl_depth: Option<PathBuf>,
+    /// JSON object {"<frame stem>": focal} of the SMPL focals (every frame needs an entry).
+    #[arg(long, value_name = "FILE")]
+    focals: Option<PathBuf>,
+    /// The focal (pixels) of frames the --focals file has no entry for (each one is warned
+    /// about and counted in summary.json); without it such a frame is an error.
+    #[arg(long, allow_negative_numbers = true, value_name = "F")]
+    default_focal: Option<f64>,
+    #[command(flatten)]
+    prior: PriorFlags,
+    /// Adam iterations of the global alignment.
+    #[arg(long, default_value_t = 300)]
+    align_iters: usize,
+    /// Stop the alignment after its initialisation.
+    #[arg(long)]
+    fast: bool,
+    /// Precision of the alignment's prediction store.
+    #[arg(long, value_enum, default_value = "f16")]
+    align_store: StoreArg,
+    /// No progress bars, warnings and errors only.
+    #[arg(long)]
+    quiet: bool,
+    /// Uncached pairs run together as one batched graph (≥ 1; results do not depend on it).
+    #[arg(long, default_value_t = 1, value_name = "N", alias = "batch")]
+    batch_size: usize,
+    #[command(flatten)]
+    outputs: OutputFlags,
+}
+
+#[derive(clap::Args)]
+struct PairArgs {
+    /// A model folder (config.json + model.safetensors) or a .safetensors with a `config`
+    /// metadata entry.
+    #[arg(long)]
+    model: PathBuf,
+    /// The first view (PNG or JPEG): the frame the points are expressed in.
+    img1: PathBuf,
+    /// The second view (PNG or JPEG).
+    img2: PathBuf,
+    /// Output folder.
+    #[arg(short = 'o', long = "out")]
+    out: PathBuf,
+    /// Also write the encoder output and every decoder layer's output of both views.
+    #[arg(long)]
+    dump_intermediates: bool,
+    /// Weight storage on the device.
+    #[arg(long, value_enum, default_value = "f32")]
+    dtype: DtypeArg,
+    /// Preprocessing size (default: the model's img_size; 224 selects the square-crop rule).
+    #[arg(long, value_name = "N")]
+    image_size: Option<usize>,
+    /// Mono depth of each view (.npy, or 16-bit PNG with --depth-scale); for Align3R /
+    /// HuPrior3R models.
+    #[arg(long, num_args = 2, value_names = ["A", "B"])]
+    mono_depth: Option<Vec<PathBuf>>,
+    /// SMPL (body) depth of each view, 0 = no body; for HuPrior3R models.
+    #[arg(long, num_args = 2, value_names = ["A", "B"])]
+    smpl_depth: Option<Vec<PathBuf>>,
+    /// SMPL focal (pixels, at the original resolution) of each view (default 200, Align3R's,
+    /// with a warning).
+    #[arg(long, num_args = 2, value_names = ["FA", "FB"], allow_negative_numbers = true)]
+    focal: Option<Vec<f64>>,
+    #[command(flatten)]
+    prior: PriorFlags,
+    #[command(flatten)]
+    refine: RefineFlags,
+}
+
+#[derive(clap::Args)]
+struct PriorArgs {
+    /// The image (PNG or JPEG) the depth maps belong to.
+    #[arg(long)]
+    image: PathBuf,
+    /// Its mono depth (.npy, or 16-bit PNG with --depth-scale).
+    #[arg(long)]
+    mono_depth: PathBuf,
+    /// Its SMPL (body) depth, 0 = no body.
+    #[arg(long)]
+    smpl_depth: Option<PathBuf>,
+    /// SMPL focal (pixels, at the original resolution; default 200, Align3R's, with a warning).
+    #[arg(long, allow_negative_numbers = true, value_name = "F")]
+    focal: Option<f64>,
+    /// Network size the maps are resized to (as the image would be).
+    #[arg(long, default_value_t = 512, value_name = "N")]
+    image_size: usize,
+    #[command(flatten)]
+    prior: PriorFlags,
+    /// Output folder.
+    #[arg(short = 'o', long = "out")]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct BenchOpsArgs {
+    /// Only cases whose name contains this.
+    #[arg(long)]
+    filter: Option<String>,
+    /// Timed iterations per case.
+    #[arg(long, default_value_t = 5)]
+    iters: usize,
+    /// Also write the results as JSON (with the roofline and each case's fractions of it).
+    #[arg(long, value_name = "FILE")]
+    json: Option<PathBuf>,
+    /// Skip measuring the device's roofline (FMA peak, read bandwidth) at start-up.
+    #[arg(long)]
+    no_roofline: bool,
+}
+
+#[derive(clap::Args)]
+struct BenchPairArgs {
+    /// Architecture preset.
+    #[arg(long, default_value = "dust3r_224_linear", value_parser = clap::builder::PossibleValuesParser::new(PRESETS))]
+    preset: String,
+    /// Image size as WxH.
+    #[arg(long, default_value = "224x224")]
+    size: String,
+    /// Weight storage on the device.
+    #[arg(long, value_enum, default_value = "f32")]
+    dtype: DtypeArg,
+    /// Timed steady-state pairs.
+    #[arg(long, default_value_t = 1)]
+    iters: usize,
+    /// Nodes in the profile table.
+    #[arg(long, default_value_t = 10)]
+    top: usize,
+    /// Also time this many pairs per run through the batched graph (seconds per pair next to
+    /// the single-pair number).
+    #[arg(long, default_value_t = 1, value_name = "N", alias = "batch")]
+    batch_size: usize,
+    /// Measure the device's roofline first and give the profile's %FMA-peak and %bandwidth.
+    #[arg(long)]
+    roofline: bool,
+}
+
+#[derive(clap::Args)]
+struct TuneArgs {
+    /// Architecture preset.
+    #[arg(long, default_value = "dust3r_224_linear", value_parser = clap::builder::PossibleValuesParser::new(PRESETS))]
+    preset: String,
+    /// Image size as WxH.
+    #[arg(long, default_value = "224x224")]
+    size: String,
+    /// Weight storage on the device.
+    #[arg(long, value_enum, default_value = "f32")]
+    dtype: DtypeArg,
+    /// Also tune the batched graph of this many pairs.
+    #[arg(long, default_value_t = 1, value_name = "N", alias = "batch")]
+    batch_size: usize,
+    /// Re-measure keys the cache already holds.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(clap::Args)]
+struct SelftestArgs {
+    /// Where to write trace.json.
+    #[arg(short = 'o', long = "out", default_value = "selftest_out")]
+    out: PathBuf,
+    /// Measure the device's roofline first and give the profile's %FMA-peak and %bandwidth.
+    #[arg(long)]
+    roofline: bool,
+}
+
+/// What a reconstruction writes beyond its fixed outputs (docs/pipeline.md §7.3).
+#[derive(clap::Args, Clone)]
+struct OutputFlags {
+    /// Points whose confidence exceeds this go into the PLY clouds and the GLB (default 3, the
+    /// alignment's threshold; recorded in summary.json as config.min_conf).
+    #[arg(long, value_name = "CONF", allow_negative_numbers = true)]
+    min_conf: Option<f64>,
+    /// Standard formats to write too, comma-separated.
+    #[arg(long, value_enum, value_delimiter = ',', value_name = "FORMAT")]
+    export: Vec<ExportArg>,
+    /// Write OUT/scene.glb (the same as --export glb).
+    #[arg(long)]
+    glb: bool,
+    /// Also write depth_KKKK_input.npy / .png: depth resampled to the original frame size (NaN / 0
+    /// where the preprocessing cropped the frame).
+    #[arg(long)]
+    depth_at_input_res: bool,
+}
+
+impl OutputFlags {
+    fn options(&self) -> huprior3r::OutputOptions {
+        let mut o = huprior3r::OutputOptions {
+            min_conf: self.min_conf,
+            depth_at_input_res: self.depth_at_input_res,
+            ..Default::default()
+        };
+        for f in &self.export {
+            o = o.with((*f).into());
+        }
+        if self.glb {
+            o = o.with(huprior3r::ExportFormat::Glb);
+        }
+        o
+    }
 }
 
 /// Options shared by the commands that build depth priors.
 #[derive(clap::Args, Clone)]
 struct PriorFlags {
     /// Multiplier of depth values (required for PNG depth maps).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, value_name = "S")]
     depth_scale: Option<f64>,
     /// Resize depth maps whose size differs from their image (bilinear) instead of failing.
     #[arg(long)]
     resize_priors: bool,
-    #[arg(long, default_value_t = 1000)]
+    /// RANSAC iterations of the mono-to-SMPL scale/shift fit (≥ 1).
+    #[arg(long, default_value_t = 1000, value_name = "N")]
     ransac_iters: usize,
     /// RANSAC inlier threshold, in SMPL depth units (metres).
-    #[arg(long, default_value_t = 0.001, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.001, allow_negative_numbers = true, value_name = "TAU")]
     ransac_tau: f64,
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the RANSAC sampler.
+    #[arg(long, default_value_t = 0, value_name = "SEED")]
     ransac_seed: u64,
-    /// Human-centric refinement: auto (when both views' people are small), on, off.
-    #[arg(long, default_value = "auto")]
-    refine: String,
+}
+
+/// The human-centric refinement's flags (`pair` only: `reconstruct` runs no refinement).
+#[derive(clap::Args, Clone)]
+struct RefineFlags {
+    /// Human-centric refinement of the people's regions (checkpoints with `ref.*` tensors).
+    #[arg(long, value_enum, default_value = "auto")]
+    refine: RefineArg,
     /// Refinement triggers when the mask box covers less than this fraction of the frame.
-    #[arg(long, default_value_t = 0.25, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.25, allow_negative_numbers = true, value_name = "F")]
     refine_area_frac: f64,
     /// Crop margin, as a fraction of the mask box size per axis.
-    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true, value_name = "F")]
     refine_margin: f64,
     /// Dilation radius (network pixels) of the paste-back mask.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_name = "PX")]
     refine_dilate: usize,
 }
 
@@ -299,16 +521,16 @@ impl PriorFlags {
     }
 }
 
-/// The device options the CLI maps from `--adapter` / `--tuning` (or their environment variables).
+/// The device options the CLI maps from `--adapter` / `--backend` / `--tuning` (or their
+/// environment variables).
 fn device_options(cli: &Cli) -> Result<DeviceOptions> {
     Ok(DeviceOptions {
         adapter: cli.adapter.clone().filter(|a| !a.is_empty()),
-        tuning: cli
-            .tuning
-            .as_deref()
-            .filter(|t| !t.is_empty())
-            .map(Tuning::parse)
-            .transpose()?,
+        backend: cli.backend.map(Backend::from),
+        tuning: cli.tuning.map(|t| match t {
+            TuningArg::Gpu => Tuning::Gpu,
+            TuningArg::Lavapipe => Tuning::Lavapipe,
+        }),
         tuning_cache: cli.tuning_cache.clone().or_else(default_tuning_cache),
         autotune: !cli.no_autotune,
         ..DeviceOptions::default()
@@ -328,16 +550,20 @@ fn default_tuning_cache() -> Option<PathBuf> {
     Some(base.join("huprior3r"))
 }
 
-/// `huprior3r tune`: measures every tunable kernel of the preset's pair (and batched) graph.
-fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: bool) -> Result<()> {
-    let cfg = Config::preset(preset)?;
-    let dtype = DType::parse(dtype)?;
-    let (w, h) = size
-        .split_once('x')
+fn parse_size(size: &str) -> Result<(usize, usize)> {
+    size.split_once('x')
         .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
-        .ok_or_else(|| Error::Usage(format!("--size `{size}`: expected WxH, e.g. 512x288")))?;
-    if batch == 0 {
-        return Err(Error::Usage("--batch must be at least 1".into()));
+        .filter(|&(w, h)| w > 0 && h > 0)
+        .ok_or_else(|| Error::Usage(format!("--size `{size}`: expected WxH, e.g. 512x288")))
+}
+
+/// `huprior3r dev tune`: measures every tunable kernel of the preset's pair (and batched) graph.
+fn tune(cli: &Cli, a: &TuneArgs) -> Result<()> {
+    let cfg = Config::preset(&a.preset)?;
+    let dtype = a.dtype.dtype();
+    let (w, h) = parse_size(&a.size)?;
+    if a.batch_size == 0 {
+        return Err(Error::Usage("--batch-size must be at least 1".into()));
     }
     let dev = device(cli)?;
     println!(
@@ -354,12 +580,12 @@ fn tune(cli: &Cli, preset: &str, size: &str, dtype: &str, batch: usize, force: b
         },
     )?;
     let mut graphs = vec![model.build_pair((h, w), (h, w), false)?];
-    if batch > 1 {
-        graphs.push(model.build_batched((h, w), (h, w), batch)?);
+    if a.batch_size > 1 {
+        graphs.push(model.build_batched((h, w), (h, w), a.batch_size)?);
     }
     let mut measured = Vec::new();
     for g in &graphs {
-        measured.extend(huprior3r_engine::tune::tune_graph(&dev, g, force)?);
+        measured.extend(huprior3r_engine::tune::tune_graph(&dev, g, a.force)?);
     }
     let choices = dev.choices();
     println!("{:<44} {:<8} candidates (best ms of one run)", "key", "chosen");
@@ -386,8 +612,25 @@ fn device(cli: &Cli) -> Result<Device> {
     Ok(Device::new(&device_options(cli)?)?)
 }
 
+/// One line naming the device (the full report is `huprior3r info`'s).
+fn device_line(dev: &Device) -> String {
+    let i = dev.info();
+    format!(
+        "device: {} ({:?}, {:?}), tuning {}",
+        i.name,
+        i.backend,
+        i.device_type,
+        dev.tuning().name()
+    )
+}
+
+/// Said before the first graph runs: compiling its kernels is most of a short job's time.
+fn say_compiling() {
+    log::info!("compiling kernels (slowest on the first run on this machine: the driver caches them on disk)");
+}
+
 /// Loads a model and applies the CLI's executor switches (`--no-reuse`).
-fn load_model(cli: &Cli, dev: &Device, path: &std::path::Path, opts: LoadOptions) -> Result<Network> {
+fn load_model(cli: &Cli, dev: &Device, path: &Path, opts: LoadOptions) -> Result<Network> {
     let mut m = Network::load(dev, path, opts)?;
     if cli.no_reuse {
         m.set_exec_options(huprior3r_engine::ExecOptions {
@@ -398,7 +641,7 @@ fn load_model(cli: &Cli, dev: &Device, path: &std::path::Path, opts: LoadOptions
     Ok(m)
 }
 
-fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let io = |e| Error::Io {
         path: path.display().to_string(),
         source: e,
@@ -412,7 +655,14 @@ fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<()> {
 }
 
 fn info(cli: &Cli) -> Result<()> {
-    let ads = list_adapters();
+    let backend = cli.backend.map(Backend::from);
+    let ads = list_adapters_on(backend)?;
+    let compiled: Vec<&str> = Backend::ALL.iter().filter(|b| b.compiled()).map(|b| b.name()).collect();
+    println!(
+        "backends compiled in: {} (searched: {})",
+        compiled.join(", "),
+        backend.map_or("the default ones", |b| b.name())
+    );
     println!("adapters (preference order):");
     for (i, a) in ads.iter().enumerate() {
         println!(
@@ -436,17 +686,18 @@ fn info(cli: &Cli) -> Result<()> {
     Ok(())
 }
 
-fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBuf>, no_roofline: bool) -> Result<()> {
+fn bench_ops(cli: &Cli, a: &BenchOpsArgs) -> Result<()> {
     let dev = device(cli)?;
     let cpu = huprior3r::bench::cpu_description();
     println!("cpu: {cpu}");
     println!(
-        "adapter: {} ({:?}), tuning {}",
+        "adapter: {} ({:?}, {:?}), tuning {}",
         dev.info().name,
+        dev.info().backend,
         dev.info().device_type,
         dev.tuning().name()
     );
-    let roof = if no_roofline {
+    let roof = if a.no_roofline {
         None
     } else {
         let r = measure_roofline(&dev)?;
@@ -457,11 +708,11 @@ fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBu
         Some(_) => println!("{}", BenchResult::header_vs_roofline()),
         None => println!("{}", BenchResult::header()),
     }
-    let results = bench_table(&dev, filter, iters, |r| match &roof {
+    let results = bench_table(&dev, a.filter.as_deref(), a.iters, |r| match &roof {
         Some(x) => println!("{}", r.row_vs_roofline(x)),
         None => println!("{}", r.row()),
     })?;
-    if let Some(p) = json {
+    if let Some(p) = &a.json {
         let report = BenchReport {
             cpu,
             adapter: dev.info().name.clone(),
@@ -478,10 +729,10 @@ fn bench_ops(cli: &Cli, filter: Option<&str>, iters: usize, json: Option<&PathBu
     Ok(())
 }
 
-fn selftest(cli: &Cli, out: &std::path::Path, roofline: bool) -> Result<()> {
+fn selftest(cli: &Cli, a: &SelftestArgs) -> Result<()> {
     let dev = device(cli)?;
     print!("{}", dev.report());
-    let roof = roofline.then(|| measure_roofline(&dev)).transpose()?;
+    let roof = a.roofline.then(|| measure_roofline(&dev)).transpose()?;
     let report = huprior3r::selftest::run(&dev)?;
     println!("\n{}", report.summary);
     match &roof {
@@ -495,7 +746,7 @@ fn selftest(cli: &Cli, out: &std::path::Path, roofline: bool) -> Result<()> {
             println!("{}", report.profile.table_by_node());
         }
     }
-    let trace = out.join("trace.json");
+    let trace = a.out.join("trace.json");
     write_atomic(&trace, report.profile.chrome_trace().as_bytes())?;
     println!("chrome trace: {}", trace.display());
     if let Some(e) = report.failure {
@@ -528,91 +779,86 @@ fn pair_priors(
 }
 
 /// The pair options from the flags.
-fn pair_options(dump: bool, image_size: Option<usize>, flags: &PriorFlags) -> Result<PairOptions> {
+fn pair_options(a: &PairArgs) -> PairOptions {
     let mut o = PairOptions::default()
-        .dump_intermediates(dump)
-        .refine(RefineMode::parse(&flags.refine)?)
+        .dump_intermediates(a.dump_intermediates)
+        .refine(a.refine.refine.into())
         .refine_params(RefineParams {
-            area_frac: flags.refine_area_frac,
-            margin: flags.refine_margin,
-            dilate: flags.refine_dilate,
+            area_frac: a.refine.refine_area_frac,
+            margin: a.refine.refine_margin,
+            dilate: a.refine.refine_dilate,
             ..RefineParams::default()
         })
-        .prior(flags.options());
-    o.image_size = image_size;
-    Ok(o)
+        .prior(a.prior.options());
+    o.image_size = a.image_size;
+    o
 }
 
-fn pair(
-    cli: &Cli,
-    model: &std::path::Path,
-    [img1, img2]: [&std::path::Path; 2],
-    out: &std::path::Path,
-    dtype: &str,
-    priors: Option<&[ViewPriorFiles; 2]>,
-    opts: &PairOptions,
-) -> Result<()> {
-    let dtype = DType::parse(dtype)?;
-    huprior3r::pair::preflight(model, [img1, img2], out, priors, opts)?;
+fn warn_default_focal(what: &str) {
+    log::warn!(
+        "no --focal: {what} SMPL focal is {} px (Align3R's default for Depth Anything); pass --focal for your camera",
+        huprior3r::DEFAULT_FOCAL
+    );
+}
+
+fn pair(cli: &Cli, a: &PairArgs) -> Result<()> {
+    let priors = pair_priors(&a.mono_depth, &a.smpl_depth, &a.focal)?;
+    let opts = pair_options(a);
+    let dtype = a.dtype.dtype();
+    huprior3r::pair::preflight(&a.model, [&a.img1, &a.img2], &a.out, priors.as_ref(), &opts)?;
+    if priors.is_some() && a.focal.is_none() {
+        warn_default_focal("each view's");
+    }
     let dev = device(cli)?;
     let t = std::time::Instant::now();
     let m = load_model(
         cli,
         &dev,
-        model,
+        &a.model,
         LoadOptions {
             dtype,
             keep_host: false,
         },
     )?;
     println!(
-        "model {} ({} head, {:.1} MB of {} weights) loaded in {:.2} s on {}",
-        model.display(),
+        "model {} ({} head, {:.1} MB of {} weights) loaded in {:.2} s on {} ({:?})",
+        a.model.display(),
         m.cfg.head_type.name(),
         m.weight_bytes as f64 / 1e6,
         dtype.name(),
         t.elapsed().as_secs_f64(),
-        dev.info().name
+        dev.info().name,
+        dev.info().backend
     );
-    let r = huprior3r::pair_files(&m, img1, img2, priors, opts)?;
-    r.write(out)?;
+    say_compiling();
+    let r = huprior3r::pair_files(&m, &a.img1, &a.img2, priors.as_ref(), &opts)?;
+    r.write(&a.out)?;
     print!("{}", r.summary());
-    println!("wrote {}", out.display());
+    println!("wrote {}", a.out.display());
     Ok(())
 }
 
-#[allow(clippy::too_many_arguments)]
-fn bench_pair(
-    cli: &Cli,
-    preset: &str,
-    size: &str,
-    dtype: &str,
-    iters: usize,
-    top: usize,
-    batch: usize,
-    roofline: bool,
-) -> Result<()> {
-    if batch == 0 {
+fn bench_pair(cli: &Cli, a: &BenchPairArgs) -> Result<()> {
+    if a.batch_size == 0 {
         return Err(Error::Input {
-            name: "--batch".into(),
+            name: "--batch-size".into(),
             msg: "must be at least 1".into(),
         });
     }
-    let cfg = Config::preset(preset)?;
-    let dtype = DType::parse(dtype)?;
-    let (w, h) = size
-        .split_once('x')
-        .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
-        .ok_or_else(|| Error::Usage(format!("--size `{size}`: expected WxH, e.g. 512x288")))?;
+    let cfg = Config::preset(&a.preset)?;
+    let dtype = a.dtype.dtype();
+    let (w, h) = parse_size(&a.size)?;
     let dev = device(cli)?;
     println!(
-        "adapter: {} ({:?}), tuning {}; preset {preset}",
+        "adapter: {} ({:?}, {:?}), tuning {}; preset {}",
         dev.info().name,
+        dev.info().backend,
         dev.info().device_type,
-        dev.tuning().name()
+        dev.tuning().name(),
+        a.preset
     );
     println!("cpu: {}", huprior3r::bench::cpu_description());
-    let roof = roofline.then(|| measure_roofline(&dev)).transpose()?;
+    let roof = a.roofline.then(|| measure_roofline(&dev)).transpose()?;
     if let Some(r) = &roof {
         print!("{}", r.report());
     }
@@ -624,18 +870,137 @@ fn bench_pair(
             dtype,
             keep_host: false,
         },
-        iters,
-        top,
-        batch,
+        a.iters,
+        a.top,
+        a.batch_size,
         roof.as_ref(),
     )?;
     print!("{r}");
     Ok(())
 }
 
+fn demo(cli: &Cli, a: &DemoArgs) -> Result<()> {
+    huprior3r::demo::check_demo_args(&a.out, a.frames)?;
+    let mut outputs = a.outputs.options();
+    if !a.no_glb {
+        outputs = outputs.with(huprior3r::ExportFormat::Glb);
+    } else if a.outputs.glb || a.outputs.export.contains(&ExportArg::Glb) {
+        return Err(Error::Usage("--no-glb contradicts --glb / --export glb".into()));
+    }
+    outputs.check()?;
+    let (path, bundled) = match &a.model {
+        Some(p) => (p.clone(), false),
+        None => (huprior3r::demo::bundled_model(default_tuning_cache().as_deref())?, true),
+    };
+    huprior3r::validate::model_path(&path)?;
+    let dev = device(cli)?;
+    println!("{}", device_line(&dev));
+    let m = load_model(cli, &dev, &path, LoadOptions::default())?;
+    if bundled {
+        println!(
+            "model: the bundled tiny HuPrior3R ({} head, seeded random weights; unpacked in {})",
+            m.cfg.head_type.name(),
+            path.display()
+        );
+    } else {
+        println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
+    }
+    say_compiling();
+    let opts = huprior3r::demo::DemoOptions {
+        quiet: a.quiet,
+        outputs,
+        ..huprior3r::demo::DemoOptions::new(a.frames, a.align_iters)
+    };
+    println!("{}", huprior3r::demo::run_demo_with(&m, Some(&path), &a.out, &opts)?);
+    Ok(())
+}
+
+fn reconstruct(cli: &Cli, a: &ReconstructArgs) -> Result<()> {
+    let mut opts = huprior3r::ReconstructOptions::new(&a.frames, &a.out)
+        .graph(a.graph.clone())
+        .align(huprior3r_geometry::align::AlignOptions {
+            iters: a.align_iters,
+            fast_init_only: a.fast,
+            store: match a.align_store {
+                StoreArg::F16 => PointStore::F16,
+                StoreArg::F32 => PointStore::F32,
+            },
+            ..Default::default()
+        })
+        .quiet(a.quiet)
+        .batch_size(a.batch_size);
+    opts.stride = a.stride;
+    opts.max_frames = a.max_frames;
+    opts.image_size = a.image_size;
+    opts.model_path = Some(a.model.clone());
+    opts.priors = match &a.mono_depth {
+        Some(d) => Some(huprior3r::FramePriors {
+            mono_dir: d.clone(),
+            smpl_dir: a.smpl_depth.clone(),
+            focals: a.focals.clone(),
+            default_focal: a.default_focal,
+            opts: a.prior.options(),
+        }),
+        None if a.smpl_depth.is_some() || a.focals.is_some() || a.default_focal.is_some() => {
+            return Err(Error::Usage(
+                "--smpl-depth / --focals / --default-focal need --mono-depth".into(),
+            ))
+        }
+        None => None,
+    };
+    // everything that can be checked without the model, before the device opens
+    let out_opts = a.outputs.options();
+    out_opts.check()?;
+    huprior3r::reconstruct::preflight(&opts)?;
+    huprior3r::validate::model_path(&a.model)?;
+    let dev = device(cli)?;
+    let m = load_model(
+        cli,
+        &dev,
+        &a.model,
+        LoadOptions {
+            dtype: a.dtype.dtype(),
+            keep_host: false,
+        },
+    )?;
+    log::info!("{}", device_line(&dev));
+    say_compiling();
+    println!("{}", huprior3r::reconstruct_with(&m, &opts, &out_opts)?.summary());
+    Ok(())
+}
+
+fn prior(a: &PriorArgs) -> Result<()> {
+    let files = ViewPriorFiles {
+        mono: a.mono_depth.clone(),
+        smpl: a.smpl_depth.clone(),
+        focal: a.focal,
+    };
+    if a.focal.is_none() {
+        warn_default_focal("the");
+    }
+    huprior3r::prior_job::run_prior_job(&a.image, &files, a.image_size, &a.prior.options(), &a.out)
+        .map(|s| println!("{s}"))
+}
+
+fn run_dev(cli: &Cli, cmd: &DevCmd) -> Result<()> {
+    match cmd {
+        DevCmd::BenchOps(a) => bench_ops(cli, a),
+        DevCmd::BenchPair(a) => bench_pair(cli, a),
+        DevCmd::Tune(a) => tune(cli, a),
+        DevCmd::Selftest(a) => selftest(cli, a),
+    }
+}
+
 fn main() -> ExitCode {
+    // Mesa's device-select Vulkan layer prints "XDG_RUNTIME_DIR is invalid" on every instance
+    // when the variable is unset (headless runs, CI); it only reorders adapters, which we rank
+    // ourselves. Set before anything can create a Vulkan instance, and only if the user did not.
+    if std::env::var_os("NODEVICE_SELECT").is_none() {
+        std::env::set_var("NODEVICE_SELECT", "1");
+    }
     let cli = Cli::parse();
-    let quiet = matches!(&cli.cmd, Cmd::Reconstruct { quiet: true, .. });
+    let quiet = matches!(&cli.cmd, Cmd::Reconstruct(ReconstructArgs { quiet: true, .. }))
+        || matches!(&cli.cmd, Cmd::Demo(DemoArgs { quiet: true, .. }));
     let level = if quiet {
         cli.log_level.min(log::LevelFilter::Warn)
     } else {
@@ -659,171 +1024,15 @@ fn main() -> ExitCode {
     let r = match &cli.cmd {
         Cmd::Eval { cmd } => device_options(&cli).and_then(|d| huprior3r::eval::cli::run(cmd, &d)),
         Cmd::Info => info(&cli),
-        Cmd::BenchOps {
-            filter,
-            iters,
-            json,
-            no_roofline,
-        } => bench_ops(&cli, filter.as_deref(), *iters, json.as_ref(), *no_roofline),
-        Cmd::Selftest { out, roofline } => selftest(&cli, out, *roofline),
-        Cmd::Pair {
-            model,
-            img1,
-            img2,
-            out,
-            dump_intermediates,
-            dtype,
-            image_size,
-            mono_depth,
-            smpl_depth,
-            focal,
-            prior,
-        } => pair_priors(mono_depth, smpl_depth, focal).and_then(|p| {
-            let opts = pair_options(*dump_intermediates, *image_size, prior)?;
-            pair(&cli, model, [img1, img2], out, dtype, p.as_ref(), &opts)
-        }),
-        Cmd::Demo {
-            model,
-            out,
-            frames,
-            align_iters,
-        } => (|| {
-            let path = model.clone().unwrap_or_else(|| {
-                let rel = PathBuf::from("tests/fixtures/huprior3r_tiny_ffm");
-                if rel.is_dir() {
-                    rel
-                } else {
-                    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
-                }
-            });
-            huprior3r::demo::check_demo_args(out, *frames)?;
-            huprior3r::validate::model_path(&path)?;
-            let dev = device(&cli)?;
-            print!("{}", dev.report());
-            let m = load_model(&cli, &dev, &path, LoadOptions::default())?;
-            println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
-            println!(
-                "{}",
-                huprior3r::demo::run_demo_from(&m, Some(&path), out, *frames, *align_iters)?
-            );
-            Ok(())
-        })(),
-        Cmd::Reconstruct {
-            model,
-            frames,
-            out,
-            graph,
-            stride,
-            max_frames,
-            image_size,
-            dtype,
-            mono_depth,
-            smpl_depth,
-            focals,
-            default_focal,
-            prior,
-            align_iters,
-            fast,
-            align_store,
-            quiet,
-            batch_size,
-        } => (|| {
-            let mut opts = huprior3r::ReconstructOptions::new(frames, out)
-                .graph(graph.clone())
-                .align(huprior3r_geometry::align::AlignOptions {
-                    iters: *align_iters,
-                    fast_init_only: *fast,
-                    store: huprior3r_geometry::align::PointStore::parse(align_store)?,
-                    ..Default::default()
-                })
-                .quiet(*quiet)
-                .batch_size(*batch_size);
-            opts.stride = *stride;
-            opts.max_frames = *max_frames;
-            opts.image_size = *image_size;
-            opts.model_path = Some(model.clone());
-            opts.priors = match mono_depth {
-                Some(d) => Some(huprior3r::FramePriors {
-                    mono_dir: d.clone(),
-                    smpl_dir: smpl_depth.clone(),
-                    focals: focals.clone(),
-                    default_focal: *default_focal,
-                    opts: prior.options(),
-                }),
-                None if smpl_depth.is_some() || focals.is_some() || default_focal.is_some() => {
-                    return Err(Error::Usage(
-                        "--smpl-depth / --focals / --default-focal need --mono-depth".into(),
-                    ))
-                }
-                None => None,
-            };
-            // everything that can be checked without the model, before the device opens
-            let dtype = DType::parse(dtype)?;
-            huprior3r::reconstruct::preflight(&opts)?;
-            huprior3r::validate::model_path(model)?;
-            let dev = device(&cli)?;
-            let m = load_model(
-                &cli,
-                &dev,
-                model,
-                LoadOptions {
-                    dtype,
-                    keep_host: false,
-                },
-            )?;
-            println!("{}", huprior3r::reconstruct(&m, &opts)?.summary());
-            Ok(())
-        })(),
-        Cmd::Prior {
-            image,
-            mono_depth,
-            smpl_depth,
-            focal,
-            image_size,
-            prior,
-            out,
-        } => {
-            let files = ViewPriorFiles {
-                mono: mono_depth.clone(),
-                smpl: smpl_depth.clone(),
-                focal: *focal,
-            };
-            huprior3r::prior_job::run_prior_job(image, &files, *image_size, &prior.options(), out)
-                .map(|s| println!("{s}"))
-        }
-        Cmd::BenchPair {
-            preset,
-            size,
-            dtype,
-            iters,
-            top,
-            batch,
-            roofline,
-        } => bench_pair(&cli, preset, size, dtype, *iters, *top, *batch, *roofline),
-        Cmd::Tune {
-            preset,
-            size,
-            dtype,
-            batch,
-            force,
-        } => tune(&cli, preset, size, dtype, *batch, *force),
-        Cmd::Synth {
-            out,
-            scenes,
-            frames,
-            size,
-            seed,
-        } => huprior3r::synth::parse_size(size).and_then(|(w, h)| {
-            let o = huprior3r::synth::SynthOptions {
-                out: out.clone(),
-                scenes: *scenes,
-                frames: *frames,
-                w,
-                h,
-                seed: *seed,
-            };
-            huprior3r::synth::run(&o).map(|s| println!("{s}"))
-        }),
+        Cmd::Dev { cmd } => run_dev(&cli, cmd),
+        Cmd::BenchOps(a) => bench_ops(&cli, a),
+        Cmd::BenchPair(a) => bench_pair(&cli, a),
+        Cmd::Tune(a) => tune(&cli, a),
+        Cmd::Selftest(a) => selftest(&cli, a),
+        Cmd::Pair(a) => pair(&cli, a),
+        Cmd::Demo(a) => demo(&cli, a),
+        Cmd::Reconstruct(a) => reconstruct(&cli, a),
+        Cmd::Prior(a) => prior(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

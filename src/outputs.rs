@@ -214,6 +214,57 @@ pub fn conf_preview_png(path: &Path, conf: &HostTensor) -> Result<()> {
     write_colour_png(path, w, h, to_unit(&logc, false))
 }
 
+/// A binary little-endian PLY of coloured points with their confidence: `x y z` float,
+/// `red green blue` uchar, `confidence` float (the alignment's raw confidence, ≥ 1 for DUSt3R
+/// models; Open3D and trimesh keep it as a custom vertex attribute), atomically.
+pub fn write_ply_with_confidence(path: &Path, pts: &[([f32; 3], [u8; 3])], conf: &[f32]) -> Result<()> {
+    if pts.len() != conf.len() {
+        return Err(Error::output(
+            path,
+            format!("{} points but {} confidences", pts.len(), conf.len()),
+        ));
+    }
+    let mut b = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty float confidence\nend_header\n",
+        pts.len()
+    )
+    .into_bytes();
+    b.reserve(pts.len() * 19);
+    for ((p, c), k) in pts.iter().zip(conf) {
+        for v in p {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(c);
+        b.extend_from_slice(&k.to_le_bytes());
+    }
+    write_via_temp(path, |tmp| fs::write(tmp, &b).map_err(|e| io_err(tmp, e)))
+}
+
+/// A 16-bit PNG of raw values already quantised (`[H, W]` row-major), atomically.
+pub fn write_png16(path: &Path, w: usize, h: usize, px: Vec<u16>) -> Result<()> {
+    let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, px)
+        .ok_or_else(|| Error::output(path, "16-bit PNG buffer size mismatch"))?;
+    write_via_temp(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| Error::output(tmp, e))
+    })
+}
+
+/// An RGB8 PNG (`[H, W, 3]` row-major bytes), atomically.
+pub fn write_rgb_png(path: &Path, w: usize, h: usize, rgb: Vec<u8>) -> Result<()> {
+    let img = image::RgbImage::from_raw(w as u32, h as u32, rgb)
+        .ok_or_else(|| Error::output(path, "RGB PNG buffer size mismatch"))?;
+    write_via_temp(path, |tmp| {
+        img.save_with_format(tmp, image::ImageFormat::Png)
+            .map_err(|e| Error::output(tmp, e))
+    })
+}
+
+/// Bytes written to `path`, atomically.
+pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_via_temp(path, |tmp| fs::write(tmp, bytes).map_err(|e| io_err(tmp, e)))
+}
+
 /// A deferred file writer: called with the path it must create.
 pub type FileWriter<'a> = Box<dyn FnOnce(&Path) -> Result<()> + 'a>;
 

@@ -7,10 +7,15 @@
 //!   round(depth / `DEPTH_PNG_SCALE`), i.e. depth = value × 0.001), `depth_KKKK_preview.png`;
 //! - `conf_KKKK.npy` (f32 `[H, W]`, the alignment's per-pixel confidence), `conf_KKKK_preview.png`;
 //! - `poses_tum.txt`: camera-to-world poses, one line per frame in TUM order
-//!   `timestamp tx ty tz qx qy qz qw` (timestamp = frame index), OpenCV camera axes;
-//! - `intrinsics.json` (per frame fx, fy, cx, cy and K at network resolution);
-//! - `cloud_KKKK.ply` and `fused.ply`: binary little-endian PLY, x y z float + RGB, pixels whose
-//!   confidence exceeds the alignment's `min_conf_thr`;
+//!   `timestamp tx ty tz qx qy qz qw` (timestamp = the frame stems when all are increasing
+//!   numbers, else the frame index), OpenCV camera axes;
+//! - `intrinsics.json` (per frame fx, fy, cx, cy and K at network resolution, its width and height,
+//!   and the resize scale and crop offset to the original frame, with K there);
+//! - `cloud_KKKK.ply` and `fused.ply`: binary little-endian PLY, x y z float + RGB + confidence,
+//!   pixels whose confidence exceeds `--min-conf` (default the alignment's `min_conf_thr`);
+//! - `rgb_KKKK.png`: the network-resolution input frame;
+//! - with [`OutputOptions`]: `scene.glb`, the COLMAP and nerfstudio camera files,
+//!   `depth_KKKK_input.npy` / `.png` at the original frame size (docs/pipeline.md §7.3);
 //! - `summary.json`: model, frames, pair graph, config (`batch_size`), timings, per-frame prior
 //!   reports.
 //!
@@ -21,8 +26,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use crate::error::{to_json, Error, Result};
+use crate::export::{CloudSample, ExportFrame, InputMapping, OutputOptions};
 use crate::out_dir::OutputLock;
-use crate::outputs::{conf_preview_png, depth_preview_png, write_npy, FileWriter};
+use crate::outputs::{
+    conf_preview_png, depth_preview_png, write_npy, write_ply_with_confidence, write_rgb_png, FileWriter,
+};
 use crate::pair::prediction;
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
@@ -196,8 +204,12 @@ pub struct Reconstruction {
     pub poses_c2w: Vec<[[f64; 4]; 4]>,
     /// Intrinsics K at network resolution.
     pub intrinsics: Vec<[[f64; 3]; 3]>,
-    /// Per frame, the world points whose confidence exceeds the alignment's threshold.
+    /// Per frame, the world points whose confidence exceeds the clouds' threshold.
     pub clouds: Vec<Vec<CloudPoint>>,
+    /// The confidence of each point of `clouds`.
+    pub cloud_confidences: Vec<Vec<f32>>,
+    /// The clouds' confidence threshold (`--min-conf`, else the alignment's `min_conf_thr`).
+    pub min_conf: f64,
     /// The alignment's loss at its initialisation and after its last iteration.
     pub loss: (f64, f64),
     /// Where the time went.
@@ -390,8 +402,13 @@ fn is_output_name(name: &str) -> bool {
             .and_then(|r| r.strip_suffix(suffix))
             .is_some_and(|d| !d.is_empty() && d.bytes().all(|b| b.is_ascii_digit()))
     };
-    matches!(name, "poses_tum.txt" | "intrinsics.json" | "fused.ply" | "summary.json")
-        || indexed("depth_", ".npy")
+    matches!(
+        name,
+        "poses_tum.txt" | "intrinsics.json" | "fused.ply" | "summary.json" | "scene.glb"
+    ) || indexed("depth_", ".npy")
+        || indexed("depth_", "_input.npy")
+        || indexed("depth_", "_input.png")
+        || indexed("rgb_", ".png")
         || indexed("depth_", ".png")
         || indexed("depth_", "_preview.png")
         || indexed("conf_", ".npy")
@@ -686,8 +703,32 @@ fn progress_bar(quiet: bool, len: usize, what: &str) -> Result<indicatif::Progre
 /// # }
 /// ```
 pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconstruction> {
+    reconstruct_with(model, opts, &OutputOptions::default())
+}
+
+/// The TUM timestamps of the frames: their stems when every stem is a finite number and they
+/// increase (TUM's own `<seconds>.png` names), else the frame index.
+fn tum_stamps(frames: &[PathBuf]) -> (Vec<String>, &'static str) {
+    let stems: Vec<String> = frames.iter().map(|f| stem(f)).collect();
+    let nums: Option<Vec<f64>> = stems
+        .iter()
+        .map(|s| s.parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect();
+    match nums {
+        Some(v) if v.windows(2).all(|p| p[0] < p[1]) => (stems, "frame stems"),
+        _ => ((0..frames.len()).map(|k| k.to_string()).collect(), "frame index"),
+    }
+}
+
+/// [`reconstruct`] with extra outputs and the clouds' threshold ([`OutputOptions`]).
+pub fn reconstruct_with(
+    model: &Network,
+    opts: &ReconstructOptions,
+    out_opts: &OutputOptions,
+) -> Result<Reconstruction> {
     let t0 = Instant::now();
     check_options(opts)?;
+    out_opts.check()?;
     let size = opts.image_size.unwrap_or(model.cfg.img_size.0);
     // A video is decoded into the output folder, so its lock comes first; a folder of frames is
     // read and checked completely before anything is written.
@@ -922,8 +963,9 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
     let t_io = Instant::now();
     let mut tum = String::new();
     let mut intr = Vec::new();
-    let mut fused = Vec::new();
-    let mut clouds = Vec::new();
+    let mut samples: Vec<Vec<CloudSample>> = Vec::with_capacity(n);
+    let min_conf = out_opts.min_conf.unwrap_or(al.min_conf_thr);
+    let (stamps, stamp_source) = tum_stamps(&frames);
     for k in 0..n {
         let p = &al.poses_c2w[k];
         let r = [
@@ -933,20 +975,36 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         ];
         let q = rot_to_quat(&r);
         tum.push_str(&format!(
-            "{k} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
-            p[0][3], p[1][3], p[2][3], q[0], q[1], q[2], q[3]
+            "{} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
+            stamps[k], p[0][3], p[1][3], p[2][3], q[0], q[1], q[2], q[3]
         ));
         let kk = al.intrinsics(k);
-        intr.push(serde_json::json!({"frame": stem(&frames[k]), "fx": kk[0][0], "fy": kk[1][1], "cx": kk[0][2], "cy": kk[1][2], "K": kk}));
+        let map = InputMapping::of(imgs[k].original, size);
+        let (sx, sy) = map.scale();
+        intr.push(serde_json::json!({"frame": stem(&frames[k]), "fx": kk[0][0], "fy": kk[1][1], "cx": kk[0][2], "cy": kk[1][2], "K": kk,
+            "width": w, "height": h, "original_width": map.original.0, "original_height": map.original.1,
+            "resized_width": map.resized.0, "resized_height": map.resized.1, "scale": [sx, sy],
+            "crop_offset": [map.crop_offset.0, map.crop_offset.1], "K_original": map.k_original(&kk)}));
         let world = al.world_points(k);
-        let mask = al.mask(k);
-        let cloud: Vec<([f32; 3], [u8; 3])> = (0..h * w)
-            .filter(|&px| mask[px] && world[px].iter().all(|x| x.is_finite()))
-            .map(|px| (world[px], colour(&imgs[k].tensor, px)))
-            .collect();
-        fused.extend(cloud.iter().copied());
-        clouds.push(cloud);
+        let conf = &al.conf[k];
+        samples.push(
+            (0..h * w)
+                .filter(|&px| conf[px] as f64 > min_conf && world[px].iter().all(|x| x.is_finite()))
+                .map(|px| CloudSample {
+                    px: px as u32,
+                    pos: world[px],
+                    rgb: colour(&imgs[k].tensor, px),
+                    conf: conf[px],
+                })
+                .collect(),
+        );
     }
+    let clouds: Vec<Vec<CloudPoint>> = samples
+        .iter()
+        .map(|s| s.iter().map(|x| (x.pos, x.rgb)).collect())
+        .collect();
+    let cloud_conf: Vec<Vec<f32>> = samples.iter().map(|s| s.iter().map(|x| x.conf).collect()).collect();
+    let (fused, fused_conf) = (clouds.concat(), cloud_conf.concat());
     let depths: Vec<HostTensor> = al
         .depths
         .iter()
@@ -957,9 +1015,18 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         .iter()
         .map(|c| HostTensor::new(&[h, w], c.clone()))
         .collect::<std::result::Result<_, _>>()?;
+    let eframes: Vec<ExportFrame> = (0..n)
+        .map(|k| ExportFrame {
+            stem: stem(&frames[k]),
+            image: format!("rgb_{k:04}.png"),
+            c2w: al.poses_c2w[k],
+            k: al.intrinsics(k),
+            samples: &samples[k],
+        })
+        .collect();
     let mut files: Vec<(String, FileWriter)> = Vec::new();
     for k in 0..n {
-        let (d, c, cl) = (&depths[k], &confs[k], &clouds[k]);
+        let (d, c, cl, cc) = (&depths[k], &confs[k], &clouds[k], &cloud_conf[k]);
         files.push((format!("depth_{k:04}.npy"), Box::new(move |p: &Path| write_npy(p, d))));
         files.push((
             format!("depth_{k:04}.png"),
@@ -974,7 +1041,30 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
             format!("conf_{k:04}_preview.png"),
             Box::new(move |p: &Path| conf_preview_png(p, c)),
         ));
-        files.push((format!("cloud_{k:04}.ply"), Box::new(move |p: &Path| write_ply(p, cl))));
+        files.push((
+            format!("cloud_{k:04}.ply"),
+            Box::new(move |p: &Path| write_ply_with_confidence(p, cl, cc)),
+        ));
+        let img = &imgs[k];
+        files.push((
+            format!("rgb_{k:04}.png"),
+            Box::new(move |p: &Path| {
+                let rgb = (0..h * w).flat_map(|px| colour(&img.tensor, px)).collect();
+                write_rgb_png(p, w, h, rgb)
+            }),
+        ));
+        if out_opts.depth_at_input_res {
+            let full = InputMapping::of(img.original, size).resample_to_original(d)?;
+            let full2 = full.clone();
+            files.push((
+                format!("depth_{k:04}_input.npy"),
+                Box::new(move |p: &Path| write_npy(p, &full)),
+            ));
+            files.push((
+                format!("depth_{k:04}_input.png"),
+                Box::new(move |p: &Path| write_depth_png(p, &full2)),
+            ));
+        }
     }
     let text = |s: String| -> FileWriter {
         Box::new(move |p: &Path| {
@@ -986,8 +1076,12 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
     };
     files.push(("poses_tum.txt".into(), text(tum)));
     files.push(("intrinsics.json".into(), text(to_json("intrinsics.json", &intr)?)));
-    let fused_ref = &fused;
-    files.push(("fused.ply".into(), Box::new(move |p: &Path| write_ply(p, fused_ref))));
+    let (fused_ref, fused_conf_ref) = (&fused, &fused_conf);
+    files.push((
+        "fused.ply".into(),
+        Box::new(move |p: &Path| write_ply_with_confidence(p, fused_ref, fused_conf_ref)),
+    ));
+    crate::export::add_writers(&mut files, &eframes, (w, h), &depths, out_opts)?;
     let summary = serde_json::json!({
         "model": {"head_type": model.cfg.head_type.name(), "enc_embed_dim": model.cfg.enc_embed_dim,
                   "dec_embed_dim": model.cfg.dec_embed_dim, "dec_depth": model.cfg.dec_depth,
@@ -999,7 +1093,10 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         "config": {"batch_size": batch_size, "stride": opts.stride, "max_frames": opts.max_frames,
                    "image_size": opts.image_size, "default_focal": opts.priors.as_ref().and_then(|p| p.default_focal),
                    "ransac": opts.priors.as_ref().map(|p| serde_json::json!({"iters": p.opts.ransac.iters, "tau": p.opts.ransac.tau, "seed": p.opts.ransac.seed})),
-                   "depth_scale": opts.priors.as_ref().and_then(|p| p.opts.depth_scale)},
+                   "depth_scale": opts.priors.as_ref().and_then(|p| p.opts.depth_scale),
+                   "min_conf": min_conf, "exports": out_opts.formats.iter().map(|f| f.name()).collect::<Vec<_>>(),
+                   "depth_at_input_res": out_opts.depth_at_input_res},
+        "tum_timestamps": stamp_source,
         "pairs": pairs.len(),
         "pairs_computed": computed,
         "pairs_cached": cached,
@@ -1052,6 +1149,8 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
         poses_c2w,
         intrinsics,
         clouds,
+        cloud_confidences: cloud_conf,
+        min_conf,
         loss: (al.init_loss, final_loss),
         timings: ReconstructTimings {
             inference_s,
@@ -1099,6 +1198,10 @@ mod tests {
             "poses_tum.txt",
             "intrinsics.json",
             "summary.json",
+            "scene.glb",
+            "rgb_0004.png",
+            "depth_0002_input.npy",
+            "depth_0002_input.png",
         ] {
             assert!(is_output_name(n), "{n}");
         }
@@ -1111,6 +1214,8 @@ mod tests {
             "cache",
             "video_frames",
             "depth_0001.tiff",
+            "cameras.txt",
+            "rgb_.png",
         ] {
             assert!(!is_output_name(n), "{n}");
         }

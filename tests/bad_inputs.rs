@@ -826,7 +826,8 @@ fn cases(fx: &Fx) -> Vec<Case> {
             prior_pair(&["--mono-depth", &mono0, &mono0, "--refine-margin", "-1"]),
             &["--refine-margin"],
         ),
-        c(
+        // enum-like flags are clap value enums: a usage error listing the values
+        usage(
             "pair: --refine sideways",
             prior_pair(&["--mono-depth", &mono0, &mono0, "--refine", "sideways"]),
             &["sideways"],
@@ -846,12 +847,12 @@ fn cases(fx: &Fx) -> Vec<Case> {
             rec(&["--image-size", "100000"]),
             &["--image-size"],
         ),
-        c("reconstruct: --dtype f8", rec(&["--dtype", "f8"]), &["f8"]),
+        usage("reconstruct: --dtype f8", rec(&["--dtype", "f8"]), &["f8", "f16"]),
         c("reconstruct: --graph bogus", rec(&["--graph", "bogus-3"]), &["bogus-3"]),
-        c(
+        usage(
             "reconstruct: --align-store f8",
             rec(&["--align-store", "f8"]),
-            &["--align-store"],
+            &["--align-store", "f32"],
         ),
         usage(
             "reconstruct: --stride -1 (not a number)",

@@ -39,7 +39,12 @@ fn the_demo_runs_and_writes_everything() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&r.stdout);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stderr = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{stderr}");
+    // NODEVICE_SELECT=1 silences Mesa's device-select layer (the test environment has no
+    // XDG_RUNTIME_DIR either way)
+    assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
+    assert!(stderr.contains("compiling kernels"), "{stderr}");
     for s in ["Abs Rel", "ATE", "seeded random"] {
         assert!(stdout.contains(s), "`{s}` not in {stdout}");
     }
@@ -51,9 +56,16 @@ fn the_demo_runs_and_writes_everything() {
         "summary.json",
         "depth_0003.npy",
         "cloud_0000.ply",
+        "scene.glb",
+        "rgb_0003.png",
     ] {
         assert!(rec.join(f).is_file(), "{f}");
     }
+    // one line names the device, not the 20-line limits report
+    assert!(!stdout.contains("max_storage_buffer_binding_size"), "{stdout}");
+    let glb = std::fs::read(rec.join("scene.glb")).unwrap();
+    assert_eq!(&glb[..4], b"glTF");
+    assert_eq!(u32::from_le_bytes(glb[8..12].try_into().unwrap()) as usize, glb.len());
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(rec.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["priors"].as_array().unwrap().len(), 4);
@@ -93,4 +105,45 @@ fn a_rerun_with_fewer_frames_replaces_the_inputs_and_results() {
     assert_eq!(summary["frames"].as_array().unwrap().len(), 3);
     assert!(summary["divergence"].is_null(), "{}", summary["divergence"]);
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// An installed binary runs the demo anywhere: the tiny model is compiled in and unpacked into the
+/// cache folder, nothing is read from the source tree.
+#[test]
+fn the_demo_runs_outside_the_source_tree() {
+    let dir = std::env::temp_dir().join(format!("huprior3r-demo-elsewhere-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+        .current_dir(&dir)
+        .env("XDG_CACHE_HOME", dir.join("cache"))
+        .env("HUPRIOR3R_NO_AUTOTUNE", "1")
+        .args(["demo", "--frames", "3", "--align-iters", "3", "--quiet", "--no-glb"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    assert!(stdout.contains("bundled tiny HuPrior3R"), "{stdout}");
+    let unpacked: Vec<_> = std::fs::read_dir(dir.join("cache/huprior3r"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("huprior3r_tiny_ffm-")
+        })
+        .collect();
+    assert_eq!(unpacked.len(), 1, "{unpacked:?}");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/huprior3r_tiny_ffm");
+    for f in ["config.json", "model.safetensors"] {
+        assert_eq!(
+            std::fs::read(unpacked[0].join(f)).unwrap(),
+            std::fs::read(fixture.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    assert!(dir.join("demo_out/reconstruction/summary.json").is_file());
+    assert!(!dir.join("demo_out/reconstruction/scene.glb").exists(), "--no-glb");
+    let _ = std::fs::remove_dir_all(&dir);
 }

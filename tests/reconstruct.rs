@@ -62,7 +62,7 @@ fn frames_reconstruct_and_a_rerun_resumes_from_the_cache() {
         let qn = (l[4] * l[4] + l[5] * l[5] + l[6] * l[6] + l[7] * l[7]).sqrt();
         assert!((qn - 1.0).abs() < 1e-6, "quaternion norm {qn}");
     }
-    // PLY parses back: header vertex count × 15 bytes = body.
+    // PLY parses back: header vertex count × 19 bytes (x y z, RGB, confidence) = body.
     let ply = std::fs::read(out.join("fused.ply")).unwrap();
     let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
     let header = String::from_utf8_lossy(&ply[..end]);
@@ -70,7 +70,8 @@ fn frames_reconstruct_and_a_rerun_resumes_from_the_cache() {
         .trim()
         .parse()
         .unwrap();
-    assert_eq!(ply.len() - end, nv * 15);
+    assert!(header.contains("property uchar blue\nproperty float confidence\n"), "{header}");
+    assert_eq!(ply.len() - end, nv * 19);
     // 16-bit depth PNG with the documented scale.
     let png = image::open(out.join("depth_0000.png")).unwrap().into_luma16();
     assert_eq!(png.dimensions(), (64, 48));

@@ -27,6 +27,79 @@ pub struct DeviceOptions {
     /// Measure kernel variants the first time a graph needs a choice the cache does not hold
     /// (on by default in the CLI). Off: ops without a cached choice use their default variant.
     pub autotune: bool,
+    /// The wgpu backend to open adapters on; `None`: every backend of [`Backend::DEFAULT`] this
+    /// build has (Vulkan, Metal, DX12; GL only when asked for).
+    pub backend: Option<Backend>,
+}
+
+/// A wgpu backend. Which ones a build has depends on its platform (wgpu compiles Vulkan on Linux
+/// and Windows, Metal on Apple, DX12 on Windows, GL where EGL / WGL exist): [`Backend::compiled`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Backend {
+    /// Vulkan (Linux, Windows, Android; lavapipe for headless runs).
+    Vulkan,
+    /// Metal (macOS, iOS).
+    Metal,
+    /// Direct3D 12 (Windows).
+    Dx12,
+    /// OpenGL ES 3.1+ / WebGL (compute shaders; opened only on request, see [`Device::new`]).
+    Gl,
+}
+
+impl Backend {
+    /// The backends tried when none is asked for, in the order [`list_adapters`] ranks ties.
+    pub const DEFAULT: [Backend; 3] = [Backend::Vulkan, Backend::Metal, Backend::Dx12];
+    /// Every backend, for listings.
+    pub const ALL: [Backend; 4] = [Backend::Vulkan, Backend::Metal, Backend::Dx12, Backend::Gl];
+
+    /// `vulkan`, `metal`, `dx12` (or `d3d12`), `gl` (or `gles`, `opengl`), any case.
+    pub fn parse(s: &str) -> Result<Backend> {
+        match s.to_ascii_lowercase().as_str() {
+            "vulkan" | "vk" => Ok(Backend::Vulkan),
+            "metal" | "mtl" => Ok(Backend::Metal),
+            "dx12" | "d3d12" => Ok(Backend::Dx12),
+            "gl" | "gles" | "opengl" => Ok(Backend::Gl),
+            other => Err(Error::input(
+                "backend",
+                format!("unknown backend `{other}` (expected vulkan, metal, dx12 or gl)"),
+            )),
+        }
+    }
+
+    /// The name [`Backend::parse`] reads back.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Vulkan => "vulkan",
+            Backend::Metal => "metal",
+            Backend::Dx12 => "dx12",
+            Backend::Gl => "gl",
+        }
+    }
+
+    fn wgpu(self) -> wgpu::Backends {
+        match self {
+            Backend::Vulkan => wgpu::Backends::VULKAN,
+            Backend::Metal => wgpu::Backends::METAL,
+            Backend::Dx12 => wgpu::Backends::DX12,
+            Backend::Gl => wgpu::Backends::GL,
+        }
+    }
+
+    /// The backend of an adapter.
+    pub fn of(b: wgpu::Backend) -> Option<Backend> {
+        match b {
+            wgpu::Backend::Vulkan => Some(Backend::Vulkan),
+            wgpu::Backend::Metal => Some(Backend::Metal),
+            wgpu::Backend::Dx12 => Some(Backend::Dx12),
+            wgpu::Backend::Gl => Some(Backend::Gl),
+            _ => None,
+        }
+    }
+
+    /// Whether this build of wgpu has the backend (it depends on the target platform).
+    pub fn compiled(self) -> bool {
+        wgpu::Instance::enabled_backend_features().contains(self.wgpu())
+    }
 }
 
 /// How a binding at index ≥ 1 is bound: a storage buffer (read-only or the read-write output)
@@ -87,29 +160,113 @@ fn type_rank(t: wgpu::DeviceType) -> u32 {
     }
 }
 
-fn instance() -> wgpu::Instance {
+/// The wgpu backends of a choice: the one asked for (an error naming the platform when this build
+/// lacks it), else the compiled ones of [`Backend::DEFAULT`].
+fn backends(choice: Option<Backend>) -> Result<wgpu::Backends> {
+    match choice {
+        Some(b) if !b.compiled() => {
+            let have: Vec<&str> = Backend::ALL.iter().filter(|b| b.compiled()).map(|b| b.name()).collect();
+            let why = match b {
+                Backend::Metal => "Metal exists on macOS and iOS only",
+                Backend::Dx12 => "DX12 exists on Windows only",
+                Backend::Vulkan => "Vulkan on Apple platforms needs MoltenVK, which this build does not use",
+                Backend::Gl => "this build was made without wgpu's GL backend",
+            };
+            Err(Error::NoAdapter {
+                detail: format!(
+                    " on backend {}: this build for {} has {} ({why})",
+                    b.name(),
+                    std::env::consts::OS,
+                    have.join(", ")
+                ),
+            })
+        }
+        Some(b) => Ok(b.wgpu()),
+        None => Ok(Backend::DEFAULT
+            .iter()
+            .filter(|b| b.compiled())
+            .fold(wgpu::Backends::empty(), |acc, b| acc | b.wgpu())),
+    }
+}
+
+fn instance(backends: wgpu::Backends) -> wgpu::Instance {
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = wgpu::Backends::VULKAN;
+    desc.backends = backends;
     wgpu::Instance::new(desc)
 }
 
-/// Every adapter the Vulkan loader reports, in preference order (discrete > integrated > CPU).
+/// Rank of a backend among adapters of one device type: the native API of the platform first.
+fn backend_rank(b: wgpu::Backend) -> u32 {
+    match b {
+        wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
+        wgpu::Backend::Vulkan => 1,
+        _ => 2,
+    }
+}
+
+fn adapters(choice: Option<Backend>) -> Result<Vec<wgpu::Adapter>> {
+    let b = backends(choice)?;
+    let inst = instance(b);
+    let mut ads: Vec<wgpu::Adapter> = pollster::block_on(inst.enumerate_adapters(b));
+    ads.sort_by_key(|a| {
+        let i = a.get_info();
+        (type_rank(i.device_type), backend_rank(i.backend))
+    });
+    Ok(ads)
+}
+
+/// Every adapter the default backends report, in preference order (discrete > integrated > CPU,
+/// then the platform's native API).
 pub fn list_adapters() -> Vec<wgpu::AdapterInfo> {
-    let inst = instance();
-    let mut ads: Vec<wgpu::Adapter> = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
-    ads.sort_by_key(|a| type_rank(a.get_info().device_type));
-    ads.iter().map(|a| a.get_info()).collect()
+    list_adapters_on(None).unwrap_or_default()
+}
+
+/// [`list_adapters`] on one backend (`None`: the default ones); an error when this build lacks it.
+pub fn list_adapters_on(backend: Option<Backend>) -> Result<Vec<wgpu::AdapterInfo>> {
+    Ok(adapters(backend)?.iter().map(|a| a.get_info()).collect())
+}
+
+/// Why an adapter cannot run the engine's kernels, if it cannot: they need compute shaders (on
+/// the GL backend, OpenGL ES 3.1), 256 invocations per workgroup, 4 storage buffers per stage
+/// (the most any kernel binds) and storage buffers readable as textures are sampled.
+fn unusable(adapter: &wgpu::Adapter) -> Option<String> {
+    const NEEDED_STORAGE: u32 = 4;
+    const NEEDED_INVOCATIONS: u32 = 256;
+    let down = adapter.get_downlevel_capabilities();
+    let limits = adapter.limits();
+    let gl_hint = if adapter.get_info().backend == wgpu::Backend::Gl {
+        " (the GL backend needs OpenGL ES 3.1 compute shaders)"
+    } else {
+        ""
+    };
+    if !down.flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
+        return Some(format!("it has no compute shaders{gl_hint}"));
+    }
+    if limits.max_compute_invocations_per_workgroup < NEEDED_INVOCATIONS {
+        return Some(format!(
+            "it allows {} compute invocations per workgroup (the kernels use {NEEDED_INVOCATIONS}){gl_hint}",
+            limits.max_compute_invocations_per_workgroup
+        ));
+    }
+    if limits.max_storage_buffers_per_shader_stage < NEEDED_STORAGE {
+        return Some(format!(
+            "it allows {} storage buffers per shader stage (the kernels bind up to {NEEDED_STORAGE}){gl_hint}",
+            limits.max_storage_buffers_per_shader_stage
+        ));
+    }
+    None
 }
 
 impl Device {
     /// Opens the preferred adapter (or the one `opts.adapter` names).
     pub fn new(opts: &DeviceOptions) -> Result<Device> {
-        let inst = instance();
-        let mut ads: Vec<wgpu::Adapter> = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::VULKAN));
-        ads.sort_by_key(|a| type_rank(a.get_info().device_type));
+        let mut ads = adapters(opts.backend)?;
         if ads.is_empty() {
             return Err(Error::NoAdapter {
-                detail: " (the Vulkan loader reported no adapter)".into(),
+                detail: match opts.backend {
+                    Some(b) => format!(" (backend {} reported no adapter)", b.name()),
+                    None => " (the Vulkan loader reported no adapter)".into(),
+                },
             });
         }
         let adapter = match &opts.adapter {
@@ -135,6 +292,14 @@ impl Device {
         };
         let info = adapter.get_info();
         let limits = adapter.limits();
+        if let Some(why) = unusable(&adapter) {
+            return Err(Error::NoAdapter {
+                detail: format!(
+                    " that can run the kernels: {} ({:?}) is refused because {why}",
+                    info.name, info.backend
+                ),
+            });
+        }
         // Only the features we use, and only where the adapter has them.
         let wanted = wgpu::Features::TIMESTAMP_QUERY
             | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS
