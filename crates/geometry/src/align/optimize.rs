@@ -694,6 +694,114 @@ impl RowKernel {
     }
 }
 
+/// One row of a frame's camera points `D·(ray_x, ray_y, 1)` with `D = exp(log-depth)`.
+#[inline(always)]
+fn camera_row_body(logd: &[f32], rays_x: &[f32], ry: f32, p: [&mut [f32]; 3]) {
+    let [px, py, pz] = p;
+    for c in 0..logd.len() {
+        let d = exp_f32(logd[c]);
+        px[c] = d * rays_x[c];
+        py[c] = d * ry;
+        pz[c] = d;
+    }
+}
+
+/// One row's log-depth gradient `g·P` into `grow`; returns the focal-gradient lane partials
+/// `Σ gx·px + gy·py` (summed in 8 lanes so the loop vectorises; the caller flushes them in f64).
+#[inline(always)]
+fn gradient_row_body(g: [&[f32]; 3], p: [&[f32]; 3], grow: &mut [f32]) -> [f32; LANES] {
+    let ([gx, gy, gz], [px, py, pz]) = (g, p);
+    for c in 0..grow.len() {
+        grow[c] = gx[c] * px[c] + gy[c] * py[c];
+    }
+    let mut fs = [0f32; LANES];
+    for ch in grow.chunks(LANES) {
+        for (f, &g) in fs.iter_mut().zip(ch) {
+            *f += g;
+        }
+    }
+    for c in 0..grow.len() {
+        grow[c] += gz[c] * pz[c];
+    }
+    fs
+}
+
+/// One row's Adam step on log-depth (torch.optim.Adam's update, in f32).
+#[inline(always)]
+fn adam_row_body(st: AdamStep, grow: &[f32], m: &mut [f32], v: &mut [f32], logd: &mut [f32]) {
+    let (b1, b2) = (BETA1 as f32, BETA2 as f32);
+    let (sbc2, lr) = (st.bc2.sqrt() as f32, (st.lr / st.bc1) as f32);
+    for c in 0..grow.len() {
+        let g = grow[c];
+        let mc = b1 * m[c] + (1.0 - b1) * g;
+        let vc = b2 * v[c] + (1.0 - b2) * g * g;
+        m[c] = mc;
+        v[c] = vc;
+        logd[c] -= lr * mc / ((vc.sqrt() / sbc2) + EPS as f32);
+    }
+}
+
+// The same loops compiled for AVX2: 8 lanes instead of SSE2's 4, and the same IEEE operations in
+// the same order (no FMA contraction), so the same bits as the baseline compilation. They were a
+// sixth of the optimiser's time at SSE2 width.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn camera_row_avx2(logd: &[f32], rays_x: &[f32], ry: f32, p: [&mut [f32]; 3]) {
+    camera_row_body(logd, rays_x, ry, p)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gradient_row_avx2(g: [&[f32]; 3], p: [&[f32]; 3], grow: &mut [f32]) -> [f32; LANES] {
+    gradient_row_body(g, p, grow)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn adam_row_avx2(st: AdamStep, grow: &[f32], m: &mut [f32], v: &mut [f32], logd: &mut [f32]) {
+    adam_row_body(st, grow, m, v, logd)
+}
+
+impl RowKernel {
+    fn has_avx2(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            !matches!(self, RowKernel::Generic)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            false
+        }
+    }
+
+    fn camera_row(self, logd: &[f32], rays_x: &[f32], ry: f32, p: [&mut [f32]; 3]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.has_avx2() {
+            // SAFETY: every non-generic kernel was chosen after checking the CPU has AVX2.
+            return unsafe { camera_row_avx2(logd, rays_x, ry, p) };
+        }
+        camera_row_body(logd, rays_x, ry, p)
+    }
+
+    fn gradient_row(self, g: [&[f32]; 3], p: [&[f32]; 3], grow: &mut [f32]) -> [f32; LANES] {
+        #[cfg(target_arch = "x86_64")]
+        if self.has_avx2() {
+            // SAFETY: as in camera_row.
+            return unsafe { gradient_row_avx2(g, p, grow) };
+        }
+        gradient_row_body(g, p, grow)
+    }
+
+    fn adam_row(self, st: AdamStep, grow: &[f32], m: &mut [f32], v: &mut [f32], logd: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.has_avx2() {
+            // SAFETY: as in camera_row.
+            return unsafe { adam_row_avx2(st, grow, m, v, logd) };
+        }
+        adam_row_body(st, grow, m, v, logd)
+    }
+}
+
 /// One frame: camera points from log-depth, every observation, the log-depth gradient (and Adam
 /// step when `step` is given; otherwise the gradient is written into `grad_out`).
 #[allow(clippy::too_many_arguments)]
@@ -747,12 +855,7 @@ fn frame_pass(
                 }
             }
             let (px, py, pz) = (&mut s.px[t..t + w], &mut s.py[t..t + w], &mut s.pz[t..t + w]);
-            for c in 0..w {
-                let d = exp_f32(logd[c]);
-                px[c] = d * rays_x[c];
-                py[c] = d * ry;
-                pz[c] = d;
-            }
+            kernel.camera_row(logd, &rays_x, ry, [px, py, pz]);
         }
         let lmax = lmax.iter().fold(f32::NEG_INFINITY, |a, &b| if b > a { b } else { a });
         let ray_max = (cx.max(w as f64 - cx).max(cy).max(h as f64 - cy) / focal).max(1.0);
@@ -789,33 +892,12 @@ fn frame_pass(
             let (gx, gy, gz) = (&s.gx[t..t + w], &s.gy[t..t + w], &s.gz[t..t + w]);
             let (px, py, pz) = (&s.px[t..t + w], &s.py[t..t + w], &s.pz[t..t + w]);
             let grow = &mut s.grow[..w];
-            // focal-gradient sum in lane partials (vectorises), flushed per row into f64
-            for c in 0..w {
-                grow[c] = gx[c] * px[c] + gy[c] * py[c];
-            }
-            let mut fs = [0f32; LANES];
-            for ch in grow.chunks(LANES) {
-                for (f, &g) in fs.iter_mut().zip(ch) {
-                    *f += g;
-                }
-            }
-            for c in 0..w {
-                grow[c] += gz[c] * pz[c];
-            }
+            let fs = kernel.gradient_row([gx, gy, gz], [px, py, pz], grow);
             focal_sum += fs.iter().map(|&x| x as f64).sum::<f64>();
             let k = r * w;
             if let Some(st) = step {
-                let (b1, b2) = (BETA1 as f32, BETA2 as f32);
-                let (sbc2, lr) = (st.bc2.sqrt() as f32, (st.lr / st.bc1) as f32);
                 let (m, v, logd) = (&mut fv.m[k..k + w], &mut fv.v[k..k + w], &mut fv.logd[k..k + w]);
-                for c in 0..w {
-                    let g = grow[c];
-                    let mc = b1 * m[c] + (1.0 - b1) * g;
-                    let vc = b2 * v[c] + (1.0 - b2) * g * g;
-                    m[c] = mc;
-                    v[c] = vc;
-                    logd[c] -= lr * mc / ((vc.sqrt() / sbc2) + EPS as f32);
-                }
+                kernel.adam_row(st, grow, m, v, logd);
             }
             if let Some(go) = grad_out.as_deref_mut() {
                 go[k..k + w].copy_from_slice(grow);
@@ -1258,6 +1340,46 @@ mod kernel_tests {
 
     fn sums(acc: &RowSums) -> Vec<f64> {
         acc.iter().map(|r| r.iter().map(|&x| x as f64).sum()).collect()
+    }
+
+    /// The frame loops compiled for AVX2 give the generic compilation's bits (odd lengths, a
+    /// log-depth range that reaches exp's clamps, zero gradients).
+    #[test]
+    fn frame_loops_match_the_generic_compilation() {
+        let k = RowKernel::detect();
+        if !k.has_avx2() {
+            eprintln!("no AVX2: only the generic compilation exists here");
+            return;
+        }
+        let mut rng = huprior3r_core::Rng::new(11);
+        for n in [1usize, 7, 8, 9, 31, 515] {
+            let mut u = || rng.uniform();
+            let logd: Vec<f32> = (0..n)
+                .map(|i| if i % 5 == 4 { 120.0 * (u() - 0.5) } else { u() - 0.5 })
+                .collect();
+            let rays: Vec<f32> = (0..n).map(|_| u() - 0.5).collect();
+            let gs: Vec<Vec<f32>> = (0..3)
+                .map(|_| (0..n).map(|i| if i % 3 == 0 { 0.0 } else { u() - 0.5 }).collect())
+                .collect();
+            let st = AdamStep {
+                lr: 0.01,
+                bc1: 0.3,
+                bc2: 0.2,
+            };
+            let mut outs = vec![];
+            for generic in [true, false] {
+                let kern = if generic { RowKernel::Generic } else { k };
+                let (mut px, mut py, mut pz) = (vec![0f32; n], vec![0f32; n], vec![0f32; n]);
+                kern.camera_row(&logd, &rays, 0.3, [&mut px, &mut py, &mut pz]);
+                let mut grow = vec![0f32; n];
+                let fs = kern.gradient_row([&gs[0], &gs[1], &gs[2]], [&px, &py, &pz], &mut grow);
+                let (mut m, mut v, mut l) = (vec![0.1f32; n], vec![0.2f32; n], logd.clone());
+                kern.adam_row(st, &grow, &mut m, &mut v, &mut l);
+                let bits = |x: &[f32]| x.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                outs.push([px, py, pz, grow, fs.to_vec(), m, v, l].map(|x| bits(&x)));
+            }
+            assert_eq!(outs[0], outs[1], "n {n}");
+        }
     }
 
     /// Every compiled row kernel against the generic one on odd lengths (tails of every size),
