@@ -701,3 +701,132 @@ fn a_fixed_scene_reads_back_as_trimesh_reads_it() {
     assert_eq!(reference["camera_0000_apex"], serde_json::json!([0.0, 0.0, 0.0]));
     assert!(reference["camera_0000_far_z"].as_f64().unwrap() > 0.0);
 }
+
+/// A fixed two-frame scene: its COLMAP text model is byte-identical to the committed
+/// `tests/fixtures/colmap/*.txt`, and what pycolmap read from those files (`pycolmap.json`, written
+/// by `tools/reference/check_colmap.py`: COLMAP's reader, its world-to-camera poses and its PINHOLE
+/// projection) agrees with this test's parse: cameras, rotations from the quaternions, and every
+/// point projecting onto its `POINTS2D` entry. `HUPRIOR3R_BLESS=1` rewrites the text files.
+#[test]
+fn a_fixed_colmap_model_reads_back_as_pycolmap_reads_it() {
+    use huprior3r::export::{colmap::model_text, CloudSample, ExportFrame};
+    let (w, h) = (8usize, 6usize);
+    let k = [[7.5, 0.0, 4.0], [0.0, 7.5, 3.0], [0.0, 0.0, 1.0]];
+    let yaw = 0.4f64;
+    let c2w = [
+        [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
+        [
+            [yaw.cos(), 0.0, yaw.sin(), 0.3],
+            [0.0, 1.0, 0.0, -0.05],
+            [-yaw.sin(), 0.0, yaw.cos(), 0.1],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
+    ];
+    // points unprojected from a few pixels at known depths, so each sits on its pixel's ray
+    let samples: Vec<Vec<CloudSample>> = (0..2)
+        .map(|f| {
+            [(1usize, 1usize, 1.5f64), (6, 2, 2.0), (3, 5, 2.5)]
+                .iter()
+                .map(|&(u, v, d)| {
+                    let c = [
+                        d * (u as f64 - k[0][2]) / k[0][0],
+                        d * (v as f64 - k[1][2]) / k[1][1],
+                        d,
+                    ];
+                    let p = &c2w[f];
+                    CloudSample {
+                        px: (v * w + u) as u32,
+                        pos: [0, 1, 2].map(|r| (p[r][0] * c[0] + p[r][1] * c[1] + p[r][2] * c[2] + p[r][3]) as f32),
+                        rgb: [(40 * u) as u8, (30 * v) as u8, (100 * f) as u8],
+                        conf: 2.0 + d as f32,
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let frames: Vec<ExportFrame> = (0..2)
+        .map(|f| ExportFrame {
+            stem: format!("f{f}"),
+            image: format!("rgb_{f:04}.png"),
+            c2w: c2w[f],
+            k,
+            samples: &samples[f],
+        })
+        .collect();
+    let (cameras, images, points) = model_text(&frames, (w, h));
+    let fx = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/colmap");
+    if std::env::var_os("HUPRIOR3R_BLESS").is_some() {
+        std::fs::create_dir_all(&fx).unwrap();
+        for (n, t) in [
+            ("cameras.txt", &cameras),
+            ("images.txt", &images),
+            ("points3D.txt", &points),
+        ] {
+            std::fs::write(fx.join(n), t).unwrap();
+        }
+    }
+    for (n, t) in [
+        ("cameras.txt", &cameras),
+        ("images.txt", &images),
+        ("points3D.txt", &points),
+    ] {
+        assert_eq!(
+            *t,
+            std::fs::read_to_string(fx.join(n)).unwrap(),
+            "{n} changed: rerun with HUPRIOR3R_BLESS=1 and tools/reference/check_colmap.py"
+        );
+    }
+    let reference: Value = serde_json::from_str(&std::fs::read_to_string(fx.join("pycolmap.json")).unwrap()).unwrap();
+    let f64s = |v: &Value| -> Vec<f64> { v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect() };
+    // cameras: PINHOLE fx fy cx cy with COLMAP's +0.5 pixel centres
+    for id in ["1", "2"] {
+        let c = &reference["cameras"][id];
+        assert_eq!(c["model"], "PINHOLE");
+        assert_eq!((c["width"].as_u64(), c["height"].as_u64()), (Some(8), Some(6)));
+        assert_eq!(f64s(&c["params"]), [7.5, 7.5, 4.5, 3.5]);
+    }
+    // images: our parse of QW QX QY QZ TX TY TZ is pycolmap's cam_from_world
+    let lines: Vec<&str> = images.lines().filter(|l| !l.starts_with('#')).collect();
+    for f in 0..2 {
+        let v: Vec<f64> = lines[2 * f]
+            .split_whitespace()
+            .skip(1)
+            .take(7)
+            .map(|x| x.parse().unwrap())
+            .collect();
+        let r = colmap_rot([v[0], v[1], v[2], v[3]]);
+        let im = &reference["images"][&(f + 1).to_string()];
+        assert_eq!(im["name"], format!("rgb_{f:04}.png"));
+        for i in 0..3 {
+            let row = f64s(&im["R"][i]);
+            for j in 0..3 {
+                assert!(
+                    (r[i][j] - row[j]).abs() < 1e-12,
+                    "image {f} R[{i}][{j}]: {} vs {}",
+                    r[i][j],
+                    row[j]
+                );
+            }
+            assert!((v[4 + i] - im["t"][i].as_f64().unwrap()).abs() < 1e-12);
+        }
+        assert_eq!(im["points2D"].as_array().unwrap().len(), 3);
+    }
+    // points: pycolmap's projection into the track's image lands on the POINTS2D entry (f32 points)
+    let pts = reference["points3D"].as_object().unwrap();
+    assert_eq!(pts.len(), 6);
+    for (id, p) in pts {
+        let track = &p["track"][0];
+        let (img, idx) = (track[0].as_u64().unwrap(), track[1].as_u64().unwrap() as usize);
+        let obs = &reference["images"][&img.to_string()]["points2D"][idx];
+        assert_eq!(obs[2].as_u64().unwrap().to_string(), *id);
+        let xy = f64s(&p["projected"]);
+        assert!((xy[0] - obs[0].as_f64().unwrap()).abs() < 1e-5, "{id}: {xy:?} vs {obs}");
+        assert!((xy[1] - obs[1].as_f64().unwrap()).abs() < 1e-5, "{id}: {xy:?} vs {obs}");
+        assert!(obs[0].as_f64().unwrap().fract() == 0.5);
+    }
+}

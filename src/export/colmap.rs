@@ -41,7 +41,8 @@ pub fn model_text(frames: &[ExportFrame], wh: (usize, usize)) -> (String, String
         // world-to-camera: R = Rc2wᵀ, t = −Rᵀ·C
         let p = &f.c2w;
         let r = [0, 1, 2].map(|i| [0, 1, 2].map(|j| p[j][i]));
-        let t = [0, 1, 2].map(|i| -(0..3).map(|j| r[i][j] * p[j][3]).sum::<f64>());
+        // (0 − x rather than −x: an identity pose reads `0 0 0`, not `-0 -0 -0`)
+        let t = [0, 1, 2].map(|i| 0.0 - (0..3).map(|j| r[i][j] * p[j][3]).sum::<f64>());
         let [qx, qy, qz, qw] = rot_to_quat(&r);
         let s = if qw < 0.0 { -1.0 } else { 1.0 };
         let _ = writeln!(
