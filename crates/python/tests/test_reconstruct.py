@@ -1,0 +1,144 @@
+"""`huprior3r.reconstruct` on the demo scene, against the CLI's `huprior3r reconstruct` on the same
+files, and `demo_scene` against the inputs `huprior3r demo` writes."""
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import huprior3r
+
+from conftest import FIXTURES
+
+N_FRAMES = 4
+MODEL = FIXTURES / "huprior3r_tiny_ffm"
+# The demo's reconstruction settings (src/demo.rs), fewer Adam iterations.
+OPTIONS = dict(graph="swinstride-3-noncyclic", ransac_tau=0.01, align_iters=30)
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory):
+    """The demo scene as a folder of frames, per-frame mono and SMPL depths and a focals file."""
+    scene = huprior3r.demo_scene(N_FRAMES, 128, 96)
+    root = tmp_path_factory.mktemp("scene")
+    for d in ("frames", "mono", "smpl"):
+        (root / d).mkdir()
+    for k in range(N_FRAMES):
+        Image.fromarray(scene["rgb"][k]).save(root / "frames" / f"frame_{k:04}.png")
+        np.save(root / "mono" / f"frame_{k:04}.npy", scene["mono"][k])
+        np.save(root / "smpl" / f"frame_{k:04}.npy", scene["smpl"][k])
+    focals = {f"frame_{k:04}": scene["focal"] for k in range(N_FRAMES)}
+    (root / "focals.json").write_text(json.dumps(focals))
+    return root
+
+
+@pytest.fixture(scope="module")
+def cli_out(cli, scene_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "rec"
+    cli("reconstruct", "--model", MODEL, "--frames", scene_dir / "frames", "-o", out, "--quiet",
+        "--mono-depth", scene_dir / "mono", "--smpl-depth", scene_dir / "smpl",
+        "--focals", scene_dir / "focals.json", "--graph", OPTIONS["graph"],
+        "--ransac-tau", OPTIONS["ransac_tau"], "--align-iters", OPTIONS["align_iters"])
+    return out
+
+
+@pytest.fixture(scope="module")
+def py_result(huprior3r_tiny, scene_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("py") / "rec"
+    return huprior3r.reconstruct(
+        scene_dir / "frames", out, model=huprior3r_tiny,
+        mono_depth=scene_dir / "mono", smpl_depth=scene_dir / "smpl", focals=scene_dir / "focals.json",
+        **OPTIONS,
+    )
+
+
+def read_tum(path):
+    """TUM trajectory lines `t tx ty tz qx qy qz qw` → (timestamps, [N, 4, 4] camera-to-world)."""
+    rows = [list(map(float, line.split())) for line in path.read_text().splitlines()
+            if line.strip() and not line.startswith("#")]
+    poses = []
+    for _, tx, ty, tz, qx, qy, qz, qw in rows:
+        r = np.array([
+            [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)],
+            [2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)],
+            [2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)],
+        ])
+        m = np.eye(4)
+        m[:3, :3], m[:3, 3] = r, (tx, ty, tz)
+        poses.append(m)
+    return [r[0] for r in rows], np.array(poses)
+
+
+def intrinsics_of(path):
+    """The per-frame K matrices of intrinsics.json (a list of frames, or an object holding one)."""
+    doc = json.loads(path.read_text())
+    frames = doc if isinstance(doc, list) else next(v for v in doc.values() if isinstance(v, list))
+    return np.array([f["K"] for f in frames], dtype=np.float64)
+
+
+def test_results_have_the_shapes_and_values_of_a_reconstruction(py_result):
+    r = py_result
+    h, w = 48, 64  # the frames are 128×96 and the model's size is 64
+    assert r["depth"].shape == (N_FRAMES, h, w) and r["depth"].dtype == np.float32
+    assert r["conf"].shape == (N_FRAMES, h, w) and r["conf"].dtype == np.float32
+    assert r["poses_c2w"].shape == (N_FRAMES, 4, 4) and r["poses_c2w"].dtype == np.float64
+    assert r["intrinsics"].shape == (N_FRAMES, 3, 3)
+    assert np.isfinite(r["depth"]).all() and (r["depth"] > 0).all()
+    assert np.isfinite(r["conf"]).all() and np.isfinite(r["poses_c2w"]).all()
+    rot = r["poses_c2w"][:, :3, :3]
+    assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-6)
+    assert np.allclose(r["poses_c2w"][:, 3], [0, 0, 0, 1])
+    k = r["intrinsics"]
+    assert (k[:, 0, 0] > 0).all() and np.allclose(k[:, 2], [0, 0, 1]) and np.allclose(k[:, 1, 0], 0)
+    assert [p.rsplit("/", 1)[-1] for p in r["frames"]] == [f"frame_{k:04}.png" for k in range(N_FRAMES)]
+    assert r["pairs"] == r["pairs_computed"] > 0 and r["pairs_cached"] == 0
+    assert r["divergence"] is None and all(np.isfinite(r["loss"]))
+
+
+def test_results_equal_the_files_it_wrote(py_result):
+    out = py_result["out_dir"]
+    for k in range(N_FRAMES):
+        assert np.load(f"{out}/depth_{k:04}.npy").tobytes() == py_result["depth"][k].tobytes()
+        assert np.load(f"{out}/conf_{k:04}.npy").tobytes() == py_result["conf"][k].tobytes()
+
+
+def test_reconstruction_agrees_with_the_cli(py_result, cli_out):
+    r = py_result
+    for k in range(N_FRAMES):
+        want = np.load(cli_out / f"depth_{k:04}.npy")
+        assert want.tobytes() == r["depth"][k].tobytes(), f"depth {k}: max |Δ| {np.abs(want - r['depth'][k]).max()}"
+        assert np.load(cli_out / f"conf_{k:04}.npy").tobytes() == r["conf"][k].tobytes()
+    stamps, poses = read_tum(cli_out / "poses_tum.txt")
+    assert len(stamps) == N_FRAMES
+    # poses_tum.txt keeps 9 decimals: equal up to that rounding
+    assert np.abs(poses - r["poses_c2w"]).max() < 1e-7
+    assert np.abs(intrinsics_of(cli_out / "intrinsics.json") - r["intrinsics"]).max() < 1e-9
+
+
+def test_a_second_run_reads_the_pair_cache(huprior3r_tiny, py_result, scene_dir):
+    again = huprior3r.reconstruct(
+        scene_dir / "frames", py_result["out_dir"], model=huprior3r_tiny,
+        mono_depth=scene_dir / "mono", smpl_depth=scene_dir / "smpl", focals=scene_dir / "focals.json",
+        **OPTIONS,
+    )
+    assert again["pairs_cached"] == again["pairs"] and again["pairs_computed"] == 0
+    assert again["depth"].tobytes() == py_result["depth"].tobytes()
+
+
+def test_demo_scene_is_the_scene_the_demo_reconstructs(cli, tmp_path):
+    out = tmp_path / "demo"
+    cli("demo", "--frames", 3, "--align-iters", 5, "-o", out)
+    inputs = out / "inputs"
+    scene = huprior3r.demo_scene(3, 128, 96)
+    focals = json.loads((inputs / "focals.json").read_text())
+    for k in range(3):
+        name = f"frame_{k:04}"
+        assert np.array_equal(np.asarray(Image.open(inputs / "frames" / f"{name}.png")), scene["rgb"][k])
+        assert np.array_equal(np.load(inputs / "mono" / f"{name}.npy"), scene["mono"][k])
+        assert np.array_equal(np.load(inputs / "smpl" / f"{name}.npy"), scene["smpl"][k])
+        assert np.array_equal(np.load(inputs / "gt_depth" / f"{name}.npy"), scene["depth"][k])
+        assert focals[name] == scene["focal"]
+    # the body is in the SMPL depth and nowhere else: where it is set, it is the true depth
+    body = scene["smpl"] > 0
+    assert 0 < body.mean() < 0.5 and np.array_equal(scene["smpl"][body], scene["depth"][body])
