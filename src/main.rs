@@ -998,6 +998,12 @@ fn main() -> ExitCode {
     if std::env::var_os("NODEVICE_SELECT").is_none() {
         std::env::set_var("NODEVICE_SELECT", "1");
     }
+    // an empty HUPRIOR3R_TUNING / HUPRIOR3R_BACKEND means "unset", as it always has
+    for var in ["HUPRIOR3R_TUNING", "HUPRIOR3R_BACKEND"] {
+        if std::env::var_os(var).is_some_and(|v| v.is_empty()) {
+            std::env::remove_var(var);
+        }
+    }
     let cli = Cli::parse();
     let quiet = matches!(&cli.cmd, Cmd::Reconstruct(ReconstructArgs { quiet: true, .. }))
         || matches!(&cli.cmd, Cmd::Demo(DemoArgs { quiet: true, .. }));
