@@ -4,9 +4,9 @@ model on crops around small people, the global network frozen (docs/training.md 
     python3 tools/train/refine.py --init runs/ffm/ckpt.pt --data DATA/train --out runs/ffm_ref --minutes 12
 
 Only pairs whose two views both trigger (mask box under 25 % of the frame, >= 64 mask pixels; the mask
-is SMPL depth > 0, as in the engine) are used. Per view the crop box follows §13.2 (margin 0.1, grown to
+is SMPL depth > 0, as in the engine) are used. Per view the crop box follows docs/model.md §13.2 (margin 0.1, grown to
 the network aspect, shifted into the frame; the frames are written at the network resolution, so the
-network box is the frame box snapped outward); the crop inputs follow §13.3 (image and priors resized
+network box is the frame box snapped outward); the crop inputs follow docs/model.md §13.3 (image and priors resized
 with bicubic; the priors re-normalised with the crop's own min/max — a per-channel affine map, so it
 can be applied to the already normalised maps; the point guide from the global pass). `ref.*` starts
 as a copy of the global decoder and heads, its zero convs at zero, so step 0 is "the global network on
@@ -89,7 +89,7 @@ def bicubic(x_hwc, box, H, W):
 
 
 def renorm(pm, ps, sm):
-    """§11.3 step 4 on the crop: per-channel min/max of the cropped mono map, the same map on SMPL,
+    """docs/model.md §11.3 step 4 on the crop: per-channel min/max of the cropped mono map, the same map on SMPL,
     SMPL zeroed outside the cropped mask."""
     mn = pm.reshape(-1, 3).min(0).values
     mx = pm.reshape(-1, 3).max(0).values

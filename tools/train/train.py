@@ -55,7 +55,7 @@ def build(model_cfg, variant):
         elif isinstance(mod, torch.nn.LayerNorm):
             torch.nn.init.ones_(mod.weight)
             torch.nn.init.zeros_(mod.bias)
-    # the injections start at zero (ControlNet-style, huprior3r.md §3)
+    # the injections start at zero (ControlNet-style, docs/model.md §12.3)
     for name in ("zero_convs", "zero_convs_smpl"):
         for zc in getattr(m, name, []):
             torch.nn.init.zeros_(zc[0].weight)
