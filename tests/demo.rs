@@ -28,14 +28,18 @@ fn the_synthetic_scene_is_consistent() {
     assert!((s.frames[0].c2w - s.frames[2].c2w).norm() > 0.1);
 }
 
+/// Run from a folder outside the source tree, as an installed binary would be: the tiny model is
+/// compiled in and unpacked into the cache folder, nothing is read from the repository.
 #[test]
 fn the_demo_runs_and_writes_everything() {
-    let out = std::env::temp_dir().join(format!("huprior3r-demo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let dir = std::env::temp_dir().join(format!("huprior3r-demo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("demo_out");
     let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .args(["demo", "--frames", "4", "--align-iters", "10", "-o"])
-        .arg(&out)
+        .current_dir(&dir)
+        .env("XDG_CACHE_HOME", dir.join("cache"))
+        .args(["demo", "--frames", "4", "--align-iters", "10"])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&r.stdout);
@@ -45,8 +49,27 @@ fn the_demo_runs_and_writes_everything() {
     // XDG_RUNTIME_DIR either way)
     assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
     assert!(stderr.contains("compiling kernels"), "{stderr}");
-    for s in ["Abs Rel", "ATE", "seeded random"] {
+    for s in ["Abs Rel", "ATE", "seeded random", "bundled tiny HuPrior3R"] {
         assert!(stdout.contains(s), "`{s}` not in {stdout}");
+    }
+    let unpacked: Vec<_> = std::fs::read_dir(dir.join("cache/huprior3r"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("huprior3r_tiny_ffm-")
+        })
+        .collect();
+    assert_eq!(unpacked.len(), 1, "{unpacked:?}");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/huprior3r_tiny_ffm");
+    for f in ["config.json", "model.safetensors"] {
+        assert_eq!(
+            std::fs::read(unpacked[0].join(f)).unwrap(),
+            std::fs::read(fixture.join(f)).unwrap(),
+            "{f}"
+        );
     }
     let rec = out.join("reconstruction");
     for f in [
@@ -70,6 +93,7 @@ fn the_demo_runs_and_writes_everything() {
         serde_json::from_str(&std::fs::read_to_string(rec.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["priors"].as_array().unwrap().len(), 4);
     assert!(Path::new(&out.join("inputs/frames/frame_0000.png")).is_file());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A smaller demo into a bigger one's folder reconstructs and keeps only its own frames.
@@ -77,15 +101,18 @@ fn the_demo_runs_and_writes_everything() {
 fn a_rerun_with_fewer_frames_replaces_the_inputs_and_results() {
     let out = std::env::temp_dir().join(format!("huprior3r-demo-rerun-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    for n in ["5", "3"] {
+    // the second run also drops scene.glb: the first run's copy goes with its other outputs
+    for (n, glb) in [("5", None), ("3", Some("--no-glb"))] {
         let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .env("HUPRIOR3R_NO_AUTOTUNE", "1")
             .args(["demo", "--frames", n, "--align-iters", "5", "-o"])
             .arg(&out)
+            .args(glb)
             .output()
             .unwrap();
         assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        assert_eq!(out.join("reconstruction/scene.glb").is_file(), glb.is_none());
     }
     let count = |d: &Path, ext: &str| {
         std::fs::read_dir(d)
@@ -105,45 +132,4 @@ fn a_rerun_with_fewer_frames_replaces_the_inputs_and_results() {
     assert_eq!(summary["frames"].as_array().unwrap().len(), 3);
     assert!(summary["divergence"].is_null(), "{}", summary["divergence"]);
     let _ = std::fs::remove_dir_all(&out);
-}
-
-/// An installed binary runs the demo anywhere: the tiny model is compiled in and unpacked into the
-/// cache folder, nothing is read from the source tree.
-#[test]
-fn the_demo_runs_outside_the_source_tree() {
-    let dir = std::env::temp_dir().join(format!("huprior3r-demo-elsewhere-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let r = Command::new(env!("CARGO_BIN_EXE_huprior3r"))
-        .current_dir(&dir)
-        .env("XDG_CACHE_HOME", dir.join("cache"))
-        .env("HUPRIOR3R_NO_AUTOTUNE", "1")
-        .args(["demo", "--frames", "3", "--align-iters", "3", "--quiet", "--no-glb"])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&r.stdout);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert!(stdout.contains("bundled tiny HuPrior3R"), "{stdout}");
-    let unpacked: Vec<_> = std::fs::read_dir(dir.join("cache/huprior3r"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| {
-            p.file_name()
-                .unwrap()
-                .to_string_lossy()
-                .starts_with("huprior3r_tiny_ffm-")
-        })
-        .collect();
-    assert_eq!(unpacked.len(), 1, "{unpacked:?}");
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/huprior3r_tiny_ffm");
-    for f in ["config.json", "model.safetensors"] {
-        assert_eq!(
-            std::fs::read(unpacked[0].join(f)).unwrap(),
-            std::fs::read(fixture.join(f)).unwrap(),
-            "{f}"
-        );
-    }
-    assert!(dir.join("demo_out/reconstruction/summary.json").is_file());
-    assert!(!dir.join("demo_out/reconstruction/scene.glb").exists(), "--no-glb");
-    let _ = std::fs::remove_dir_all(&dir);
 }

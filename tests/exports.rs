@@ -18,13 +18,9 @@ fn model() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
 }
 
-/// Frames named by TUM-style timestamps, 100×60 so that size 64 resizes (0.64) and crops (3 rows).
-const STAMPS: [&str; 4] = [
-    "1305031102.175304",
-    "1305031102.211214",
-    "1305031102.243211",
-    "1305031102.275326",
-];
+/// Frames named by TUM-style timestamps, 100×60 so that size 64 resizes (0.64) and crops (3 rows);
+/// three, so the complete graph is 6 pairs (CI runs this in the dev profile).
+const STAMPS: [&str; 3] = ["1305031102.175304", "1305031102.211214", "1305031102.243211"];
 
 fn write_stamped_frames(dir: &Path) {
     let mut rng = huprior3r::core::Rng::new(5);
@@ -291,9 +287,9 @@ fn every_export_reads_back_with_its_own_convention() {
         "images.txt",
         "points3D.txt",
         "transforms.json",
-        "rgb_0003.png",
-        "depth_0003_input.npy",
-        "depth_0003_input.png",
+        "rgb_0002.png",
+        "depth_0002_input.npy",
+        "depth_0002_input.png",
     ] {
         assert!(summary["files"][f].is_string(), "{f} not in the manifest");
     }
@@ -309,7 +305,7 @@ fn every_export_reads_back_with_its_own_convention() {
     // intrinsics.json: 100×60 → resized 64×38 (scale 0.64, 38/60) → crop rows 3..35 → 64×32.
     let intr: Value = serde_json::from_str(&std::fs::read_to_string(out.join("intrinsics.json")).unwrap()).unwrap();
     let intr = intr.as_array().unwrap();
-    assert_eq!(intr.len(), 4);
+    assert_eq!(intr.len(), 3);
     for (k, e) in intr.iter().enumerate() {
         assert_eq!(e["frame"], STAMPS[k]);
         assert_eq!((e["width"].as_u64(), e["height"].as_u64()), (Some(64), Some(32)));
@@ -336,14 +332,14 @@ fn every_export_reads_back_with_its_own_convention() {
     }
 
     // The network-resolution RGB frames.
-    for k in 0..4 {
+    for k in 0..3 {
         let img = image::open(out.join(format!("rgb_{k:04}.png"))).unwrap().into_rgb8();
         assert_eq!(img.dimensions(), (64, 32));
     }
 
     // Depth at the input resolution: [60, 100]; the rows the crop cut off are NaN, and each value
     // lies within the network depths around the pixel it maps to.
-    for k in 0..4 {
+    for k in 0..3 {
         let (shape, full) = read_npy(&out.join(format!("depth_{k:04}_input.npy")));
         assert_eq!(shape, [60, 100]);
         let (nshape, net) = read_npy(&out.join(format!("depth_{k:04}.npy")));
@@ -378,7 +374,7 @@ fn every_export_reads_back_with_its_own_convention() {
     // PLY: every point above --min-conf, and every such pixel present.
     let mut per_frame = Vec::new();
     let mut expected = 0usize;
-    for k in 0..4 {
+    for k in 0..3 {
         let cloud = read_ply(&out.join(format!("cloud_{k:04}.ply")));
         let (_, conf) = read_npy(&out.join(format!("conf_{k:04}.npy")));
         let above = conf.iter().filter(|&&c| c as f64 > 1.5).count();
@@ -405,7 +401,7 @@ fn every_export_reads_back_with_its_own_convention() {
             .collect()
     };
     let cams = data_lines("cameras.txt");
-    assert_eq!(cams.len(), 4);
+    assert_eq!(cams.len(), 3);
     let mut cam_params = Vec::new();
     for (k, l) in cams.iter().enumerate() {
         let f: Vec<&str> = l.split_whitespace().collect();
@@ -421,10 +417,10 @@ fn every_export_reads_back_with_its_own_convention() {
         cam_params.push([p[0], p[1], p[2], p[3]]);
     }
     let imgs = data_lines("images.txt");
-    assert_eq!(imgs.len(), 8, "two lines per image");
+    assert_eq!(imgs.len(), 6, "two lines per image");
     let mut poses = Vec::new();
     let mut points2d: Vec<Vec<(f64, f64, i64)>> = Vec::new();
-    for k in 0..4 {
+    for k in 0..3 {
         let f: Vec<&str> = imgs[2 * k].split_whitespace().collect();
         assert_eq!(f.len(), 10);
         assert_eq!(f[0], (k + 1).to_string());
@@ -487,7 +483,7 @@ fn every_export_reads_back_with_its_own_convention() {
     assert!(close(ns["cx"].as_f64().unwrap(), cam_params[0][2], 1e-12));
     assert!(out.join(ns["ply_file_path"].as_str().unwrap()).is_file());
     let frames = ns["frames"].as_array().unwrap();
-    assert_eq!(frames.len(), 4);
+    assert_eq!(frames.len(), 3);
     for (k, f) in frames.iter().enumerate() {
         let img = image::open(out.join(f["file_path"].as_str().unwrap())).unwrap();
         assert_eq!((img.width(), img.height()), (64, 32));
@@ -507,7 +503,7 @@ fn every_export_reads_back_with_its_own_convention() {
     // GLB: the fused points and one frustum per camera, in DUSt3R's glTF world.
     let glb = Glb::parse(&std::fs::read(out.join("scene.glb")).unwrap());
     let nodes = glb.nodes();
-    assert_eq!(nodes.len(), 5);
+    assert_eq!(nodes.len(), 4);
     assert_eq!((nodes[0].0.as_str(), nodes[0].1), ("points", 0));
     let p = glb.positions(nodes[0].2);
     let c = glb.colours(nodes[0].3);
