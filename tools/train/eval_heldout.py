@@ -69,6 +69,8 @@ def main():
     ap.add_argument("--graph", default="swinstride-3-noncyclic")
     ap.add_argument("--align-iters", type=int, default=300)
     ap.add_argument("--image-size", type=int, default=128)
+    ap.add_argument("--ransac-tau", type=float, default=1e-3,
+                    help="RANSAC inlier threshold of the hybrid prior (metres; the engine's default 0.001)")
     ap.add_argument("--json", help="also write the table's numbers here")
     a = ap.parse_args()
     models = [m.split("=", 1) for m in a.model]
@@ -93,7 +95,7 @@ def main():
         hyb = []
         for k in range(n):
             smpl = np.load(os.path.join(sd, "smpl", f"{k:06d}.npy"))
-            r = prior_ref.ransac_fit(mono[k], smpl)
+            r = prior_ref.ransac_fit(mono[k], smpl, tau=a.ransac_tau)
             hyb.append(prior_ref.align(mono[k], r["S"], r["B"]))
         preds = {"mono prior": mono, "hybrid prior": np.stack(hyb)}
         poses = {}
@@ -103,7 +105,8 @@ def main():
             run([a.bin, "reconstruct", "--model", mdir, "--frames", os.path.join(sd, "rgb"), "-o", rec, "--quiet",
                  "--mono-depth", os.path.join(sd, "mono"), "--smpl-depth", os.path.join(sd, "smpl"),
                  "--focals", os.path.join(sd, "focals.json"), "--graph", a.graph,
-                 "--align-iters", str(a.align_iters), "--image-size", str(a.image_size)])
+                 "--align-iters", str(a.align_iters), "--image-size", str(a.image_size),
+                 "--ransac-tau", str(a.ransac_tau)])
             timing[name] += time.time() - t0
             preds[name] = np.stack([np.load(os.path.join(rec, f"depth_{k:04d}.npy")) for k in range(n)])
             pj = os.path.join(a.out, "json", name, sc + "_pose.json")
@@ -141,7 +144,8 @@ def main():
         table[m] = vals
         lines.append(f"| {m} | " + " | ".join("–" if vals[k] is None else f"{vals[k]:.{d}f}" for k, _, d in cols) + " |")
     print()
-    print(f"{len(scenes)} held-out scenes of {a.heldout}, graph {a.graph}, {a.align_iters} alignment iterations; "
+    print(f"{len(scenes)} held-out scenes of {a.heldout}, graph {a.graph}, {a.align_iters} alignment iterations, "
+          f"RANSAC tau {a.ransac_tau:g} m; "
           "depth median-aligned per sequence; human = inside the ground-truth mask at the whole-frame scale")
     print("\n".join(lines))
     print("\nreconstruct wall time per model: " + ", ".join(f"{k} {v:.0f} s" for k, v in timing.items()))
