@@ -1,5 +1,5 @@
 """`huprior3r.reconstruct` on the demo scene, against the CLI's `huprior3r reconstruct` on the same
-files, and `demo_scene` against the inputs `huprior3r demo` writes."""
+files, and `demo_scene` against the scene src/demo.rs renders."""
 
 import json
 
@@ -126,19 +126,19 @@ def test_a_second_run_reads_the_pair_cache(huprior3r_tiny, py_result, scene_dir)
     assert again["depth"].tobytes() == py_result["depth"].tobytes()
 
 
-def test_demo_scene_is_the_scene_the_demo_reconstructs(cli, tmp_path):
-    out = tmp_path / "demo"
-    cli("demo", "--frames", 3, "--align-iters", 5, "-o", out)
-    inputs = out / "inputs"
-    scene = huprior3r.demo_scene(3, 128, 96)
-    focals = json.loads((inputs / "focals.json").read_text())
-    for k in range(3):
-        name = f"frame_{k:04}"
-        assert np.array_equal(np.asarray(Image.open(inputs / "frames" / f"{name}.png")), scene["rgb"][k])
-        assert np.array_equal(np.load(inputs / "mono" / f"{name}.npy"), scene["mono"][k])
-        assert np.array_equal(np.load(inputs / "smpl" / f"{name}.npy"), scene["smpl"][k])
-        assert np.array_equal(np.load(inputs / "gt_depth" / f"{name}.npy"), scene["depth"][k])
-        assert focals[name] == scene["focal"]
-    # the body is in the SMPL depth and nowhere else: where it is set, it is the true depth
-    body = scene["smpl"] > 0
-    assert 0 < body.mean() < 0.5 and np.array_equal(scene["smpl"][body], scene["depth"][body])
+def test_demo_scene_is_the_scene_src_demo_rs_describes():
+    scene = huprior3r.demo_scene(3, 128, 96, seed=7)
+    assert scene["rgb"].shape == (3, 96, 128, 3) and scene["rgb"].dtype == np.uint8
+    assert scene["focal"] == pytest.approx(0.9 * 128)
+    depth, mono, smpl = scene["depth"], scene["mono"], scene["smpl"]
+    assert np.isfinite(depth).all() and (depth > 0).all()
+    # the mono depth is 0.45·z + 0.3 plus noise in ±0.01; the SMPL depth is the true depth on the
+    # body (a minority of the pixels) and 0 elsewhere
+    assert np.abs(mono - (0.45 * depth + 0.3)).max() <= 0.01 + 1e-6
+    body = smpl > 0
+    assert 0 < body.mean() < 0.5 and np.array_equal(smpl[body], depth[body])
+    # the camera moves: frames and poses differ; the same seed renders the same bytes
+    assert not np.array_equal(scene["rgb"][0], scene["rgb"][2])
+    assert np.abs(scene["c2w"][0] - scene["c2w"][2]).max() > 0.1
+    again = huprior3r.demo_scene(3, 128, 96, seed=7)
+    assert all(np.array_equal(again[k], scene[k]) for k in ("rgb", "depth", "mono", "smpl", "c2w"))
