@@ -706,6 +706,47 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
     reconstruct_with(model, opts, &OutputOptions::default())
 }
 
+/// `f(0..n)` on up to `available_parallelism` worker threads, results in index order (frames'
+/// decoding and priors are independent and each is deterministic, so the outputs and the first
+/// error in frame order are those of a serial loop). Workers take the next index from a shared
+/// counter, so a slow frame does not hold up a whole share.
+fn parallel_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let workers = std::thread::available_parallelism().map_or(1, |v| v.get()).min(n);
+    if workers <= 1 {
+        return (0..n).map(f).collect();
+    }
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let mut slots: Vec<Option<T>> = std::iter::repeat_with(|| None).take(n).collect();
+    let done: Vec<Vec<(usize, T)>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                        if k >= n {
+                            break mine;
+                        }
+                        mine.push((k, f(k)));
+                    }
+                })
+            })
+            .collect();
+        // a worker's panic is a bug: re-raise it on this thread rather than lose a frame
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    });
+    for (k, v) in done.into_iter().flatten() {
+        slots[k] = Some(v);
+    }
+    slots
+        .into_iter()
+        .map(|v| v.expect("every index was taken by one worker"))
+        .collect()
+}
+
 /// The TUM timestamps of the frames: their stems when every stem is a finite number and they
 /// increase (TUM's own `<seconds>.png` names), else the frame index.
 fn tum_stamps(frames: &[PathBuf]) -> (Vec<String>, &'static str) {
@@ -766,7 +807,9 @@ pub fn reconstruct_with(
     for f in &frames {
         crate::decode::probe_image(f)?;
     }
-    let imgs: Vec<Preprocessed> = frames.iter().map(|f| load_image(f, size)).collect::<Result<_>>()?;
+    let imgs: Vec<Preprocessed> = parallel_map(n, |k| load_image(&frames[k], size))
+        .into_iter()
+        .collect::<Result<_>>()?;
     let (h, w) = imgs[0].true_shape;
     for (f, im) in frames.iter().zip(&imgs) {
         if im.true_shape != (h, w) {
@@ -784,8 +827,9 @@ pub fn reconstruct_with(
     let mut prior_reports = Vec::new();
     let mut focals_defaulted = 0usize;
     if let (Some(fp), Some(files)) = (&opts.priors, &prior_files) {
-        for (k, (f, (files, defaulted))) in frames.iter().zip(files).enumerate() {
-            let vp = prepare_view(files, imgs[k].original, size, &fp.opts).map_err(|e| match e {
+        let views = parallel_map(n, |k| prepare_view(&files[k].0, imgs[k].original, size, &fp.opts));
+        for (k, ((f, (_, defaulted)), vp)) in frames.iter().zip(files).zip(views).enumerate() {
+            let vp = vp.map_err(|e| match e {
                 // the frame a prior error belongs to, when the message does not name its files
                 Error::Input { name, msg } if name.starts_with("--") || name == "focal" => Error::Input {
                     name,
