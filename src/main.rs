@@ -186,9 +186,6 @@ enum Cmd {
         #[command(subcommand)]
         cmd: huprior3r::eval::cli::EvalCmd,
     },
-    /// Generate synthetic human scenes (rooms, walking people, moving cameras) with ground truth
-    /// and mono / SMPL depth priors, one folder per scene (docs/training.md §1).
-    Synth(SynthArgs),
     /// List the adapters and print the chosen one's report (backend, features, limits, tuning).
     Info,
     /// Developer tools: kernel and pair benchmarks, kernel tuning, the self-test.
@@ -219,25 +216,6 @@ enum DevCmd {
     /// Run a small end-to-end graph on the device, check it against the CPU reference, and
     /// print its profile (by op and by node) and a Chrome trace.
     Selftest(SelftestArgs),
-}
-
-#[derive(clap::Args)]
-struct SynthArgs {
-    /// Output folder: one sub-folder per scene.
-    #[arg(short = 'o', long = "out")]
-    out: PathBuf,
-    /// Number of scenes.
-    #[arg(long, default_value_t = 1)]
-    scenes: usize,
-    /// Frames per scene.
-    #[arg(long, default_value_t = 20)]
-    frames: usize,
-    /// Frame size as WxH.
-    #[arg(long, default_value = "128x96")]
-    size: String,
-    /// Seed of the first scene (scene k uses seed + k); the same seed gives the same bytes.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
 }
 
 #[derive(clap::Args)]
@@ -1074,17 +1052,6 @@ fn main() -> ExitCode {
     let r = match &cli.cmd {
         Cmd::Eval { cmd } => device_options(&cli).and_then(|d| huprior3r::eval::cli::run(cmd, &d)),
         Cmd::Info => info(&cli),
-        Cmd::Synth(a) => huprior3r::synth::parse_size(&a.size).and_then(|(w, h)| {
-            let o = huprior3r::synth::SynthOptions {
-                out: a.out.clone(),
-                scenes: a.scenes,
-                frames: a.frames,
-                w,
-                h,
-                seed: a.seed,
-            };
-            huprior3r::synth::run(&o).map(|s| println!("{s}"))
-        }),
         Cmd::Dev { cmd } => run_dev(&cli, cmd),
         Cmd::BenchOps(a) => bench_ops(&cli, a),
         Cmd::BenchPair(a) => bench_pair(&cli, a),
