@@ -9,12 +9,16 @@ uint8 arrays or PNG/JPEG paths; depth maps are ``H×W`` real arrays or ``.npy`` 
 
 import os
 from pathlib import Path
-from typing import Literal, Optional, Sequence, Tuple, TypedDict, Union
+from typing import Literal, Optional, Sequence, Tuple, TypedDict, Union, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+__all__ = [
+    "Error", "InputError", "FileError", "FormatError", "OutputError", "EngineError", "ModelError",
+    "GeometryError", "Device", "Model", "reconstruct", "demo_scene", "__version__",
+]
 
 _Path = Union[str, os.PathLike[str]]
 _Image = Union[_Path, npt.NDArray[np.uint8]]
@@ -44,6 +48,7 @@ class ModelError(Error):
 class GeometryError(Error):
     """The CPU geometry rejected an input (a prior map, a pair graph, an alignment option)."""
 
+@final
 class Device:
     """A GPU device: a wgpu adapter, its queue, kernel tuning and pipeline cache.
 
@@ -54,14 +59,14 @@ class Device:
     Raises :class:`EngineError` when no adapter is found.
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         adapter: Optional[str] = None,
         *,
         tuning: Optional[Literal["gpu", "lavapipe"]] = None,
         tuning_cache: Optional[_Path] = None,
         autotune: Optional[bool] = None,
-    ) -> None: ...
+    ) -> "Device": ...
     @staticmethod
     def adapters() -> list[str]:
         """The adapters found, as ``huprior3r info`` lists them."""
@@ -76,11 +81,12 @@ class Device:
     def report(self) -> str:
         """The capability report ``huprior3r info`` prints."""
 
-PairResult = dict[str, npt.NDArray[np.float32]]
+_PairResult = dict[str, npt.NDArray[np.float32]]
 """``view1.pts3d`` [H, W, 3], ``view1.conf`` [H, W], ``view2.pts3d_in_other_view``
 [H, W, 3] (view 2's points in view 1's frame), ``view2.conf`` [H, W], then any
 intermediates: the tensors and names of the CLI's ``pair.safetensors``."""
 
+@final
 class Model:
     """A network on a device: DUSt3R / MonST3R, or Align3R / HuPrior3R (with a prior branch)."""
 
@@ -120,12 +126,12 @@ class Model:
         refine_margin: float = 0.1,
         refine_dilate: int = 2,
         dump_intermediates: bool = False,
-    ) -> PairResult:
+    ) -> _PairResult:
         """One image pair, as ``huprior3r pair`` runs it. Models with a prior branch need
         ``mono_depth`` (one map per view, at its image's resolution); ``smpl_depth`` and ``focal``
         (one number for both views, or one each) complete the human prior."""
 
-class ReconstructResult(TypedDict):
+class _ReconstructResult(TypedDict):
     depth: npt.NDArray[np.float32]
     """[N, H, W] per-frame depth at network resolution, alignment units."""
     conf: npt.NDArray[np.float32]
@@ -167,14 +173,14 @@ def reconstruct(
     align_store: Literal["f16", "f32"] = "f16",
     batch_size: int = 1,
     quiet: bool = True,
-) -> ReconstructResult:
+) -> _ReconstructResult:
     """A video, as ``huprior3r reconstruct`` runs it: ``frames`` is a folder of frames, a video
     file or a list of frame files; ``mono_depth`` / ``smpl_depth`` are folders of per-frame maps
     named after the frames, ``focals`` a JSON object ``{"<frame stem>": focal}``. Writes the
     CLI's outputs into ``out_dir`` (``model`` given as a path loads with ``dtype`` on
     ``Device()``)."""
 
-class DemoScene(TypedDict):
+class _DemoScene(TypedDict):
     rgb: npt.NDArray[np.uint8]
     """[N, H, W, 3]"""
     depth: npt.NDArray[np.float32]
@@ -187,6 +193,6 @@ class DemoScene(TypedDict):
     """[N, 4, 4] camera-to-world, OpenCV axes."""
     focal: float
 
-def demo_scene(n_frames: int = 8, width: int = 128, height: int = 96, seed: int = 7) -> DemoScene:
+def demo_scene(n_frames: int = 8, width: int = 128, height: int = 96, seed: int = 7) -> _DemoScene:
     """The synthetic scene ``huprior3r demo`` reconstructs (a person walking in a room, a moving
     camera)."""
