@@ -807,6 +807,7 @@ pub fn reconstruct_with(
     for f in &frames {
         crate::decode::probe_image(f)?;
     }
+    let t_prep = Instant::now();
     let imgs: Vec<Preprocessed> = parallel_map(n, |k| load_image(&frames[k], size))
         .into_iter()
         .collect::<Result<_>>()?;
@@ -844,6 +845,16 @@ pub fn reconstruct_with(
             priors[k] = Some((vp.pts_mono_net, vp.pts_smpl_net));
         }
     }
+    log::info!(
+        "{n} frames decoded{} in {:.2} s on {} worker thread(s)",
+        if opts.priors.is_some() {
+            " and their priors built"
+        } else {
+            ""
+        },
+        t_prep.elapsed().as_secs_f64(),
+        std::thread::available_parallelism().map_or(1, |v| v.get()).min(n)
+    );
     // Everything is read and checked: the output folder is ours from here.
     if lock.is_none() {
         lock = Some(OutputLock::acquire(&opts.out)?);
