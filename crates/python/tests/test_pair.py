@@ -110,15 +110,16 @@ def test_pair_with_priors_matches_the_cli(cli, huprior3r_tiny, tmp_path):
 
 
 def test_device_work_runs_without_the_gil(dust3r_tiny):
-    # The main thread keeps running Python while another thread is inside model.pair: it ticks
-    # about once a millisecond, and only can if the call released the GIL.
-    dust3r_tiny.pair(IMG_A, IMG_B)  # graph compiled and cached: the timed call is the forward
+    # The main thread keeps running Python while another thread is inside one model.pair call: it
+    # ticks about once a millisecond, and can only while the call has released the GIL. (Held, a
+    # few ticks still slip in while the worker runs Python around the call: up to the 5 ms switch
+    # interval at each end, so the call is made long, ~1 s, at 256 px.)
+    dust3r_tiny.pair(IMG_A, IMG_B, image_size=256)  # graph compiled and cached: the timed call is the forward
     window = {}
 
     def work():
         window["start"] = time.perf_counter()
-        for _ in range(3):
-            dust3r_tiny.pair(IMG_A, IMG_B)
+        dust3r_tiny.pair(IMG_A, IMG_B, image_size=256)
         window["end"] = time.perf_counter()
 
     ticks, last = [], time.perf_counter()
@@ -133,8 +134,8 @@ def test_device_work_runs_without_the_gil(dust3r_tiny):
     start, end = window["start"], window["end"]
     inside = sum(start < x < end for x in ticks)
     ms = (end - start) * 1e3
-    assert ms > 20, f"the calls took {ms:.1f} ms, too short to tell"
-    assert inside >= 0.25 * ms, f"{inside} ticks in {ms:.0f} ms: the GIL was held during device work"
+    assert ms > 100, f"the call took {ms:.1f} ms, too short to tell"
+    assert inside >= 0.1 * ms, f"{inside} ticks in {ms:.0f} ms: the GIL was held during device work"
 
 
 def test_device_and_model_report_what_they_are(device, dust3r_tiny, huprior3r_tiny):
