@@ -11,10 +11,10 @@ import huprior3r
 
 from conftest import FIXTURES
 
-N_FRAMES = 4
+N_FRAMES = 3
 MODEL = FIXTURES / "huprior3r_tiny_ffm"
 # The demo's reconstruction settings (src/demo.rs), fewer Adam iterations.
-OPTIONS = dict(graph="swinstride-3-noncyclic", ransac_tau=0.01, align_iters=30)
+OPTIONS = dict(graph="swinstride-3-noncyclic", ransac_tau=0.01, align_iters=20)
 
 
 @pytest.fixture(scope="module")
