@@ -53,7 +53,7 @@ class Device:
     """A GPU device: a wgpu adapter, its queue, kernel tuning and pipeline cache.
 
     Arguments left ``None`` take what the CLI takes: ``HUPRIOR3R_ADAPTER``,
-    ``HUPRIOR3R_TUNING``, ``HUPRIOR3R_TUNING_CACHE``, ``HUPRIOR3R_NO_AUTOTUNE``, else the
+    ``HUPRIOR3R_BACKEND``, ``HUPRIOR3R_TUNING``, ``HUPRIOR3R_TUNING_CACHE``, ``HUPRIOR3R_NO_AUTOTUNE``, else the
     defaults (the first adapter, the tuning its type suggests, the cache in
     ``$XDG_CACHE_HOME/huprior3r`` or ``~/.cache/huprior3r``, autotuning on).
     Raises :class:`EngineError` when no adapter is found.
@@ -63,6 +63,7 @@ class Device:
         cls,
         adapter: Optional[str] = None,
         *,
+        backend: Optional[Literal["vulkan", "metal", "dx12", "gl"]] = None,
         tuning: Optional[Literal["gpu", "lavapipe"]] = None,
         tuning_cache: Optional[_Path] = None,
         autotune: Optional[bool] = None,

@@ -122,17 +122,22 @@ struct Device {
 #[pymethods]
 impl Device {
     /// Opens an adapter. Each argument left `None` takes what the CLI takes: its environment
-    /// variable (`HUPRIOR3R_ADAPTER`, `HUPRIOR3R_TUNING`, `HUPRIOR3R_TUNING_CACHE`,
-    /// `HUPRIOR3R_NO_AUTOTUNE`), else the default.
+    /// variable (`HUPRIOR3R_ADAPTER`, `HUPRIOR3R_BACKEND`, `HUPRIOR3R_TUNING`,
+    /// `HUPRIOR3R_TUNING_CACHE`, `HUPRIOR3R_NO_AUTOTUNE`), else the default.
     #[new]
-    #[pyo3(signature = (adapter=None, *, tuning=None, tuning_cache=None, autotune=None))]
+    #[pyo3(signature = (adapter=None, *, backend=None, tuning=None, tuning_cache=None, autotune=None))]
     fn new(
         py: Python<'_>,
         adapter: Option<String>,
+        backend: Option<String>,
         tuning: Option<String>,
         tuning_cache: Option<PathBuf>,
         autotune: Option<bool>,
     ) -> PyResult<Device> {
+        let backend = match backend.or_else(|| env("HUPRIOR3R_BACKEND")) {
+            Some(b) => Some(huprior3r::engine::device::Backend::parse(&b).or_py()?),
+            None => None,
+        };
         let tuning = match tuning.or_else(|| env("HUPRIOR3R_TUNING")) {
             Some(t) => Some(Tuning::parse(&t).or_py()?),
             None => None,
@@ -151,6 +156,7 @@ impl Device {
                 .or_else(|| env("HUPRIOR3R_TUNING_CACHE").map(PathBuf::from))
                 .or_else(default_tuning_cache),
             autotune,
+            backend,
             ..DeviceOptions::default()
         };
         let inner = py.detach(|| huprior3r::Device::new(&opts)).or_py()?;
@@ -371,7 +377,7 @@ impl Model {
         huprior3r::validate::model_path(&path).or_py()?;
         let device = match device {
             Some(d) => d.get().inner.clone(),
-            None => Device::new(py, None, None, None, None)?.inner,
+            None => Device::new(py, None, None, None, None, None)?.inner,
         };
         let net = py
             .detach(|| {

@@ -78,6 +78,8 @@ def test_bad_models_and_devices_name_what_is_wrong(device, tmp_path):
         huprior3r.Model.load(tmp_path / "broken", device=device)
     with pytest.raises(huprior3r.EngineError, match="no-such-adapter"):
         huprior3r.Device("no-such-adapter")
+    with pytest.raises(huprior3r.EngineError, match="backend.*dx13"):
+        huprior3r.Device(backend="dx13")
 
 
 def test_bad_reconstructions_fail_before_any_work(huprior3r_tiny, tmp_path):
