@@ -37,13 +37,43 @@ fn alive(pid: u32, started: Option<u64>) -> bool {
     }
     match start_time(pid) {
         Some(t) => started.is_none_or(|s| s == t),
-        // no /proc entry: ask the kernel (EPERM means it exists)
-        None => {
-            // SAFETY: signal 0 only checks for existence and permission.
-            let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
-            r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
-        }
+        // no /proc entry: ask the kernel
+        None => pid_exists(pid),
     }
+}
+
+/// Whether the OS has a process `pid` (EPERM: it exists, owned by someone else).
+#[cfg(unix)]
+fn pid_exists(pid: u32) -> bool {
+    // SAFETY: signal 0 only checks for existence and permission.
+    let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
+/// Whether the OS has a running process `pid`: one that can be opened and has not exited.
+#[cfg(windows)]
+fn pid_exists(pid: u32) -> bool {
+    use windows_sys::Win32::Foundation::{CloseHandle, STILL_ACTIVE};
+    use windows_sys::Win32::System::Threading::{GetExitCodeProcess, OpenProcess, PROCESS_QUERY_LIMITED_INFORMATION};
+    // SAFETY: a plain query on a handle we open and close here.
+    unsafe {
+        let h = OpenProcess(PROCESS_QUERY_LIMITED_INFORMATION, 0, pid);
+        if h.is_null() {
+            // access denied means it exists; any other failure (no such process) that it does not
+            return std::io::Error::last_os_error().raw_os_error() == Some(5);
+        }
+        let mut code = 0u32;
+        let ok = GetExitCodeProcess(h, &mut code) != 0;
+        CloseHandle(h);
+        ok && code == STILL_ACTIVE as u32
+    }
+}
+
+/// Elsewhere there is no portable check: a lock's process is taken to be alive, so a dead run's
+/// lock is never taken over (the error names the lock file to delete).
+#[cfg(not(any(unix, windows)))]
+fn pid_exists(_pid: u32) -> bool {
+    true
 }
 
 static PAUSE: std::sync::OnceLock<(String, PathBuf)> = std::sync::OnceLock::new();

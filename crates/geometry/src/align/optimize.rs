@@ -763,6 +763,8 @@ fn adam_row_avx2(st: AdamStep, grow: &[f32], m: &mut [f32], v: &mut [f32], logd:
 }
 
 impl RowKernel {
+    // used by the dispatchers on x86_64 (and by a test everywhere)
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     fn has_avx2(self) -> bool {
         #[cfg(target_arch = "x86_64")]
         {
