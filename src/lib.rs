@@ -75,13 +75,13 @@ pub mod synth;
 pub mod validate;
 
 pub use error::{Error, Result};
+pub use export::{ExportFormat, OutputOptions};
 pub use frame::{Frame, PixelMapping};
 pub use huprior3r_core::{DType, HostTensor};
 pub use huprior3r_engine::{Device, DeviceOptions, Tuning};
 pub use huprior3r_model::{LoadOptions, Network, PairOutput};
 pub use pair::{pair_files, run_pair, PairOptions, PairResult, PairTimings, RefineMode, View, ViewSummary};
 pub use prior_job::{prepare_view, PriorOptions, ViewPrior, ViewPriorFiles, DEFAULT_FOCAL};
-pub use export::{ExportFormat, OutputOptions};
 pub use reconstruct::{
     reconstruct, reconstruct_with, CloudPoint, FramePriors, ReconstructOptions, ReconstructTimings, Reconstruction,
 };

@@ -70,7 +70,10 @@ fn frames_reconstruct_and_a_rerun_resumes_from_the_cache() {
         .trim()
         .parse()
         .unwrap();
-    assert!(header.contains("property uchar blue\nproperty float confidence\n"), "{header}");
+    assert!(
+        header.contains("property uchar blue\nproperty float confidence\n"),
+        "{header}"
+    );
     assert_eq!(ply.len() - end, nv * 19);
     // 16-bit depth PNG with the documented scale.
     let png = image::open(out.join("depth_0000.png")).unwrap().into_luma16();
