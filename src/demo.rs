@@ -413,8 +413,8 @@ pub fn run_demo_with(model: &Network, model_path: Option<&Path>, out: &Path, dem
         "demo: {n_frames} synthetic frames {w}×{h} (person walking, camera moving), focal {:.1} px\n{text}\n\
          depth vs ground truth (median scale): Abs Rel {:.3}, δ<1.25 {:.3} ({} px)\n\
          poses vs ground truth (Sim(3)): ATE {:.4}, RTE {:.4}, RRE {:.3}°\n\
-         note: the bundled tiny HuPrior3R weights are seeded random (no trained tiny model exists yet), so these\n\
-         numbers exercise the pipeline and say nothing about accuracy.\n\
+         note: the bundled tiny HuPrior3R weights are seeded random (the tiny models trained so far, docs/training.md,\n\
+         do not beat their mono-depth input), so these numbers exercise the pipeline and say nothing about accuracy.\n\
          inputs in {}, results in {}",
         scene.focal,
         dm.abs_rel,
