@@ -6,17 +6,13 @@
 //! stems; `intrinsics.json`'s mapping to the original frame; depth at the input resolution; the PLY
 //! confidence property and `--min-conf`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
 
 mod common;
-use common::scratch;
-
-fn model() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
-}
+use common::{run_reconstruct, scratch, tiny_linear_model as model};
 
 /// Frames named by TUM-style timestamps, 100×60 so that size 64 resizes (0.64) and crops (3 rows);
 /// three, so the complete graph is 6 pairs (CI runs this in the dev profile).
@@ -33,27 +29,13 @@ fn write_stamped_frames(dir: &Path) {
     }
 }
 
+/// The shared tiny-model run at image size 64 (so the 100×60 frames resize and crop).
 fn reconstruct(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_huprior3r"))
-        .arg("reconstruct")
-        .arg("--model")
-        .arg(model())
-        .arg("--frames")
-        .arg(frames)
-        .arg("-o")
-        .arg(out)
-        .args([
-            "--graph",
-            "complete",
-            "--align-iters",
-            "5",
-            "--quiet",
-            "--image-size",
-            "64",
-        ])
-        .args(extra)
-        .output()
-        .unwrap()
+    let args: Vec<&str> = ["--image-size", "64"]
+        .into_iter()
+        .chain(extra.iter().copied())
+        .collect();
+    run_reconstruct(frames, out, &args)
 }
 
 type M3 = [[f64; 3]; 3];

@@ -2,31 +2,12 @@
 //! exists and re-reads, the TUM file is in standard order, the PLY parses back, a second run
 //! resumes from the pair cache; and the bad inputs.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 use huprior3r::reconstruct::natural_cmp;
 mod common;
-use common::{scratch, write_frames};
-
-fn model() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/dust3r_tiny_linear")
-}
-
-fn run(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_huprior3r"))
-        .arg("reconstruct")
-        .arg("--model")
-        .arg(model())
-        .arg("--frames")
-        .arg(frames)
-        .arg("-o")
-        .arg(out)
-        .args(["--graph", "complete", "--align-iters", "5", "--quiet"])
-        .args(extra)
-        .output()
-        .unwrap()
-}
+use common::{run_reconstruct as run, scratch, tiny_linear_model as model, write_frames};
 
 #[test]
 fn frames_reconstruct_and_a_rerun_resumes_from_the_cache() {

@@ -1,5 +1,6 @@
 //! Helpers shared by the tests: fixture paths, the golden files' NCHW images, scratch folders,
-//! synthetic frame folders, the relative error used against references, and the one test device.
+//! synthetic frame folders, the tiny model's `reconstruct` run, the relative error used against
+//! references, and the one test device.
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
@@ -24,6 +25,28 @@ pub fn test_device_options() -> DeviceOptions {
 /// `tests/fixtures/<name>`.
 pub fn fixture(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
+
+/// The tiny DUSt3R (linear head) the CLI tests reconstruct with.
+pub fn tiny_linear_model() -> PathBuf {
+    fixture("dust3r_tiny_linear")
+}
+
+/// `huprior3r reconstruct` of `frames` into `out` with the tiny model, the complete graph, 5 Adam
+/// iterations and no progress bars, then `extra`.
+pub fn run_reconstruct(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+        .arg("reconstruct")
+        .arg("--model")
+        .arg(tiny_linear_model())
+        .arg("--frames")
+        .arg(frames)
+        .arg("-o")
+        .arg(out)
+        .args(["--graph", "complete", "--align-iters", "5", "--quiet"])
+        .args(extra)
+        .output()
+        .unwrap()
 }
 
 /// A golden image `[1, 3, H, W]` (NCHW) → the engine's `[H, W, 3]`.
