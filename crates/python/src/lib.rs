@@ -468,15 +468,7 @@ impl Model {
         refine_dilate: usize,
         dump_intermediates: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
-        let prior = PriorOptions {
-            depth_scale,
-            resize_priors,
-            ransac: RansacParams {
-                iters: ransac_iters,
-                tau: ransac_tau,
-                seed: ransac_seed,
-            },
-        };
+        let prior = prior_options(depth_scale, resize_priors, ransac_iters, ransac_tau, ransac_seed);
         let mut opts = PairOptions::default()
             .dump_intermediates(dump_intermediates)
             .refine(refine_mode(refine).or_py()?)
@@ -634,15 +626,7 @@ fn reconstruct<'py>(
             smpl_dir: smpl_depth,
             focals,
             default_focal,
-            opts: PriorOptions {
-                depth_scale,
-                resize_priors,
-                ransac: RansacParams {
-                    iters: ransac_iters,
-                    tau: ransac_tau,
-                    seed: ransac_seed,
-                },
-            },
+            opts: prior_options(depth_scale, resize_priors, ransac_iters, ransac_tau, ransac_seed),
         }),
         None if smpl_depth.is_some() || focals.is_some() || default_focal.is_some() => {
             return Err(py_err(Error::Usage(
@@ -748,6 +732,15 @@ fn demo_scene<'py>(
     d.set_item("c2w", convert::matrices_to_numpy(py, &c2w)?)?;
     d.set_item("focal", scene.focal)?;
     Ok(d)
+}
+
+/// The prior options `pair` and `reconstruct` both take as keyword arguments.
+fn prior_options(depth_scale: Option<f64>, resize_priors: bool, iters: usize, tau: f64, seed: u64) -> PriorOptions {
+    PriorOptions {
+        depth_scale,
+        resize_priors,
+        ransac: RansacParams { iters, tau, seed },
+    }
 }
 
 #[pymodule]
