@@ -573,10 +573,7 @@ fn default_tuning_cache() -> Option<PathBuf> {
 }
 
 fn parse_size(size: &str) -> Result<(usize, usize)> {
-    size.split_once('x')
-        .and_then(|(w, h)| Some((w.parse::<usize>().ok()?, h.parse::<usize>().ok()?)))
-        .filter(|&(w, h)| w > 0 && h > 0)
-        .ok_or_else(|| Error::Usage(format!("--size `{size}`: expected WxH, e.g. 512x288")))
+    huprior3r::validate::size_wxh("--size", size)
 }
 
 /// `huprior3r dev tune`: measures every tunable kernel of the preset's pair (and batched) graph.

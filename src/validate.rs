@@ -14,6 +14,14 @@ fn flag(name: &str, msg: impl Into<String>) -> Error {
     Error::input(name, msg)
 }
 
+/// A frame size `WxH` (or `WXH`) given to `name`: two integers > 0.
+pub fn size_wxh(name: &str, s: &str) -> Result<(usize, usize)> {
+    s.split_once(['x', 'X'])
+        .and_then(|(w, h)| Some((w.trim().parse::<usize>().ok()?, h.trim().parse::<usize>().ok()?)))
+        .filter(|&(w, h)| w > 0 && h > 0)
+        .ok_or_else(|| flag(name, format!("`{s}`: expected WxH, e.g. 512x288")))
+}
+
 /// A finite number > 0 given to `name`.
 pub fn positive(name: &str, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {

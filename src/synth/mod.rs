@@ -49,10 +49,7 @@ pub fn scene_seed(seed: u64, i: usize) -> u64 {
 
 /// Parses `WxH`.
 pub fn parse_size(s: &str) -> Result<(usize, usize)> {
-    let bad = || Error::input("--size", format!("want WxH (e.g. 128x96), got `{s}`"));
-    let (a, b) = s.split_once(['x', 'X']).ok_or_else(bad)?;
-    let w: usize = a.trim().parse().map_err(|_| bad())?;
-    let h: usize = b.trim().parse().map_err(|_| bad())?;
+    let (w, h) = crate::validate::size_wxh("--size", s)?;
     if w < 16 || h < 16 {
         return Err(Error::input(
             "--size",
