@@ -382,8 +382,9 @@ struct BenchOpsArgs {
     no_roofline: bool,
 }
 
+/// The random-weight network the dev benchmarks build: preset, input size, weight type.
 #[derive(clap::Args)]
-struct BenchPairArgs {
+struct PresetArgs {
     /// Architecture preset.
     #[arg(long, default_value = "dust3r_224_linear", value_parser = clap::builder::PossibleValuesParser::new(PRESETS))]
     preset: String,
@@ -393,6 +394,12 @@ struct BenchPairArgs {
     /// Weight storage on the device.
     #[arg(long, value_enum, default_value = "f32")]
     dtype: DtypeArg,
+}
+
+#[derive(clap::Args)]
+struct BenchPairArgs {
+    #[command(flatten)]
+    net: PresetArgs,
     /// Timed steady-state pairs.
     #[arg(long, default_value_t = 1)]
     iters: usize,
@@ -429,15 +436,8 @@ struct SynthArgs {
 
 #[derive(clap::Args)]
 struct TuneArgs {
-    /// Architecture preset.
-    #[arg(long, default_value = "dust3r_224_linear", value_parser = clap::builder::PossibleValuesParser::new(PRESETS))]
-    preset: String,
-    /// Image size as WxH.
-    #[arg(long, default_value = "224x224")]
-    size: String,
-    /// Weight storage on the device.
-    #[arg(long, value_enum, default_value = "f32")]
-    dtype: DtypeArg,
+    #[command(flatten)]
+    net: PresetArgs,
     /// Also tune the batched graph of this many pairs.
     #[arg(long, default_value_t = 1, value_name = "N", alias = "batch")]
     batch_size: usize,
@@ -578,9 +578,9 @@ fn parse_size(size: &str) -> Result<(usize, usize)> {
 
 /// `huprior3r dev tune`: measures every tunable kernel of the preset's pair (and batched) graph.
 fn tune(cli: &Cli, a: &TuneArgs) -> Result<()> {
-    let cfg = Config::preset(&a.preset)?;
-    let dtype = a.dtype.dtype();
-    let (w, h) = parse_size(&a.size)?;
+    let cfg = Config::preset(&a.net.preset)?;
+    let dtype = a.net.dtype.dtype();
+    let (w, h) = parse_size(&a.net.size)?;
     if a.batch_size == 0 {
         return Err(Error::Usage("--batch-size must be at least 1".into()));
     }
@@ -864,9 +864,9 @@ fn bench_pair(cli: &Cli, a: &BenchPairArgs) -> Result<()> {
             msg: "must be at least 1".into(),
         });
     }
-    let cfg = Config::preset(&a.preset)?;
-    let dtype = a.dtype.dtype();
-    let (w, h) = parse_size(&a.size)?;
+    let cfg = Config::preset(&a.net.preset)?;
+    let dtype = a.net.dtype.dtype();
+    let (w, h) = parse_size(&a.net.size)?;
     let dev = device(cli)?;
     println!(
         "adapter: {} ({:?}, {:?}), tuning {}; preset {}",
@@ -874,7 +874,7 @@ fn bench_pair(cli: &Cli, a: &BenchPairArgs) -> Result<()> {
         dev.info().backend,
         dev.info().device_type,
         dev.tuning().name(),
-        a.preset
+        a.net.preset
     );
     println!("cpu: {}", huprior3r::bench::cpu_description());
     let roof = a.roofline.then(|| measure_roofline(&dev)).transpose()?;
