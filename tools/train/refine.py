@@ -31,6 +31,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "reference"))
 sys.path.insert(0, HERE)
 import refine_ref  # noqa: E402
+import checkpoint  # noqa: E402
 from data import load_set  # noqa: E402
 from export import export_state  # noqa: E402
 from plot import plot_loss  # noqa: E402
@@ -128,13 +129,10 @@ def main():
         raise SystemExit(f"--init: the refinement exists for fusion ffm only, got {mcfg['variant']}")
     cfg["model"] = mcfg
     cfg["init_step"] = g["step"]
-    with open(cfg_path + ".partial", "w") as f:
-        json.dump(cfg, f, indent=2)
-    os.replace(cfg_path + ".partial", cfg_path)
+    checkpoint.write_json(cfg_path, cfg)
 
     torch.set_num_threads(cfg["threads"])
-    dev = torch.device("cuda" if (cfg["device"] == "auto" and torch.cuda.is_available()) else
-                       ("cpu" if cfg["device"] == "auto" else cfg["device"]))
+    dev = checkpoint.pick_device(cfg["device"])
     torch.manual_seed(cfg["seed"])
     m = refine_ref.ref_model_from_config(mcfg)
     missing, unexpected = m.load_state_dict(g["model"], strict=False)
@@ -156,11 +154,7 @@ def main():
     step, elapsed = 0, 0.0
     rng = np.random.default_rng(cfg["seed"])
     if a.resume and os.path.exists(ckpt_path):
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        m.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["opt"])
-        step, elapsed = ck["step"], ck["elapsed"]
-        rng.bit_generator.state = ck["rng"]
+        step, elapsed = checkpoint.resume(ckpt_path, m, opt, rng)
     else:
         open(log_path, "w").close()
     print(f"ref: {sum(p.numel() for p in params) / 1e6:.2f} M trainable parameters on {dev}", flush=True)
@@ -184,10 +178,7 @@ def main():
         return s, a_, b_
 
     def save(final=False):
-        ck = dict(model=m.state_dict(), opt=opt.state_dict(), step=step, elapsed=elapsed,
-                  rng=rng.bit_generator.state, config=cfg)
-        torch.save(ck, ckpt_path + ".partial")
-        os.replace(ckpt_path + ".partial", ckpt_path)
+        checkpoint.save(ckpt_path, m, opt, step, elapsed, rng, cfg)
         if final:
             export_state(m.state_dict(), mcfg, os.path.join(a.out, "model"))
         plot_loss(log_path, os.path.join(a.out, "loss.png"), title=f"ffm + refinement ({os.path.basename(a.out)})")

@@ -30,6 +30,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "reference"))
 sys.path.insert(0, HERE)
 import huprior3r_ref as ref  # noqa: E402
+import checkpoint  # noqa: E402
 from data import load_set, make_batch  # noqa: E402
 from export import export_state  # noqa: E402
 from plot import plot_loss  # noqa: E402
@@ -147,14 +148,10 @@ def main():
     if not cfg["data"]:
         raise SystemExit("--data: the synth training set folder is required")
     cfg["model"]["variant"] = cfg["variant"]
-    tmp = cfg_path + ".partial"
-    with open(tmp, "w") as f:
-        json.dump(cfg, f, indent=2)
-    os.replace(tmp, cfg_path)
+    checkpoint.write_json(cfg_path, cfg)
 
     torch.set_num_threads(cfg["threads"])
-    dev = torch.device("cuda" if (cfg["device"] == "auto" and torch.cuda.is_available()) else
-                       ("cpu" if cfg["device"] == "auto" else cfg["device"]))
+    dev = checkpoint.pick_device(cfg["device"])
     log_path = os.path.join(a.out, "log.jsonl")
 
     def say(msg):
@@ -170,12 +167,7 @@ def main():
     step, elapsed = 0, 0.0
     rng = np.random.default_rng(cfg["seed"])
     if a.resume and os.path.exists(ckpt_path):
-        ck = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["opt"])
-        step, elapsed = ck["step"], ck["elapsed"]
-        rng.bit_generator.state = ck["rng"]
-        torch.set_rng_state(ck["torch_rng"])
+        step, elapsed = checkpoint.resume(ckpt_path, model, opt, rng)
         say(f"resumed at step {step} ({elapsed / 60:.1f} min trained)")
     elif not a.resume:
         open(log_path, "w").close()
@@ -189,11 +181,7 @@ def main():
     say(f"{len(scenes)} scenes, {sum(s['n'] for s in scenes)} frames loaded in {time.time() - t0:.0f} s")
 
     def save(final=False):
-        ck = dict(model=model.state_dict(), opt=opt.state_dict(), step=step, elapsed=elapsed,
-                  rng=rng.bit_generator.state, torch_rng=torch.get_rng_state(), config=cfg)
-        tmp = ckpt_path + ".partial"
-        torch.save(ck, tmp)
-        os.replace(tmp, ckpt_path)
+        checkpoint.save(ckpt_path, model, opt, step, elapsed, rng, cfg)
         if final:
             export_state(model.state_dict(), cfg["model"], os.path.join(a.out, "model"))
         plot_loss(log_path, os.path.join(a.out, "loss.png"), title=f"{cfg['variant']} ({os.path.basename(a.out)})")
