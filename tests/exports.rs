@@ -118,24 +118,12 @@ fn read_ply(path: &Path) -> Vec<([f32; 3], [u8; 3], f32)> {
 
 /// A `<f4` C-order NPY: (shape, data).
 fn read_npy(path: &Path) -> (Vec<usize>, Vec<f32>) {
-    let b = std::fs::read(path).unwrap();
-    assert_eq!(&b[..6], b"\x93NUMPY");
-    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
-    let h = std::str::from_utf8(&b[10..10 + hl]).unwrap();
+    let (descr, fortran, shape, data) = common::read_npy(path);
     assert!(
-        h.contains("'descr': '<f4'") && h.contains("'fortran_order': False"),
-        "{h}"
+        descr == "<f4" && !fortran,
+        "{}: {descr}, fortran {fortran}",
+        path.display()
     );
-    let s = &h[h.find("'shape': (").unwrap() + 10..];
-    let shape: Vec<usize> = s[..s.find(')').unwrap()]
-        .split(',')
-        .filter(|x| !x.trim().is_empty())
-        .map(|x| x.trim().parse().unwrap())
-        .collect();
-    let data = b[10 + hl..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-        .collect();
     (shape, data)
 }
 

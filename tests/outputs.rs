@@ -1,5 +1,8 @@
 //! Output writers: NPY and safetensors round trips, previews, and the all-or-nothing writer.
 
+mod common;
+use common::read_npy;
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -40,35 +43,6 @@ fn listing(dir: &Path) -> Vec<String> {
 fn ramp(shape: &[usize]) -> HostTensor {
     let n: usize = shape.iter().product();
     HostTensor::new(shape, (0..n).map(|i| i as f32 * 0.25 - 3.0).collect()).unwrap()
-}
-
-/// A minimal NPY v1.0 reader: (descr, fortran_order, shape, data).
-fn read_npy(path: &Path) -> (String, bool, Vec<usize>, Vec<f32>) {
-    let b = std::fs::read(path).unwrap();
-    assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
-    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
-    assert_eq!((10 + hlen) % 64, 0, "data must start 64-byte aligned");
-    let header = std::str::from_utf8(&b[10..10 + hlen]).unwrap();
-    assert!(header.ends_with('\n'));
-    let field = |key: &str| {
-        let start = header.find(&format!("'{key}': ")).unwrap() + key.len() + 4;
-        &header[start..]
-    };
-    let descr = field("descr")[1..].split('\'').next().unwrap().to_string();
-    let fortran = field("fortran_order").starts_with("True");
-    let shape_str = &field("shape")[1..];
-    let shape_str = &shape_str[..shape_str.find(')').unwrap()];
-    let shape: Vec<usize> = shape_str
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .map(|s| s.parse().unwrap())
-        .collect();
-    let data: Vec<f32> = b[10 + hlen..]
-        .chunks(4)
-        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-        .collect();
-    (descr, fortran, shape, data)
 }
 
 #[test]

@@ -217,15 +217,9 @@ fn affine_fit(m: &[f64], g: &[f64]) -> (f64, f64) {
 }
 
 fn read_npy_f32(p: &Path) -> Vec<f64> {
-    let b = fs::read(p).unwrap();
-    assert_eq!(&b[..6], b"\x93NUMPY");
-    let hl = u16::from_le_bytes([b[8], b[9]]) as usize;
-    let hdr = String::from_utf8_lossy(&b[10..10 + hl]);
-    assert!(hdr.contains("'descr': '<f4'"), "{hdr}");
-    b[10 + hl..]
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64)
-        .collect()
+    let (descr, _, _, data) = common::read_npy(p);
+    assert_eq!(descr, "<f4", "{}", p.display());
+    data.into_iter().map(f64::from).collect()
 }
 
 #[test]

@@ -49,6 +49,36 @@ pub fn run_reconstruct(frames: &Path, out: &Path, extra: &[&str]) -> std::proces
         .unwrap()
 }
 
+/// A minimal NPY v1.0 reader, independent of the library's writer: (descr, fortran_order, shape,
+/// data read as little-endian f32).
+pub fn read_npy(path: &Path) -> (String, bool, Vec<usize>, Vec<f32>) {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[..8], b"\x93NUMPY\x01\x00");
+    let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
+    assert_eq!((10 + hlen) % 64, 0, "data must start 64-byte aligned");
+    let header = std::str::from_utf8(&b[10..10 + hlen]).unwrap();
+    assert!(header.ends_with('\n'));
+    let field = |key: &str| {
+        let start = header.find(&format!("'{key}': ")).unwrap() + key.len() + 4;
+        &header[start..]
+    };
+    let descr = field("descr")[1..].split('\'').next().unwrap().to_string();
+    let fortran = field("fortran_order").starts_with("True");
+    let shape_str = &field("shape")[1..];
+    let shape_str = &shape_str[..shape_str.find(')').unwrap()];
+    let shape: Vec<usize> = shape_str
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let data: Vec<f32> = b[10 + hlen..]
+        .chunks(4)
+        .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    (descr, fortran, shape, data)
+}
+
 /// A golden image `[1, 3, H, W]` (NCHW) → the engine's `[H, W, 3]`.
 pub fn nchw_to_hwc(t: &HostTensor) -> HostTensor {
     let (h, w) = (t.shape[2], t.shape[3]);
