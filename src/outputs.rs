@@ -224,18 +224,27 @@ pub fn write_ply_with_confidence(path: &Path, pts: &[([f32; 3], [u8; 3])], conf:
             format!("{} points but {} confidences", pts.len(), conf.len()),
         ));
     }
+    write_ply(path, pts, Some(conf))
+}
+
+/// The one PLY writer: `x y z` float, `red green blue` uchar, then `confidence` float when given
+/// (as many as points: the callers check), written to a temp name and renamed.
+pub(crate) fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])], conf: Option<&[f32]>) -> Result<()> {
     let mut b = format!(
-        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty float confidence\nend_header\n",
-        pts.len()
+        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\n{}end_header\n",
+        pts.len(),
+        if conf.is_some() { "property float confidence\n" } else { "" }
     )
     .into_bytes();
-    b.reserve(pts.len() * 19);
-    for ((p, c), k) in pts.iter().zip(conf) {
+    b.reserve(pts.len() * if conf.is_some() { 19 } else { 15 });
+    for (k, (p, c)) in pts.iter().enumerate() {
         for v in p {
             b.extend_from_slice(&v.to_le_bytes());
         }
         b.extend_from_slice(c);
-        b.extend_from_slice(&k.to_le_bytes());
+        if let Some(conf) = conf {
+            b.extend_from_slice(&conf[k].to_le_bytes());
+        }
     }
     write_via_temp(path, |tmp| fs::write(tmp, &b).map_err(|e| io_err(tmp, e)))
 }

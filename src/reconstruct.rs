@@ -613,23 +613,10 @@ fn cache_name(i: usize, j: usize) -> String {
 /// and confidence.
 type Prediction = [HostTensor; 4];
 
-/// A binary little-endian PLY of coloured points (`x y z` float, `red green blue` uchar).
+/// A binary little-endian PLY of coloured points (`x y z` float, `red green blue` uchar),
+/// written atomically.
 pub fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])]) -> Result<()> {
-    let mut b = format!(
-        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
-        pts.len()
-    )
-    .into_bytes();
-    for (p, c) in pts {
-        for v in p {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        b.extend_from_slice(c);
-    }
-    std::fs::write(path, b).map_err(|e| Error::Io {
-        path: path.display().to_string(),
-        source: e,
-    })
+    crate::outputs::write_ply(path, pts, None)
 }
 
 /// A 16-bit depth PNG of a `[H, W]` map: value = round(depth / [`DEPTH_PNG_SCALE`]), clamped to
