@@ -906,10 +906,7 @@ fn cases(fx: &Fx) -> Vec<Case> {
             &["model.safetensors"],
         ),
         Case {
-            prepare: Some(|out: &Path| {
-                // a live holder: this test process
-                std::fs::write(out.join(".lock"), format!("{} 0\n", std::process::id())).unwrap();
-            }),
+            prepare: Some(held_lock),
             ..prev(
                 "a second run while the folder is locked",
                 rec(&[]),
@@ -917,10 +914,7 @@ fn cases(fx: &Fx) -> Vec<Case> {
             )
         },
         Case {
-            prepare: Some(|out: &Path| {
-                std::fs::create_dir_all(out).unwrap();
-                std::fs::write(out.join(".lock"), format!("{} 0\n", std::process::id())).unwrap();
-            }),
+            prepare: Some(held_lock),
             ..c(
                 "pair into a locked folder",
                 pair(&img, &img1, &[]),
@@ -928,10 +922,7 @@ fn cases(fx: &Fx) -> Vec<Case> {
             )
         },
         Case {
-            prepare: Some(|out: &Path| {
-                std::fs::create_dir_all(out).unwrap();
-                std::fs::write(out.join(".lock"), format!("{} 0\n", std::process::id())).unwrap();
-            }),
+            prepare: Some(held_lock),
             ..c(
                 "prior into a locked folder",
                 prior_cmd(&img, &mono0, &[]),
@@ -1114,6 +1105,12 @@ fn limit_memory(cmd: &mut Command) {
 }
 
 /// Runs a case; returns what went wrong, if anything.
+/// A case's output folder holding a lock of this (live) test process.
+fn held_lock(out: &Path) {
+    std::fs::create_dir_all(out).unwrap();
+    std::fs::write(out.join(".lock"), format!("{} 0\n", std::process::id())).unwrap();
+}
+
 fn run_case(fx: &Fx, k: usize, case: &Case) -> Option<String> {
     let out = fx.dir.join(format!("out_{k:03}"));
     let _ = std::fs::remove_dir_all(&out);
