@@ -51,12 +51,14 @@ mod init;
 mod optimize;
 mod pairs;
 pub mod synth;
+mod windowed;
 
 pub use geometry::{
     mat_mul, mat_vec, nearest_rotation, pnp_ransac, quat_to_rot, rot_to_quat, rotation_angle, transpose, umeyama,
     weiszfeld_focal, Mat3, Pinhole, Sim3, Vec3, W2c,
 };
 pub use pairs::PairGraph;
+pub use windowed::{ChainReport, WindowChain, WindowPlan};
 
 use crate::error::{Error, Result};
 
