@@ -166,8 +166,9 @@ impl From<ExportArg> for huprior3r::ExportFormat {
 
 #[derive(Subcommand)]
 enum Cmd {
-    /// Render a small synthetic human scene, reconstruct it with the bundled tiny HuPrior3R model
-    /// and score it against the ground truth (writes ./demo_out, with scene.glb).
+    /// Reconstruct a held-out synthetic human scene with the bundled tiny HuPrior3R (trained on
+    /// such scenes) and score it beside the prior baselines (writes ./demo_out: the reconstruction,
+    /// scene.glb, a contact sheet, a trajectory plot).
     Demo(DemoArgs),
     /// Reconstruct a folder of frames: pair graph → pairwise predictions (cached in OUT/cache,
     /// resumable) → CPU global alignment → depth, confidence, TUM poses, intrinsics, PLY clouds.
@@ -220,17 +221,23 @@ enum DevCmd {
 
 #[derive(clap::Args)]
 struct DemoArgs {
-    /// A HuPrior3R model (default: the tiny one built into this binary, seeded random weights).
+    /// A HuPrior3R model (default: the tiny one built into this binary, trained on synthetic
+    /// scenes; models/huprior3r_tiny_synth).
     #[arg(long)]
     model: Option<PathBuf>,
     /// Output folder (inputs/ and reconstruction/ in it).
     #[arg(short = 'o', long = "out", default_value = "demo_out")]
     out: PathBuf,
-    /// Frames rendered and reconstructed (≥ 3: the pose metrics need three poses).
-    #[arg(long, default_value_t = 8)]
+    /// Which scene of the held-out set (`huprior3r synth --seed 1000`; docs/training.md §3 scores
+    /// scenes 0-7).
+    #[arg(long, default_value_t = huprior3r::demo::DEFAULT_SCENE)]
+    scene: usize,
+    /// Frames rendered and reconstructed (≥ 3: the pose metrics need three poses; 12 is the
+    /// held-out table's scene, another count draws another scene).
+    #[arg(long, default_value_t = huprior3r::demo::HELDOUT_FRAMES)]
     frames: usize,
     /// Adam iterations of the global alignment.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 300)]
     align_iters: usize,
     /// No progress bars, warnings and errors only.
     #[arg(long)]
@@ -916,16 +923,13 @@ fn demo(cli: &Cli, a: &DemoArgs) -> Result<()> {
     println!("{}", device_line(&dev));
     let m = load_model(cli, &dev, &path, LoadOptions::default())?;
     if bundled {
-        println!(
-            "model: the bundled tiny HuPrior3R ({} head, seeded random weights; unpacked in {})",
-            m.cfg.head_type.name(),
-            path.display()
-        );
+        println!("model: {} (unpacked in {})", huprior3r::demo::BUNDLED_NOTE, path.display());
     } else {
         println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
     }
     say_compiling();
     let opts = huprior3r::demo::DemoOptions {
+        scene: a.scene,
         quiet: a.quiet,
         outputs,
         ..huprior3r::demo::DemoOptions::new(a.frames, a.align_iters)
