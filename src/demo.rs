@@ -305,6 +305,7 @@ pub fn run_demo_report(
         },
         quiet: demo.quiet,
         batch_size: 1,
+        windowing: crate::reconstruct::Windowing::Off,
     };
     let rec = reconstruct_with(model, &opts, &demo.outputs)?;
     let frames: Vec<synth::FrameData> = (0..n_frames).map(|k| synth::frame(&scene, k)).collect();

@@ -73,6 +73,7 @@ pub mod selftest;
 pub mod synth;
 #[doc(hidden)]
 pub mod validate;
+pub mod window_cache;
 
 pub use error::{Error, Result};
 pub use export::{ExportFormat, OutputOptions};

@@ -306,6 +306,14 @@ struct ReconstructArgs {
     /// Uncached pairs run together as one batched graph (≥ 1; results do not depend on it).
     #[arg(long, default_value_t = 1, value_name = "N", alias = "batch")]
     batch_size: usize,
+    /// Align in overlapping windows of N frames, chained by Sim(3) on the shared frames
+    /// (docs/pipeline.md §10): memory then depends on the window, not the video. `auto`: windows of
+    /// 40 sharing 10 past 100 frames, one global alignment below; `off`: always global.
+    #[arg(long, default_value = "auto", value_name = "N|auto|off")]
+    window: String,
+    /// Frames consecutive windows share (with a numeric --window; default 10).
+    #[arg(long, value_name = "K")]
+    overlap: Option<usize>,
     #[command(flatten)]
     outputs: OutputFlags,
 }
@@ -938,6 +946,25 @@ fn demo(cli: &Cli, a: &DemoArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--window N|auto|off` and `--overlap K`.
+fn windowing(window: &str, overlap: Option<usize>) -> Result<huprior3r::reconstruct::Windowing> {
+    use huprior3r::reconstruct::{Windowing, AUTO_OVERLAP};
+    let w = match window {
+        "auto" => Windowing::Auto,
+        "off" => Windowing::Off,
+        n => Windowing::Fixed {
+            window: n.parse().map_err(|_| {
+                Error::Usage(format!("--window `{n}`: expected a number of frames, auto or off"))
+            })?,
+            overlap: overlap.unwrap_or(AUTO_OVERLAP),
+        },
+    };
+    if overlap.is_some() && !matches!(w, Windowing::Fixed { .. }) {
+        return Err(Error::Usage("--overlap needs a numeric --window".into()));
+    }
+    Ok(w)
+}
+
 fn reconstruct(cli: &Cli, a: &ReconstructArgs) -> Result<()> {
     let mut opts = huprior3r::ReconstructOptions::new(&a.frames, &a.out)
         .graph(a.graph.clone())
@@ -951,7 +978,8 @@ fn reconstruct(cli: &Cli, a: &ReconstructArgs) -> Result<()> {
             ..Default::default()
         })
         .quiet(a.quiet)
-        .batch_size(a.batch_size);
+        .batch_size(a.batch_size)
+        .windowing(windowing(&a.window, a.overlap)?);
     opts.stride = a.stride;
     opts.max_frames = a.max_frames;
     opts.image_size = a.image_size;

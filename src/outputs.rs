@@ -249,6 +249,52 @@ pub(crate) fn write_ply(path: &Path, pts: &[([f32; 3], [u8; 3])], conf: Option<&
     write_via_temp(path, |tmp| fs::write(tmp, &b).map_err(|e| io_err(tmp, e)))
 }
 
+/// The PLY of [`write_ply`] with confidences, its `count` points given in `parts` parts (frame by
+/// frame) so the whole cloud is never held: the same bytes as one call on the concatenation.
+pub(crate) fn write_ply_parts(
+    path: &Path,
+    count: usize,
+    parts: usize,
+    part: impl Fn(usize) -> (Vec<([f32; 3], [u8; 3])>, Vec<f32>),
+) -> Result<()> {
+    use std::io::Write;
+    write_via_temp(path, |tmp| {
+        let f = fs::File::create(tmp).map_err(|e| io_err(tmp, e))?;
+        let mut out = std::io::BufWriter::with_capacity(1 << 20, f);
+        let header = format!(
+            "ply\nformat binary_little_endian 1.0\nelement vertex {count}\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nproperty float confidence\nend_header\n"
+        );
+        out.write_all(header.as_bytes()).map_err(|e| io_err(tmp, e))?;
+        let mut written = 0;
+        for k in 0..parts {
+            let (pts, conf) = part(k);
+            if pts.len() != conf.len() {
+                return Err(Error::output(
+                    path,
+                    format!("{} points but {} confidences", pts.len(), conf.len()),
+                ));
+            }
+            let mut b = Vec::with_capacity(pts.len() * 19);
+            for ((p, c), w) in pts.iter().zip(&conf) {
+                for v in p {
+                    b.extend_from_slice(&v.to_le_bytes());
+                }
+                b.extend_from_slice(c);
+                b.extend_from_slice(&w.to_le_bytes());
+            }
+            out.write_all(&b).map_err(|e| io_err(tmp, e))?;
+            written += pts.len();
+        }
+        if written != count {
+            return Err(Error::output(
+                path,
+                format!("{written} points written, the header says {count}"),
+            ));
+        }
+        out.flush().map_err(|e| io_err(tmp, e))
+    })
+}
+
 /// A 16-bit PNG of raw values already quantised (`[H, W]` row-major), atomically.
 pub fn write_png16(path: &Path, w: usize, h: usize, px: Vec<u16>) -> Result<()> {
     let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w as u32, h as u32, px)

@@ -35,7 +35,7 @@ use crate::pair::prediction;
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use huprior3r_core::HostTensor;
-use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, PairGraph};
+use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, Alignment, PairGraph, WindowChain, WindowPlan};
 use huprior3r_model::{Network, PairPriors};
 
 /// 16-bit depth PNGs store depth / this.
@@ -105,6 +105,8 @@ pub struct ReconstructOptions {
     /// Uncached pairs run together as one batched graph ([`Network::pairs_batched`]), ≥ 1; only
     /// one batch of predictions is held at a time. The results do not depend on it.
     pub batch_size: usize,
+    /// Global or windowed alignment ([`Windowing::Auto`]: windowed past [`AUTO_WINDOW_FRAMES`]).
+    pub windowing: Windowing,
 }
 
 impl ReconstructOptions {
@@ -125,6 +127,7 @@ impl ReconstructOptions {
             align: AlignOptions::default(),
             quiet: false,
             batch_size: 1,
+            windowing: Windowing::Auto,
         }
     }
     /// Sets [`ReconstructOptions::graph`].
@@ -157,6 +160,230 @@ impl ReconstructOptions {
         self.batch_size = n;
         self
     }
+    /// Sets [`ReconstructOptions::windowing`].
+    pub fn windowing(mut self, windowing: Windowing) -> Self {
+        self.windowing = windowing;
+        self
+    }
+}
+
+/// Whether [`reconstruct`] aligns the video in overlapping windows (docs/pipeline.md §10).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Windowing {
+    /// Windows of [`AUTO_WINDOW`] frames sharing [`AUTO_OVERLAP`] when the video has more than
+    /// [`AUTO_WINDOW_FRAMES`] frames; one global alignment otherwise.
+    Auto,
+    /// One global alignment, whatever the length.
+    Off,
+    /// Windows of `window` frames, consecutive ones sharing `overlap`.
+    Fixed {
+        /// Frames per window.
+        window: usize,
+        /// Frames consecutive windows share.
+        overlap: usize,
+    },
+}
+
+/// Past this many frames [`Windowing::Auto`] aligns in windows (docs/pipeline.md §10 has the
+/// measurements behind the three numbers).
+pub const AUTO_WINDOW_FRAMES: usize = 100;
+/// [`Windowing::Auto`]'s frames per window.
+pub const AUTO_WINDOW: usize = 40;
+/// [`Windowing::Auto`]'s frames shared by consecutive windows.
+pub const AUTO_OVERLAP: usize = 10;
+/// Every this-many-th pixel of a shared frame enters the chaining and the pose graph.
+const CHAIN_PIXEL_STRIDE: usize = 4;
+/// At most this many block-descent sweeps of the windows' pose graph.
+const POSE_GRAPH_SWEEPS: usize = 50;
+
+/// The window plan of `n` frames, `None` for one global alignment.
+pub fn window_plan(windowing: Windowing, n: usize) -> Result<Option<WindowPlan>> {
+    match windowing {
+        Windowing::Off => Ok(None),
+        Windowing::Auto if n <= AUTO_WINDOW_FRAMES => Ok(None),
+        Windowing::Auto => WindowPlan::new(n, AUTO_WINDOW, AUTO_OVERLAP)
+            .map(Some)
+            .map_err(Into::into),
+        Windowing::Fixed { window, overlap } => {
+            let p = WindowPlan::new(n, window, overlap)?;
+            Ok((p.windows.len() > 1).then_some(p))
+        }
+    }
+}
+
+/// What the network needs of one frame: its input tensor and (with priors) the two prior point
+/// maps at network resolution.
+struct FrameInput {
+    tensor: HostTensor,
+    priors: Option<(HostTensor, HostTensor)>,
+}
+
+/// What the whole run keeps of every frame: the digest of its network input and priors (the
+/// pair cache's key; a window that decodes the frame again checks it), its colours at network
+/// resolution and its original size.
+struct KeptFrame {
+    digest: [u8; 32],
+    rgb: Vec<[u8; 3]>,
+    original: (usize, usize),
+}
+
+/// Where the pairs came from.
+#[derive(Default)]
+struct PairCounts {
+    cached: usize,
+    computed: usize,
+    stale: usize,
+    damaged: usize,
+}
+
+/// Runs (or reads from the cache) a list of pairs and hands each prediction to the aligner.
+struct PairRunner<'a> {
+    model: &'a Network,
+    cache: &'a Path,
+    hw: (usize, usize),
+    batch_size: usize,
+    key_of: &'a dyn Fn(usize, usize) -> String,
+    bar: &'a indicatif::ProgressBar,
+    counts: PairCounts,
+    added: u64,
+}
+
+impl PairRunner<'_> {
+    fn lookup(&mut self, i: usize, j: usize) -> Option<Prediction> {
+        let path = self.cache.join(cache_name(i, j));
+        match crate::pair_cache::read(&path, &(self.key_of)(i, j), self.hw) {
+            crate::pair_cache::Lookup::Hit(p) => Some(p),
+            crate::pair_cache::Lookup::Missing => None,
+            crate::pair_cache::Lookup::Stale => {
+                self.counts.stale += 1;
+                self.bar.suspend(|| {
+                    log::info!(
+                        "{}: made from other inputs or options; recomputing pair ({i}, {j})",
+                        path.display()
+                    )
+                });
+                None
+            }
+            crate::pair_cache::Lookup::Damaged(why) => {
+                self.counts.damaged += 1;
+                self.bar
+                    .suspend(|| log::warn!("{}: damaged ({why}); recomputing pair ({i}, {j})", path.display()));
+                None
+            }
+        }
+    }
+
+    /// Walks `pairs` in order: a cached pair is fed at once; an uncached one starts a batch of up to
+    /// `batch_size` consecutive uncached pairs (a cached pair met while gathering ends the batch and
+    /// is fed right after it), run as one graph, cached, then fed in order. `slots` holds the
+    /// inputs of every frame the pairs use.
+    fn run(
+        &mut self,
+        pairs: &[(usize, usize)],
+        slots: &[Option<FrameInput>],
+        feed: &mut dyn FnMut(usize, usize, Prediction) -> Result<()>,
+    ) -> Result<()> {
+        let input = |k: usize| slots[k].as_ref().expect("the window's frames are loaded");
+        let mut idx = 0;
+        while idx < pairs.len() {
+            let mut ready: Vec<((usize, usize), Prediction)> = Vec::new();
+            let (i, j) = pairs[idx];
+            idx += 1;
+            if let Some(p) = self.lookup(i, j) {
+                self.counts.cached += 1;
+                ready.push(((i, j), p));
+            } else {
+                let mut batch = vec![(i, j)];
+                let mut after = None;
+                while batch.len() < self.batch_size && idx < pairs.len() {
+                    let (i, j) = pairs[idx];
+                    idx += 1;
+                    match self.lookup(i, j) {
+                        Some(p) => {
+                            after = Some(((i, j), p));
+                            break;
+                        }
+                        None => batch.push((i, j)),
+                    }
+                }
+                let pp: Vec<Option<PairPriors>> = batch
+                    .iter()
+                    .map(|&(i, j)| match (&input(i).priors, &input(j).priors) {
+                        (Some(a), Some(b)) => Some(PairPriors {
+                            pts_mono: [a.0.clone(), b.0.clone()],
+                            pts_smpl: [a.1.clone(), b.1.clone()],
+                        }),
+                        _ => None,
+                    })
+                    .collect();
+                let inputs: Vec<(&HostTensor, &HostTensor, Option<&PairPriors>)> = batch
+                    .iter()
+                    .zip(&pp)
+                    .map(|(&(i, j), p)| (&input(i).tensor, &input(j).tensor, p.as_ref()))
+                    .collect();
+                let t_batch = Instant::now();
+                let outs = self.model.pairs_batched(&inputs)?;
+                self.bar
+                    .suspend(|| log::debug!("pairs {batch:?}: {:.2} s", t_batch.elapsed().as_secs_f64()));
+                for (&(i, j), o) in batch.iter().zip(outs) {
+                    crate::pair_cache::write(
+                        &self.cache.join(cache_name(i, j)),
+                        &(self.key_of)(i, j),
+                        (i, j),
+                        [&o.pts3d, &o.conf, &o.pts3d_in_other_view, &o.conf2],
+                    )?;
+                    self.counts.computed += 1;
+                    crate::out_dir::pause_point(&format!("cached-{}", self.counts.computed));
+                    ready.push(((i, j), [o.pts3d, o.conf, o.pts3d_in_other_view, o.conf2]));
+                }
+                if let Some(a) = after {
+                    self.counts.cached += 1;
+                    ready.push(a);
+                }
+            }
+            for ((i, j), p) in ready {
+                feed(i, j, p)?;
+                self.added += 1;
+                self.bar.set_position(self.added);
+                self.bar.set_message(format!(
+                    "{} computed, {} cached",
+                    self.counts.computed, self.counts.cached
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The cloud of one frame: pixels whose confidence exceeds `min_conf` and whose world point
+/// `c2w · [D(u−cx)/fx, D(v−cy)/fy, D]` is finite.
+fn cloud_samples(
+    depth: &[f32],
+    conf: &[f32],
+    rgb: &[[u8; 3]],
+    c2w: &[[f64; 4]; 4],
+    k: &[[f64; 3]; 3],
+    w: usize,
+    min_conf: f64,
+) -> Vec<CloudSample> {
+    let (fx, fy, cx, cy) = (k[0][0], k[1][1], k[0][2], k[1][2]);
+    (0..depth.len())
+        .filter(|&px| conf[px] as f64 > min_conf)
+        .filter_map(|px| {
+            let d = depth[px] as f64;
+            let c = [d * ((px % w) as f64 - cx) / fx, d * ((px / w) as f64 - cy) / fy, d];
+            let mut pos = [0f32; 3];
+            for (r, v) in pos.iter_mut().enumerate() {
+                *v = (c2w[r][0] * c[0] + c2w[r][1] * c[1] + c2w[r][2] * c[2] + c2w[r][3]) as f32;
+            }
+            pos.iter().all(|x| x.is_finite()).then_some(CloudSample {
+                px: px as u32,
+                pos,
+                rgb: rgb[px],
+                conf: conf[px],
+            })
+        })
+        .collect()
 }
 
 /// A coloured point of a cloud: world position and RGB.
@@ -204,10 +431,8 @@ pub struct Reconstruction {
     pub poses_c2w: Vec<[[f64; 4]; 4]>,
     /// Intrinsics K at network resolution.
     pub intrinsics: Vec<[[f64; 3]; 3]>,
-    /// Per frame, the world points whose confidence exceeds the clouds' threshold.
-    pub clouds: Vec<Vec<CloudPoint>>,
-    /// The confidence of each point of `clouds`.
-    pub cloud_confidences: Vec<Vec<f32>>,
+    /// Per frame, the network input's colour of every pixel (row-major `H·W`).
+    pub colours: Vec<Vec<[u8; 3]>>,
     /// The clouds' confidence threshold (`--min-conf`, else the alignment's `min_conf_thr`).
     pub min_conf: f64,
     /// The alignment's loss at its initialisation and after its last iteration.
@@ -223,6 +448,22 @@ pub struct Reconstruction {
 }
 
 impl Reconstruction {
+    /// Frame k's cloud: the world points whose confidence exceeds the clouds' threshold, with their
+    /// colour and confidence (what `cloud_KKKK.ply` holds; computed on demand, so a long video's
+    /// points are never all in memory).
+    pub fn cloud(&self, k: usize) -> Vec<CloudSample> {
+        let w = self.network_hw.1;
+        cloud_samples(
+            &self.depths[k].data,
+            &self.confidences[k].data,
+            &self.colours[k],
+            &self.poses_c2w[k],
+            &self.intrinsics[k],
+            w,
+            self.min_conf,
+        )
+    }
+
     /// The console summary: sizes, pair counts, timings, memory, and where the results are.
     pub fn summary(&self) -> String {
         let (h, w) = self.network_hw;
@@ -467,7 +708,13 @@ pub fn check_options(opts: &ReconstructOptions) -> Result<()> {
     if let Some(s) = opts.image_size {
         crate::validate::image_size(s)?;
     }
-    PairGraph::parse(&opts.graph)?;
+    let graph = PairGraph::parse(&opts.graph)?;
+    if let Windowing::Fixed { window, overlap } = opts.windowing {
+        WindowPlan::check(window, overlap)?;
+        // the windows' own pairs: a graph that leaves a window's frame unpaired fails here
+        let probe = WindowPlan::new(window + 1, window, overlap)?;
+        probe.pairs(0, &graph)?;
+    }
     if let Some(p) = &opts.priors {
         crate::validate::prior_options(p.opts.depth_scale, &p.opts.ransac)?;
         if let Some(f) = p.default_focal {
@@ -503,6 +750,12 @@ pub fn preflight(opts: &ReconstructOptions) -> Result<()> {
         return Ok(());
     }
     let frames = select_frames(opts, &opts.frames)?;
+    if let Some(plan) = window_plan(opts.windowing, frames.len())? {
+        let graph = PairGraph::parse(&opts.graph)?;
+        for w in 0..plan.windows.len() {
+            plan.pairs(w, &graph)?;
+        }
+    }
     for f in &frames {
         crate::decode::probe_image(f)?;
     }
@@ -773,7 +1026,25 @@ pub fn reconstruct_with(
     };
     let frames = select_frames(opts, &frame_dir)?;
     let n = frames.len();
-    let pairs = PairGraph::parse(&opts.graph)?.pairs(n)?;
+    let graph = PairGraph::parse(&opts.graph)?;
+    let plan = window_plan(opts.windowing, n)?;
+    // Each window's pairs are the graph applied to the window alone; without windows, the video's.
+    let window_pairs: Vec<Vec<(usize, usize)>> = match &plan {
+        Some(p) => (0..p.windows.len())
+            .map(|w| p.pairs(w, &graph).map_err(Error::from))
+            .collect::<Result<_>>()?,
+        None => vec![graph.pairs(n)?],
+    };
+    // The distinct pairs, in the order the windows first need them.
+    let pairs: Vec<(usize, usize)> = {
+        let mut seen = std::collections::HashSet::new();
+        window_pairs
+            .iter()
+            .flatten()
+            .filter(|p| seen.insert(**p))
+            .copied()
+            .collect()
+    };
     let prior_files =
         match (&opts.priors, model.prior_config()) {
             (Some(fp), Some(_)) => Some(resolve_prior_files(fp, &frames, true)?),
@@ -794,44 +1065,79 @@ pub fn reconstruct_with(
     for f in &frames {
         crate::decode::probe_image(f)?;
     }
-    let t_prep = Instant::now();
-    let imgs: Vec<Preprocessed> = parallel_map(n, |k| load_image(&frames[k], size))
-        .into_iter()
-        .collect::<Result<_>>()?;
-    let (h, w) = imgs[0].true_shape;
-    for (f, im) in frames.iter().zip(&imgs) {
-        if im.true_shape != (h, w) {
-            return Err(Error::Input {
-                name: f.display().to_string(),
-                msg: format!(
-                    "frame is {}×{} at network resolution, the first frame {w}×{h}: all frames must have one size",
-                    im.true_shape.1, im.true_shape.0
-                ),
-            });
-        }
-    }
-    // Priors, once per frame.
-    let mut priors: Vec<Option<(HostTensor, HostTensor)>> = vec![None; n];
-    let mut prior_reports = Vec::new();
-    let mut focals_defaulted = 0usize;
-    if let (Some(fp), Some(files)) = (&opts.priors, &prior_files) {
-        let views = parallel_map(n, |k| prepare_view(&files[k].0, imgs[k].original, size, &fp.opts));
-        for (k, ((f, (_, defaulted)), vp)) in frames.iter().zip(files).zip(views).enumerate() {
-            let vp = vp.map_err(|e| match e {
-                // the frame a prior error belongs to, when the message does not name its files
+    // A frame's priors; errors name the frame when their message does not name its files.
+    let frame_prior = |k: usize, original: (usize, usize)| -> Result<Option<crate::prior_job::ViewPrior>> {
+        let (Some(fp), Some(files)) = (&opts.priors, &prior_files) else {
+            return Ok(None);
+        };
+        prepare_view(&files[k].0, original, size, &fp.opts)
+            .map(Some)
+            .map_err(|e| match e {
                 Error::Input { name, msg } if name.starts_with("--") || name == "focal" => Error::Input {
                     name,
-                    msg: format!("{msg} (frame {})", f.display()),
+                    msg: format!("{msg} (frame {})", frames[k].display()),
                 },
                 other => other,
-            })?;
-            if *defaulted {
-                focals_defaulted += 1;
+            })
+    };
+    // Every frame is decoded, checked and its priors built before the output folder is touched.
+    // Without windows the network inputs are kept; with windows only each frame's digest, colours
+    // and size survive this pass (a window decodes its frames again, and checks the digest).
+    let t_prep = Instant::now();
+    let mut slots: Vec<Option<FrameInput>> = Vec::with_capacity(n);
+    let mut kept: Vec<KeptFrame> = Vec::with_capacity(n);
+    let mut prior_reports = Vec::new();
+    let mut focals_defaulted = 0usize;
+    let mut hw: Option<(usize, usize)> = None;
+    let chunk = if plan.is_some() {
+        4 * std::thread::available_parallelism().map_or(1, |v| v.get())
+    } else {
+        n
+    };
+    for start in (0..n).step_by(chunk) {
+        let idx: Vec<usize> = (start..(start + chunk).min(n)).collect();
+        let imgs: Vec<Preprocessed> = parallel_map(idx.len(), |q| load_image(&frames[idx[q]], size))
+            .into_iter()
+            .collect::<Result<_>>()?;
+        let (h, w) = *hw.get_or_insert(imgs[0].true_shape);
+        for (&k, im) in idx.iter().zip(&imgs) {
+            if im.true_shape != (h, w) {
+                return Err(Error::Input {
+                    name: frames[k].display().to_string(),
+                    msg: format!(
+                        "frame is {}×{} at network resolution, the first frame {w}×{h}: all frames must have one size",
+                        im.true_shape.1, im.true_shape.0
+                    ),
+                });
             }
-            prior_reports.push(serde_json::json!({"frame": stem(f), "report": report_json(&vp.report, *defaulted)}));
-            priors[k] = Some((vp.pts_mono_net, vp.pts_smpl_net));
+        }
+        let views = parallel_map(idx.len(), |q| frame_prior(idx[q], imgs[q].original));
+        for ((&k, img), vp) in idx.iter().zip(imgs).zip(views) {
+            let priors = match vp? {
+                Some(vp) => {
+                    let defaulted = prior_files.as_ref().is_some_and(|f| f[k].1);
+                    if defaulted {
+                        focals_defaulted += 1;
+                    }
+                    prior_reports.push(
+                        serde_json::json!({"frame": stem(&frames[k]), "report": report_json(&vp.report, defaulted)}),
+                    );
+                    Some((vp.pts_mono_net, vp.pts_smpl_net))
+                }
+                None => None,
+            };
+            kept.push(KeptFrame {
+                digest: crate::pair_cache::frame_digest(&img.tensor, priors.as_ref()),
+                rgb: (0..h * w).map(|px| colour(&img.tensor, px)).collect(),
+                original: img.original,
+            });
+            slots.push(plan.is_none().then_some(FrameInput {
+                tensor: img.tensor,
+                priors,
+            }));
         }
     }
+    let (h, w) = hw.expect("at least 2 frames");
     log::info!(
         "{n} frames decoded{} in {:.2} s on {} worker thread(s)",
         if opts.priors.is_some() {
@@ -866,111 +1172,165 @@ pub fn reconstruct_with(
         "engine": env!("CARGO_PKG_VERSION"),
     })
     .to_string();
-    let frame_digests: Vec<[u8; 32]> = (0..n)
-        .map(|k| crate::pair_cache::frame_digest(&imgs[k].tensor, priors[k].as_ref()))
-        .collect();
     let key_of =
-        |i: usize, j: usize| crate::pair_cache::pair_key(&model_id, &key_opts, &frame_digests[i], &frame_digests[j]);
+        |i: usize, j: usize| crate::pair_cache::pair_key(&model_id, &key_opts, &kept[i].digest, &kept[j].digest);
     let batch_size = opts.batch_size;
     let t_inf = Instant::now();
-    let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
-    let (mut cached, mut computed) = (0, 0);
-    let (mut stale, mut damaged) = (0usize, 0usize);
     log::info!(
-        "{n} frames at {w}×{h}, pair graph {}: {} directed pairs, batch size {batch_size}",
+        "{n} frames at {w}×{h}, pair graph {}: {} directed pairs{}, batch size {batch_size}",
         opts.graph,
-        pairs.len()
+        pairs.len(),
+        match &plan {
+            Some(p) => format!(
+                " in {} windows of {} frames sharing {}",
+                p.windows.len(),
+                p.window,
+                p.overlap
+            ),
+            None => String::new(),
+        }
     );
-    let bar = progress_bar(opts.quiet, pairs.len(), "pairs")?;
-    let mut from_cache = |i: usize, j: usize| -> Option<Prediction> {
-        let path = cache.join(cache_name(i, j));
-        match crate::pair_cache::read(&path, &key_of(i, j), (h, w)) {
-            crate::pair_cache::Lookup::Hit(p) => Some(p),
-            crate::pair_cache::Lookup::Missing => None,
-            crate::pair_cache::Lookup::Stale => {
-                stale += 1;
-                bar.suspend(|| {
-                    log::info!(
-                        "{}: made from other inputs or options; recomputing pair ({i}, {j})",
-                        path.display()
-                    )
-                });
-                None
-            }
-            crate::pair_cache::Lookup::Damaged(why) => {
-                damaged += 1;
-                bar.suspend(|| log::warn!("{}: damaged ({why}); recomputing pair ({i}, {j})", path.display()));
-                None
-            }
+    let bar = progress_bar(opts.quiet, window_pairs.iter().map(Vec::len).sum(), "pairs")?;
+    let mut runner = PairRunner {
+        model,
+        cache: &cache,
+        hw: (h, w),
+        batch_size,
+        key_of: &key_of,
+        bar: &bar,
+        counts: PairCounts::default(),
+        added: 0,
+    };
+    let mut align_s = 0.0;
+    let run_aligner = |aligner: Aligner, what: &str, align_s: &mut f64| -> Result<Alignment> {
+        let t_al = Instant::now();
+        let iters = if opts.align.fast_init_only { 0 } else { opts.align.iters };
+        let abar = bar.suspend(|| progress_bar(opts.quiet || iters == 0, iters, "align"))?;
+        let al = aligner.run_with_progress(&mut |it, loss| {
+            abar.set_position(it as u64);
+            abar.set_message(format!("loss {loss:.4e}"));
+        })?;
+        abar.finish_and_clear();
+        *align_s += t_al.elapsed().as_secs_f64();
+        let final_loss = al.loss_history.last().copied().unwrap_or(al.init_loss);
+        bar.suspend(|| {
+            log::info!(
+                "alignment{what}: initialisation {:.2} s, {iters} Adam iterations {:.2} s, loss {:.4e} → {final_loss:.4e}",
+                al.init_s,
+                al.optimize_s,
+                al.init_loss,
+            )
+        });
+        Ok(al)
+    };
+    let (mut windows_cached, mut windows_recomputed) = (0usize, 0usize);
+    let mut chain_report = None;
+    let al = match &plan {
+        None => {
+            let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
+            runner.run(&pairs, &slots, &mut |i, j, [p1, c1, p2, c2]| {
+                Ok(aligner.add_pair(&prediction(i, j, &p1, c1.data, &p2, c2.data))?)
+            })?;
+            bar.finish_and_clear();
+            run_aligner(aligner, "", &mut align_s)?
         }
-    };
-    let pair_priors = |i: usize, j: usize| match (&priors[i], &priors[j]) {
-        (Some(a), Some(b)) => Some(PairPriors {
-            pts_mono: [a.0.clone(), b.0.clone()],
-            pts_smpl: [a.1.clone(), b.1.clone()],
-        }),
-        _ => None,
-    };
-    // Walks the pairs in order: a cached pair is fed to the aligner at once; an uncached one starts
-    // a batch of up to `batch_size` consecutive uncached pairs (a cached pair met while gathering
-    // ends the batch and is fed right after it), run as one graph, cached, then fed in order.
-    let mut idx = 0;
-    let mut added = 0;
-    while idx < pairs.len() {
-        let mut ready: Vec<((usize, usize), Prediction)> = Vec::new();
-        let (i, j) = pairs[idx];
-        idx += 1;
-        if let Some(p) = from_cache(i, j) {
-            cached += 1;
-            ready.push(((i, j), p));
-        } else {
-            let mut batch = vec![(i, j)];
-            let mut after = None;
-            while batch.len() < batch_size && idx < pairs.len() {
-                let (i, j) = pairs[idx];
-                idx += 1;
-                match from_cache(i, j) {
-                    Some(p) => {
-                        after = Some(((i, j), p));
-                        break;
+        Some(plan) => {
+            let mut chain = WindowChain::new(plan.clone(), h, w, opts.align.min_conf_thr, CHAIN_PIXEL_STRIDE);
+            for (wi, r) in plan.windows.iter().enumerate() {
+                let keys: Vec<String> = window_pairs[wi].iter().map(|&(i, j)| key_of(i, j)).collect();
+                let wkey = crate::window_cache::key(&keys, &opts.align, r.clone());
+                let wpath = crate::window_cache::path(&cache, wi);
+                let found = match crate::window_cache::read(&wpath, &wkey, r.len(), (h, w)) {
+                    crate::window_cache::Lookup::Hit(a) => Some(*a),
+                    crate::window_cache::Lookup::Missing => None,
+                    crate::window_cache::Lookup::Stale => {
+                        windows_recomputed += 1;
+                        bar.suspend(|| {
+                            log::info!(
+                                "{}: made from other pairs or options; aligning window {wi} again",
+                                wpath.display()
+                            )
+                        });
+                        None
                     }
-                    None => batch.push((i, j)),
-                }
+                    crate::window_cache::Lookup::Damaged(why) => {
+                        windows_recomputed += 1;
+                        bar.suspend(|| log::warn!("{}: damaged ({why}); aligning window {wi} again", wpath.display()));
+                        None
+                    }
+                };
+                let al = match found {
+                    Some(al) => {
+                        windows_cached += 1;
+                        bar.inc(window_pairs[wi].len() as u64);
+                        al
+                    }
+                    None => {
+                        let missing: Vec<usize> = r.clone().filter(|&k| slots[k].is_none()).collect();
+                        let loaded = parallel_map(missing.len(), |q| -> Result<FrameInput> {
+                            let k = missing[q];
+                            let img = load_image(&frames[k], size)?;
+                            let priors = frame_prior(k, img.original)?.map(|vp| (vp.pts_mono_net, vp.pts_smpl_net));
+                            if crate::pair_cache::frame_digest(&img.tensor, priors.as_ref()) != kept[k].digest {
+                                return Err(Error::input(
+                                    frames[k].display().to_string(),
+                                    "the frame or its priors changed while the video was being reconstructed",
+                                ));
+                            }
+                            Ok(FrameInput {
+                                tensor: img.tensor,
+                                priors,
+                            })
+                        });
+                        for (k, f) in missing.into_iter().zip(loaded) {
+                            slots[k] = Some(f?);
+                        }
+                        let mut aligner = Aligner::new(r.len(), h, w, opts.align.clone())?;
+                        runner.run(&window_pairs[wi], &slots, &mut |i, j, [p1, c1, p2, c2]| {
+                            Ok(aligner.add_pair(&prediction(i - r.start, j - r.start, &p1, c1.data, &p2, c2.data))?)
+                        })?;
+                        let al = run_aligner(
+                            aligner,
+                            &format!(" of window {wi} (frames {}..{})", r.start, r.end - 1),
+                            &mut align_s,
+                        )?;
+                        let final_loss = al.loss_history.last().copied().unwrap_or(al.init_loss);
+                        if let Some(d) = divergence(al.init_loss, final_loss, &al.depths) {
+                            bar.suspend(|| log::warn!("window {wi} (frames {}..{}) diverged: {d}", r.start, r.end - 1));
+                        }
+                        crate::window_cache::write(&wpath, &wkey, wi, &al)?;
+                        crate::out_dir::pause_point(&format!("window-{wi}"));
+                        al
+                    }
+                };
+                chain.add(&al)?;
+                // the frames no later window holds
+                let next = plan.windows.get(wi + 1).map_or(n, |r| r.start);
+                slots.iter_mut().take(next).for_each(|s| *s = None);
             }
-            let pp: Vec<Option<PairPriors>> = batch.iter().map(|&(i, j)| pair_priors(i, j)).collect();
-            let inputs: Vec<(&HostTensor, &HostTensor, Option<&PairPriors>)> = batch
-                .iter()
-                .zip(&pp)
-                .map(|(&(i, j), p)| (&imgs[i].tensor, &imgs[j].tensor, p.as_ref()))
-                .collect();
-            let t_batch = Instant::now();
-            let outs = model.pairs_batched(&inputs)?;
-            bar.suspend(|| log::debug!("pairs {batch:?}: {:.2} s", t_batch.elapsed().as_secs_f64()));
-            for (&(i, j), o) in batch.iter().zip(outs) {
-                crate::pair_cache::write(
-                    &cache.join(cache_name(i, j)),
-                    &key_of(i, j),
-                    (i, j),
-                    [&o.pts3d, &o.conf, &o.pts3d_in_other_view, &o.conf2],
-                )?;
-                computed += 1;
-                crate::out_dir::pause_point(&format!("cached-{computed}"));
-                ready.push(((i, j), [o.pts3d, o.conf, o.pts3d_in_other_view, o.conf2]));
-            }
-            if let Some(a) = after {
-                cached += 1;
-                ready.push(a);
-            }
+            bar.finish_and_clear();
+            let t_chain = Instant::now();
+            let (al, report) = chain.finish(POSE_GRAPH_SWEEPS)?;
+            align_s += t_chain.elapsed().as_secs_f64();
+            log::info!(
+                "{} windows chained: disagreement on the shared frames {:.4e} (RMS, world units) after chaining, {:.4e} after {} pose-graph sweeps",
+                plan.windows.len(),
+                report.rms_chain,
+                report.rms_refined,
+                report.sweeps
+            );
+            chain_report = Some(report);
+            al
         }
-        for ((i, j), [p1, c1, p2, c2]) in ready {
-            aligner.add_pair(&prediction(i, j, &p1, c1.data, &p2, c2.data))?;
-            added += 1;
-            bar.set_position(added);
-            bar.set_message(format!("{computed} computed, {cached} cached"));
-        }
-    }
-    bar.finish_and_clear();
-    let inference_s = t_inf.elapsed().as_secs_f64();
+    };
+    drop(slots);
+    let PairCounts {
+        cached,
+        computed,
+        stale,
+        damaged,
+    } = runner.counts;
+    let inference_s = t_inf.elapsed().as_secs_f64() - align_s;
     log::info!("pairs: {computed} computed, {cached} read from the cache, {inference_s:.1} s");
     if stale + damaged > 0 {
         log::warn!(
@@ -979,33 +1339,28 @@ pub fn reconstruct_with(
             stale + damaged
         );
     }
-    let t_al = Instant::now();
-    let iters = if opts.align.fast_init_only { 0 } else { opts.align.iters };
-    let abar = progress_bar(opts.quiet || iters == 0, iters, "align")?;
-    let al = aligner.run_with_progress(&mut |it, loss| {
-        abar.set_position(it as u64);
-        abar.set_message(format!("loss {loss:.4e}"));
-    })?;
-    abar.finish_and_clear();
-    let align_s = t_al.elapsed().as_secs_f64();
     let final_loss = al.loss_history.last().copied().unwrap_or(al.init_loss);
-    log::info!(
-        "alignment: initialisation {:.2} s, {iters} Adam iterations {:.2} s, loss {:.4e} → {final_loss:.4e}",
-        al.init_s,
-        al.optimize_s,
-        al.init_loss,
-    );
     let divergence = divergence(al.init_loss, final_loss, &al.depths);
     if let Some(d) = &divergence {
         log::warn!(
             "the global alignment diverged: {d}; the depths and poses are not usable (fewer --align-iters, --fast, or check the inputs)"
         );
     }
-    // Outputs.
+    // Outputs. Clouds are computed frame by frame inside their writers (from the depth, pose and
+    // intrinsics), so a long video's points are never all held at once.
     let t_io = Instant::now();
+    let mut al = al;
+    let depths: Vec<HostTensor> = std::mem::take(&mut al.depths)
+        .into_iter()
+        .map(|d| HostTensor::new(&[h, w], d))
+        .collect::<std::result::Result<_, _>>()?;
+    let confs: Vec<HostTensor> = std::mem::take(&mut al.conf)
+        .into_iter()
+        .map(|c| HostTensor::new(&[h, w], c))
+        .collect::<std::result::Result<_, _>>()?;
+    let intrinsics: Vec<[[f64; 3]; 3]> = (0..n).map(|k| al.intrinsics(k)).collect();
     let mut tum = String::new();
     let mut intr = Vec::new();
-    let mut samples: Vec<Vec<CloudSample>> = Vec::with_capacity(n);
     let min_conf = out_opts.min_conf.unwrap_or(al.min_conf_thr);
     let (stamps, stamp_source) = tum_stamps(&frames);
     for k in 0..n {
@@ -1020,55 +1375,48 @@ pub fn reconstruct_with(
             "{} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9} {:.9}\n",
             stamps[k], p[0][3], p[1][3], p[2][3], q[0], q[1], q[2], q[3]
         ));
-        let kk = al.intrinsics(k);
-        let map = InputMapping::of(imgs[k].original, size);
+        let kk = intrinsics[k];
+        let map = InputMapping::of(kept[k].original, size);
         let (sx, sy) = map.scale();
         intr.push(serde_json::json!({"frame": stem(&frames[k]), "fx": kk[0][0], "fy": kk[1][1], "cx": kk[0][2], "cy": kk[1][2], "K": kk,
             "width": w, "height": h, "original_width": map.original.0, "original_height": map.original.1,
             "resized_width": map.resized.0, "resized_height": map.resized.1, "scale": [sx, sy],
             "crop_offset": [map.crop_offset.0, map.crop_offset.1], "K_original": map.k_original(&kk)}));
-        let world = al.world_points(k);
-        let conf = &al.conf[k];
-        samples.push(
-            (0..h * w)
-                .filter(|&px| conf[px] as f64 > min_conf && world[px].iter().all(|x| x.is_finite()))
-                .map(|px| CloudSample {
-                    px: px as u32,
-                    pos: world[px],
-                    rgb: colour(&imgs[k].tensor, px),
-                    conf: conf[px],
-                })
-                .collect(),
-        );
     }
-    let clouds: Vec<Vec<CloudPoint>> = samples
+    let originals: Vec<(usize, usize)> = kept.iter().map(|f| f.original).collect();
+    let rgbs: Vec<Vec<[u8; 3]>> = kept.into_iter().map(|f| f.rgb).collect();
+    let frame_samples = |k: usize| -> Vec<CloudSample> {
+        cloud_samples(
+            &depths[k].data,
+            &confs[k].data,
+            &rgbs[k],
+            &al.poses_c2w[k],
+            &intrinsics[k],
+            w,
+            min_conf,
+        )
+    };
+    let samples_of = &frame_samples;
+    // The exports read every frame's cloud at once; they are only built when asked for.
+    let samples: Vec<Vec<CloudSample>> = if out_opts.formats.is_empty() {
+        Vec::new()
+    } else {
+        (0..n).map(frame_samples).collect()
+    };
+    let eframes: Vec<ExportFrame> = samples
         .iter()
-        .map(|s| s.iter().map(|x| (x.pos, x.rgb)).collect())
-        .collect();
-    let cloud_conf: Vec<Vec<f32>> = samples.iter().map(|s| s.iter().map(|x| x.conf).collect()).collect();
-    let (fused, fused_conf) = (clouds.concat(), cloud_conf.concat());
-    let depths: Vec<HostTensor> = al
-        .depths
-        .iter()
-        .map(|d| HostTensor::new(&[h, w], d.clone()))
-        .collect::<std::result::Result<_, _>>()?;
-    let confs: Vec<HostTensor> = al
-        .conf
-        .iter()
-        .map(|c| HostTensor::new(&[h, w], c.clone()))
-        .collect::<std::result::Result<_, _>>()?;
-    let eframes: Vec<ExportFrame> = (0..n)
-        .map(|k| ExportFrame {
+        .enumerate()
+        .map(|(k, s)| ExportFrame {
             stem: stem(&frames[k]),
             image: format!("rgb_{k:04}.png"),
             c2w: al.poses_c2w[k],
-            k: al.intrinsics(k),
-            samples: &samples[k],
+            k: intrinsics[k],
+            samples: s,
         })
         .collect();
     let mut files: Vec<(String, FileWriter)> = Vec::new();
     for k in 0..n {
-        let (d, c, cl, cc) = (&depths[k], &confs[k], &clouds[k], &cloud_conf[k]);
+        let (d, c) = (&depths[k], &confs[k]);
         files.push((format!("depth_{k:04}.npy"), Box::new(move |p: &Path| write_npy(p, d))));
         files.push((
             format!("depth_{k:04}.png"),
@@ -1085,18 +1433,20 @@ pub fn reconstruct_with(
         ));
         files.push((
             format!("cloud_{k:04}.ply"),
-            Box::new(move |p: &Path| write_ply_with_confidence(p, cl, cc)),
-        ));
-        let img = &imgs[k];
-        files.push((
-            format!("rgb_{k:04}.png"),
             Box::new(move |p: &Path| {
-                let rgb = (0..h * w).flat_map(|px| colour(&img.tensor, px)).collect();
-                write_rgb_png(p, w, h, rgb)
+                let s = samples_of(k);
+                let pts: Vec<CloudPoint> = s.iter().map(|x| (x.pos, x.rgb)).collect();
+                let conf: Vec<f32> = s.iter().map(|x| x.conf).collect();
+                write_ply_with_confidence(p, &pts, &conf)
             }),
         ));
+        let rgb = &rgbs[k];
+        files.push((
+            format!("rgb_{k:04}.png"),
+            Box::new(move |p: &Path| write_rgb_png(p, w, h, rgb.iter().flatten().copied().collect())),
+        ));
         if out_opts.depth_at_input_res {
-            let full = InputMapping::of(img.original, size).resample_to_original(d)?;
+            let full = InputMapping::of(originals[k], size).resample_to_original(d)?;
             let full2 = full.clone();
             files.push((
                 format!("depth_{k:04}_input.npy"),
@@ -1118,10 +1468,18 @@ pub fn reconstruct_with(
     };
     files.push(("poses_tum.txt".into(), text(tum)));
     files.push(("intrinsics.json".into(), text(to_json("intrinsics.json", &intr)?)));
-    let (fused_ref, fused_conf_ref) = (&fused, &fused_conf);
     files.push((
         "fused.ply".into(),
-        Box::new(move |p: &Path| write_ply_with_confidence(p, fused_ref, fused_conf_ref)),
+        Box::new(move |p: &Path| {
+            let count = (0..n).map(|k| samples_of(k).len()).sum();
+            crate::outputs::write_ply_parts(p, count, n, |k| {
+                let s = samples_of(k);
+                (
+                    s.iter().map(|x| (x.pos, x.rgb)).collect(),
+                    s.iter().map(|x| x.conf).collect(),
+                )
+            })
+        }),
     ));
     crate::export::add_writers(&mut files, &eframes, (w, h), &depths, out_opts)?;
     let summary = serde_json::json!({
@@ -1140,6 +1498,15 @@ pub fn reconstruct_with(
                    "depth_at_input_res": out_opts.depth_at_input_res},
         "tum_timestamps": stamp_source,
         "pairs": pairs.len(),
+        "windows": plan.as_ref().map(|p| serde_json::json!({
+            "window": p.window, "overlap": p.overlap,
+            "frames": p.windows.iter().map(|r| [r.start, r.end - 1]).collect::<Vec<_>>(),
+            "aligned": p.windows.len() - windows_cached, "read_from_cache": windows_cached,
+            "recomputed_stale_or_damaged": windows_recomputed,
+            "chain": chain_report.as_ref().map(|c| serde_json::json!({
+                "rms_after_chaining": c.rms_chain, "rms_after_pose_graph": c.rms_refined, "sweeps": c.sweeps,
+                "scale_after_chaining": c.chain_scale, "scale_after_pose_graph": c.refined_scale})),
+        })),
         "pairs_computed": computed,
         "pairs_cached": cached,
         "cache": {"key_mismatch_recomputed": stale, "damaged_recomputed": damaged},
@@ -1175,8 +1542,9 @@ pub fn reconstruct_with(
     drop(lock);
     let io_s = t_io.elapsed().as_secs_f64();
     let total = t0.elapsed().as_secs_f64();
+    drop(eframes);
+    drop(samples);
     let poses_c2w = al.poses_c2w.clone();
-    let intrinsics = (0..n).map(|k| al.intrinsics(k)).collect();
     Ok(Reconstruction {
         frames,
         network_hw: (h, w),
@@ -1190,8 +1558,7 @@ pub fn reconstruct_with(
         confidences: confs,
         poses_c2w,
         intrinsics,
-        clouds,
-        cloud_confidences: cloud_conf,
+        colours: rgbs,
         min_conf,
         loss: (al.init_loss, final_loss),
         timings: ReconstructTimings {

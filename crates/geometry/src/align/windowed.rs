@@ -48,25 +48,7 @@ impl WindowPlan {
     /// would not advance), when it is zero (the windows could not be chained), or when a window
     /// would have fewer than 2 frames.
     pub fn new(n_frames: usize, window: usize, overlap: usize) -> Result<WindowPlan> {
-        if window < 2 {
-            return Err(Error::input(
-                "--window",
-                format!("a window needs at least 2 frames, got {window}"),
-            ));
-        }
-        if overlap >= window {
-            return Err(Error::input(
-                "--overlap",
-                format!("the overlap ({overlap}) must be smaller than the window ({window}), else the windows do not advance"),
-            ));
-        }
-        if overlap == 0 {
-            return Err(Error::input(
-                "--overlap",
-                "0 shared frames: consecutive windows could not be chained (give at least 1; a few frames with \
-                 confident points make the chaining robust)",
-            ));
-        }
+        WindowPlan::check(window, overlap)?;
         if n_frames < 2 {
             return Err(Error::input(
                 "frames",
@@ -94,6 +76,30 @@ impl WindowPlan {
             overlap,
             windows,
         })
+    }
+
+    /// The checks of [`WindowPlan::new`] that do not depend on the video's length.
+    pub fn check(window: usize, overlap: usize) -> Result<()> {
+        if window < 2 {
+            return Err(Error::input(
+                "--window",
+                format!("a window needs at least 2 frames, got {window}"),
+            ));
+        }
+        if overlap >= window {
+            return Err(Error::input(
+                "--overlap",
+                format!("the overlap ({overlap}) must be smaller than the window ({window}), else the windows do not advance"),
+            ));
+        }
+        if overlap == 0 {
+            return Err(Error::input(
+                "--overlap",
+                "0 shared frames: consecutive windows could not be chained (give at least 1; a few frames with \
+                 confident points make the chaining robust)",
+            ));
+        }
+        Ok(())
     }
 
     /// Window `w`'s directed pairs in video frame indices: `graph` applied to the window as if it
