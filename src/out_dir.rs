@@ -80,7 +80,8 @@ static PAUSE: std::sync::OnceLock<(String, PathBuf)> = std::sync::OnceLock::new(
 
 /// Test hook (the CLI sets it from `HUPRIOR3R_PAUSE_AT` / `HUPRIOR3R_PAUSE_FILE`): at the named
 /// point the job creates `file` and sleeps, so a test can SIGKILL it exactly there. Points:
-/// `cached-N` (after the N-th computed pair is cached), `staged`, `uncommitted`,
+/// `cached-N` (after the N-th computed pair is cached), `window-N` (after window N of a windowed
+/// alignment is cached), `staged`, `uncommitted`,
 /// `half-published`, `before-commit`.
 pub fn set_pause_point(point: String, file: PathBuf) {
     let _ = PAUSE.set((point, file));
