@@ -2,7 +2,8 @@
 //! (as `Model`), one pair (`Model.pair`) and a whole reconstruction (`reconstruct`) from numpy
 //! arrays or file paths, with the results as numpy arrays. Device work runs with the GIL
 //! released; every engine error is raised as a `huprior3r.Error` subclass carrying its message.
-//! The public surface is typed in `huprior3r.pyi`.
+//! This is the extension `huprior3r._native`; the package `huprior3r` (python/huprior3r) re-exports
+//! it and adds the pure-Python dataset runner. The public surface is typed in `_native.pyi`.
 
 mod convert;
 
@@ -743,8 +744,16 @@ fn prior_options(depth_scale: Option<f64>, resize_priors: bool, iters: usize, ta
     }
 }
 
+/// The crash tests' hook (the CLI's `HUPRIOR3R_PAUSE_AT` / `HUPRIOR3R_PAUSE_FILE`): from now on, at
+/// the engine's named point (`cached-N`, `staged`, …) this process writes `marker` and sleeps
+/// 120 s, to be killed there. Once per process; later calls do nothing.
+#[pyfunction]
+fn _pause_at(point: String, marker: PathBuf) {
+    huprior3r::out_dir::set_pause_point(point, marker);
+}
+
 #[pymodule]
-#[pyo3(name = "huprior3r")]
+#[pyo3(name = "_native")]
 fn huprior3r_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // The engine's warnings (a defaulted focal, a diverged alignment) go to stderr as in the CLI;
     // RUST_LOG overrides the level.
@@ -767,6 +776,7 @@ fn huprior3r_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Model>()?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(demo_scene, m)?)?;
+    m.add_function(wrap_pyfunction!(_pause_at, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

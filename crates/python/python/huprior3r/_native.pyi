@@ -197,3 +197,7 @@ class _DemoScene(TypedDict):
 def demo_scene(n_frames: int = 8, width: int = 128, height: int = 96, seed: int = 7) -> _DemoScene:
     """The synthetic scene ``huprior3r demo`` reconstructs (a person walking in a room, a moving
     camera)."""
+
+def _pause_at(point: str, marker: _Path) -> None:
+    """Test hook (the CLI's ``HUPRIOR3R_PAUSE_AT``): from now on this process writes ``marker`` and
+    sleeps 120 s at the engine's named point, to be killed there. Once per process."""
