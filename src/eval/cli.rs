@@ -18,14 +18,16 @@ use crate::{Error, Result};
 
 #[derive(Subcommand, Debug)]
 pub enum EvalCmd {
-    /// Reconstruct dataset sequences (TUM / Bonn layouts) with a model and score them; prints a
-    /// Markdown table (Abs Rel, δ<1.25, ATE, RTE, RRE).
+    /// Reconstruct dataset sequences (TUM, Bonn, GTA-IM, BEHAVE, BEDLAM layouts) with a model and
+    /// score them; prints a Markdown table (Abs Rel and δ<1.25 over the frame and inside the human
+    /// masks, ATE, RTE, RRE, focal error).
     Run {
         #[arg(long)]
         model: PathBuf,
-        /// Dataset root (or one sequence folder).
+        /// Dataset root (or one sequence folder; BEDLAM: the scene folder).
         #[arg(long)]
         gt: PathBuf,
+        /// Protocol preset: monst3r-bonn, align3r-bonn, align3r-tum, tum, bonn, gtaim, behave, bedlam.
         #[arg(long)]
         protocol: String,
         /// Sequences (comma separated; default: the protocol's).
@@ -39,6 +41,21 @@ pub enum EvalCmd {
         max_frames: Option<usize>,
         #[arg(long, default_value_t = 300)]
         align_iters: usize,
+        /// Preprocessing size of the reconstructions (default: the model's).
+        #[arg(long)]
+        image_size: Option<usize>,
+        /// Depth alignment: median, lstsq, l1, monst3r (or none); overrides the protocol's.
+        #[arg(long)]
+        align: Option<String>,
+        /// GTA-IM near clip (when no info_frames.json).
+        #[arg(long)]
+        gta_near: Option<f64>,
+        /// BEHAVE Kinect index.
+        #[arg(long, default_value_t = 1)]
+        behave_camera: u32,
+        /// BEDLAM: stored depth × this = metres (0.01: the EXR's centimetres, kept by the .npy).
+        #[arg(long, default_value_t = 0.01)]
+        bedlam_depth_scale: f64,
         /// Also write the numbers as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -84,8 +101,8 @@ pub enum EvalCmd {
         /// BEHAVE Kinect index.
         #[arg(long, default_value_t = 1)]
         behave_camera: u32,
-        /// BEDLAM: stored depth × this = metres.
-        #[arg(long, default_value_t = 1.0)]
+        /// BEDLAM: stored depth × this = metres (0.01: the EXR's centimetres, kept by the .npy).
+        #[arg(long, default_value_t = 0.01)]
         bedlam_depth_scale: f64,
         /// Write the numbers as JSON.
         #[arg(long)]
@@ -394,6 +411,11 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
             graph,
             max_frames,
             align_iters,
+            image_size,
+            align,
+            gta_near,
+            behave_camera,
+            bedlam_depth_scale,
             json,
         } => {
             let (table, scores) = super::run::run_eval(&super::run::RunOptions {
@@ -405,22 +427,20 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
                 graph: graph.clone(),
                 max_frames: *max_frames,
                 align_iters: *align_iters,
+                image_size: *image_size,
+                depth_align: align.as_deref().map(Align::parse).transpose()?,
+                readers: ReaderOptions {
+                    gta_near: *gta_near,
+                    behave_camera: *behave_camera,
+                    bedlam_depth_scale: *bedlam_depth_scale,
+                    ..ReaderOptions::default()
+                },
                 device: device.clone(),
             })?;
             print!("{table}");
             if let Some(j) = json {
-                let v: Vec<serde_json::Value> = scores
-                    .iter()
-                    .map(|s| serde_json::json!({"sequence": s.name, "frames": s.frames, "depth": s.depth, "pose": s.pose}))
-                    .collect();
-                std::fs::write(
-                    j,
-                    serde_json::to_string_pretty(&v).map_err(|e| crate::Error::Eval(e.to_string()))?,
-                )
-                .map_err(|e| crate::Error::Io {
-                    path: j.display().to_string(),
-                    source: e,
-                })?;
+                let v = serde_json::to_string_pretty(&scores).map_err(|e| other(e.to_string()))?;
+                crate::outputs::write_bytes(j, (v + "\n").as_bytes())?;
             }
             Ok(())
         }

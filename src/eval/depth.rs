@@ -351,10 +351,15 @@ pub fn evaluate_sequence(pred: &[f32], gt: &[f32], opts: &DepthOptions) -> Resul
             (s as f64, t as f64)
         }
     };
+    Ok(metrics_at(&p, &g, s, t, opts))
+}
+
+/// The metrics of `s·p + t` (clamped as `opts` says) against `g`, every pixel valid.
+fn metrics_at(p: &[f64], g: &[f64], s: f64, t: f64, opts: &DepthOptions) -> DepthMetrics {
     let n = g.len() as f64;
     let (mut abs_rel, mut sq_rel, mut se, mut sle) = (0.0, 0.0, 0.0, 0.0);
     let (mut d1, mut d2, mut d3) = (0u64, 0u64, 0u64);
-    for (&a, &b) in p.iter().zip(&g) {
+    for (&a, &b) in p.iter().zip(g) {
         let mut d = s * a + t;
         if let Some(lo) = opts.post_clip_min {
             d = d.max(lo);
@@ -374,7 +379,7 @@ pub fn evaluate_sequence(pred: &[f32], gt: &[f32], opts: &DepthOptions) -> Resul
         d2 += (ratio < 1.25f64.powi(2)) as u64;
         d3 += (ratio < 1.25f64.powi(3)) as u64;
     }
-    Ok(DepthMetrics {
+    DepthMetrics {
         abs_rel: abs_rel / n,
         sq_rel: sq_rel / n,
         rmse: (se / n).sqrt(),
@@ -385,7 +390,46 @@ pub fn evaluate_sequence(pred: &[f32], gt: &[f32], opts: &DepthOptions) -> Resul
         scale: Some(s),
         shift: Some(t),
         valid_pixels: g.len() as u64,
-    })
+    }
+}
+
+/// The metrics inside a region (the human mask) at an alignment found over the whole frame:
+/// `s·pred + t` over the pixels where `keep` holds and the ground truth is valid. The region is
+/// not re-aligned, so it scores how the human sits in the scene, as tools/train/eval_heldout.py
+/// scores "Abs Rel human". `None`: the region holds no valid pixel.
+pub fn evaluate_region(
+    pred: &[f32],
+    gt: &[f32],
+    keep: &[bool],
+    opts: &DepthOptions,
+    scale: f64,
+    shift: f64,
+) -> Result<Option<DepthMetrics>> {
+    if pred.len() != gt.len() || keep.len() != gt.len() {
+        return Err(Error::Eval(format!(
+            "region metrics: prediction {} values, ground truth {}, mask {}: all must be one size",
+            pred.len(),
+            gt.len(),
+            keep.len()
+        )));
+    }
+    let (mut p, mut g) = (Vec::new(), Vec::new());
+    for ((&a, &b), &k) in pred.iter().zip(gt).zip(keep) {
+        let b = b as f64;
+        if k && b > opts.min_depth && opts.max_depth.is_none_or(|m| b < m) && b.is_finite() {
+            if !a.is_finite() {
+                return Err(Error::Eval(format!(
+                    "prediction has a non-finite value ({a}) at a valid ground-truth pixel"
+                )));
+            }
+            p.push(a as f64);
+            g.push(b);
+        }
+    }
+    if g.is_empty() {
+        return Ok(None);
+    }
+    Ok(Some(metrics_at(&p, &g, scale, shift, opts)))
 }
 
 /// The dataset average: each metric weighted by the sequence's valid-pixel count (MonST3R).

@@ -308,6 +308,17 @@ pub fn read_gt_depth(format: Format, s: &SeqRef, sel: FrameSel, o: &ReaderOption
     }
 }
 
+/// One sequence's frames with their ground truth (depth, human mask, intrinsics, poses), for
+/// `eval run`; every file is read and checked, so a bad input fails here, before any work.
+pub fn read_gt_sequence(format: Format, s: &SeqRef, sel: FrameSel, o: &ReaderOptions) -> Result<readers::GtSequence> {
+    match format {
+        Format::Tum | Format::Bonn => readers::read_tum_sequence(&s.dir, sel),
+        Format::GtaIm => readers::read_gta_sequence(&s.dir, sel, o),
+        Format::Behave => readers::read_behave_sequence(&s.dir, sel, o),
+        Format::Bedlam => readers::read_bedlam_sequence(&s.dir, &s.name, sel, o),
+    }
+}
+
 /// Ground-truth camera-to-world trajectory of one sequence.
 pub fn read_gt_poses(format: Format, s: &SeqRef, sel: PoseSel) -> Result<pose::Trajectory> {
     match (format, sel) {
@@ -325,6 +336,18 @@ pub fn read_gt_poses(format: Format, s: &SeqRef, sel: PoseSel) -> Result<pose::T
 /// Resize every prediction frame to the ground-truth resolution (cv2 INTER_CUBIC) and evaluate.
 /// Different frame counts are an error.
 pub fn evaluate_depth_stacks(pred: &DepthStack, gt: &DepthStack, opts: &DepthOptions) -> Result<DepthMetrics> {
+    Ok(evaluate_depth_stacks_in_region(pred, gt, None, opts)?.0)
+}
+
+/// [`evaluate_depth_stacks`], and with `region` (a `t·h·w` mask at the ground truth's resolution,
+/// e.g. the human mask) also the metrics inside it at the whole frame's alignment
+/// ([`depth::evaluate_region`]; `None` there when the region holds no valid pixel).
+pub fn evaluate_depth_stacks_in_region(
+    pred: &DepthStack,
+    gt: &DepthStack,
+    region: Option<&[bool]>,
+    opts: &DepthOptions,
+) -> Result<(DepthMetrics, Option<DepthMetrics>)> {
     if pred.t != gt.t {
         return Err(Error::Eval(format!(
             "prediction has {} frames but the ground truth {}",
@@ -348,7 +371,19 @@ pub fn evaluate_depth_stacks(pred: &DepthStack, gt: &DepthStack, opts: &DepthOpt
             )));
         }
     }
-    evaluate_sequence(&resized, &gt.data, opts)
+    let whole = evaluate_sequence(&resized, &gt.data, opts)?;
+    let inside = match region {
+        None => None,
+        Some(m) => depth::evaluate_region(
+            &resized,
+            &gt.data,
+            m,
+            opts,
+            whole.scale.unwrap_or(1.0),
+            whole.shift.unwrap_or(0.0),
+        )?,
+    };
+    Ok((whole, inside))
 }
 
 /// Find the prediction of sequence `s` under `pred_root`: `<root>/<name>/`, `<root>/<dir name>/`,

@@ -1,18 +1,26 @@
-//! `huprior3r eval run`: reconstruct dataset sequences (TUM RGB-D / Bonn layouts) with a model and
-//! score them against their ground truth, printing a Markdown table like the paper's.
+//! `huprior3r eval run`: reconstruct dataset sequences with a model and score them against their
+//! ground truth, printing a Markdown table like the paper's. Layouts: TUM RGB-D, Bonn, GTA-IM,
+//! BEHAVE, BEDLAM (docs/pipeline.md §6).
 //!
-//! Frames are the sequence's `rgb/` images in sorted order under the protocol's depth frame
-//! selection (MonST3R's by-index convention, the same selection the depth ground truth uses);
-//! depth is scored with the protocol's depth options (one alignment per sequence, prediction
-//! resized to the ground truth); poses are scored by associating the reconstruction, stamped with
-//! the rgb timestamps, to `groundtruth.txt` (evo's nearest-stamp association, 0.02 s, Sim(3)).
+//! Every selected sequence's frames and ground truth (depth, human mask, intrinsics, poses) are
+//! read and checked before the device opens, so a bad input is one error and no output. Frames
+//! are selected by index under the protocol's depth selection (MonST3R's convention, the same
+//! selection the depth ground truth uses); depth is scored with the protocol's options (one
+//! alignment per sequence, prediction resized to the ground truth) over the frame and, where the
+//! layout has human masks, inside them at the frame's alignment. Poses: TUM/Bonn associate the
+//! reconstruction, stamped with the rgb timestamps, to `groundtruth.txt` (evo's nearest stamp,
+//! 0.02 s); GTA-IM and BEDLAM pair them frame by frame; BEHAVE's static Kinects have none. All
+//! Sim(3) as evo. The focal error compares the reconstruction's focal in original pixels with the
+//! dataset's intrinsics.
 
 use std::path::{Path, PathBuf};
 
-use super::depth::DepthMetrics;
+use serde::Serialize;
+
+use super::depth::{Align, DepthMetrics, DepthOptions};
 use super::pose::{evaluate_poses, read_tum, PoseMetrics, PoseOptions, Trajectory};
-use super::readers::{sorted_files, DepthStack, Format, FrameSel, ReaderOptions};
-use super::{evaluate_depth_stacks, find_sequences, protocol, read_gt_depth};
+use super::readers::{DepthStack, FrameSel, GtPoses, GtSequence, ReaderOptions};
+use super::{evaluate_depth_stacks_in_region, find_sequences, protocol, read_gt_sequence};
 use crate::error::{Error, Result};
 use crate::reconstruct::{reconstruct, ReconstructOptions};
 use huprior3r_geometry::align::AlignOptions;
@@ -36,41 +44,58 @@ pub struct RunOptions {
     pub max_frames: Option<usize>,
     /// Adam iterations of each alignment.
     pub align_iters: usize,
+    /// Preprocessing size of the reconstructions; `None`: the model's.
+    pub image_size: Option<usize>,
+    /// The depth alignment; `None`: the protocol's.
+    pub depth_align: Option<Align>,
+    /// How the dataset files are read (GTA-IM clip planes, BEHAVE camera, BEDLAM depth unit).
+    pub readers: ReaderOptions,
     /// The device to reconstruct on.
     pub device: huprior3r_engine::DeviceOptions,
 }
 
 /// One sequence's scores.
+#[derive(Debug, Clone, Serialize)]
 pub struct SeqScore {
     /// Sequence name.
+    #[serde(rename = "sequence")]
     pub name: String,
     /// Frames reconstructed.
     pub frames: usize,
-    /// Its depth metrics.
+    /// Depth metrics over the whole frame.
     pub depth: DepthMetrics,
-    /// Its pose metrics.
-    pub pose: PoseMetrics,
+    /// Depth metrics inside the ground-truth human mask at the whole frame's alignment (None:
+    /// the layout has no masks, or no valid pixel lies inside them).
+    pub depth_human: Option<DepthMetrics>,
+    /// Pose metrics (None: the layout has no pose ground truth; see `pose_note`).
+    pub pose: Option<PoseMetrics>,
+    /// Why there are no pose metrics.
+    pub pose_note: Option<String>,
+    /// Mean over frames of |f̂ − f| / f, f̂ the reconstruction's focal in original pixels and f
+    /// the dataset's (the mean of fx and fy of each); None: the layout has no intrinsics.
+    pub focal_rel_err: Option<f64>,
+}
+
+fn effective_sel(sel: FrameSel, max_frames: Option<usize>) -> FrameSel {
+    FrameSel {
+        max: match (sel.max, max_frames) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        },
+        ..sel
+    }
 }
 
 /// Reconstructs and scores every selected sequence; returns the Markdown table.
 pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
     let p = protocol(&opts.protocol)?;
-    if !matches!(p.format, Format::Tum | Format::Bonn) {
-        return Err(Error::Eval(format!(
-            "eval run supports the TUM RGB-D / Bonn layouts; protocol `{}` is {:?}",
-            p.name, p.format
-        )));
-    }
-    let (sel, depth_opts) = p
+    let (sel, mut depth_opts) = p
         .depth
         .ok_or_else(|| Error::Eval(format!("protocol `{}` has no depth part", p.name)))?;
-    let sel = FrameSel {
-        max: match (sel.max, opts.max_frames) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        },
-        ..sel
-    };
+    if let Some(a) = opts.depth_align {
+        depth_opts.align = a;
+    }
+    let sel = effective_sel(sel, opts.max_frames);
     if opts.max_frames.is_some_and(|m| m < 3) {
         return Err(Error::input(
             "--max-frames",
@@ -80,84 +105,212 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
     crate::validate::model_path(&opts.model)?;
     crate::validate::out_dir(&opts.out)?;
     let seqs = find_sequences(&p, &opts.root, &opts.seqs)?;
+    // Everything read and checked before the device opens and before anything is written; it is
+    // read again per sequence below rather than held (a dataset's depth does not fit in memory).
+    for s in &seqs {
+        let g = read_gt_sequence(p.format, s, sel, &opts.readers)
+            .map_err(|e| Error::Eval(format!("sequence `{}`: {e}", s.name)))?;
+        if g.frames.len() < 3 {
+            return Err(Error::Input {
+                name: s.dir.display().to_string(),
+                msg: format!(
+                    "{} frames selected for sequence `{}`; a trajectory needs at least 3",
+                    g.frames.len(),
+                    s.name
+                ),
+            });
+        }
+    }
     let device = huprior3r_engine::device::Device::new(&opts.device)?;
     let model = Network::load(&device, &opts.model, LoadOptions::default())?;
     let mut scores = Vec::new();
     for s in seqs {
-        let rgb = sel.apply(&sorted_files(&s.dir.join("rgb"), |n| {
-            n.ends_with(".png") || n.ends_with(".jpg")
-        })?);
-        if rgb.len() < 3 {
-            return Err(Error::Input {
-                name: s.dir.display().to_string(),
-                msg: format!("{} rgb frames selected; a trajectory needs at least 3", rgb.len()),
-            });
-        }
+        let g = read_gt_sequence(p.format, &s, sel, &opts.readers)
+            .map_err(|e| Error::Eval(format!("sequence `{}`: {e}", s.name)))?;
         let out = opts.out.join(&s.name);
-        let rec = ReconstructOptions {
-            frames: s.dir.join("rgb"),
-            frame_list: Some(rgb.clone()),
-            out: out.clone(),
-            model_path: Some(opts.model.clone()),
-            graph: opts.graph.clone(),
-            stride: 1,
-            max_frames: None,
-            image_size: None,
-            priors: None,
-            align: AlignOptions {
+        let frames = distinct_frame_names(&g.frames, &opts.out.join(format!("{}.frames", s.name)))?;
+        let mut rec = ReconstructOptions::new(frames.first().and_then(|f| f.parent()).unwrap_or(&s.dir), out.clone())
+            .graph(opts.graph.clone())
+            .align(AlignOptions {
                 iters: opts.align_iters,
                 ..AlignOptions::default()
-            },
-            quiet: true,
-            batch_size: 1,
-        };
+            })
+            .quiet(true);
+        rec.frame_list = Some(frames);
+        rec.model_path = Some(opts.model.clone());
+        rec.image_size = opts.image_size;
         reconstruct(&model, &rec)?;
-        let mut frames = Vec::new();
-        for k in 0..rgb.len() {
-            let d = crate::depth_io::load_depth(&out.join(format!("depth_{k:04}.npy")), None)?;
-            frames.push((format!("depth_{k:04}"), d.shape[0], d.shape[1], d.data));
-        }
-        let pred = DepthStack::from_frames(frames)?;
-        let gt = read_gt_depth(p.format, &s, sel, &ReaderOptions::default())?;
-        let depth =
-            evaluate_depth_stacks(&pred, &gt, &depth_opts).map_err(|e| Error::Eval(format!("{}: {e}", s.name)))?;
-        let est = read_tum(&out.join("poses_tum.txt"))?;
-        let stamps: Vec<f64> = rgb
-            .iter()
-            .enumerate()
-            .map(|(k, f)| stem_stamp(f).unwrap_or(k as f64))
-            .collect();
-        let est = Trajectory {
-            stamps,
-            poses: est.poses,
-        };
-        let gtp = read_tum(&s.dir.join("groundtruth.txt"))?;
-        let pose =
-            evaluate_poses(&gtp, &est, &PoseOptions::default()).map_err(|e| Error::Eval(format!("{}: {e}", s.name)))?;
+        let score = score_reconstruction(&s.name, &g, &out, &depth_opts)?;
         // Trajectory plot: estimate after alignment vs ground truth.
-        let svg = out.join("trajectory.svg");
-        let plot = super::plot::trajectory_svg(&pose.gt, &pose.aligned_est, &s.name);
-        std::fs::write(&svg, plot).map_err(|e| Error::Io {
-            path: svg.display().to_string(),
-            source: e,
-        })?;
-        scores.push(SeqScore {
-            name: s.name.clone(),
-            frames: rgb.len(),
-            depth,
-            pose,
-        });
+        if let Some(pose) = &score.pose {
+            let svg = out.join("trajectory.svg");
+            let plot = super::plot::trajectory_svg(&pose.gt, &pose.aligned_est, &s.name);
+            crate::outputs::write_bytes(&svg, plot.as_bytes())?;
+        }
+        scores.push(score);
     }
+    Ok((table(&scores), scores))
+}
+
+/// The Markdown table of [`run_eval`].
+pub fn table(scores: &[SeqScore]) -> String {
     let mut t = String::from(
-        "| sequence | frames | Abs Rel ↓ | δ<1.25 ↑ | ATE ↓ | RTE ↓ | RRE (°) ↓ |\n|---|---|---|---|---|---|---|\n",
+        "| sequence | frames | Abs Rel ↓ | δ<1.25 ↑ | Abs Rel human ↓ | δ<1.25 human ↑ | ATE ↓ | RTE ↓ | RRE (°) ↓ | focal err ↓ |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n",
     );
-    for s in &scores {
+    let opt = |v: Option<f64>, d: usize| v.map(|x| format!("{x:.d$}")).unwrap_or("–".into());
+    for s in scores {
+        let h = s.depth_human.as_ref();
+        let p = s.pose.as_ref();
         t.push_str(&format!(
-            "| {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.3} |\n",
-            s.name, s.frames, s.depth.abs_rel, s.depth.delta1, s.pose.ate.rmse, s.pose.rte.rmse, s.pose.rre.rmse
+            "| {} | {} | {:.4} | {:.4} | {} | {} | {} | {} | {} | {} |\n",
+            s.name,
+            s.frames,
+            s.depth.abs_rel,
+            s.depth.delta1,
+            opt(h.map(|m| m.abs_rel), 4),
+            opt(h.map(|m| m.delta1), 4),
+            opt(p.map(|m| m.ate.rmse), 4),
+            opt(p.map(|m| m.rte.rmse), 4),
+            opt(p.map(|m| m.rre.rmse), 3),
+            opt(s.focal_rel_err, 4),
         ));
     }
-    Ok((t, scores))
+    t
+}
+
+/// `frames` themselves when their names (less the extension) differ, else links (copies where
+/// links fail) named after their folders in `dir`: BEHAVE's frames are all `k1.color.jpg`, one
+/// per `t*.000/` folder, and a reconstruction keys its frames by name.
+fn distinct_frame_names(frames: &[PathBuf], dir: &Path) -> Result<Vec<PathBuf>> {
+    let stem = |f: &Path| f.file_stem().map(|s| s.to_os_string());
+    let mut seen = std::collections::HashSet::new();
+    if frames.iter().all(|f| seen.insert(stem(f))) {
+        return Ok(frames.to_vec());
+    }
+    let io = |p: &Path, e| Error::Io {
+        path: p.display().to_string(),
+        source: e,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let mut out = Vec::new();
+    for f in frames {
+        let folder = f
+            .parent()
+            .and_then(|p| p.file_name())
+            .map(|n| n.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let ext = f
+            .extension()
+            .map(|e| e.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let to = dir.join(format!("{folder}.{ext}"));
+        let _ = std::fs::remove_file(&to);
+        if std::fs::hard_link(f, &to).is_err() {
+            std::fs::copy(f, &to).map_err(|e| io(&to, e))?;
+        }
+        out.push(to);
+    }
+    Ok(out)
+}
+
+fn rec_err(rec: &Path, e: impl std::fmt::Display) -> Error {
+    Error::Eval(format!("reconstruction {}: {e}", rec.display()))
+}
+
+/// Scores one reconstruction folder (`depth_%04d.npy`, `poses_tum.txt`, `intrinsics.json`, one
+/// entry per frame of `g`) against its sequence's ground truth.
+pub fn score_reconstruction(name: &str, g: &GtSequence, rec: &Path, depth_opts: &DepthOptions) -> Result<SeqScore> {
+    let n = g.frames.len();
+    let named = |e: Error| Error::Eval(format!("sequence `{name}`: {e}"));
+    let mut frames = Vec::new();
+    for k in 0..n {
+        let d = crate::depth_io::load_depth(&rec.join(format!("depth_{k:04}.npy")), None)?;
+        frames.push((format!("depth_{k:04}"), d.shape[0], d.shape[1], d.data));
+    }
+    let pred = DepthStack::from_frames(frames)?;
+    let (depth, depth_human) =
+        evaluate_depth_stacks_in_region(&pred, &g.depth, g.human.as_deref(), depth_opts).map_err(named)?;
+    if g.human.is_some() && depth_human.is_none() {
+        log::warn!("sequence `{name}`: no valid ground-truth depth inside the human masks; no human-region score");
+    }
+    let est = read_tum(&rec.join("poses_tum.txt"))?;
+    if est.len() != n {
+        return Err(rec_err(
+            rec,
+            format!("poses_tum.txt has {} poses for {n} frames", est.len()),
+        ));
+    }
+    let (pose, pose_note) = match &g.poses {
+        GtPoses::Stamped(gt) => {
+            let stamps: Vec<f64> = g
+                .frames
+                .iter()
+                .enumerate()
+                .map(|(k, f)| stem_stamp(f).unwrap_or(k as f64))
+                .collect();
+            let est = Trajectory {
+                stamps,
+                poses: est.poses,
+            };
+            (
+                Some(evaluate_poses(gt, &est, &PoseOptions::default()).map_err(named)?),
+                None,
+            )
+        }
+        GtPoses::PerFrame(gt) => {
+            let o = PoseOptions {
+                max_diff: None,
+                ..PoseOptions::default()
+            };
+            (Some(evaluate_poses(gt, &est, &o).map_err(named)?), None)
+        }
+        GtPoses::Unavailable(why) => (None, Some(why.to_string())),
+    };
+    let focal_rel_err = match &g.intrinsics {
+        None => None,
+        Some(ks) => Some(focal_error(rec, ks)?),
+    };
+    Ok(SeqScore {
+        name: name.to_string(),
+        frames: n,
+        depth,
+        depth_human,
+        pose,
+        pose_note,
+        focal_rel_err,
+    })
+}
+
+/// Mean |f̂ − f| / f over frames, f̂ from `intrinsics.json`'s `K_original` (the network's focal
+/// mapped back through the resize), f = (fx + fy)/2 of the dataset's K and of K_original alike.
+fn focal_error(rec: &Path, ks: &[nalgebra::Matrix3<f64>]) -> Result<f64> {
+    let path = rec.join("intrinsics.json");
+    let v = crate::limits::read_json(&path, "reconstruction intrinsics.json")?;
+    let arr = v
+        .as_array()
+        .ok_or_else(|| rec_err(rec, "intrinsics.json is not a list"))?;
+    if arr.len() != ks.len() {
+        return Err(rec_err(
+            rec,
+            format!("intrinsics.json has {} frames for {}", arr.len(), ks.len()),
+        ));
+    }
+    let mut sum = 0.0;
+    for (i, (e, k)) in arr.iter().zip(ks).enumerate() {
+        let at = |r: usize, c: usize| {
+            e.get("K_original")
+                .and_then(|m| m.get(r))
+                .and_then(|m| m.get(c))
+                .and_then(|x| x.as_f64())
+        };
+        let (Some(fx), Some(fy)) = (at(0, 0), at(1, 1)) else {
+            return Err(rec_err(rec, format!("intrinsics.json frame {i} has no K_original")));
+        };
+        let f = (k[(0, 0)] + k[(1, 1)]) / 2.0;
+        sum += ((fx + fy) / 2.0 - f).abs() / f;
+    }
+    Ok(sum / ks.len() as f64)
 }
 
 /// A TUM frame name is its timestamp (`1305031102.175304.png`).
