@@ -64,3 +64,16 @@ def dust3r_tiny(device) -> huprior3r.Model:
 @pytest.fixture(scope="session")
 def huprior3r_tiny(device) -> huprior3r.Model:
     return huprior3r.Model.load(FIXTURES / "huprior3r_tiny_ffm", device=device)
+
+
+@pytest.fixture(scope="session")
+def video_dataset(cli, huprior3r_tiny, tmp_path_factory) -> dict:
+    """The dataset tests' videos (three synthetic ones and a broken one) and each good video's
+    reference outputs from a plain in-process `huprior3r.reconstruct` (dataset_common.py): made
+    once for test_dataset.py and test_dataset_ray.py."""
+    from dataset_common import make_dataset, reference
+
+    root = tmp_path_factory.mktemp("dataset")
+    names = make_dataset(cli, root, scenes=3, seed=11)
+    ref = reference(huprior3r_tiny, root, names, tmp_path_factory.mktemp("ref"))
+    return dict(root=root, names=names, ref=ref)

@@ -14,18 +14,14 @@ import pytest
 from huprior3r import dataset
 
 from conftest import REPO, cli_binary
-from dataset_common import (BROKEN, BROKEN_FILE, CLI_FLAGS, MODEL, OPTIONS, assert_same_outputs, make_dataset,
-                            reference)
+from dataset_common import BROKEN, BROKEN_FILE, CLI_FLAGS, MODEL, OPTIONS, assert_same_outputs
 
 SLURM_SCRIPT = REPO / "tools" / "slurm" / "reconstruct_array.sh"
 
 
 @pytest.fixture(scope="module")
-def data(cli, huprior3r_tiny, tmp_path_factory):
-    root = tmp_path_factory.mktemp("dataset")
-    names = make_dataset(cli, root, scenes=2, seed=12)
-    ref = reference(huprior3r_tiny, root, names, tmp_path_factory.mktemp("ref"))
-    return dict(root=root, names=names, ref=ref)
+def data(video_dataset):
+    return video_dataset
 
 
 def test_discover_reads_the_synth_layout_frame_folders_and_video_files(data, tmp_path):
@@ -63,11 +59,14 @@ def test_discover_reads_the_synth_layout_frame_folders_and_video_files(data, tmp
     (dict(videos=[dataset.Video("a/b", "x")]), "video name 'a/b': not usable"),
     (dict(videos=[dataset.Video("report.json", "x")]), "video name 'report.json': not usable"),
     (dict(videos="no/such/dataset"), "no/such/dataset: not a folder of videos"),
+    (dict(model=None, engine="ray"), "model: a loaded huprior3r.Model stays in this process"),
 ])
-def test_bad_arguments_fail_naming_the_one_at_fault_before_any_work(kwargs, message, tmp_path):
+def test_bad_arguments_fail_naming_the_one_at_fault_before_any_work(kwargs, message, huprior3r_tiny, tmp_path):
     out = tmp_path / "out"
     args = dict(videos=[dataset.Video("v", "frames")], model=MODEL)
     args.update(kwargs)
+    if args["model"] is None:
+        args["model"] = huprior3r_tiny
     with pytest.raises(dataset.DatasetError) as e:
         dataset.run(args.pop("videos"), out, **args)
     assert message in str(e.value)
@@ -80,12 +79,13 @@ def test_a_folder_without_videos_is_an_error(tmp_path):
         dataset.discover(tmp_path)
 
 
-def test_local_engine_writes_the_single_process_outputs_and_reports_the_broken_video(data, tuning_cache, tmp_path):
+def test_local_engine_writes_the_single_process_outputs_and_reports_the_broken_video(data, huprior3r_tiny, tmp_path):
     out = tmp_path / "out"
     events = []
-    doc = dataset.run(data["root"], out, model=MODEL, options=OPTIONS, progress=events.append,
-                      device=dict(autotune=False, tuning_cache=str(tuning_cache)))
-    assert doc["counts"] == {"done": 2, "failed": 1, "running": 0, "pending": 0}
+    # the session's loaded model: the local engine runs on its device as it is
+    doc = dataset.run(data["root"], out, model=huprior3r_tiny, options=OPTIONS, progress=events.append)
+    assert doc["counts"] == {"done": 3, "failed": 1, "running": 0, "pending": 0}
+    assert doc["model"] == str(MODEL) and doc["engine"] == "local" and doc["workers"] == 1
     videos = {v["name"]: v for v in doc["videos"]}
     for name in data["names"]:
         assert videos[name]["status"] == "done" and videos[name]["attempts"] == 1
@@ -94,7 +94,8 @@ def test_local_engine_writes_the_single_process_outputs_and_reports_the_broken_v
     assert bad["status"] == "failed" and bad["attempts"] == 1 and bad["errors"] == [bad["error"]]
     assert bad["error"].startswith(f"video {BROKEN}: InputError: ") and BROKEN_FILE in bad["error"]
     assert json.loads((out / "report.json").read_text())["videos"] == doc["videos"]
-    assert [e["status"] for e in events] == ["running", "failed", "running", "done", "running", "done"]
+    assert [e["status"] for e in events] == ["running", "failed"] + ["running", "done"] * 3
+    assert [e["counts"]["done"] for e in events if e["status"] == "done"] == [1, 2, 3]
 
 
 def test_the_slurm_array_script_runs_one_video_per_task_and_collect_reports_them(data, tuning_cache, tmp_path):
@@ -114,9 +115,9 @@ def test_the_slurm_array_script_runs_one_video_per_task_and_collect_reports_them
     # a task id past the list is an error naming the list
     p = subprocess.run(["bash", str(SLURM_SCRIPT)], env=dict(env, SLURM_ARRAY_TASK_ID="9"), capture_output=True,
                        text=True)
-    assert p.returncode == 2 and f"{videos}: no line 10 for array task 9 (3 videos)" in p.stderr
+    assert p.returncode == 2 and f"{videos}: no line 10 for array task 9 (4 videos)" in p.stderr
     doc = dataset.collect(data["root"], out)
-    assert doc["counts"] == {"done": 1, "failed": 1, "running": 0, "pending": 1}
+    assert doc["counts"] == {"done": 1, "failed": 1, "running": 0, "pending": 2}
     videos_ = {v["name"]: v for v in doc["videos"]}
     assert videos_[good]["status"] == "done" and videos_[good]["frames"] == 4 and videos_[good]["pairs"] == 8
     assert videos_[BROKEN]["status"] == "failed" and BROKEN_FILE in videos_[BROKEN]["error"]

@@ -20,7 +20,7 @@ import pytest  # noqa: E402
 
 from huprior3r import dataset  # noqa: E402
 
-from dataset_common import BROKEN, BROKEN_FILE, MODEL, OPTIONS, assert_same_outputs, make_dataset, reference  # noqa: E402
+from dataset_common import BROKEN, BROKEN_FILE, MODEL, OPTIONS, assert_same_outputs  # noqa: E402
 
 KILLED = "scene_0001"
 
@@ -42,10 +42,8 @@ def kill_when_paused(marker, lock, killed):
 
 
 @pytest.fixture(scope="module")
-def ray_run(cli, huprior3r_tiny, tuning_cache, tmp_path_factory):
-    root = tmp_path_factory.mktemp("dataset")
-    names = make_dataset(cli, root, scenes=3, seed=11)
-    ref = reference(huprior3r_tiny, root, names, tmp_path_factory.mktemp("ref"))
+def ray_run(video_dataset, tuning_cache, tmp_path_factory):
+    root, names, ref = video_dataset["root"], video_dataset["names"], video_dataset["ref"]
     out = tmp_path_factory.mktemp("ray-out")
     marker = tmp_path_factory.mktemp("pause") / "paused"
     killed = {}
@@ -74,10 +72,13 @@ def test_every_good_video_is_done_and_identical_to_a_single_process_run(ray_run)
 def test_two_workers_ran_on_their_own_cores(ray_run):
     doc = ray_run["doc"]
     info = doc["worker_info"]
-    assert doc["engine"] == "ray" and doc["workers"] == 2 and len(info) == 2
-    assert len({w["pid"] for w in info}) == 2
-    cores = [set(w["cores"]) for w in info]
+    # the two workers, then the one that replaced the killed worker, on the cores it freed
+    assert doc["engine"] == "ray" and doc["workers"] == 2 and len(info) == 3
+    assert len({w["pid"] for w in info}) == 3 and ray_run["killed"]["pid"] in {w["pid"] for w in info[:2]}
+    cores = [set(w["cores"]) for w in info[:2]]
     assert all(len(c) == doc["threads"] for c in cores) and not cores[0] & cores[1]
+    killed = next(w for w in info[:2] if w["pid"] == ray_run["killed"]["pid"])
+    assert info[2]["cores"] == killed["cores"]
     done = [v for v in doc["videos"] if v["status"] == "done"]
     # each video ran on one worker's cores only, and both workers took videos
     assert all(set(v["cores"]) in cores for v in done)

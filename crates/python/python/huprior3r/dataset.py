@@ -219,7 +219,7 @@ def _stderr_progress(event: Dict[str, Any]) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: PathLike,
+def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union[PathLike, "huprior3r.Model"],
         options: Optional[Dict[str, Any]] = None, engine: str = "local", workers: Optional[int] = None,
         threads: Optional[int] = None, dtype: str = "f32", device: Optional[Dict[str, Any]] = None,
         max_attempts: int = 3, ray_address: Optional[str] = None, report: Optional[PathLike] = None,
@@ -238,9 +238,10 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: PathL
     A failed attempt is retried up to `max_attempts` in all, except errors about the video's own
     inputs (InputError, FormatError, GeometryError, ModelError), which are final. A video that
     fails keeps its error (naming the video, then the engine's message) in the report; the
-    others go on. `device` holds `huprior3r.Device` keywords for every worker; `options` the
-    `huprior3r.reconstruct` keywords for every video. `progress` gets an event per change (None:
-    silent). `_pause` = (video name, engine pause point, marker file) is the tests' hook: the
+    others go on. `model` is a path (each worker loads it with `dtype`), or for the local engine
+    a loaded `huprior3r.Model`, used on its own device. `device` holds `huprior3r.Device`
+    keywords for every worker; `options` the `huprior3r.reconstruct` keywords for every video.
+    `progress` gets an event per change (None: silent). `_pause` = (video name, engine pause point, marker file) is the tests' hook: the
     first attempt at that video pauses there (docs/datasets.md §5)."""
     options = dict(options or {})
     device = dict(device or {})
@@ -261,8 +262,11 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: PathL
             raise DatasetError(f"{name} {value!r}: expected an integer ≥ 1")
     if engine == "local" and workers not in (None, 1):
         raise DatasetError(f"workers {workers}: the local engine runs one worker (use engine=\"ray\")")
-    model_path = Path(model)
-    if not model_path.exists():
+    loaded = model if isinstance(model, huprior3r.Model) else None
+    if loaded is not None and engine != "local":
+        raise DatasetError("model: a loaded huprior3r.Model stays in this process; engine \"ray\" needs its path")
+    model_path = Path(loaded.path if loaded is not None else model)
+    if loaded is None and not model_path.exists():
         raise DatasetError(f"model {model_path}: no such folder or file")
     if isinstance(videos, (str, os.PathLike)):
         videos = discover(videos)
@@ -310,7 +314,11 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: PathL
         if threads:
             rep.head["threads"] = threads
         w = Worker(str(model_path), dtype, device, threads)
-        w.start()
+        if loaded is not None:
+            w.model = loaded
+            rep.head["dtype"] = loaded.dtype
+        else:
+            w.start()
         rep.head["workers"] = 1
         for v in videos:
             again = True
@@ -355,68 +363,98 @@ def _run_ray(videos, out, rep, event, settle, fields, by_name, model, dtype, dev
         actor_cls = ray.remote(Worker)
         shares: Dict[str, set] = {}  # node id → the core shares its live workers hold
 
-        def spawn():
+        # A slot is one worker's place: its actor goes from "locating" (which node did Ray put it
+        # on?) to "starting" (pinning, device, model) to idle / busy with one video. A worker that
+        # dies is replaced in its slot without holding up the others.
+        def spawn(slot):
             a = actor_cls.options(num_cpus=threads, num_gpus=gpus, max_restarts=0).remote(
                 model, dtype, device, threads)
-            return {"actor": a, "node": None, "share": None, "ready": None, "task": None}
+            slot.update(actor=a, node=None, share=None, state="locating", ref=a.node.remote(), task=None)
 
-        def place(slot):
-            """Gives a started actor the lowest free share of its node's cores, then starts it."""
-            node = slot["node"]
+        def place(slot, node):
+            """Gives a located actor the lowest free share of its node's cores, then starts it."""
             used = shares.setdefault(node, set())
             share = next(i for i in range(len(used) + 1) if i not in used)
             used.add(share)
-            slot["share"] = share
-            slot["ready"] = slot["actor"].start.remote(share, bool(gpus))
+            slot.update(node=node, share=share, state="starting", ref=slot["actor"].start.remote(share, bool(gpus)))
 
         def retire(slot):
-            if slot["node"] is not None and slot["share"] is not None:
+            if slot["share"] is not None:
                 shares.get(slot["node"], set()).discard(slot["share"])
+                slot["share"] = None
             ray.kill(slot["actor"], no_restart=True)
 
-        slots = [spawn() for _ in range(workers)]
-        for s, node in zip(slots, ray.get([s["actor"].node.remote() for s in slots])):
-            s["node"] = node
-            place(s)
+        slots = [{} for _ in range(workers)]
+        for s in slots:
+            spawn(s)
+        for s, node in zip(slots, ray.get([s["ref"] for s in slots])):
+            place(s, node)
         # A model that cannot be loaded is the run's bad input: every worker would fail alike.
         try:
-            infos = ray.get([s["ready"] for s in slots])
+            rep.head["worker_info"] = ray.get([s["ref"] for s in slots])
         except ray.exceptions.RayTaskError as e:
             raise DatasetError(f"model {model}: the workers could not load it: {e.cause}") from None
-        rep.head["worker_info"] = infos
+        for s in slots:
+            s["state"], s["ref"] = "idle", None
+        died = (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError, ray.exceptions.ObjectLostError)
+        restarts_left = workers * 3  # replacements that fail to start do not loop forever
         queue = deque(v.name for v in videos)
-        while queue or any(s["task"] for s in slots):
+        while queue or any(s["state"] == "busy" for s in slots):
             for s in slots:
-                if s["task"] is None and queue:
+                if s["state"] == "idle" and queue:
                     name = queue.popleft()
                     v = rep.videos[name]
                     v.update(status="running", attempts=v["attempts"] + 1)
                     pause = list(pause_spec[1:]) if pause_spec and pause_spec[0] == name and v["attempts"] == 1 else None
-                    s["task"] = (name, s["actor"].run.remote(fields(by_name[name]), str(out / name), options, pause))
+                    s.update(state="busy", task=name,
+                             ref=s["actor"].run.remote(fields(by_name[name]), str(out / name), options, pause))
                     event(name)
-            ready, _ = ray.wait([s["task"][1] for s in slots if s["task"]], num_returns=1)
+            pending = [s["ref"] for s in slots if s["state"] in ("busy", "locating", "starting")]
+            if not pending:  # every worker is gone and none can be started
+                for name in queue:
+                    v = rep.videos[name]
+                    v.update(status="failed", error=f"video {name}: no worker left to run it")
+                    v["errors"].append(v["error"])
+                    event(name)
+                break
+            ready, _ = ray.wait(pending, num_returns=1)
             for s in slots:
-                if not s["task"] or s["task"][1] not in ready:
+                if s.get("ref") is None or s["ref"] not in ready:
                     continue
-                name, ref = s["task"]
-                s["task"] = None
+                state, ref = s["state"], s["ref"]
+                s["ref"] = None
                 try:
-                    result = ray.get(ref)
-                except (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError,
-                        ray.exceptions.ObjectLostError) as e:
-                    # The worker process died (killed, out of memory, its node lost): a new one
-                    # takes its place and the video goes back in the queue.
-                    result = {"ok": False, "seconds": None, "final": False,
-                              "error": f"worker died ({type(e).__name__}): {str(e).splitlines()[0]}"}
+                    value = ray.get(ref)
+                except died + (ray.exceptions.RayTaskError,) as e:
+                    # The worker process died (killed, out of memory, its node lost) or a
+                    # replacement could not start: a new worker takes the slot, and the video it
+                    # was running goes back to the front of the queue.
+                    name = s.pop("task", None)
                     retire(s)
-                    s.update(spawn())
-                    s["node"] = ray.get(s["actor"].node.remote())
-                    place(s)
-                    ray.get(s["ready"])
-                if settle(name, result):
-                    queue.appendleft(name)
+                    if restarts_left > 0:
+                        restarts_left -= 1
+                        spawn(s)
+                    else:
+                        s["state"] = "gone"
+                    if state == "busy":
+                        result = {"ok": False, "seconds": None, "final": False,
+                                  "error": f"worker died ({type(e).__name__}): {str(e).splitlines()[0]}"}
+                        if settle(name, result):
+                            queue.appendleft(name)
+                    continue
+                if state == "locating":
+                    place(s, value)
+                elif state == "starting":
+                    rep.head["worker_info"].append(value)
+                    s["state"] = "idle"
+                else:
+                    name = s.pop("task")
+                    s["state"] = "idle"
+                    if settle(name, value):
+                        queue.appendleft(name)
         for s in slots:
-            retire(s)
+            if s["state"] != "gone":
+                retire(s)
     finally:
         if started_here:
             ray.shutdown()
