@@ -3,7 +3,7 @@
 # cmake and nasm build the vendored libjpeg-turbo (the `turbojpeg` crate, with SIMD), then
 # tools/install-lavapipe.sh adds a software Vulkan driver where no Vulkan driver exists.
 # `tools/setup.sh --python` also makes .venv, the Python package's build and test environment
-# (crates/python/requirements-dev.txt: maturin, numpy, pytest, ...): a virtual environment
+# (crates/python/requirements-dev.txt: maturin, numpy, pytest, ray, ...): a virtual environment
 # because Debian's own pip refuses system-wide installs (PEP 668).
 set -euo pipefail
 cd "$(dirname "$0")/.."
