@@ -11,9 +11,11 @@
 //! to a handful of camera centres.
 //!
 //! What the caller keeps: [`WindowChain::add`] takes each window's [`Alignment`] as soon as it is
-//! done and keeps only the frames that window *owns* (each frame's result comes from the window in
-//! which it lies farthest from an edge, where it had the most context) plus a subsample of the
-//! shared frames' points; the window's own store is dropped by the caller.
+//! done and keeps its frames' poses, focals, depth and confidence maps, plus a subsample of the
+//! shared frames' points; the window's own store is dropped by the caller. A frame that two
+//! windows hold ends as the weighted mean of the two placed copies, the weight ramping across the
+//! overlap ([`WindowPlan::weight`]): taking either copy alone leaves a jump in the trajectory
+//! where the result switches windows (measured: the relative rotation error then grows ~10 %).
 //!
 //! The pose graph: nodes are the windows' Sim(3)s (window 0 fixed, the gauge), edges every pair of
 //! windows sharing frames, the cost the weighted squared distance between the two copies of every
@@ -24,7 +26,7 @@
 //! beyond rounding, which the summary reports. With overlap above half the window, windows two
 //! apart share frames and the refinement spreads the disagreement over the chain.
 
-use super::geometry::{mat_mul, umeyama, Sim3};
+use super::geometry::{mat_mul, nearest_rotation, umeyama, Sim3};
 use super::{Alignment, PairGraph};
 use crate::error::{Error, Result};
 use std::ops::Range;
@@ -131,16 +133,28 @@ impl WindowPlan {
         Ok(local.into_iter().map(|(i, j)| (r.start + i, r.start + j)).collect())
     }
 
-    /// The window whose result frame `f` takes: the one in which it lies farthest from an edge
-    /// (the earlier window on a tie).
+    /// How much window `w`'s copy of frame `f` counts when the copies are blended: 1 + its distance
+    /// to the nearest edge of the window that another window continues past (a window's edge at
+    /// the video's first or last frame does not count), 0 when `f` is not in `w`. Across an
+    /// overlap the weights ramp linearly from one window to the next, so the result has no seam.
+    pub fn weight(&self, w: usize, f: usize) -> f64 {
+        let r = &self.windows[w];
+        if !r.contains(&f) {
+            return 0.0;
+        }
+        let far = self.n_frames;
+        let left = if r.start > 0 { f - r.start } else { far };
+        let right = if r.end < self.n_frames { r.end - 1 - f } else { far };
+        (left.min(right) + 1) as f64
+    }
+
+    /// The window whose copy of frame `f` weighs most (the earlier on a tie).
     pub fn owner(&self, f: usize) -> usize {
-        let mut best = (0, i64::MIN);
-        for (w, r) in self.windows.iter().enumerate() {
-            if r.contains(&f) {
-                let margin = (f - r.start).min(r.end - 1 - f) as i64;
-                if margin > best.1 {
-                    best = (w, margin);
-                }
+        let mut best = (0, 0.0);
+        for w in 0..self.windows.len() {
+            let x = self.weight(w, f);
+            if x > best.1 {
+                best = (w, x);
             }
         }
         best.0
@@ -163,9 +177,11 @@ struct SharedView {
     conf: Vec<f64>,
 }
 
-/// One frame's result, in the window's own frame until [`WindowChain::finish`] places it.
-struct OwnedFrame {
+/// One window's copy of a frame's result, in the window's own frame until
+/// [`WindowChain::finish`] places and blends the copies.
+struct FrameCopy {
     window: usize,
+    weight: f64,
     c2w: [[f64; 4]; 4],
     focal: f64,
     pp: (f64, f64),
@@ -201,7 +217,8 @@ pub struct WindowChain {
     min_conf_thr: f64,
     shared: Vec<Vec<SharedView>>,
     sims: Vec<Sim3>,
-    owned: Vec<Option<OwnedFrame>>,
+    /// Per frame, the copies of every window that holds it.
+    copies: Vec<Vec<FrameCopy>>,
     edges: Vec<(usize, usize)>,
     /// The window each of `edges` came from.
     edge_window: Vec<usize>,
@@ -237,7 +254,7 @@ impl WindowChain {
             min_conf_thr,
             shared: (0..nw).map(|_| Vec::new()).collect(),
             sims: Vec::with_capacity(nw),
-            owned: (0..n).map(|_| None).collect(),
+            copies: (0..n).map(|_| Vec::new()).collect(),
             edges: Vec::new(),
             edge_window: Vec::new(),
             pair_poses: Vec::new(),
@@ -325,17 +342,16 @@ impl WindowChain {
         };
         self.shared[wi] = views;
         for f in r.clone() {
-            if self.plan.owner(f) == wi {
-                let k = f - r.start;
-                self.owned[f] = Some(OwnedFrame {
-                    window: wi,
-                    c2w: al.poses_c2w[k],
-                    focal: al.focals[k],
-                    pp: al.principal_points[k],
-                    depth: al.depths[k].clone(),
-                    conf: al.conf[k].clone(),
-                });
-            }
+            let k = f - r.start;
+            self.copies[f].push(FrameCopy {
+                window: wi,
+                weight: self.plan.weight(wi, f),
+                c2w: al.poses_c2w[k],
+                focal: al.focals[k],
+                pp: al.principal_points[k],
+                depth: al.depths[k].clone(),
+                conf: al.conf[k].clone(),
+            });
         }
         for (e, &(i, j)) in al.edges.iter().enumerate() {
             self.edges.push((r.start + i, r.start + j));
@@ -489,29 +505,60 @@ impl WindowChain {
             Vec::with_capacity(n),
             Vec::with_capacity(n),
         );
-        for (f, o) in self.owned.iter_mut().enumerate() {
-            let mut o = o
-                .take()
-                .ok_or_else(|| Error::input("window", format!("frame {f} belongs to no aligned window")))?;
-            let s = &self.sims[o.window];
-            // c2w' = S ∘ c2w with the scale moved into the depths: R' = S.R·R, t' = S(t)
-            let rc = [
-                [o.c2w[0][0], o.c2w[0][1], o.c2w[0][2]],
-                [o.c2w[1][0], o.c2w[1][1], o.c2w[1][2]],
-                [o.c2w[2][0], o.c2w[2][1], o.c2w[2][2]],
-            ];
-            let r = mat_mul(&s.r, &rc);
-            let t = s.apply([o.c2w[0][3], o.c2w[1][3], o.c2w[2][3]]);
+        let hw = self.h * self.w;
+        for (f, copies) in self.copies.iter_mut().enumerate() {
+            if copies.is_empty() {
+                return Err(Error::input(
+                    "window",
+                    format!("frame {f} belongs to no aligned window"),
+                ));
+            }
+            // each copy placed by its window's Sim(3) (the scale goes into the depths), then the
+            // weighted mean: rotations by their chordal mean, the rest linearly
+            let total: f64 = copies.iter().map(|c| c.weight).sum();
+            let (mut rsum, mut tsum) = ([[0.0; 3]; 3], [0.0; 3]);
+            let (mut focal, mut cx, mut cy) = (0.0, 0.0, 0.0);
+            let (mut depth, mut conf) = (vec![0f64; hw], vec![0f64; hw]);
+            for c in copies.iter() {
+                let s = &self.sims[c.window];
+                let a = c.weight / total;
+                let rc = [
+                    [c.c2w[0][0], c.c2w[0][1], c.c2w[0][2]],
+                    [c.c2w[1][0], c.c2w[1][1], c.c2w[1][2]],
+                    [c.c2w[2][0], c.c2w[2][1], c.c2w[2][2]],
+                ];
+                let r = mat_mul(&s.r, &rc);
+                let t = s.apply([c.c2w[0][3], c.c2w[1][3], c.c2w[2][3]]);
+                for i in 0..3 {
+                    tsum[i] += a * t[i];
+                    for j in 0..3 {
+                        rsum[i][j] += a * r[i][j];
+                    }
+                }
+                focal += a * c.focal;
+                cx += a * c.pp.0;
+                cy += a * c.pp.1;
+                for px in 0..hw {
+                    depth[px] += a * c.depth[px] as f64 * s.s;
+                    conf[px] += a * c.conf[px] as f64;
+                }
+            }
+            let r = if copies.len() == 1 {
+                rsum
+            } else {
+                nearest_rotation(&rsum)
+            };
             poses.push([
-                [r[0][0], r[0][1], r[0][2], t[0]],
-                [r[1][0], r[1][1], r[1][2], t[1]],
-                [r[2][0], r[2][1], r[2][2], t[2]],
+                [r[0][0], r[0][1], r[0][2], tsum[0]],
+                [r[1][0], r[1][1], r[1][2], tsum[1]],
+                [r[2][0], r[2][1], r[2][2], tsum[2]],
                 [0.0, 0.0, 0.0, 1.0],
             ]);
-            focals.push(o.focal);
-            pps.push(o.pp);
-            depths.push(o.depth.iter().map(|&d| (d as f64 * s.s) as f32).collect());
-            confs.push(std::mem::take(&mut o.conf));
+            focals.push(focal);
+            pps.push((cx, cy));
+            depths.push(depth.into_iter().map(|d| d as f32).collect());
+            confs.push(conf.into_iter().map(|c| c as f32).collect());
+            copies.clear();
         }
         // pair poses map a pair's camera-i frame into its window's world: chain them on
         let pair_poses = self
