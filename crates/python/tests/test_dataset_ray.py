@@ -80,9 +80,11 @@ def test_two_workers_ran_on_their_own_cores(ray_run):
     killed = next(w for w in info[:2] if w["pid"] == ray_run["killed"]["pid"])
     assert info[2]["cores"] == killed["cores"]
     done = [v for v in doc["videos"] if v["status"] == "done"]
-    # each video ran on one worker's cores only, and both workers took videos
+    # each video ran on one worker's cores only, and both first workers took videos (the killed
+    # one at least the killed attempt)
     assert all(set(v["cores"]) in cores for v in done)
-    assert len({v["pid"] for v in done}) >= 2
+    ran = {v["pid"] for v in doc["videos"]} | {ray_run["killed"]["pid"]}
+    assert ran <= {w["pid"] for w in info} and {w["pid"] for w in info[:2]} <= ran
 
 
 def test_a_killed_worker_is_retried_and_the_video_resumes_from_its_cache(ray_run):

@@ -116,9 +116,10 @@ class Worker:
     """What one worker holds: its device and the model loaded on it, and the one call that runs a
     video. Ray runs it as an actor (`ray.remote(Worker)`); the in-process runner uses it as is.
 
-    `threads` cores of this machine are the worker's: `start(share)` pins the process to the
-    share-th group of `threads` cores (so the engine's CPU threads, which follow the affinity,
-    and lavapipe's LP_NUM_THREADS stay within it) before the device is opened."""
+    `threads` cores of this machine are the worker's: `start(share)` pins the worker's thread to
+    the share-th group of `threads` cores and sets lavapipe's LP_NUM_THREADS before the device is
+    opened, so the engine's CPU threads (which follow the affinity) and lavapipe's stay within it
+    (docs/datasets.md §3)."""
 
     def __init__(self, model: str, dtype: str, device: Dict[str, Any], threads: Optional[int]):
         self.model_path, self.dtype, self.device_opts, self.threads = model, dtype, dict(device), threads
@@ -326,7 +327,12 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
                 rep.videos[v.name].update(status="running", attempts=rep.videos[v.name]["attempts"] + 1)
                 event(v.name)
                 pause = list(_pause[1:]) if _pause and _pause[0] == v.name and rep.videos[v.name]["attempts"] == 1 else None
-                again = settle(v.name, w.run(fields(v), str(out / v.name), options, pause))
+                result = w.run(fields(v), str(out / v.name), options, pause)
+                again = settle(v.name, result)
+                if again and loaded is None and result["error"].startswith("EngineError"):
+                    # a device error (a lost device) would repeat on the same device: open anew
+                    w = Worker(str(model_path), dtype, device, threads)
+                    w.start()
     else:
         _run_ray(videos, out, rep, event, settle, fields, by_name, str(model_path), dtype, device, options,
                  workers, threads, ray_address, _pause)
@@ -396,7 +402,6 @@ def _run_ray(videos, out, rep, event, settle, fields, by_name, model, dtype, dev
             raise DatasetError(f"model {model}: the workers could not load it: {e.cause}") from None
         for s in slots:
             s["state"], s["ref"] = "idle", None
-        died = (ray.exceptions.RayActorError, ray.exceptions.WorkerCrashedError, ray.exceptions.ObjectLostError)
         restarts_left = workers * 3  # replacements that fail to start do not loop forever
         queue = deque(v.name for v in videos)
         while queue or any(s["state"] == "busy" for s in slots):
@@ -425,10 +430,11 @@ def _run_ray(videos, out, rep, event, settle, fields, by_name, model, dtype, dev
                 s["ref"] = None
                 try:
                     value = ray.get(ref)
-                except died + (ray.exceptions.RayTaskError,) as e:
-                    # The worker process died (killed, out of memory, its node lost) or a
-                    # replacement could not start: a new worker takes the slot, and the video it
-                    # was running goes back to the front of the queue.
+                except ray.exceptions.RayError as e:
+                    # The worker process died (killed, out of memory, its node lost: ActorDiedError,
+                    # OutOfMemoryError, NodeDiedError, …) or a replacement could not start: a new
+                    # worker takes the slot, and the video it was running goes back to the front
+                    # of the queue.
                     name = s.pop("task", None)
                     retire(s)
                     if restarts_left > 0:
