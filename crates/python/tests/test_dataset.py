@@ -123,3 +123,18 @@ def test_the_slurm_array_script_runs_one_video_per_task_and_collect_reports_them
     assert videos_[BROKEN]["status"] == "failed" and BROKEN_FILE in videos_[BROKEN]["error"]
     assert videos_[data["names"][1]]["status"] == "pending"
     assert json.loads((out / "report.json").read_text())["counts"] == doc["counts"]
+
+
+def test_the_command_line_refuses_bad_arguments_with_exit_status_2(data, tmp_path, capsys):
+    out = tmp_path / "out"
+    base = ["run", str(data["root"]), "-o", str(out), "--model", str(MODEL)]
+    assert dataset.main(base + ["--set", "graph"]) == 2
+    assert "error: --set 'graph': expected KEY=VALUE" in capsys.readouterr().err
+    assert dataset.main(base + ["--set", "align_iters=20", "--set", "grpah=swin-3"]) == 2
+    assert "error: options: 'grpah' not a dataset-wide reconstruct option" in capsys.readouterr().err
+    assert dataset.main(["run", str(data["root"]), "-o", str(out), "--model", "no/such/model"]) == 2
+    assert "error: model no/such/model: no such folder or file" in capsys.readouterr().err
+    assert not out.exists()
+    # --set values are JSON where they parse as JSON, else strings
+    assert dataset._parse_set(["align_iters=20", "graph=swin-3", "fast=true", "default_focal=50.5"]) == {
+        "align_iters": 20, "graph": "swin-3", "fast": True, "default_focal": 50.5}
