@@ -72,13 +72,14 @@ def test_every_good_video_is_done_and_identical_to_a_single_process_run(ray_run)
 def test_two_workers_ran_on_their_own_cores(ray_run):
     doc = ray_run["doc"]
     info = doc["worker_info"]
-    # the two workers, then the one that replaced the killed worker, on the cores it freed
-    assert doc["engine"] == "ray" and doc["workers"] == 2 and len(info) == 3
-    assert len({w["pid"] for w in info}) == 3 and ray_run["killed"]["pid"] in {w["pid"] for w in info[:2]}
+    # the two workers, then the one that replaced the killed worker on the cores it freed, if it
+    # was up before the other worker had finished the videos
+    assert doc["engine"] == "ray" and doc["workers"] == 2 and len(info) in (2, 3)
+    assert len({w["pid"] for w in info}) == len(info) and ray_run["killed"]["pid"] in {w["pid"] for w in info[:2]}
     cores = [set(w["cores"]) for w in info[:2]]
     assert all(len(c) == doc["threads"] for c in cores) and not cores[0] & cores[1]
     killed = next(w for w in info[:2] if w["pid"] == ray_run["killed"]["pid"])
-    assert info[2]["cores"] == killed["cores"]
+    assert all(w["cores"] == killed["cores"] for w in info[2:])
     done = [v for v in doc["videos"] if v["status"] == "done"]
     # each video ran on one worker's cores only, and both first workers took videos (the killed
     # one at least the killed attempt)
