@@ -315,8 +315,18 @@ fn eval_run_bad_dataset_inputs() {
     );
     bad(
         &GTAIM,
+        "gtaim-mask-size",
+        |r| {
+            image::RgbImage::from_pixel(32, 18, image::Rgb([1, 2, 3]))
+                .save(r.join(GTAIM.gt).join("00001_id.png"))
+                .unwrap()
+        },
+        &["00001_id.png", "mask is 32×18 but its depth frame is 64×36"],
+    );
+    bad(
+        &GTAIM,
         "gtaim-npz-unreadable",
-        |r| fs::write(r.join(GTAIM.gt).join("info_frames.npz"), b"PK\x03\x04 not a zip").unwrap(),
-        &["info_frames.npz"],
+        |r| fs::write(r.join(GTAIM.gt).join("info_frames.npz"), b"not a zip").unwrap(),
+        &["info_frames.npz", "not a readable NPZ archive"],
     );
 }

@@ -87,6 +87,12 @@ pub fn parse_npz_member(bytes: &[u8], what: &str, name: &str) -> Result<NpyArray
         names.push(fname);
         p = data0.saturating_add(csize);
     }
+    if names.is_empty() {
+        return Err(bad(
+            &what,
+            format!("not a readable NPZ archive (no zip member found; looking for `{want}`)"),
+        ));
+    }
     Err(bad(
         &what,
         format!("NPZ has no member `{want}` (members: {})", names.join(", ")),

@@ -482,48 +482,14 @@ pub fn read_bedlam_poses(scene: &Path, seq: &str, sel: FrameSel) -> Result<Traje
         .join("ground_truth")
         .join("camera")
         .join(format!("{seq}_camera.csv"));
-    let text = crate::limits::read_text_capped(&path, crate::limits::MAX_TEXT_BYTES, "BEDLAM camera CSV")?;
-    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-    let header: Vec<String> = lines
-        .next()
-        .ok_or_else(|| err(format!("{}: empty", path.display())))?
-        .split(',')
-        .map(|s| s.trim().to_string())
-        .collect();
-    let col = |n: &str| {
-        header
+    let rows = bedlam_camera_rows(&path, false)?;
+    let tr = Trajectory {
+        stamps: (0..rows.len()).map(|i| i as f64 / 30.0).collect(),
+        poses: rows
             .iter()
-            .position(|h| h == n)
-            .ok_or_else(|| err(format!("{}: no column `{n}` (header {:?})", path.display(), header)))
+            .map(|v| bedlam_c2w(v[0], v[1], v[2], v[3], v[4], v[5]))
+            .collect(),
     };
-    let ci = [
-        col("x")?,
-        col("y")?,
-        col("z")?,
-        col("yaw")?,
-        col("pitch")?,
-        col("roll")?,
-    ];
-    let mut tr = Trajectory {
-        stamps: Vec::new(),
-        poses: Vec::new(),
-    };
-    for (i, l) in lines.enumerate() {
-        let f: Vec<&str> = l.split(',').map(|s| s.trim()).collect();
-        let mut v = [0.0; 6];
-        for (k, &c) in ci.iter().enumerate() {
-            v[k] = f.get(c).and_then(|s| s.parse::<f64>().ok()).ok_or_else(|| {
-                err(format!(
-                    "{}: row {}: bad value in column {}",
-                    path.display(),
-                    i + 2,
-                    header[c]
-                ))
-            })?;
-        }
-        tr.stamps.push(i as f64 / 30.0);
-        tr.poses.push(bedlam_c2w(v[0], v[1], v[2], v[3], v[4], v[5]));
-    }
     let ids = sel.apply(&(0..tr.len()).collect::<Vec<_>>());
     Ok(tr.reduce_to_ids(&ids))
 }
