@@ -179,6 +179,22 @@ fn end_to_end(c: &Case) {
         assert!(s["pose"]["ate"]["rmse"].as_f64().unwrap().is_finite());
         assert!(out.join(name).join("trajectory.svg").is_file());
     }
+    // the reconstruction's frames, in order, are the ground truth's
+    let intr: Value =
+        serde_json::from_str(&fs::read_to_string(out.join(name).join("intrinsics.json")).unwrap()).unwrap();
+    let stems: Vec<&str> = intr
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["frame"].as_str().unwrap())
+        .collect();
+    let want_stems: Vec<&str> = want["frames"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(stems, want_stems);
     // the table's numbers are those of the reconstruction it wrote, scored again from the files
     let p = protocol(c.protocol).unwrap();
     let (sel, opts) = p.depth.unwrap();

@@ -301,7 +301,8 @@ def make_gtaim(root):
     write_pred(os.path.join(root, "eval_gtaim", "pred"), pred, est, list(npz["intrinsics"]), fe)
     whole, hum = score_depth(pred, gt, human, 0.0, 20.0)
     expected(os.path.join(root, "eval_gtaim", "expected.json"), whole, hum, score_poses(c2w_read, est), fe,
-             "gtaim", 0.0, 20.0, dict(human_pixels=int(human.sum()), sequence="2020-06-04-23-08-16"))
+             "gtaim", 0.0, 20.0, dict(human_pixels=int(human.sum()), sequence="2020-06-04-23-08-16",
+                  frames=[f"{i:05d}" for i in range(N)]))
 
 
 # ---------------------------------------------------------------- BEHAVE
@@ -353,7 +354,7 @@ def make_behave(root):
     # the mean of fx and fy of the ground truth vs the scaled K: |(1+e)(fx+fy)/2 − (fx+fy)/2| / ((fx+fy)/2) = |e|
     whole, hum = score_depth(pred, gt, human, 0.0, None)
     expected(os.path.join(base, "expected.json"), whole, hum, None, fe, "behave", 0.0, None,
-             dict(human_pixels=int(human.sum()), sequence=name))
+             dict(human_pixels=int(human.sum()), sequence=name, frames=stamps))
 
 
 # ---------------------------------------------------------------- BEDLAM
@@ -435,7 +436,8 @@ def make_bedlam(root):
     write_pred(os.path.join(root, "eval_bedlam", "pred"), pred, est, ks, fe)
     whole, hum = score_depth(pred, gt, human, 0.0, 200.0)
     expected(os.path.join(root, "eval_bedlam", "expected.json"), whole, hum, score_poses(c2w, est), fe, "bedlam",
-             0.0, 200.0, dict(human_pixels=int(human.sum()), sequence=seq, scene=scene_name))
+             0.0, 200.0, dict(human_pixels=int(human.sum()), sequence=seq, scene=scene_name,
+                                    frames=[f[:-4] for f in frames]))
 
 
 def main():
