@@ -1,5 +1,5 @@
 """Write tiny GTA-IM, BEHAVE and BEDLAM sequences in each dataset's own on-disk layout, each with a
-reconstruction folder to score, and the scores numpy computes for it (tests/eval_datasets.rs).
+reconstruction folder to score, and the scores numpy computes for it (tests/eval_run.rs).
 
     python3 tools/reference/make_eval_datasets.py [--out tests/fixtures]
 
