@@ -52,11 +52,11 @@ const BUNDLED_WEIGHTS: &[u8] = include_bytes!("../models/huprior3r_tiny_synth/mo
 pub const BUNDLED_NAME: &str = "huprior3r_tiny_synth";
 
 /// What the bundled model is, in one line (the demo prints it beside the model's path).
-pub const BUNDLED_NOTE: &str =
-    "the bundled tiny HuPrior3R (ffm fusion, 1.8 M parameters, f16), trained for 9 minutes on \
-one CPU core on `huprior3r synth` scenes only (models/huprior3r_tiny_synth/README.md); on docs/training.md §3's 8 \
-held-out scenes its depth Abs Rel is 0.092 against 0.097 for its mono-depth input and 0.247 for the hybrid prior. \
-It knows synthetic rooms and capsule people, nothing else: real footage needs the official checkpoints";
+pub const BUNDLED_NOTE: &str = "the bundled tiny HuPrior3R (ffm fusion, 1.8 M parameters, f16; \
+models/huprior3r_tiny_synth/README.md),\n  trained for 9 minutes on one CPU core on `huprior3r synth` scenes only; \
+on docs/training.md §3's 8 held-out scenes its depth\n  Abs Rel is 0.092 against 0.097 for its mono-depth input \
+and 0.247 for the hybrid prior. It knows synthetic rooms and\n  capsule people, nothing else: real footage needs \
+the official HuPrior3R checkpoints, loaded with --model";
 
 /// A model folder holding the bundled model, unpacked once into `cache_dir` (else the system's
 /// temp folder) as `huprior3r_tiny_synth-<digest>/`; a folder whose files differ from the

@@ -92,7 +92,7 @@ fn the_demo_writes_everything_and_a_rerun_replaces_it() {
     for s in [
         "bundled tiny HuPrior3R",
         "trained",
-        "official checkpoints",
+        "official HuPrior3R checkpoints",
         "scene 2 of `huprior3r synth --seed 1000`",
         "5 frames 128×96",
         "this scene is another draw",
