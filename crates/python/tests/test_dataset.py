@@ -73,6 +73,17 @@ def test_bad_arguments_fail_naming_the_one_at_fault_before_any_work(kwargs, mess
     assert not out.exists()
 
 
+def test_a_model_that_does_not_load_is_an_error_naming_it_and_nothing_is_written(data, tmp_path):
+    model = tmp_path / "not_a_model"
+    model.mkdir()
+    (model / "config.json").write_text("{")
+    out = tmp_path / "out"
+    with pytest.raises(dataset.DatasetError) as e:
+        dataset.run(data["root"], out, model=model)
+    assert str(e.value).startswith(f"model {model}: InputError: ") and "no model.safetensors" in str(e.value)
+    assert not out.exists()
+
+
 def test_a_folder_without_videos_is_an_error(tmp_path):
     (tmp_path / "notes.txt").write_text("")
     with pytest.raises(dataset.DatasetError, match="no videos"):

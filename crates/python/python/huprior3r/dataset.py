@@ -242,8 +242,12 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
     others go on. `model` is a path (each worker loads it with `dtype`), or for the local engine
     a loaded `huprior3r.Model`, used on its own device. `device` holds `huprior3r.Device`
     keywords for every worker; `options` the `huprior3r.reconstruct` keywords for every video.
-    `progress` gets an event per change (None: silent). `_pause` = (video name, engine pause point, marker file) is the tests' hook: the
-    first attempt at that video pauses there (docs/datasets.md §5)."""
+    `progress` gets an event per change (None: silent). `_pause` = (video name, engine pause
+    point, marker file) is the tests' hook: the first attempt at that video pauses there
+    (docs/datasets.md §5).
+
+    Nothing is written before the workers have loaded the model: a model that does not load is a
+    DatasetError naming it, with no output folder made."""
     options = dict(options or {})
     device = dict(device or {})
     bad = sorted(set(options) - OPTION_NAMES)
@@ -276,7 +280,6 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
         raise DatasetError("videos: the dataset is empty")
     _check_names(videos)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     report_path = Path(report) if report is not None else out / REPORT_NAME
     head = {"model": str(model_path), "dtype": dtype, "options": options, "engine": engine,
             "max_attempts": max_attempts, "out": str(out)}
@@ -309,7 +312,12 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
         event(name, seconds=result["seconds"], attempt=v["attempts"], error=err)
         return again
 
-    rep.write()
+    def begin() -> None:
+        """The workers are up: the output folder and the first report."""
+        out.mkdir(parents=True, exist_ok=True)
+        report_path.parent.mkdir(parents=True, exist_ok=True)
+        rep.write()
+
     fields = lambda v: {k: getattr(v, k) for k in ("frames", "mono_depth", "smpl_depth", "focals")}  # noqa: E731
     if engine == "local":
         if threads:
@@ -319,8 +327,12 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
             w.model = loaded
             rep.head["dtype"] = loaded.dtype
         else:
-            w.start()
+            try:
+                w.start()
+            except huprior3r.Error as e:
+                raise DatasetError(f"model {model_path}: {type(e).__name__}: {e}") from None
         rep.head["workers"] = 1
+        begin()
         for v in videos:
             again = True
             while again:
@@ -334,14 +346,14 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
                     w = Worker(str(model_path), dtype, device, threads)
                     w.start()
     else:
-        _run_ray(videos, out, rep, event, settle, fields, by_name, str(model_path), dtype, device, options,
-                 workers, threads, ray_address, _pause)
+        _run_ray(videos, out, rep, begin, event, settle, fields, by_name, str(model_path), dtype, device,
+                 options, workers, threads, ray_address, _pause)
     doc = rep.doc()
     rep.write()
     return doc
 
 
-def _run_ray(videos, out, rep, event, settle, fields, by_name, model, dtype, device, options, workers,
+def _run_ray(videos, out, rep, begin, event, settle, fields, by_name, model, dtype, device, options, workers,
              threads, ray_address, pause_spec):
     try:
         import ray
@@ -353,7 +365,8 @@ def _run_ray(videos, out, rep, event, settle, fields, by_name, model, dtype, dev
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
+            cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+            ray.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
             started_here = True
     try:
         res = ray.cluster_resources()
@@ -399,9 +412,12 @@ def _run_ray(videos, out, rep, event, settle, fields, by_name, model, dtype, dev
         try:
             rep.head["worker_info"] = ray.get([s["ref"] for s in slots])
         except ray.exceptions.RayTaskError as e:
+            for s in slots:
+                ray.kill(s["actor"], no_restart=True)
             raise DatasetError(f"model {model}: the workers could not load it: {e.cause}") from None
         for s in slots:
             s["state"], s["ref"] = "idle", None
+        begin()
         restarts_left = workers * 3  # replacements that fail to start do not loop forever
         queue = deque(v.name for v in videos)
         while queue or any(s["state"] == "busy" for s in slots):
