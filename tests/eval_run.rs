@@ -438,3 +438,88 @@ fn eval_run_bad_dataset_inputs() {
         &["info_frames.npz", "not a readable NPZ archive"],
     );
 }
+
+/// A HuPrior3R model (prior branch) on BEDLAM: `--priors` gives each frame its mono and SMPL depth,
+/// and the focals the prior uses are the camera CSV's (fx = f/36·W, fy = f/20.25·H, their mean).
+#[test]
+fn eval_run_with_priors_uses_the_dataset_focals() {
+    let want = expected(&BEDLAM);
+    let d = common::scratch("eval-datasets", "priors");
+    let scene = common::fixture(BEDLAM.fixture).join(BEDLAM.gt);
+    let seq = "seq_000000";
+    let pri = d.join("priors").join(seq);
+    fs::create_dir_all(pri.join("mono")).unwrap();
+    fs::create_dir_all(pri.join("smpl")).unwrap();
+    for k in 0..4 {
+        let stem = format!("{seq}_{k:04}");
+        let (_, _, shape, cm) = common::read_npy(&scene.join(format!("depth/{seq}/{stem}_depth.npy")));
+        let env = image::open(scene.join(format!("masks/{seq}/{stem}_env.png")))
+            .unwrap()
+            .to_luma8();
+        let m: Vec<f32> = cm.iter().map(|v| 0.7 * v / 100.0).collect();
+        let s: Vec<f32> = cm
+            .iter()
+            .zip(env.as_raw())
+            .map(|(v, &e)| if e <= 127 { v / 100.0 } else { 0.0 })
+            .collect();
+        huprior3r::eval::npy::write_npy_f32(&pri.join(format!("mono/{stem}.npy")), &shape, &m).unwrap();
+        huprior3r::eval::npy::write_npy_f32(&pri.join(format!("smpl/{stem}.npy")), &shape, &s).unwrap();
+    }
+    let out = d.join("out");
+    let run = |model: &Path, priors: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_huprior3r"))
+            .args(["eval", "run", "--model"])
+            .arg(model)
+            .arg("--gt")
+            .arg(&scene)
+            .args([
+                "--protocol",
+                "bedlam",
+                "--graph",
+                "complete",
+                "--align-iters",
+                "5",
+                "--image-size",
+                "64",
+            ])
+            .arg("--priors")
+            .arg(priors)
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    // a missing prior is refused before the device opens, with nothing written
+    let r = run(&common::fixture("huprior3r_tiny_ffm"), &d.join("nowhere"));
+    let e = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && e.contains("nowhere/seq_000000/mono"), "{e}");
+    assert!(!out.exists());
+    let r = run(&common::fixture("huprior3r_tiny_ffm"), &d.join("priors"));
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(stdout.contains(&format!("| {seq} | 4 |")), "{stdout}");
+    let focals: Value =
+        serde_json::from_str(&fs::read_to_string(out.join(format!("{seq}.focals.json"))).unwrap()).unwrap();
+    let csv = fs::read_to_string(scene.join(format!("ground_truth/camera/{seq}_camera.csv"))).unwrap();
+    for (k, row) in csv.lines().skip(1).enumerate() {
+        let f_mm: f64 = row.split(',').nth(7).unwrap().parse().unwrap();
+        let f = (f_mm / 36.0 * 64.0 + f_mm / 20.25 * 36.0) / 2.0;
+        let got = focals[format!("{seq}_{k:04}")].as_f64().unwrap();
+        assert!((got - f).abs() < 1e-9, "frame {k}: focal {got}, the CSV's {f}");
+    }
+    assert_eq!(
+        want["frames"].as_array().unwrap().len(),
+        focals.as_object().unwrap().len()
+    );
+    // every frame's prior took its focal from that file
+    let summary: Value =
+        serde_json::from_str(&fs::read_to_string(out.join(seq).join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["focals_defaulted"], 0, "{summary}");
+    assert_eq!(
+        summary["priors"].as_array().map(|a| a.len()),
+        Some(4),
+        "{}",
+        summary["priors"]
+    );
+    let _ = fs::remove_dir_all(&d);
+}

@@ -56,6 +56,10 @@ pub enum EvalCmd {
         /// BEDLAM: stored depth × this = metres (0.01: the EXR's centimetres, kept by the .npy).
         #[arg(long, default_value_t = 0.01)]
         bedlam_depth_scale: f64,
+        /// Depth priors for a model with a prior branch: DIR/<seq>/mono/<frame>.npy|.png and
+        /// optionally DIR/<seq>/smpl/; the focals are the dataset's intrinsics.
+        #[arg(long, value_name = "DIR")]
+        priors: Option<PathBuf>,
         /// Also write the numbers as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -416,6 +420,7 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
             gta_near,
             behave_camera,
             bedlam_depth_scale,
+            priors,
             json,
         } => {
             let (table, scores) = super::run::run_eval(&super::run::RunOptions {
@@ -435,6 +440,7 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
                     bedlam_depth_scale: *bedlam_depth_scale,
                     ..ReaderOptions::default()
                 },
+                priors: priors.clone(),
                 device: device.clone(),
             })?;
             print!("{table}");

@@ -22,7 +22,7 @@ use super::pose::{evaluate_poses, read_tum, PoseMetrics, PoseOptions, Trajectory
 use super::readers::{DepthStack, FrameSel, GtPoses, GtSequence, ReaderOptions};
 use super::{evaluate_depth_stacks_in_region, find_sequences, protocol, read_gt_sequence};
 use crate::error::{Error, Result};
-use crate::reconstruct::{reconstruct, ReconstructOptions};
+use crate::reconstruct::{reconstruct, FramePriors, ReconstructOptions};
 use huprior3r_geometry::align::AlignOptions;
 use huprior3r_model::{LoadOptions, Network};
 
@@ -50,6 +50,10 @@ pub struct RunOptions {
     pub depth_align: Option<Align>,
     /// How the dataset files are read (GTA-IM clip planes, BEHAVE camera, BEDLAM depth unit).
     pub readers: ReaderOptions,
+    /// Per-frame depth priors, for a model with a prior branch: `<priors>/<seq>/mono/<frame
+    /// stem>.npy|.png` and optionally `<priors>/<seq>/smpl/…`; each frame's focal is the dataset's
+    /// (the mean of fx and fy, original pixels) where the layout has intrinsics.
+    pub priors: Option<PathBuf>,
     /// The device to reconstruct on.
     pub device: huprior3r_engine::DeviceOptions,
 }
@@ -120,6 +124,9 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
                 ),
             });
         }
+        if let Some(root) = &opts.priors {
+            check_priors(&root.join(&s.name), &frame_stems(&g.frames))?;
+        }
     }
     let device = huprior3r_engine::device::Device::new(&opts.device)?;
     let model = Network::load(&device, &opts.model, LoadOptions::default())?;
@@ -136,6 +143,9 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
                 ..AlignOptions::default()
             })
             .quiet(true);
+        if let Some(root) = &opts.priors {
+            rec = rec.priors(sequence_priors(&root.join(&s.name), &g, &frames, &opts.out, &s.name)?);
+        }
         rec.frame_list = Some(frames);
         rec.model_path = Some(opts.model.clone());
         rec.image_size = opts.image_size;
@@ -179,13 +189,44 @@ pub fn table(scores: &[SeqScore]) -> String {
     t
 }
 
+/// Whether the frames' names (less the extension) are all different.
+fn stems_distinct(frames: &[PathBuf]) -> bool {
+    let mut seen = std::collections::HashSet::new();
+    frames
+        .iter()
+        .all(|f| seen.insert(f.file_stem().map(|s| s.to_os_string())))
+}
+
+fn folder_name(f: &Path) -> String {
+    f.parent()
+        .and_then(|p| p.file_name())
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default()
+}
+
+/// The names the reconstruction knows the frames by (its `intrinsics.json` `frame`, the prior
+/// files' stems): the file stems, or the folder names when the stems repeat
+/// ([`distinct_frame_names`]).
+pub fn frame_stems(frames: &[PathBuf]) -> Vec<String> {
+    if stems_distinct(frames) {
+        frames
+            .iter()
+            .map(|f| {
+                f.file_stem()
+                    .map(|s| s.to_string_lossy().to_string())
+                    .unwrap_or_default()
+            })
+            .collect()
+    } else {
+        frames.iter().map(|f| folder_name(f)).collect()
+    }
+}
+
 /// `frames` themselves when their names (less the extension) differ, else links (copies where
 /// links fail) named after their folders in `dir`: BEHAVE's frames are all `k1.color.jpg`, one
 /// per `t*.000/` folder, and a reconstruction keys its frames by name.
 fn distinct_frame_names(frames: &[PathBuf], dir: &Path) -> Result<Vec<PathBuf>> {
-    let stem = |f: &Path| f.file_stem().map(|s| s.to_os_string());
-    let mut seen = std::collections::HashSet::new();
-    if frames.iter().all(|f| seen.insert(stem(f))) {
+    if stems_distinct(frames) {
         return Ok(frames.to_vec());
     }
     let io = |p: &Path, e| Error::Io {
@@ -195,16 +236,11 @@ fn distinct_frame_names(frames: &[PathBuf], dir: &Path) -> Result<Vec<PathBuf>> 
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let mut out = Vec::new();
     for f in frames {
-        let folder = f
-            .parent()
-            .and_then(|p| p.file_name())
-            .map(|n| n.to_string_lossy().to_string())
-            .unwrap_or_default();
         let ext = f
             .extension()
             .map(|e| e.to_string_lossy().to_string())
             .unwrap_or_default();
-        let to = dir.join(format!("{folder}.{ext}"));
+        let to = dir.join(format!("{}.{ext}", folder_name(f)));
         let _ = std::fs::remove_file(&to);
         if std::fs::hard_link(f, &to).is_err() {
             std::fs::copy(f, &to).map_err(|e| io(&to, e))?;
@@ -212,6 +248,62 @@ fn distinct_frame_names(frames: &[PathBuf], dir: &Path) -> Result<Vec<PathBuf>> 
         out.push(to);
     }
     Ok(out)
+}
+
+fn prior_file(dir: &Path, stem: &str) -> Option<PathBuf> {
+    ["npy", "png"]
+        .iter()
+        .map(|e| dir.join(format!("{stem}.{e}")))
+        .find(|p| p.is_file())
+}
+
+/// Every frame has a mono depth in `<dir>/mono/` (and an SMPL depth in `<dir>/smpl/` when that
+/// folder exists).
+fn check_priors(dir: &Path, stems: &[String]) -> Result<()> {
+    let mono = dir.join("mono");
+    if !mono.is_dir() {
+        return Err(Error::input(
+            mono.display().to_string(),
+            "no mono-depth folder for this sequence (--priors DIR holds <seq>/mono/<frame>.npy|.png)",
+        ));
+    }
+    let smpl = dir.join("smpl");
+    for d in [Some(&mono), smpl.is_dir().then_some(&smpl)].into_iter().flatten() {
+        for s in stems {
+            if prior_file(d, s).is_none() {
+                return Err(Error::input(
+                    d.join(format!("{s}.npy")).display().to_string(),
+                    "no prior for this frame (.npy or .png)",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The reconstruction's priors of one sequence; with the dataset's intrinsics, their focals are
+/// written to `<out>/<seq>.focals.json`.
+fn sequence_priors(dir: &Path, g: &GtSequence, frames: &[PathBuf], out: &Path, seq: &str) -> Result<FramePriors> {
+    let mut fp = FramePriors::new(dir.join("mono"));
+    if dir.join("smpl").is_dir() {
+        fp.smpl_dir = Some(dir.join("smpl"));
+    }
+    if let Some(ks) = &g.intrinsics {
+        let focals: serde_json::Map<String, serde_json::Value> = frame_stems(frames)
+            .into_iter()
+            .zip(ks)
+            .map(|(s, k)| (s, serde_json::json!((k[(0, 0)] + k[(1, 1)]) / 2.0)))
+            .collect();
+        std::fs::create_dir_all(out).map_err(|e| Error::Io {
+            path: out.display().to_string(),
+            source: e,
+        })?;
+        let path = out.join(format!("{seq}.focals.json"));
+        let text = serde_json::to_string_pretty(&focals).map_err(|e| Error::Eval(e.to_string()))?;
+        crate::outputs::write_bytes(&path, text.as_bytes())?;
+        fp.focals = Some(path);
+    }
+    Ok(fp)
 }
 
 fn rec_err(rec: &Path, e: impl std::fmt::Display) -> Error {
