@@ -59,6 +59,7 @@ pub mod pair;
 #[doc(hidden)]
 pub mod pair_cache;
 mod pair_options;
+mod pair_walk;
 #[doc(hidden)]
 pub mod pil_resize;
 #[doc(hidden)]

@@ -32,11 +32,12 @@ use crate::outputs::{
     conf_preview_png, depth_preview_png, write_npy, write_ply_with_confidence, write_rgb_png, FileWriter,
 };
 use crate::pair::prediction;
+use crate::pair_walk::{FrameInput, PairCounts, PairRunner};
 use crate::preprocess::{load_image, Preprocessed};
 use crate::prior_job::{prepare_view, report_json, PriorOptions, ViewPriorFiles};
 use huprior3r_core::HostTensor;
 use huprior3r_geometry::align::{rot_to_quat, AlignOptions, Aligner, Alignment, PairGraph, WindowChain, WindowPlan};
-use huprior3r_model::{Network, PairPriors};
+use huprior3r_model::Network;
 
 /// 16-bit depth PNGs store depth / this.
 pub const DEPTH_PNG_SCALE: f64 = 0.001;
@@ -211,13 +212,6 @@ pub fn window_plan(windowing: Windowing, n: usize) -> Result<Option<WindowPlan>>
     }
 }
 
-/// What the network needs of one frame: its input tensor and (with priors) the two prior point
-/// maps at network resolution.
-struct FrameInput {
-    tensor: HostTensor,
-    priors: Option<(HostTensor, HostTensor)>,
-}
-
 /// What the whole run keeps of every frame: the digest of its network input and priors (the
 /// pair cache's key; a window that decodes the frame again checks it), its colours at network
 /// resolution and its original size.
@@ -225,134 +219,6 @@ struct KeptFrame {
     digest: [u8; 32],
     rgb: Vec<[u8; 3]>,
     original: (usize, usize),
-}
-
-/// Where the pairs came from.
-#[derive(Default)]
-struct PairCounts {
-    cached: usize,
-    computed: usize,
-    stale: usize,
-    damaged: usize,
-}
-
-/// Runs (or reads from the cache) a list of pairs and hands each prediction to the aligner.
-struct PairRunner<'a> {
-    model: &'a Network,
-    cache: &'a Path,
-    hw: (usize, usize),
-    batch_size: usize,
-    key_of: &'a dyn Fn(usize, usize) -> String,
-    bar: &'a indicatif::ProgressBar,
-    counts: PairCounts,
-    added: u64,
-}
-
-impl PairRunner<'_> {
-    fn lookup(&mut self, i: usize, j: usize) -> Option<Prediction> {
-        let path = self.cache.join(cache_name(i, j));
-        match crate::pair_cache::read(&path, &(self.key_of)(i, j), self.hw) {
-            crate::pair_cache::Lookup::Hit(p) => Some(p),
-            crate::pair_cache::Lookup::Missing => None,
-            crate::pair_cache::Lookup::Stale => {
-                self.counts.stale += 1;
-                self.bar.suspend(|| {
-                    log::info!(
-                        "{}: made from other inputs or options; recomputing pair ({i}, {j})",
-                        path.display()
-                    )
-                });
-                None
-            }
-            crate::pair_cache::Lookup::Damaged(why) => {
-                self.counts.damaged += 1;
-                self.bar
-                    .suspend(|| log::warn!("{}: damaged ({why}); recomputing pair ({i}, {j})", path.display()));
-                None
-            }
-        }
-    }
-
-    /// Walks `pairs` in order: a cached pair is fed at once; an uncached one starts a batch of up to
-    /// `batch_size` consecutive uncached pairs (a cached pair met while gathering ends the batch and
-    /// is fed right after it), run as one graph, cached, then fed in order. `slots` holds the
-    /// inputs of every frame the pairs use.
-    fn run(
-        &mut self,
-        pairs: &[(usize, usize)],
-        slots: &[Option<FrameInput>],
-        feed: &mut dyn FnMut(usize, usize, Prediction) -> Result<()>,
-    ) -> Result<()> {
-        let input = |k: usize| slots[k].as_ref().expect("the window's frames are loaded");
-        let mut idx = 0;
-        while idx < pairs.len() {
-            let mut ready: Vec<((usize, usize), Prediction)> = Vec::new();
-            let (i, j) = pairs[idx];
-            idx += 1;
-            if let Some(p) = self.lookup(i, j) {
-                self.counts.cached += 1;
-                ready.push(((i, j), p));
-            } else {
-                let mut batch = vec![(i, j)];
-                let mut after = None;
-                while batch.len() < self.batch_size && idx < pairs.len() {
-                    let (i, j) = pairs[idx];
-                    idx += 1;
-                    match self.lookup(i, j) {
-                        Some(p) => {
-                            after = Some(((i, j), p));
-                            break;
-                        }
-                        None => batch.push((i, j)),
-                    }
-                }
-                let pp: Vec<Option<PairPriors>> = batch
-                    .iter()
-                    .map(|&(i, j)| match (&input(i).priors, &input(j).priors) {
-                        (Some(a), Some(b)) => Some(PairPriors {
-                            pts_mono: [a.0.clone(), b.0.clone()],
-                            pts_smpl: [a.1.clone(), b.1.clone()],
-                        }),
-                        _ => None,
-                    })
-                    .collect();
-                let inputs: Vec<(&HostTensor, &HostTensor, Option<&PairPriors>)> = batch
-                    .iter()
-                    .zip(&pp)
-                    .map(|(&(i, j), p)| (&input(i).tensor, &input(j).tensor, p.as_ref()))
-                    .collect();
-                let t_batch = Instant::now();
-                let outs = self.model.pairs_batched(&inputs)?;
-                self.bar
-                    .suspend(|| log::debug!("pairs {batch:?}: {:.2} s", t_batch.elapsed().as_secs_f64()));
-                for (&(i, j), o) in batch.iter().zip(outs) {
-                    crate::pair_cache::write(
-                        &self.cache.join(cache_name(i, j)),
-                        &(self.key_of)(i, j),
-                        (i, j),
-                        [&o.pts3d, &o.conf, &o.pts3d_in_other_view, &o.conf2],
-                    )?;
-                    self.counts.computed += 1;
-                    crate::out_dir::pause_point(&format!("cached-{}", self.counts.computed));
-                    ready.push(((i, j), [o.pts3d, o.conf, o.pts3d_in_other_view, o.conf2]));
-                }
-                if let Some(a) = after {
-                    self.counts.cached += 1;
-                    ready.push(a);
-                }
-            }
-            for ((i, j), p) in ready {
-                feed(i, j, p)?;
-                self.added += 1;
-                self.bar.set_position(self.added);
-                self.bar.set_message(format!(
-                    "{} computed, {} cached",
-                    self.counts.computed, self.counts.cached
-                ));
-            }
-        }
-        Ok(())
-    }
 }
 
 /// The cloud of one frame: pixels whose confidence exceeds `min_conf` and whose world point
@@ -857,14 +723,6 @@ fn resolve_prior_files(fp: &FramePriors, frames: &[PathBuf], warn: bool) -> Resu
     }
     Ok(out)
 }
-
-fn cache_name(i: usize, j: usize) -> String {
-    format!("pair_{i:05}_{j:05}.safetensors")
-}
-
-/// One pair's prediction: view 1's points and confidence, view 2's points (in view 1's frame)
-/// and confidence.
-type Prediction = [HostTensor; 4];
 
 /// A binary little-endian PLY of coloured points (`x y z` float, `red green blue` uchar),
 /// written atomically.
