@@ -126,11 +126,15 @@ class Worker:
         self.model = None
         self.cores: Optional[List[int]] = None
 
-    def node(self) -> str:
-        """The Ray node this worker runs on (shares of cores are counted per node)."""
-        import ray
+    def node(self) -> Optional[str]:
+        """The Ray node this worker runs on (shares of cores are counted per node); None
+        outside Ray."""
+        try:
+            import ray
 
-        return ray.get_runtime_context().get_node_id()
+            return ray.get_runtime_context().get_node_id() if ray.is_initialized() else None
+        except ImportError:
+            return None
 
     def start(self, share: Optional[int] = None, ray_gpu: bool = False) -> Dict[str, Any]:
         if self.threads and share is not None and hasattr(os, "sched_setaffinity"):
@@ -156,10 +160,13 @@ class Worker:
         return {"pid": os.getpid(), "device": dev.name, "cores": self.cores}
 
     def run(self, video: Dict[str, Any], out_dir: str, options: Dict[str, Any],
-            pause: Optional[List[str]] = None) -> Dict[str, Any]:
-        """One attempt at one video; never raises: the outcome is the returned record."""
+            pause: Optional[List[str]] = None, dead: Optional[List[Any]] = None) -> Dict[str, Any]:
+        """One attempt at one video; never raises: the outcome is the returned record. `dead` =
+        (node, pid) of the worker that died running this video before."""
         if pause is not None:
             huprior3r._native._pause_at(pause[0], pause[1])
+        if dead is not None and dead[0] == self.node():
+            _wait_until_gone(dead[1])
         t0 = time.monotonic()
         try:
             r = huprior3r.reconstruct(
@@ -173,6 +180,16 @@ class Worker:
         return {"ok": True, "seconds": time.monotonic() - t0, "pid": os.getpid(), "cores": cores,
                 "frames": len(r["frames"]), "pairs": r["pairs"], "pairs_computed": r["pairs_computed"],
                 "pairs_cached": r["pairs_cached"], "divergence": r["divergence"]}
+
+
+def _wait_until_gone(pid: int, timeout: float = 60.0) -> None:
+    """Waits for a killed worker's process to be gone. Ray reports the death as soon as the
+    worker's socket closes, while the kernel is still tearing the process down and before Ray
+    reaps it; until then /proc still shows it, and the engine takes its output folder's lock to be
+    held by a live run (docs/datasets.md §4)."""
+    deadline = time.monotonic() + timeout
+    while os.path.exists(f"/proc/{pid}") and time.monotonic() < deadline:
+        time.sleep(0.02)
 
 
 def _gpu_adapter(rank: int) -> str:
@@ -388,7 +405,7 @@ def _run_ray(videos, out, rep, begin, event, settle, fields, by_name, model, dty
         def spawn(slot):
             a = actor_cls.options(num_cpus=threads, num_gpus=gpus, max_restarts=0).remote(
                 model, dtype, device, threads)
-            slot.update(actor=a, node=None, share=None, state="locating", ref=a.node.remote(), task=None)
+            slot.update(actor=a, node=None, share=None, pid=None, state="locating", ref=a.node.remote(), task=None)
 
         def place(slot, node):
             """Gives a located actor the lowest free share of its node's cores, then starts it."""
@@ -415,10 +432,11 @@ def _run_ray(videos, out, rep, begin, event, settle, fields, by_name, model, dty
             for s in slots:
                 ray.kill(s["actor"], no_restart=True)
             raise DatasetError(f"model {model}: the workers could not load it: {e.cause}") from None
-        for s in slots:
-            s["state"], s["ref"] = "idle", None
+        for s, info in zip(slots, rep.head["worker_info"]):
+            s.update(state="idle", ref=None, pid=info["pid"])
         begin()
         restarts_left = workers * 3  # replacements that fail to start do not loop forever
+        dead_holder: Dict[str, List[Any]] = {}  # video → (node, pid) of the worker that died on it
         queue = deque(v.name for v in videos)
         while queue or any(s["state"] == "busy" for s in slots):
             for s in slots:
@@ -427,8 +445,8 @@ def _run_ray(videos, out, rep, begin, event, settle, fields, by_name, model, dty
                     v = rep.videos[name]
                     v.update(status="running", attempts=v["attempts"] + 1)
                     pause = list(pause_spec[1:]) if pause_spec and pause_spec[0] == name and v["attempts"] == 1 else None
-                    s.update(state="busy", task=name,
-                             ref=s["actor"].run.remote(fields(by_name[name]), str(out / name), options, pause))
+                    s.update(state="busy", task=name, ref=s["actor"].run.remote(
+                        fields(by_name[name]), str(out / name), options, pause, dead_holder.pop(name, None)))
                     event(name)
             pending = [s["ref"] for s in slots if s["state"] in ("busy", "locating", "starting")]
             if not pending:  # every worker is gone and none can be started
@@ -452,6 +470,8 @@ def _run_ray(videos, out, rep, begin, event, settle, fields, by_name, model, dty
                     # worker takes the slot, and the video it was running goes back to the front
                     # of the queue.
                     name = s.pop("task", None)
+                    if name is not None and s.get("pid") is not None:
+                        dead_holder[name] = [s["node"], s["pid"]]
                     retire(s)
                     if restarts_left > 0:
                         restarts_left -= 1
@@ -468,7 +488,7 @@ def _run_ray(videos, out, rep, begin, event, settle, fields, by_name, model, dty
                     place(s, value)
                 elif state == "starting":
                     rep.head["worker_info"].append(value)
-                    s["state"] = "idle"
+                    s.update(state="idle", pid=value["pid"])
                 else:
                     name = s.pop("task")
                     s["state"] = "idle"
