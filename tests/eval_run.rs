@@ -18,8 +18,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use huprior3r::eval::depth::Align;
-use huprior3r::eval::readers::ReaderOptions;
-use huprior3r::eval::run::score_reconstruction;
+use huprior3r::eval::npy::write_npy_f32;
+use huprior3r::eval::readers::{FrameSel, ReaderOptions};
+use huprior3r::eval::run::{frame_stems, run_eval_on, score_reconstruction, RunOptions};
 use huprior3r::eval::{find_sequences, protocol, read_gt_sequence};
 use serde_json::Value;
 
@@ -217,7 +218,7 @@ fn bedlam_scores_match_numpy() {
     score_fixture(&BEDLAM);
 }
 
-fn eval_run_dataset(gt: &Path, protocol: &str, out: &Path, json: &Path) -> std::process::Output {
+fn eval_run_dataset(gt: &Path, protocol: &str, out: &Path, json: &Path, extra: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_huprior3r"))
         .args(["eval", "run", "--model"])
         .arg(common::tiny_linear_model())
@@ -237,21 +238,40 @@ fn eval_run_dataset(gt: &Path, protocol: &str, out: &Path, json: &Path) -> std::
         .arg(out)
         .arg("--json")
         .arg(json)
+        .args(extra)
         .output()
         .unwrap()
 }
 
-fn end_to_end(c: &Case) {
+/// `eval run` of fixture `c` in this process on `dev` (so the three datasets share one device and its
+/// compiled kernels; the command line itself is the TUM test's and the bad-input tests'); checks
+/// the counts and frame order against numpy's and the numbers against the files it wrote.
+fn end_to_end(dev: &huprior3r::Device, c: &Case, model: &Path, priors: Option<&Path>, d: &Path) -> PathBuf {
     let want = expected(c);
-    let d = common::scratch("eval-datasets", c.protocol);
-    let (out, json) = (d.join("out"), d.join("scores.json"));
-    let r = eval_run_dataset(&common::fixture(c.fixture).join(c.gt), c.protocol, &out, &json);
-    let stdout = String::from_utf8_lossy(&r.stdout);
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let out = d.join(format!("out-{}", c.protocol));
+    let (table, scores) = run_eval_on(
+        dev,
+        &RunOptions {
+            model: model.to_path_buf(),
+            root: common::fixture(c.fixture).join(c.gt),
+            protocol: c.protocol.into(),
+            seqs: vec![],
+            out: out.clone(),
+            graph: "complete".into(),
+            max_frames: None,
+            align_iters: 5,
+            image_size: Some(64),
+            depth_align: None,
+            readers: ReaderOptions::default(),
+            priors: priors.map(Path::to_path_buf),
+            device: Default::default(),
+        },
+    )
+    .unwrap_or_else(|e| panic!("{}: {e}", c.protocol));
     let name = want["sequence"].as_str().unwrap();
-    assert!(stdout.contains(&format!("| {name} | 4 |")), "{stdout}");
-    assert!(stdout.contains("Abs Rel human"), "{stdout}");
-    let v: Value = serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(table.contains(&format!("| {name} | 4 |")), "{table}");
+    assert!(table.contains("Abs Rel human"), "{table}");
+    let v = serde_json::to_value(&scores).unwrap();
     let s = &v[0];
     assert_eq!(s["sequence"], name);
     assert_eq!(s["frames"], 4);
@@ -265,7 +285,7 @@ fn end_to_end(c: &Case) {
             s["pose"].is_null() && s["pose_note"].as_str().unwrap().contains("static"),
             "{s}"
         );
-        assert!(stdout.contains("| – | – | – |"), "{stdout}");
+        assert!(table.contains("| – | – | – |"), "{table}");
     } else {
         assert_eq!(s["pose"]["poses"], 4);
         assert!(s["pose"]["ate"]["rmse"].as_f64().unwrap().is_finite());
@@ -298,22 +318,72 @@ fn end_to_end(c: &Case) {
         s["depth_human"]["abs_rel"].as_f64().unwrap(),
         again.depth_human.unwrap().abs_rel
     );
+    out
+}
+
+/// Mono and SMPL depth priors of fixture `c` in `--priors` layout (`<dir>/<seq>/{mono,smpl}/<frame
+/// stem>.npy`, at the frames' resolution): mono = 0.7 × the ground truth, SMPL = the ground truth
+/// inside the human mask.
+fn priors_of(c: &Case, dir: &Path) {
+    let p = protocol(c.protocol).unwrap();
+    let seqs = find_sequences(&p, &common::fixture(c.fixture).join(c.gt), &[]).unwrap();
+    let g = read_gt_sequence(p.format, &seqs[0], FrameSel::ALL, &ReaderOptions::default()).unwrap();
+    let (h, w) = (g.depth.h, g.depth.w);
+    let human = g.human.as_ref().unwrap();
+    let seq = dir.join(&seqs[0].name);
+    fs::create_dir_all(seq.join("mono")).unwrap();
+    fs::create_dir_all(seq.join("smpl")).unwrap();
+    for (k, stem) in frame_stems(&g.frames).iter().enumerate() {
+        let gt = g.depth.frame(k);
+        let m: Vec<f32> = gt.iter().map(|v| if *v > 0.0 { 0.7 * v } else { 1.0 }).collect();
+        let s: Vec<f32> = gt
+            .iter()
+            .zip(&human[k * h * w..(k + 1) * h * w])
+            .map(|(v, &hu)| if hu { *v } else { 0.0 })
+            .collect();
+        write_npy_f32(&seq.join(format!("mono/{stem}.npy")), &[h, w], &m).unwrap();
+        write_npy_f32(&seq.join(format!("smpl/{stem}.npy")), &[h, w], &s).unwrap();
+    }
+}
+
+/// The three datasets with a HuPrior3R model (prior branch: `--priors` gives each frame its mono
+/// and SMPL depth, and the dataset's focal); BEDLAM's focals are checked against the camera CSV
+/// (fx = f/36·W, fy = f/20.25·H, their mean). One device for the three, so the model's kernels
+/// compile once; the priorless DUSt3R path is the TUM test's.
+#[test]
+fn eval_run_datasets_end_to_end() {
+    let d = common::scratch("eval-datasets", "e2e");
+    let pri = d.join("priors");
+    let model = common::fixture("huprior3r_tiny_ffm");
+    let (_gpu, dev) = common::test_device();
+    for c in [&GTAIM, &BEHAVE] {
+        priors_of(c, &pri);
+        end_to_end(&dev, c, &model, Some(&pri), &d);
+    }
+    priors_of(&BEDLAM, &pri);
+    let out = end_to_end(&dev, &BEDLAM, &model, Some(&pri), &d);
+    let (scene, seq) = (common::fixture(BEDLAM.fixture).join(BEDLAM.gt), "seq_000000");
+    let focals: Value =
+        serde_json::from_str(&fs::read_to_string(out.join(format!("{seq}.focals.json"))).unwrap()).unwrap();
+    let csv = fs::read_to_string(scene.join(format!("ground_truth/camera/{seq}_camera.csv"))).unwrap();
+    for (k, row) in csv.lines().skip(1).enumerate() {
+        let f_mm: f64 = row.split(',').nth(7).unwrap().parse().unwrap();
+        let f = (f_mm / 36.0 * 64.0 + f_mm / 20.25 * 36.0) / 2.0;
+        let got = focals[format!("{seq}_{k:04}")].as_f64().unwrap();
+        assert!((got - f).abs() < 1e-9, "frame {k}: focal {got}, the CSV's {f}");
+    }
+    assert_eq!(focals.as_object().unwrap().len(), 4);
+    // every frame's prior took its focal from that file
+    let summary: Value =
+        serde_json::from_str(&fs::read_to_string(out.join(seq).join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["focals_defaulted"], 0, "{summary}");
+    assert_eq!(
+        summary["priors"].as_array().map(|a| a.len()),
+        Some(4),
+        "{}",
+        summary["priors"]
+    );
     let _ = fs::remove_dir_all(&d);
-}
-
-#[test]
-fn eval_run_gtaim_end_to_end() {
-    end_to_end(&GTAIM);
-}
-
-#[test]
-fn eval_run_behave_end_to_end() {
-    end_to_end(&BEHAVE);
-}
-
-#[test]
-fn eval_run_bedlam_end_to_end() {
-    end_to_end(&BEDLAM);
 }
 
 fn copy_dir(from: &Path, to: &Path) {
@@ -332,12 +402,19 @@ fn copy_dir(from: &Path, to: &Path) {
 /// A copy of fixture `c` broken by `damage`; `eval run` on it must fail with a message containing
 /// every one of `want`, and leave no output folder.
 fn bad(c: &Case, tag: &str, damage: impl FnOnce(&Path), want: &[&str]) {
+    bad_with(c, tag, damage, want, &[])
+}
+
+fn bad_with(c: &Case, tag: &str, damage: impl FnOnce(&Path), want: &[&str], extra: &[&str]) {
     let d = common::scratch("eval-datasets-bad", tag);
     let root = d.join("data");
     copy_dir(&common::fixture(c.fixture), &root);
     damage(&root);
     let out = d.join("out");
-    let r = eval_run_dataset(&root.join(c.gt), c.protocol, &out, &d.join("j.json"));
+    // `@` in an extra argument stands for the broken copy's root
+    let extra: Vec<String> = extra.iter().map(|a| a.replace('@', root.to_str().unwrap())).collect();
+    let extra: Vec<&str> = extra.iter().map(|a| a.as_str()).collect();
+    let r = eval_run_dataset(&root.join(c.gt), c.protocol, &out, &d.join("j.json"), &extra);
     let e = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success(), "{tag}: accepted");
     for w in want {
@@ -431,95 +508,17 @@ fn eval_run_bad_dataset_inputs() {
         },
         &["00001_id.png", "mask is 32×18 but its depth frame is 64×36"],
     );
+    bad_with(
+        &BEDLAM,
+        "bedlam-no-priors",
+        |r| fs::create_dir_all(r.join("priors/seq_000000/mono")).unwrap(),
+        &["priors/seq_000000/mono/seq_000000_0000.npy", "no prior for this frame"],
+        &["--priors", "@/priors"],
+    );
     bad(
         &GTAIM,
         "gtaim-npz-unreadable",
         |r| fs::write(r.join(GTAIM.gt).join("info_frames.npz"), b"not a zip").unwrap(),
         &["info_frames.npz", "not a readable NPZ archive"],
     );
-}
-
-/// A HuPrior3R model (prior branch) on BEDLAM: `--priors` gives each frame its mono and SMPL depth,
-/// and the focals the prior uses are the camera CSV's (fx = f/36·W, fy = f/20.25·H, their mean).
-#[test]
-fn eval_run_with_priors_uses_the_dataset_focals() {
-    let want = expected(&BEDLAM);
-    let d = common::scratch("eval-datasets", "priors");
-    let scene = common::fixture(BEDLAM.fixture).join(BEDLAM.gt);
-    let seq = "seq_000000";
-    let pri = d.join("priors").join(seq);
-    fs::create_dir_all(pri.join("mono")).unwrap();
-    fs::create_dir_all(pri.join("smpl")).unwrap();
-    for k in 0..4 {
-        let stem = format!("{seq}_{k:04}");
-        let (_, _, shape, cm) = common::read_npy(&scene.join(format!("depth/{seq}/{stem}_depth.npy")));
-        let env = image::open(scene.join(format!("masks/{seq}/{stem}_env.png")))
-            .unwrap()
-            .to_luma8();
-        let m: Vec<f32> = cm.iter().map(|v| 0.7 * v / 100.0).collect();
-        let s: Vec<f32> = cm
-            .iter()
-            .zip(env.as_raw())
-            .map(|(v, &e)| if e <= 127 { v / 100.0 } else { 0.0 })
-            .collect();
-        huprior3r::eval::npy::write_npy_f32(&pri.join(format!("mono/{stem}.npy")), &shape, &m).unwrap();
-        huprior3r::eval::npy::write_npy_f32(&pri.join(format!("smpl/{stem}.npy")), &shape, &s).unwrap();
-    }
-    let out = d.join("out");
-    let run = |model: &Path, priors: &Path| {
-        Command::new(env!("CARGO_BIN_EXE_huprior3r"))
-            .args(["eval", "run", "--model"])
-            .arg(model)
-            .arg("--gt")
-            .arg(&scene)
-            .args([
-                "--protocol",
-                "bedlam",
-                "--graph",
-                "complete",
-                "--align-iters",
-                "5",
-                "--image-size",
-                "64",
-            ])
-            .arg("--priors")
-            .arg(priors)
-            .arg("-o")
-            .arg(&out)
-            .output()
-            .unwrap()
-    };
-    // a missing prior is refused before the device opens, with nothing written
-    let r = run(&common::fixture("huprior3r_tiny_ffm"), &d.join("nowhere"));
-    let e = String::from_utf8_lossy(&r.stderr);
-    assert!(!r.status.success() && e.contains("nowhere/seq_000000/mono"), "{e}");
-    assert!(!out.exists());
-    let r = run(&common::fixture("huprior3r_tiny_ffm"), &d.join("priors"));
-    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let stdout = String::from_utf8_lossy(&r.stdout);
-    assert!(stdout.contains(&format!("| {seq} | 4 |")), "{stdout}");
-    let focals: Value =
-        serde_json::from_str(&fs::read_to_string(out.join(format!("{seq}.focals.json"))).unwrap()).unwrap();
-    let csv = fs::read_to_string(scene.join(format!("ground_truth/camera/{seq}_camera.csv"))).unwrap();
-    for (k, row) in csv.lines().skip(1).enumerate() {
-        let f_mm: f64 = row.split(',').nth(7).unwrap().parse().unwrap();
-        let f = (f_mm / 36.0 * 64.0 + f_mm / 20.25 * 36.0) / 2.0;
-        let got = focals[format!("{seq}_{k:04}")].as_f64().unwrap();
-        assert!((got - f).abs() < 1e-9, "frame {k}: focal {got}, the CSV's {f}");
-    }
-    assert_eq!(
-        want["frames"].as_array().unwrap().len(),
-        focals.as_object().unwrap().len()
-    );
-    // every frame's prior took its focal from that file
-    let summary: Value =
-        serde_json::from_str(&fs::read_to_string(out.join(seq).join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["focals_defaulted"], 0, "{summary}");
-    assert_eq!(
-        summary["priors"].as_array().map(|a| a.len()),
-        Some(4),
-        "{}",
-        summary["priors"]
-    );
-    let _ = fs::remove_dir_all(&d);
 }

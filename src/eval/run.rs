@@ -90,8 +90,31 @@ fn effective_sel(sel: FrameSel, max_frames: Option<usize>) -> FrameSel {
     }
 }
 
-/// Reconstructs and scores every selected sequence; returns the Markdown table.
+/// Reconstructs and scores every selected sequence on a device opened with `opts.device` (after
+/// every input is checked); returns the Markdown table.
 pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
+    let plan = plan(opts)?;
+    let device = huprior3r_engine::device::Device::new(&opts.device)?;
+    run_planned(&device, opts, plan)
+}
+
+/// [`run_eval`] on an open device (`opts.device` unused), which keeps its compiled kernels
+/// between calls.
+pub fn run_eval_on(device: &huprior3r_engine::Device, opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
+    let plan = plan(opts)?;
+    run_planned(device, opts, plan)
+}
+
+/// What [`plan`] found: the protocol's layout, selection and depth options, the sequences.
+struct Plan {
+    format: super::readers::Format,
+    sel: FrameSel,
+    depth_opts: DepthOptions,
+    seqs: Vec<super::SeqRef>,
+}
+
+/// The protocol and sequences of `opts`, with every sequence's inputs read and checked.
+fn plan(opts: &RunOptions) -> Result<Plan> {
     let p = protocol(&opts.protocol)?;
     let (sel, mut depth_opts) = p
         .depth
@@ -110,7 +133,8 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
     crate::validate::out_dir(&opts.out)?;
     let seqs = find_sequences(&p, &opts.root, &opts.seqs)?;
     // Everything read and checked before the device opens and before anything is written; it is
-    // read again per sequence below rather than held (a dataset's depth does not fit in memory).
+    // read again when the sequence is reconstructed rather than held (a dataset's depth does not
+    // fit in memory).
     for s in &seqs {
         let g = read_gt_sequence(p.format, s, sel, &opts.readers)
             .map_err(|e| Error::Eval(format!("sequence `{}`: {e}", s.name)))?;
@@ -128,11 +152,25 @@ pub fn run_eval(opts: &RunOptions) -> Result<(String, Vec<SeqScore>)> {
             check_priors(&root.join(&s.name), &frame_stems(&g.frames))?;
         }
     }
-    let device = huprior3r_engine::device::Device::new(&opts.device)?;
-    let model = Network::load(&device, &opts.model, LoadOptions::default())?;
+    Ok(Plan {
+        format: p.format,
+        sel,
+        depth_opts,
+        seqs,
+    })
+}
+
+fn run_planned(device: &huprior3r_engine::Device, opts: &RunOptions, plan: Plan) -> Result<(String, Vec<SeqScore>)> {
+    let Plan {
+        format,
+        sel,
+        depth_opts,
+        seqs,
+    } = plan;
+    let model = Network::load(device, &opts.model, LoadOptions::default())?;
     let mut scores = Vec::new();
     for s in seqs {
-        let g = read_gt_sequence(p.format, &s, sel, &opts.readers)
+        let g = read_gt_sequence(format, &s, sel, &opts.readers)
             .map_err(|e| Error::Eval(format!("sequence `{}`: {e}", s.name)))?;
         let out = opts.out.join(&s.name);
         let frames = distinct_frame_names(&g.frames, &opts.out.join(format!("{}.frames", s.name)))?;
