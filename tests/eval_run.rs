@@ -1,15 +1,18 @@
-//! `huprior3r eval run` end to end with the tiny golden DUSt3R (random weights: what is tested is
+//! `huprior3r eval run` end to end with the tiny golden models (random weights: what is tested is
 //! that every stage runs on real layouts, the numbers are the scorer's, and bad input is an error).
 //!
-//! - TUM RGB-D: a sequence written by the test; the table and the JSON come out.
+//! - TUM RGB-D: a sequence written by the test, through the command line with the tiny DUSt3R; the
+//!   table and the JSON come out.
 //! - GTA-IM, BEHAVE, BEDLAM: sequences in each dataset's own layout (tests/fixtures/eval_*, written
 //!   by tools/reference/make_eval_datasets.py). Each fixture's `pred/` reconstruction folder scored
 //!   against its sequence equals what numpy computed from the dataset files with the datasets' own
 //!   readers (`expected.json`): depth over the frame and inside the human mask, Sim(3) ATE / RTE /
-//!   RRE, the focal error. `eval run` then reconstructs each sequence and scores it: the pixel and
-//!   pose counts and the frame order are numpy's, and the numbers are those of the files it wrote.
-//! - Bad inputs: a missing mask folder or file, mismatched frame counts or sizes, unreadable
-//!   intrinsics or archives: one error naming the file, before the device opens, and no output.
+//!   RRE, the focal error. `eval run` then reconstructs each sequence with the tiny HuPrior3R
+//!   model and `--priors` (the dataset's focals) and scores it: the pixel and pose counts and the
+//!   frame order are numpy's, and the numbers are those of the files it wrote.
+//! - Bad inputs: a missing mask folder or file or prior, mismatched frame counts or sizes,
+//!   unreadable intrinsics or archives: one error naming the file, before the device opens, and no
+//!   output.
 
 mod common;
 
