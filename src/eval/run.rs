@@ -244,7 +244,7 @@ fn folder_name(f: &Path) -> String {
 
 /// The names the reconstruction knows the frames by (its `intrinsics.json` `frame`, the prior
 /// files' stems): the file stems, or the folder names when the stems repeat
-/// ([`distinct_frame_names`]).
+/// (as `eval run` links BEHAVE's frames).
 pub fn frame_stems(frames: &[PathBuf]) -> Vec<String> {
     if stems_distinct(frames) {
         frames
