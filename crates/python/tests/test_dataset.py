@@ -107,6 +107,19 @@ def test_local_engine_writes_the_single_process_outputs_and_reports_the_broken_v
     assert json.loads((out / "report.json").read_text())["videos"] == doc["videos"]
     assert [e["status"] for e in events] == ["running", "failed"] + ["running", "done"] * 3
     assert [e["counts"]["done"] for e in events if e["status"] == "done"] == [1, 2, 3]
+    # a second run skips the videos the report lists as done with these settings; the broken one
+    # runs again; other options or a missing summary.json run a video again
+    (out / data["names"][1] / "summary.json").unlink()
+    events = []
+    again = dataset.run(data["root"], out, model=huprior3r_tiny, options=OPTIONS, progress=events.append)
+    assert [(e["name"], e["status"]) for e in events] == [
+        (BROKEN, "running"), (BROKEN, "failed"), (data["names"][1], "running"), (data["names"][1], "done")]
+    skipped = {v["name"]: v for v in again["videos"] if v.get("skipped")}
+    assert sorted(skipped) == [data["names"][0], data["names"][2]]
+    assert all(skipped[n] == dict(videos[n], skipped=True) for n in skipped)
+    assert_same_outputs(out / data["names"][1], data["ref"] / data["names"][1])
+    other = dataset.run(data["root"], out, model=huprior3r_tiny, options=dict(OPTIONS, align_iters=19), progress=None)
+    assert not any(v.get("skipped") for v in other["videos"]) and other["counts"]["done"] == 3
 
 
 def test_the_slurm_array_script_runs_one_video_per_task_and_collect_reports_them(data, tuning_cache, tmp_path):

@@ -182,6 +182,26 @@ class Worker:
                 "pairs_cached": r["pairs_cached"], "divergence": r["divergence"]}
 
 
+def _carry_over(rep: "_Report", v: Video, report_path: Path, model: Path, dtype: str, options: Dict[str, Any],
+                out: Path) -> bool:
+    """Whether the previous run's report says `v` is done with the same model, dtype, options and
+    inputs, and its folder still holds the result (the engine's summary.json); if so its old entry
+    is taken over."""
+    try:
+        old = json.loads(report_path.read_text())
+    except (OSError, ValueError):
+        return False
+    if (old.get("format") != REPORT_FORMAT or old.get("model") != str(model) or old.get("dtype") != dtype
+            or old.get("options") != options):
+        return False
+    entry = next((e for e in old.get("videos", []) if isinstance(e, dict) and e.get("name") == v.name), None)
+    if (entry is None or entry.get("status") != "done" or entry.get("inputs") != asdict(v)
+            or not (out / v.name / "summary.json").is_file()):
+        return False
+    rep.videos[v.name] = dict(entry, skipped=True)
+    return True
+
+
 def _wait_until_gone(pid: int, timeout: float = 60.0) -> None:
     """Waits for a killed worker's process to be gone. Ray reports the death as soon as the
     worker's socket closes, while the kernel is still tearing the process down and before Ray
@@ -241,6 +261,7 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
         options: Optional[Dict[str, Any]] = None, engine: str = "local", workers: Optional[int] = None,
         threads: Optional[int] = None, dtype: str = "f32", device: Optional[Dict[str, Any]] = None,
         max_attempts: int = 3, ray_address: Optional[str] = None, report: Optional[PathLike] = None,
+        skip_done: bool = True,
         progress: Optional[Callable[[Dict[str, Any]], None]] = _stderr_progress,
         _pause: Optional[Sequence[str]] = None) -> Dict[str, Any]:
     """Reconstructs every video (a list of `Video`, or a folder `discover` reads) into OUT/<name>
@@ -262,6 +283,10 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
     `progress` gets an event per change (None: silent). `_pause` = (video name, engine pause
     point, marker file) is the tests' hook: the first attempt at that video pauses there
     (docs/datasets.md §5).
+
+    With `skip_done`, a video that the previous run's report (at the same report path) lists as
+    done with this model, dtype, options and inputs, and whose folder still has its summary.json,
+    is not run again: it keeps its entry, marked `"skipped": true`. Everything else runs.
 
     Nothing is written before the workers have loaded the model: a model that does not load is a
     DatasetError naming it, with no output folder made."""
@@ -302,6 +327,7 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
             "max_attempts": max_attempts, "out": str(out)}
     rep = _Report(report_path, head, videos, out)
     by_name = {v.name: v for v in videos}
+    todo = [v for v in videos if not (skip_done and _carry_over(rep, v, report_path, model_path, dtype, options, out))]
 
     def event(name: str, **extra) -> None:
         rep.write()
@@ -335,6 +361,10 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
         report_path.parent.mkdir(parents=True, exist_ok=True)
         rep.write()
 
+    if not todo:  # every video is done already: no worker needed
+        begin()
+        return rep.doc()
+
     fields = lambda v: {k: getattr(v, k) for k in ("frames", "mono_depth", "smpl_depth", "focals")}  # noqa: E731
     if engine == "local":
         if threads:
@@ -350,7 +380,7 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
                 raise DatasetError(f"model {model_path}: {type(e).__name__}: {e}") from None
         rep.head["workers"] = 1
         begin()
-        for v in videos:
+        for v in todo:
             again = True
             while again:
                 rep.videos[v.name].update(status="running", attempts=rep.videos[v.name]["attempts"] + 1)
@@ -363,7 +393,7 @@ def run(videos: Union[PathLike, Iterable[Video]], out: PathLike, *, model: Union
                     w = Worker(str(model_path), dtype, device, threads)
                     w.start()
     else:
-        _run_ray(videos, out, rep, begin, event, settle, fields, by_name, str(model_path), dtype, device,
+        _run_ray(todo, out, rep, begin, event, settle, fields, by_name, str(model_path), dtype, device,
                  options, workers, threads, ray_address, _pause)
     doc = rep.doc()
     rep.write()
@@ -561,6 +591,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     r.add_argument("--threads", type=int, help="CPU cores per worker")
     r.add_argument("--max-attempts", type=int, default=3)
     r.add_argument("--ray-address")
+    r.add_argument("--rerun", action="store_true",
+                   help="run every video, also those the last report lists as done with these settings")
     r.add_argument("--adapter")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a huprior3r.reconstruct keyword for every video (JSON value), e.g. graph=swin-3")
@@ -581,7 +613,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         else:
             doc = run(a.root, a.out, model=a.model, options=_parse_set(a.set), engine=a.engine, workers=a.workers,
                       threads=a.threads, dtype=a.dtype, device={"adapter": a.adapter} if a.adapter else None,
-                      max_attempts=a.max_attempts, ray_address=a.ray_address)
+                      max_attempts=a.max_attempts, ray_address=a.ray_address, skip_done=not a.rerun)
     except DatasetError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
