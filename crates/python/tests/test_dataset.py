@@ -11,6 +11,7 @@ import sys
 
 import pytest
 
+import huprior3r
 from huprior3r import dataset
 
 from conftest import REPO, cli_binary
@@ -162,3 +163,16 @@ def test_the_command_line_refuses_bad_arguments_with_exit_status_2(data, tmp_pat
     # --set values are JSON where they parse as JSON, else strings
     assert dataset._parse_set(["align_iters=20", "graph=swin-3", "fast=true", "default_focal=50.5"]) == {
         "align_iters": 20, "graph": "swin-3", "fast": True, "default_focal": 50.5}
+
+
+def test_a_ray_gpu_id_picks_the_gpu_adapter_of_that_rank():
+    adapters = ["[0] llvmpipe (LLVM 15.0.6, 256 bits) (Cpu, Vulkan, driver Mesa 23.2)",
+                "[1] NVIDIA H100 80GB HBM3 (DiscreteGpu, Vulkan, driver 550.54)",
+                "[2] NVIDIA H100 80GB HBM3 (DiscreteGpu, Vulkan, driver 550.54)",
+                "[3] AMD Radeon Graphics (IntegratedGpu, Vulkan, driver radv)"]
+    assert [dataset._gpu_adapter(r, adapters) for r in range(3)] == ["1", "2", "3"]
+    with pytest.raises(huprior3r.EngineError, match="Ray assigned GPU 3 but wgpu lists 3 GPU adapter"):
+        dataset._gpu_adapter(3, adapters)
+    # this box: lavapipe only, and the real list has the same layout
+    real = huprior3r.Device.adapters()
+    assert real and all(a.startswith(f"[{i}] ") and a.endswith(")") for i, a in enumerate(real))

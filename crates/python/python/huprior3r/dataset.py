@@ -212,11 +212,12 @@ def _wait_until_gone(pid: int, timeout: float = 60.0) -> None:
         time.sleep(0.02)
 
 
-def _gpu_adapter(rank: int) -> str:
-    """The adapter index of the rank-th GPU in `huprior3r info`'s order (Ray's GPU ids count GPUs
-    only; lavapipe and other CPU adapters are skipped)."""
-    gpus = [a.split("]", 1)[0].lstrip("[") for a in huprior3r.Device.adapters()
-            if "(DiscreteGpu," in a or "(IntegratedGpu," in a]
+def _gpu_adapter(rank: int, adapters: Optional[List[str]] = None) -> str:
+    """The adapter index of the rank-th GPU in `huprior3r info`'s order (`Device.adapters()`
+    lines, `[i] name (type, backend, driver)`): Ray's GPU ids count GPUs only, so lavapipe and
+    other CPU adapters are skipped."""
+    listed = huprior3r.Device.adapters() if adapters is None else adapters
+    gpus = [a.split("]", 1)[0].lstrip("[") for a in listed if "(DiscreteGpu," in a or "(IntegratedGpu," in a]
     if rank >= len(gpus):
         raise huprior3r.EngineError(f"Ray assigned GPU {rank} but wgpu lists {len(gpus)} GPU adapter(s)")
     return gpus[rank]
