@@ -748,7 +748,8 @@ fn prior_options(depth_scale: Option<f64>, resize_priors: bool, iters: usize, ta
 /// the engine's named point (`cached-N`, `staged`, …) this process writes `marker` and sleeps
 /// 120 s, to be killed there. Once per process; later calls do nothing.
 #[pyfunction]
-fn _pause_at(point: String, marker: PathBuf) {
+#[pyo3(name = "_pause_at")]
+fn pause_at(point: String, marker: PathBuf) {
     huprior3r::out_dir::set_pause_point(point, marker);
 }
 
@@ -776,7 +777,7 @@ fn huprior3r_py(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Model>()?;
     m.add_function(wrap_pyfunction!(reconstruct, m)?)?;
     m.add_function(wrap_pyfunction!(demo_scene, m)?)?;
-    m.add_function(wrap_pyfunction!(_pause_at, m)?)?;
+    m.add_function(wrap_pyfunction!(pause_at, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
