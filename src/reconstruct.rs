@@ -204,11 +204,20 @@ pub fn window_plan(windowing: Windowing, n: usize) -> Result<Option<WindowPlan>>
         Windowing::Auto if n <= AUTO_WINDOW_FRAMES => Ok(None),
         Windowing::Auto => WindowPlan::new(n, AUTO_WINDOW, AUTO_OVERLAP)
             .map(Some)
-            .map_err(Into::into),
+            .map_err(bad_flag),
         Windowing::Fixed { window, overlap } => {
-            let p = WindowPlan::new(n, window, overlap)?;
+            let p = WindowPlan::new(n, window, overlap).map_err(bad_flag)?;
             Ok((p.windows.len() > 1).then_some(p))
         }
+    }
+}
+
+/// A window plan's refusal is about the user's flags (`--window`, `--overlap`, the graph), not a
+/// geometry failure: it is reported as bad input.
+fn bad_flag(e: huprior3r_geometry::Error) -> Error {
+    match e {
+        huprior3r_geometry::Error::Input { name, msg } => Error::Input { name, msg },
+        other => other.into(),
     }
 }
 
@@ -576,10 +585,10 @@ pub fn check_options(opts: &ReconstructOptions) -> Result<()> {
     }
     let graph = PairGraph::parse(&opts.graph)?;
     if let Windowing::Fixed { window, overlap } = opts.windowing {
-        WindowPlan::check(window, overlap)?;
+        WindowPlan::check(window, overlap).map_err(bad_flag)?;
         // the windows' own pairs: a graph that leaves a window's frame unpaired fails here
-        let probe = WindowPlan::new(window + 1, window, overlap)?;
-        probe.pairs(0, &graph)?;
+        let probe = WindowPlan::new(window + 1, window, overlap).map_err(bad_flag)?;
+        probe.pairs(0, &graph).map_err(bad_flag)?;
     }
     if let Some(p) = &opts.priors {
         crate::validate::prior_options(p.opts.depth_scale, &p.opts.ransac)?;
@@ -619,7 +628,7 @@ pub fn preflight(opts: &ReconstructOptions) -> Result<()> {
     if let Some(plan) = window_plan(opts.windowing, frames.len())? {
         let graph = PairGraph::parse(&opts.graph)?;
         for w in 0..plan.windows.len() {
-            plan.pairs(w, &graph)?;
+            plan.pairs(w, &graph).map_err(bad_flag)?;
         }
     }
     for f in &frames {
@@ -889,7 +898,7 @@ pub fn reconstruct_with(
     // Each window's pairs are the graph applied to the window alone; without windows, the video's.
     let window_pairs: Vec<Vec<(usize, usize)>> = match &plan {
         Some(p) => (0..p.windows.len())
-            .map(|w| p.pairs(w, &graph).map_err(Error::from))
+            .map(|w| p.pairs(w, &graph).map_err(bad_flag))
             .collect::<Result<_>>()?,
         None => vec![graph.pairs(n)?],
     };

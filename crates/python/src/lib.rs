@@ -18,7 +18,7 @@ use huprior3r::geometry::prior::RansacParams;
 use huprior3r::geometry::refine_geom::RefineParams;
 use huprior3r::pair::{run_pair, View};
 use huprior3r::prior_job::{prepare_view_maps, PriorOptions};
-use huprior3r::reconstruct::ReconstructOptions;
+use huprior3r::reconstruct::{ReconstructOptions, Windowing};
 use huprior3r::{
     DType, DeviceOptions, Error, Frame, FramePriors, LoadOptions, Network, PairOptions, RefineMode, Tuning,
 };
@@ -552,7 +552,7 @@ fn path_arg(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<PathBuf> {
     max_frames=None, image_size=None, mono_depth=None, smpl_depth=None, focals=None,
     default_focal=None, depth_scale=None, resize_priors=false, ransac_iters=1000,
     ransac_tau=0.001, ransac_seed=0, align_iters=300, fast=false, align_store="f16",
-    batch_size=1, quiet=true
+    batch_size=1, quiet=true, window=None, overlap=None
 ))]
 #[allow(clippy::too_many_arguments)]
 fn reconstruct<'py>(
@@ -579,7 +579,10 @@ fn reconstruct<'py>(
     align_store: &str,
     batch_size: usize,
     quiet: bool,
+    window: Option<&Bound<'py, PyAny>>,
+    overlap: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let windowing = windowing_arg(window, overlap)?;
     let (frame_dir, frame_list) = if frames.is_instance_of::<pyo3::types::PyString>() || frames.hasattr("__fspath__")? {
         (path_arg(frames, "frames")?, None)
     } else {
@@ -616,7 +619,8 @@ fn reconstruct<'py>(
             ..AlignOptions::default()
         })
         .quiet(quiet)
-        .batch_size(batch_size);
+        .batch_size(batch_size)
+        .windowing(windowing);
     opts.frame_list = frame_list;
     opts.stride = stride;
     opts.max_frames = max_frames;
@@ -676,7 +680,39 @@ fn reconstruct<'py>(
     Ok(d)
 }
 
-/// The demo's synthetic scene (`huprior3r demo`): `n_frames` ray-cast frames of a person walking
+/// `window` = None or "auto" (windows of 40 sharing 10 past 100 frames), "off", or a number of
+/// frames per window; `overlap` only with a number (default 10). docs/pipeline.md §10.
+fn windowing_arg(window: Option<&Bound<'_, PyAny>>, overlap: Option<usize>) -> PyResult<Windowing> {
+    let w = match window {
+        None => Windowing::Auto,
+        Some(v) => {
+            if let Ok(n) = v.extract::<usize>() {
+                Windowing::Fixed {
+                    window: n,
+                    overlap: overlap.unwrap_or(huprior3r::reconstruct::AUTO_OVERLAP),
+                }
+            } else {
+                match v.extract::<String>().as_deref() {
+                    Ok("auto") => Windowing::Auto,
+                    Ok("off") => Windowing::Off,
+                    _ => {
+                        return Err(py_err(input(
+                            "window",
+                            "expected a number of frames per window, \"auto\" or \"off\"",
+                        )))
+                    }
+                }
+            }
+        }
+    };
+    if overlap.is_some() && !matches!(w, Windowing::Fixed { .. }) {
+        return Err(py_err(input("overlap", "needs a numeric window")));
+    }
+    Ok(w)
+}
+
+/// A small ray-cast synthetic scene (`huprior3r::demo::render`; the `demo` command itself now runs a
+/// `huprior3r synth` scene): `n_frames` frames of a person walking
 /// in a room, seen by a moving camera, as numpy arrays.
 #[pyfunction]
 #[pyo3(signature = (n_frames=8, width=128, height=96, seed=7))]

@@ -142,3 +142,35 @@ def test_demo_scene_is_the_scene_src_demo_rs_describes():
     assert np.abs(scene["c2w"][0] - scene["c2w"][2]).max() > 0.1
     again = huprior3r.demo_scene(3, 128, 96, seed=7)
     assert all(np.array_equal(again[k], scene[k]) for k in ("rgb", "depth", "mono", "smpl", "c2w"))
+
+
+def test_windowed_alignment_agrees_with_the_cli(huprior3r_tiny, cli, scene_dir, tmp_path_factory):
+    """window / overlap are the CLI's --window / --overlap (docs/pipeline.md §10)."""
+    base = tmp_path_factory.mktemp("windowed")
+    cli("reconstruct", "--model", MODEL, "--frames", scene_dir / "frames", "-o", base / "cli", "--quiet",
+        "--mono-depth", scene_dir / "mono", "--smpl-depth", scene_dir / "smpl",
+        "--focals", scene_dir / "focals.json", "--graph", OPTIONS["graph"],
+        "--ransac-tau", OPTIONS["ransac_tau"], "--align-iters", OPTIONS["align_iters"],
+        "--window", "2", "--overlap", "1")
+    r = huprior3r.reconstruct(
+        scene_dir / "frames", base / "py", model=huprior3r_tiny,
+        mono_depth=scene_dir / "mono", smpl_depth=scene_dir / "smpl", focals=scene_dir / "focals.json",
+        window=2, overlap=1, **OPTIONS,
+    )
+    summary = json.loads((base / "py" / "summary.json").read_text())
+    assert summary["windows"]["frames"] == [[0, 1], [1, 2]]
+    for k in range(N_FRAMES):
+        assert np.load(base / "cli" / f"depth_{k:04}.npy").tobytes() == r["depth"][k].tobytes()
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(window="sometimes"), "window"),
+    (dict(window="auto", overlap=3), "overlap"),
+    (dict(window=4, overlap=4), "--overlap"),
+])
+def test_bad_window_arguments_name_the_argument(huprior3r_tiny, scene_dir, tmp_path, kwargs, name):
+    with pytest.raises(huprior3r.InputError, match=name):
+        huprior3r.reconstruct(scene_dir / "frames", tmp_path / "out", model=huprior3r_tiny,
+                              mono_depth=scene_dir / "mono", smpl_depth=scene_dir / "smpl",
+                              focals=scene_dir / "focals.json", **kwargs)
+    assert not (tmp_path / "out").exists()

@@ -174,12 +174,16 @@ def reconstruct(
     align_store: Literal["f16", "f32"] = "f16",
     batch_size: int = 1,
     quiet: bool = True,
+    window: Union[int, Literal["auto", "off"], None] = None,
+    overlap: Optional[int] = None,
 ) -> _ReconstructResult:
     """A video, as ``huprior3r reconstruct`` runs it: ``frames`` is a folder of frames, a video
     file or a list of frame files; ``mono_depth`` / ``smpl_depth`` are folders of per-frame maps
     named after the frames, ``focals`` a JSON object ``{"<frame stem>": focal}``. Writes the
     CLI's outputs into ``out_dir`` (``model`` given as a path loads with ``dtype`` on
-    ``Device()``)."""
+    ``Device()``). ``window`` / ``overlap`` are the CLI's ``--window`` / ``--overlap``: None or
+    ``"auto"`` aligns in windows of 40 frames sharing 10 past 100 frames, ``"off"`` globally, a
+    number in windows of that many frames (docs/pipeline.md §10)."""
 
 class _DemoScene(TypedDict):
     rgb: npt.NDArray[np.uint8]

@@ -41,6 +41,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 OPTION_NAMES = frozenset({
     "graph", "stride", "max_frames", "image_size", "default_focal", "depth_scale", "resize_priors",
     "ransac_iters", "ransac_tau", "ransac_seed", "align_iters", "fast", "align_store", "batch_size",
+    "window", "overlap",
 })
 DEVICE_NAMES = frozenset({"adapter", "backend", "tuning", "tuning_cache", "autotune"})
 
