@@ -21,22 +21,32 @@ pub const LOCK_NAME: &str = ".lock";
 /// The commit marker's name.
 pub const COMMIT_NAME: &str = "summary.json";
 
-/// The start time of process `pid` in clock ticks since boot (field 22 of `/proc/<pid>/stat`);
-/// `None` when the process does not exist (or /proc is unavailable).
-fn start_time(pid: u32) -> Option<u64> {
+/// The state (field 3: `R`, `S`, `Z` for a zombie, `X` dead, …) and start time in clock ticks
+/// since boot (field 22) of process `pid` from `/proc/<pid>/stat`; `None` when the process does
+/// not exist (or /proc is unavailable).
+fn proc_stat(pid: u32) -> Option<(char, u64)> {
     let s = fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     // the command name (field 2) is parenthesised and may hold spaces: fields follow the last ')'
-    let rest = &s[s.rfind(')')? + 1..];
-    rest.split_whitespace().nth(19)?.parse().ok()
+    let mut rest = s[s.rfind(')')? + 1..].split_whitespace();
+    let state = rest.next()?.chars().next()?;
+    Some((state, rest.nth(18)?.parse().ok()?))
 }
 
-/// Whether a process with `pid` and (when recorded) this start time is running.
+/// The start time of process `pid` (see [`proc_stat`]).
+fn start_time(pid: u32) -> Option<u64> {
+    proc_stat(pid).map(|(_, t)| t)
+}
+
+/// Whether a process with `pid` and (when recorded) this start time is running. A zombie (exited,
+/// not yet reaped by its parent) holds nothing: a killed run's lock is free at once, not only once
+/// its parent (a shell, a Ray raylet) gets round to reaping it.
 fn alive(pid: u32, started: Option<u64>) -> bool {
     if pid == 0 {
         return false;
     }
-    match start_time(pid) {
-        Some(t) => started.is_none_or(|s| s == t),
+    match proc_stat(pid) {
+        Some(('Z' | 'X', _)) => false,
+        Some((_, t)) => started.is_none_or(|s| s == t),
         // no /proc entry: ask the kernel
         None => pid_exists(pid),
     }
@@ -299,4 +309,30 @@ fn listed_files(marker: &Path) -> std::collections::HashSet<String> {
                 .collect()
         })
         .unwrap_or_default()
+}
+
+#[cfg(all(test, target_os = "linux"))]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_zombie_holds_no_lock() {
+        let me = std::process::id();
+        assert!(alive(me, start_time(me)));
+        // a child that has exited but is not reaped yet: a zombie until `wait`
+        let mut child = std::process::Command::new("true").spawn().unwrap();
+        let pid = child.id();
+        let t0 = std::time::Instant::now();
+        while proc_stat(pid).map(|(s, _)| s) != Some('Z') {
+            assert!(
+                t0.elapsed() < std::time::Duration::from_secs(10),
+                "the child did not exit"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert!(pid_exists(pid), "the kernel still has the zombie");
+        assert!(!alive(pid, None));
+        child.wait().unwrap();
+        assert!(!alive(pid, None));
+    }
 }
