@@ -931,7 +931,11 @@ fn demo(cli: &Cli, a: &DemoArgs) -> Result<()> {
     println!("{}", device_line(&dev));
     let m = load_model(cli, &dev, &path, LoadOptions::default())?;
     if bundled {
-        println!("model: {} (unpacked in {})", huprior3r::demo::BUNDLED_NOTE, path.display());
+        println!(
+            "model: {} (unpacked in {})",
+            huprior3r::demo::BUNDLED_NOTE,
+            path.display()
+        );
     } else {
         println!("model {} ({} head)", path.display(), m.cfg.head_type.name());
     }
@@ -953,9 +957,9 @@ fn windowing(window: &str, overlap: Option<usize>) -> Result<huprior3r::reconstr
         "auto" => Windowing::Auto,
         "off" => Windowing::Off,
         n => Windowing::Fixed {
-            window: n.parse().map_err(|_| {
-                Error::Usage(format!("--window `{n}`: expected a number of frames, auto or off"))
-            })?,
+            window: n
+                .parse()
+                .map_err(|_| Error::Usage(format!("--window `{n}`: expected a number of frames, auto or off")))?,
             overlap: overlap.unwrap_or(AUTO_OVERLAP),
         },
     };
