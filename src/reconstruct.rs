@@ -192,8 +192,10 @@ pub const AUTO_WINDOW_FRAMES: usize = 100;
 pub const AUTO_WINDOW: usize = 40;
 /// [`Windowing::Auto`]'s frames shared by consecutive windows.
 pub const AUTO_OVERLAP: usize = 10;
-/// Every this-many-th pixel of a shared frame enters the chaining and the pose graph.
-const CHAIN_PIXEL_STRIDE: usize = 4;
+/// Every `max(4, H·W / CHAIN_PIXELS)`-th pixel of each shared frame enters the chaining and the
+/// pose graph: at most ~4096 per frame past 128×128 — plenty for a Sim(3), and a long 512×288
+/// video's hundreds of shared views stay at ~80 KB each.
+const CHAIN_PIXELS: usize = 4096;
 /// At most this many block-descent sweeps of the windows' pose graph.
 const POSE_GRAPH_SWEEPS: usize = 50;
 
@@ -1102,7 +1104,13 @@ pub fn reconstruct_with(
             run_aligner(aligner, "", &mut align_s)?
         }
         Some(plan) => {
-            let mut chain = WindowChain::new(plan.clone(), h, w, opts.align.min_conf_thr, CHAIN_PIXEL_STRIDE);
+            let mut chain = WindowChain::new(
+                plan.clone(),
+                h,
+                w,
+                opts.align.min_conf_thr,
+                (h * w / CHAIN_PIXELS).max(4),
+            );
             for (wi, r) in plan.windows.iter().enumerate() {
                 let keys: Vec<String> = window_pairs[wi].iter().map(|&(i, j)| key_of(i, j)).collect();
                 let wkey = crate::window_cache::key(&keys, &opts.align, r.clone());

@@ -173,8 +173,9 @@ impl WindowPlan {
 struct SharedView {
     frame: usize,
     pixels: Vec<u32>,
-    pts: Vec<[f64; 3]>,
-    conf: Vec<f64>,
+    /// f32, as the alignment gave them (a long video keeps hundreds of these).
+    pts: Vec<[f32; 3]>,
+    conf: Vec<f32>,
 }
 
 /// One window's copy of a frame's result, in the window's own frame until
@@ -308,8 +309,8 @@ impl WindowChain {
                 let p = world[px];
                 if c > self.min_conf_thr && p.iter().all(|v| v.is_finite()) {
                     pixels.push(px as u32);
-                    pts.push([p[0] as f64, p[1] as f64, p[2] as f64]);
-                    conf.push(c);
+                    pts.push(p);
+                    conf.push(c as f32);
                 }
             }
             views.push(SharedView {
@@ -398,7 +399,12 @@ impl WindowChain {
                         std::cmp::Ordering::Less => x += 1,
                         std::cmp::Ordering::Greater => y += 1,
                         std::cmp::Ordering::Equal => {
-                            out.push((a.pts[x], self.sims[v].apply(b.pts[y]), a.conf[x].min(b.conf[y])));
+                            let f64s = |p: [f32; 3]| [p[0] as f64, p[1] as f64, p[2] as f64];
+                            out.push((
+                                f64s(a.pts[x]),
+                                self.sims[v].apply(f64s(b.pts[y])),
+                                a.conf[x].min(b.conf[y]) as f64,
+                            ));
                             x += 1;
                             y += 1;
                         }
@@ -518,7 +524,7 @@ impl WindowChain {
             let total: f64 = copies.iter().map(|c| c.weight).sum();
             let (mut rsum, mut tsum) = ([[0.0; 3]; 3], [0.0; 3]);
             let (mut focal, mut cx, mut cy) = (0.0, 0.0, 0.0);
-            let (mut depth, mut conf) = (vec![0f64; hw], vec![0f64; hw]);
+            let mut weights = Vec::with_capacity(copies.len());
             for c in copies.iter() {
                 let s = &self.sims[c.window];
                 let a = c.weight / total;
@@ -538,10 +544,25 @@ impl WindowChain {
                 focal += a * c.focal;
                 cx += a * c.pp.0;
                 cy += a * c.pp.1;
-                for px in 0..hw {
-                    depth[px] += a * c.depth[px] as f64 * s.s;
-                    conf[px] += a * c.conf[px] as f64;
+                weights.push((a, s.s));
+            }
+            // the maps are blended into the first copy's buffers (a long video's frames are
+            // hundreds of megabytes: no second set is allocated)
+            let (mut depth, mut conf) = (
+                std::mem::take(&mut copies[0].depth),
+                std::mem::take(&mut copies[0].conf),
+            );
+            for px in 0..hw {
+                let (mut d, mut k) = (
+                    weights[0].0 * depth[px] as f64 * weights[0].1,
+                    weights[0].0 * conf[px] as f64,
+                );
+                for (c, &(a, sc)) in copies.iter().zip(&weights).skip(1) {
+                    d += a * c.depth[px] as f64 * sc;
+                    k += a * c.conf[px] as f64;
                 }
+                depth[px] = d as f32;
+                conf[px] = k as f32;
             }
             let r = if copies.len() == 1 {
                 rsum
@@ -556,9 +577,10 @@ impl WindowChain {
             ]);
             focals.push(focal);
             pps.push((cx, cy));
-            depths.push(depth.into_iter().map(|d| d as f32).collect());
-            confs.push(conf.into_iter().map(|c| c as f32).collect());
+            depths.push(depth);
+            confs.push(conf);
             copies.clear();
+            copies.shrink_to_fit();
         }
         // pair poses map a pair's camera-i frame into its window's world: chain them on
         let pair_poses = self
