@@ -1047,15 +1047,6 @@ fn run_dev(cli: &Cli, cmd: &DevCmd) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    // glibc raises its mmap threshold after each large free, after which the per-frame maps of a
-    // long video (a few MB each) come from the heap and fragment it: a 500-frame 512×288 run
-    // then held ~0.5 GB more than it used. A fixed threshold keeps every block ≥ 1 MiB in its own
-    // mapping, returned to the OS when freed. Set before any thread or allocation of that size.
-    #[cfg(all(target_os = "linux", target_env = "gnu"))]
-    // SAFETY: mallopt only changes the allocator's policy for later allocations.
-    unsafe {
-        libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 20);
-    }
     // Mesa's device-select Vulkan layer prints "XDG_RUNTIME_DIR is invalid" on every instance
     // when the variable is unset (headless runs, CI); it only reorders adapters, which we rank
     // ourselves. Set before anything can create a Vulkan instance, and only if the user did not.
