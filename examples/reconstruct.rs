@@ -58,7 +58,7 @@ fn main() -> huprior3r::Result<()> {
             p[1][3],
             p[2][3],
             kk[0][0],
-            r.clouds[k].len()
+            r.cloud(k).len()
         );
     }
     let t = &r.timings;
