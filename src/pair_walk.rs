@@ -73,14 +73,15 @@ impl PairRunner<'_> {
     /// Walks `pairs` in order: a cached pair is fed at once; an uncached one starts a batch of up to
     /// `batch_size` consecutive uncached pairs (a cached pair met while gathering ends the batch and
     /// is fed right after it), run as one graph, cached, then fed in order. `slots` holds the
-    /// inputs of every frame the pairs use.
+    /// frames' inputs; a frame a batch needs that is not there is loaded by `load` (in parallel
+    /// for the batch's frames), so a window whose pairs are all cached decodes nothing.
     pub fn run(
         &mut self,
         pairs: &[(usize, usize)],
-        slots: &[Option<FrameInput>],
+        slots: &mut [Option<FrameInput>],
+        load: &(dyn Fn(usize) -> Result<FrameInput> + Sync),
         feed: &mut dyn FnMut(usize, usize, Prediction) -> Result<()>,
     ) -> Result<()> {
-        let input = |k: usize| slots[k].as_ref().expect("the window's frames are loaded");
         let mut idx = 0;
         while idx < pairs.len() {
             let mut ready: Vec<((usize, usize), Prediction)> = Vec::new();
@@ -103,6 +104,18 @@ impl PairRunner<'_> {
                         None => batch.push((i, j)),
                     }
                 }
+                let mut need: Vec<usize> = batch
+                    .iter()
+                    .flat_map(|&(i, j)| [i, j])
+                    .filter(|&k| slots[k].is_none())
+                    .collect();
+                need.sort_unstable();
+                need.dedup();
+                let loaded = crate::reconstruct::parallel_map(need.len(), |q| load(need[q]));
+                for (k, f) in need.into_iter().zip(loaded) {
+                    slots[k] = Some(f?);
+                }
+                let input = |k: usize| slots[k].as_ref().expect("the batch's frames were loaded above");
                 let pp: Vec<Option<PairPriors>> = batch
                     .iter()
                     .map(|&(i, j)| match (&input(i).priors, &input(j).priors) {

@@ -819,7 +819,7 @@ pub fn reconstruct(model: &Network, opts: &ReconstructOptions) -> Result<Reconst
 /// decoding and priors are independent and each is deterministic, so the outputs and the first
 /// error in frame order are those of a serial loop). Workers take the next index from a shared
 /// counter, so a slow frame does not hold up a whole share.
-fn parallel_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+pub(crate) fn parallel_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
     let workers = std::thread::available_parallelism().map_or(1, |v| v.get()).min(n);
     if workers <= 1 {
         return (0..n).map(f).collect();
@@ -951,7 +951,7 @@ pub fn reconstruct_with(
     };
     // Every frame is decoded, checked and its priors built before the output folder is touched.
     // Without windows the network inputs are kept; with windows only each frame's digest, colours
-    // and size survive this pass (a window decodes its frames again, and checks the digest).
+    // and size survive this pass (a window decodes again the frames its uncached pairs need, and checks the digest).
     let t_prep = Instant::now();
     let mut slots: Vec<Option<FrameInput>> = Vec::with_capacity(n);
     let mut kept: Vec<KeptFrame> = Vec::with_capacity(n);
@@ -1092,12 +1092,28 @@ pub fn reconstruct_with(
         });
         Ok(al)
     };
+    // A frame decoded again (windows drop their frames' inputs once no later window holds them),
+    // checked against the digest the pair cache is keyed by.
+    let load_frame = |k: usize| -> Result<FrameInput> {
+        let img = load_image(&frames[k], size)?;
+        let priors = frame_prior(k, img.original)?.map(|vp| (vp.pts_mono_net, vp.pts_smpl_net));
+        if crate::pair_cache::frame_digest(&img.tensor, priors.as_ref()) != kept[k].digest {
+            return Err(Error::input(
+                frames[k].display().to_string(),
+                "the frame or its priors changed while the video was being reconstructed",
+            ));
+        }
+        Ok(FrameInput {
+            tensor: img.tensor,
+            priors,
+        })
+    };
     let (mut windows_cached, mut windows_recomputed) = (0usize, 0usize);
     let mut chain_report = None;
     let al = match &plan {
         None => {
             let mut aligner = Aligner::new(n, h, w, opts.align.clone())?;
-            runner.run(&pairs, &slots, &mut |i, j, [p1, c1, p2, c2]| {
+            runner.run(&pairs, &mut slots, &load_frame, &mut |i, j, [p1, c1, p2, c2]| {
                 Ok(aligner.add_pair(&prediction(i, j, &p1, c1.data, &p2, c2.data))?)
             })?;
             bar.finish_and_clear();
@@ -1141,29 +1157,22 @@ pub fn reconstruct_with(
                         al
                     }
                     None => {
-                        let missing: Vec<usize> = r.clone().filter(|&k| slots[k].is_none()).collect();
-                        let loaded = parallel_map(missing.len(), |q| -> Result<FrameInput> {
-                            let k = missing[q];
-                            let img = load_image(&frames[k], size)?;
-                            let priors = frame_prior(k, img.original)?.map(|vp| (vp.pts_mono_net, vp.pts_smpl_net));
-                            if crate::pair_cache::frame_digest(&img.tensor, priors.as_ref()) != kept[k].digest {
-                                return Err(Error::input(
-                                    frames[k].display().to_string(),
-                                    "the frame or its priors changed while the video was being reconstructed",
-                                ));
-                            }
-                            Ok(FrameInput {
-                                tensor: img.tensor,
-                                priors,
-                            })
-                        });
-                        for (k, f) in missing.into_iter().zip(loaded) {
-                            slots[k] = Some(f?);
-                        }
                         let mut aligner = Aligner::new(r.len(), h, w, opts.align.clone())?;
-                        runner.run(&window_pairs[wi], &slots, &mut |i, j, [p1, c1, p2, c2]| {
-                            Ok(aligner.add_pair(&prediction(i - r.start, j - r.start, &p1, c1.data, &p2, c2.data))?)
-                        })?;
+                        runner.run(
+                            &window_pairs[wi],
+                            &mut slots,
+                            &load_frame,
+                            &mut |i, j, [p1, c1, p2, c2]| {
+                                Ok(aligner.add_pair(&prediction(
+                                    i - r.start,
+                                    j - r.start,
+                                    &p1,
+                                    c1.data,
+                                    &p2,
+                                    c2.data,
+                                ))?)
+                            },
+                        )?;
                         let al = run_aligner(
                             aligner,
                             &format!(" of window {wi} (frames {}..{})", r.start, r.end - 1),
@@ -1271,13 +1280,25 @@ pub fn reconstruct_with(
             min_conf,
         )
     };
-    let samples_of = &frame_samples;
     // The exports read every frame's cloud at once; they are only built when asked for.
     let samples: Vec<Vec<CloudSample>> = if out_opts.formats.is_empty() {
         Vec::new()
     } else {
         (0..n).map(frame_samples).collect()
     };
+    // Otherwise each cloud is computed when its file is written; `fused.ply` needs the total count
+    // in its header first, which the per-frame writers (run before it) leave here.
+    let cloud_sizes: Vec<std::cell::Cell<Option<usize>>> = vec![std::cell::Cell::new(None); n];
+    let cloud_of = |k: usize| -> std::borrow::Cow<'_, [CloudSample]> {
+        let s = match samples.get(k) {
+            Some(s) => std::borrow::Cow::Borrowed(&s[..]),
+            None => std::borrow::Cow::Owned(frame_samples(k)),
+        };
+        cloud_sizes[k].set(Some(s.len()));
+        s
+    };
+    let samples_of = &cloud_of;
+    let sizes = &cloud_sizes;
     let eframes: Vec<ExportFrame> = samples
         .iter()
         .enumerate()
@@ -1346,7 +1367,9 @@ pub fn reconstruct_with(
     files.push((
         "fused.ply".into(),
         Box::new(move |p: &Path| {
-            let count = (0..n).map(|k| samples_of(k).len()).sum();
+            let count = (0..n)
+                .map(|k| sizes[k].get().unwrap_or_else(|| samples_of(k).len()))
+                .sum();
             crate::outputs::write_ply_parts(p, count, n, |k| {
                 let s = samples_of(k);
                 (
