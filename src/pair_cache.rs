@@ -118,8 +118,8 @@ pub fn pair_key(model_id: &str, options: &str, fi: &[u8; 32], fj: &[u8; 32]) -> 
     hex(&h.finalize())
 }
 
-/// SHA-256 of the four prediction tensors, in their cache order.
-fn payload_digest(t: [&HostTensor; 4]) -> String {
+/// SHA-256 of tensors (shape and values), in order: a cache file's payload checksum.
+pub(crate) fn payload_digest(t: &[&HostTensor]) -> String {
     let mut h = Sha256::new();
     for x in t {
         update_tensor(&mut h, x);
@@ -127,10 +127,10 @@ fn payload_digest(t: [&HostTensor; 4]) -> String {
     hex(&h.finalize())
 }
 
-/// What a cache lookup found.
-pub enum Lookup {
-    /// The pair's prediction, its key and checksum verified.
-    Hit([HostTensor; 4]),
+/// What a cache lookup found (`T`: what a hit holds).
+pub enum Lookup<T = [HostTensor; 4]> {
+    /// The cached value, its key and checksum verified.
+    Hit(T),
     /// No cache file.
     Missing,
     /// A cache file made from other inputs or options.
@@ -170,7 +170,7 @@ pub fn read(path: &Path, key: &str, (h, w): (usize, usize)) -> Lookup {
         Err(e) => return Lookup::Damaged(e),
     };
     let want = meta.get("payload_sha256").and_then(|k| k.as_str()).unwrap_or("");
-    if payload_digest([&t[0], &t[1], &t[2], &t[3]]) != want {
+    if payload_digest(&[&t[0], &t[1], &t[2], &t[3]]) != want {
         return Lookup::Damaged("its tensors do not match their checksum".into());
     }
     Lookup::Hit(t)
@@ -181,7 +181,7 @@ pub fn write(path: &Path, key: &str, pair: (usize, usize), t: [&HostTensor; 4]) 
     let meta = serde_json::json!({
         "key": key,
         "pair": [pair.0, pair.1],
-        "payload_sha256": payload_digest(t),
+        "payload_sha256": payload_digest(&t),
     });
     write_safetensors(
         path,

@@ -13,7 +13,7 @@ use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
 use crate::outputs::write_safetensors;
-use crate::pair_cache::hex;
+use crate::pair_cache::{hex, payload_digest};
 use huprior3r_core::HostTensor;
 use huprior3r_geometry::align::{AlignOptions, Alignment, Sim3};
 use huprior3r_model::weights::{SafetensorsFile, WeightSource};
@@ -42,30 +42,8 @@ pub fn key(pair_keys: &[String], align: &AlignOptions, frames: std::ops::Range<u
     hex(&h.finalize())
 }
 
-fn payload_digest(ts: &[&HostTensor]) -> String {
-    let mut h = Sha256::new();
-    for t in ts {
-        for d in &t.shape {
-            h.update((*d as u64).to_le_bytes());
-        }
-        for x in &t.data {
-            h.update(x.to_le_bytes());
-        }
-    }
-    hex(&h.finalize())
-}
-
-/// What a lookup found.
-pub enum Lookup {
-    /// The window's alignment, key and checksum verified.
-    Hit(Box<Alignment>),
-    /// No file.
-    Missing,
-    /// A file made from other pairs or options.
-    Stale,
-    /// A file that does not read back or fails its checksum (the reason).
-    Damaged(String),
-}
+/// What a lookup found: [`crate::pair_cache::Lookup`] holding a window's alignment.
+pub type Lookup = crate::pair_cache::Lookup<Box<Alignment>>;
 
 /// Looks up window `path` for `key`; its maps must be `n × h × w`.
 pub fn read(path: &Path, key: &str, n: usize, (h, w): (usize, usize)) -> Lookup {
