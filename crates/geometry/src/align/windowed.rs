@@ -495,14 +495,15 @@ impl WindowChain {
             }
         }
         report.refined_scale = self.sims.iter().map(|s| s.s).collect();
+        let costs: Vec<(f64, f64, usize)> = edges.iter().map(|&(v, w)| self.edge_cost(v, w)).collect();
+        let rms = |num: f64, den: f64| if den > 0.0 { (num / den).sqrt() } else { 0.0 };
         report.edges = edges
             .iter()
-            .map(|&(v, w)| {
-                let (num, den, k) = self.edge_cost(v, w);
-                ((v, w), if den > 0.0 { (num / den).sqrt() } else { 0.0 }, k)
-            })
+            .zip(&costs)
+            .map(|(&e, &(num, den, k))| (e, rms(num, den), k))
             .collect();
-        report.rms_refined = self.total_rms(&edges);
+        let (num, den) = costs.iter().fold((0.0, 0.0), |(a, b), &(n, d, _)| (a + n, b + d));
+        report.rms_refined = rms(num, den);
         let n = self.plan.n_frames;
         let (mut poses, mut focals, mut pps, mut depths, mut confs) = (
             Vec::with_capacity(n),
