@@ -3,9 +3,8 @@
 //! pair; a batched reconstruction writes the same bytes as an unbatched one and resumes.
 
 mod common;
-use common::{fixture, scratch, test_device, write_frames};
+use common::{fixture, run_reconstruct as run, scratch, summary_json, test_device, write_frames};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 use std::sync::Arc;
 
 use huprior3r_core::{HostTensor, Rng};
@@ -126,25 +125,6 @@ fn bad_batches_name_the_pair() {
     assert!(e.contains("at least one pair"), "{e}");
 }
 
-fn run(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_huprior3r"))
-        .arg("reconstruct")
-        .arg("--model")
-        .arg(fixture("dust3r_tiny_linear"))
-        .arg("--frames")
-        .arg(frames)
-        .arg("-o")
-        .arg(out)
-        .args(["--graph", "complete", "--align-iters", "5", "--quiet"])
-        .args(extra)
-        .output()
-        .unwrap()
-}
-
-fn summary(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
-}
-
 /// The files whose bytes must not depend on the batch size.
 fn outputs(out: &Path) -> Vec<(String, Vec<u8>)> {
     let mut names = vec![
@@ -174,11 +154,11 @@ fn batched_reconstruct_matches_unbatched_and_resumes() {
     let one = dir.join("one");
     let r = run(&fr, &one, &[]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert_eq!(summary(&one)["config"]["batch_size"], 1);
+    assert_eq!(summary_json(&one)["config"]["batch_size"], 1);
     let three = dir.join("three");
     let r = run(&fr, &three, &["--batch-size", "3"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let s = summary(&three);
+    let s = summary_json(&three);
     assert_eq!(s["config"]["batch_size"], 3);
     assert_eq!(s["pairs"], 12);
     assert_eq!(s["pairs_computed"], 12);
@@ -206,14 +186,14 @@ fn batched_reconstruct_matches_unbatched_and_resumes() {
     }
     let r = run(&fr, &three, &["--batch-size", "3"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let s = summary(&three);
+    let s = summary_json(&three);
     assert_eq!(s["pairs_computed"], 3);
     assert_eq!(s["pairs_cached"], 9);
     assert!(outputs(&three) == want, "resumed batched outputs differ");
     // All cached: nothing computed.
     let r = run(&fr, &three, &["--batch-size", "5"]);
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    assert_eq!(summary(&three)["pairs_cached"], 12);
+    assert_eq!(summary_json(&three)["pairs_cached"], 12);
     assert!(outputs(&three) == want);
     // 0 is refused, naming the flag.
     let r = run(&fr, &dir.join("zero"), &["--batch-size", "0"]);

@@ -15,18 +15,11 @@ use std::time::{Duration, Instant};
 
 use sha2::{Digest, Sha256};
 mod common;
-use common::{fixture, scratch, write_frames};
+use common::{reconstruct_command, result_files, scratch, write_frames};
 
 fn command(frames: &Path, out: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_huprior3r"));
+    let mut c = reconstruct_command(frames, out);
     c.env("HUPRIOR3R_NO_AUTOTUNE", "1")
-        .arg("reconstruct")
-        .arg("--model")
-        .arg(fixture("dust3r_tiny_linear"))
-        .arg("--frames")
-        .arg(frames)
-        .arg("-o")
-        .arg(out)
         .args(["--graph", "complete", "--align-iters", "5", "--quiet"]);
     c
 }
@@ -67,22 +60,6 @@ fn sigkill(mut child: Child) -> bool {
     s.signal() == Some(libc::SIGKILL)
 }
 
-/// The result files of a folder (everything but the cache, the lock and summary.json, whose
-/// timings differ run to run), by name.
-fn results(out: &Path) -> BTreeMap<String, Vec<u8>> {
-    std::fs::read_dir(out)
-        .unwrap()
-        .map(|e| e.unwrap())
-        .filter(|e| e.file_type().unwrap().is_file())
-        .map(|e| e.file_name().to_string_lossy().to_string())
-        .filter(|n| n != "summary.json")
-        .map(|n| {
-            let b = std::fs::read(out.join(&n)).unwrap();
-            (n, b)
-        })
-        .collect()
-}
-
 /// A reader's view: `Some(files)` when the folder holds a committed result, which must then be
 /// exactly the files `summary.json` lists with those checksums; `None` when it holds none.
 fn committed(out: &Path) -> Option<BTreeMap<String, String>> {
@@ -94,7 +71,7 @@ fn committed(out: &Path) -> Option<BTreeMap<String, String>> {
         .iter()
         .map(|(k, v)| (k.clone(), v.as_str().unwrap().to_string()))
         .collect();
-    let present = results(out);
+    let present = result_files(out);
     let names: Vec<&String> = present.keys().filter(|n| n.as_str() != ".lock").collect();
     assert_eq!(
         names,
@@ -142,7 +119,7 @@ fn setup(name: &str) -> (&'static Setup, PathBuf) {
         let reference = dir.join("reference");
         run_ok(&frames, &reference);
         let want_manifest = committed(&reference).expect("the reference run commits");
-        let want = results(&reference);
+        let want = result_files(&reference);
         Setup {
             dir,
             frames,
@@ -175,7 +152,7 @@ fn kills_at_every_stage_then_a_rerun_gives_the_uninterrupted_bytes() {
         );
         run_ok(&s.frames, &out);
         assert_eq!(committed(&out).as_ref(), Some(&s.want_manifest), "{point}");
-        assert!(results(&out) == s.want, "{point}: the resumed outputs differ");
+        assert!(result_files(&out) == s.want, "{point}: the resumed outputs differ");
         no_leftovers(&out);
         eprintln!("killed at {point}: re-run byte-identical");
     }
@@ -197,7 +174,7 @@ fn kills_at_every_stage_then_a_rerun_gives_the_uninterrupted_bytes() {
         }
         run_ok(&s.frames, &out);
         assert_eq!(committed(&out).as_ref(), Some(&s.want_manifest), "over {point}");
-        assert!(results(&out) == s.want, "over {point}: outputs differ");
+        assert!(result_files(&out) == s.want, "over {point}: outputs differ");
         no_leftovers(&out);
         eprintln!("killed at {point} over a 6-frame result: re-run byte-identical, no stale file");
     }
@@ -237,7 +214,7 @@ fn kills_at_random_times_then_a_rerun_gives_the_uninterrupted_bytes() {
         }
         run_ok(&s.frames, &out);
         assert_eq!(committed(&out).as_ref(), Some(&s.want_manifest));
-        assert!(results(&out) == s.want, "folder {k}: outputs differ");
+        assert!(result_files(&out) == s.want, "folder {k}: outputs differ");
         no_leftovers(&out);
     }
 }
@@ -272,7 +249,7 @@ fn a_locked_folder_refuses_a_second_run_and_a_dead_holder_is_taken_over() {
     )
     .unwrap();
     run_ok(&s.frames, &out);
-    assert!(results(&out) == s.want);
+    assert!(result_files(&out) == s.want);
     no_leftovers(&out);
 }
 
@@ -289,7 +266,7 @@ fn a_smaller_run_removes_the_bigger_runs_outputs() {
     // a user's own file beside the results is not ours to remove
     std::fs::write(out.join("notes.txt"), b"mine").unwrap();
     run_ok(&s.frames, &out);
-    let mut got = results(&out);
+    let mut got = result_files(&out);
     assert_eq!(got.remove("notes.txt").as_deref(), Some(&b"mine"[..]));
     assert!(got == s.want, "files: {:?}", got.keys().collect::<Vec<_>>());
     let tum = std::fs::read_to_string(out.join("poses_tum.txt")).unwrap();

@@ -4,26 +4,18 @@
 //! window that resumes without aligning that window again and ends byte-identical, and the
 //! window options' bad inputs refused before the output folder exists.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 mod common;
-use common::{scratch, tiny_linear_model, write_frames};
+use common::{reconstruct_command, result_files as results, scratch, summary_json as summary, write_frames};
 
 const N: usize = 14;
 
 fn command(frames: &Path, out: &Path, extra: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_huprior3r"));
+    let mut c = reconstruct_command(frames, out);
     c.env("HUPRIOR3R_NO_AUTOTUNE", "1")
-        .arg("reconstruct")
-        .arg("--model")
-        .arg(tiny_linear_model())
-        .arg("--frames")
-        .arg(frames)
-        .arg("-o")
-        .arg(out)
         .args(["--align-iters", "20", "--quiet"])
         .args(extra);
     if !extra.contains(&"--graph") {
@@ -34,22 +26,6 @@ fn command(frames: &Path, out: &Path, extra: &[&str]) -> Command {
 
 fn run(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     command(frames, out, extra).output().unwrap()
-}
-
-fn summary(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
-}
-
-/// Every result file but summary.json (its timings differ run to run), by name.
-fn results(out: &Path) -> BTreeMap<String, Vec<u8>> {
-    std::fs::read_dir(out)
-        .unwrap()
-        .map(|e| e.unwrap())
-        .filter(|e| e.file_type().unwrap().is_file())
-        .map(|e| e.file_name().to_string_lossy().to_string())
-        .filter(|n| n != "summary.json" && n != ".lock")
-        .map(|n| (n.clone(), std::fs::read(out.join(&n)).unwrap()))
-        .collect()
 }
 
 /// The vertex count of a PLY and its body's bytes.

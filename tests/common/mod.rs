@@ -32,21 +32,48 @@ pub fn tiny_linear_model() -> PathBuf {
     fixture("dust3r_tiny_linear")
 }
 
-/// `huprior3r reconstruct` of `frames` into `out` with the tiny model, the complete graph, 5 Adam
-/// iterations and no progress bars, then `extra`.
-pub fn run_reconstruct(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_huprior3r"))
-        .arg("reconstruct")
+/// `huprior3r reconstruct --model <the tiny model> --frames frames -o out`; callers add the rest.
+pub fn reconstruct_command(frames: &Path, out: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_huprior3r"));
+    c.arg("reconstruct")
         .arg("--model")
         .arg(tiny_linear_model())
         .arg("--frames")
         .arg(frames)
         .arg("-o")
-        .arg(out)
+        .arg(out);
+    c
+}
+
+/// `huprior3r reconstruct` of `frames` into `out` with the tiny model, the complete graph, 5 Adam
+/// iterations and no progress bars, then `extra`.
+pub fn run_reconstruct(frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    reconstruct_command(frames, out)
         .args(["--graph", "complete", "--align-iters", "5", "--quiet"])
         .args(extra)
         .output()
         .unwrap()
+}
+
+/// A reconstruction folder's `summary.json`.
+pub fn summary_json(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The files of a reconstruction folder (not the cache, not summary.json, whose timings differ
+/// run to run), by name, with their bytes.
+pub fn result_files(out: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(out)
+        .unwrap()
+        .map(|e| e.unwrap())
+        .filter(|e| e.file_type().unwrap().is_file())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n != "summary.json")
+        .map(|n| {
+            let b = std::fs::read(out.join(&n)).unwrap();
+            (n, b)
+        })
+        .collect()
 }
 
 /// A minimal NPY v1.0 reader, independent of the library's writer: (descr, fortran_order, shape,
