@@ -16,6 +16,31 @@ use super::readers::{read_npy_stack, read_prediction, Format, FrameSel, ReaderOp
 use super::{evaluate_depth_stacks, find_prediction, find_sequences, protocol, read_gt_depth, read_gt_poses, Protocol};
 use crate::{Error, Result};
 
+/// The dataset readers' flags, shared by `eval depth` and `eval run`.
+#[derive(clap::Args, Debug)]
+pub struct ReaderFlags {
+    /// GTA-IM near clip (when no info_frames.json).
+    #[arg(long)]
+    gta_near: Option<f64>,
+    /// BEHAVE Kinect index.
+    #[arg(long, default_value_t = 1)]
+    behave_camera: u32,
+    /// BEDLAM: stored depth × this = metres (0.01: the EXR's centimetres, kept by the .npy).
+    #[arg(long, default_value_t = 0.01)]
+    bedlam_depth_scale: f64,
+}
+
+impl ReaderFlags {
+    fn options(&self) -> ReaderOptions {
+        ReaderOptions {
+            gta_near: self.gta_near,
+            behave_camera: self.behave_camera,
+            bedlam_depth_scale: self.bedlam_depth_scale,
+            ..ReaderOptions::default()
+        }
+    }
+}
+
 #[derive(Subcommand, Debug)]
 pub enum EvalCmd {
     /// Reconstruct dataset sequences (TUM, Bonn, GTA-IM, BEHAVE, BEDLAM layouts) with a model and
@@ -47,15 +72,8 @@ pub enum EvalCmd {
         /// Depth alignment: median, lstsq, l1, monst3r (or none); overrides the protocol's.
         #[arg(long)]
         align: Option<String>,
-        /// GTA-IM near clip (when no info_frames.json).
-        #[arg(long)]
-        gta_near: Option<f64>,
-        /// BEHAVE Kinect index.
-        #[arg(long, default_value_t = 1)]
-        behave_camera: u32,
-        /// BEDLAM: stored depth × this = metres (0.01: the EXR's centimetres, kept by the .npy).
-        #[arg(long, default_value_t = 0.01)]
-        bedlam_depth_scale: f64,
+        #[command(flatten)]
+        readers: ReaderFlags,
         /// Depth priors for a model with a prior branch: DIR/<seq>/mono/<frame>.npy|.png and
         /// optionally DIR/<seq>/smpl/; the focals are the dataset's intrinsics.
         #[arg(long, value_name = "DIR")]
@@ -99,15 +117,8 @@ pub enum EvalCmd {
         /// monst3r alignment: float32 loss (Sintel-like float32 GT) instead of float64 (Bonn/TUM PNG).
         #[arg(long)]
         lad2_f32_loss: bool,
-        /// GTA-IM near clip (when no info_frames.json).
-        #[arg(long)]
-        gta_near: Option<f64>,
-        /// BEHAVE Kinect index.
-        #[arg(long, default_value_t = 1)]
-        behave_camera: u32,
-        /// BEDLAM: stored depth × this = metres (0.01: the EXR's centimetres, kept by the .npy).
-        #[arg(long, default_value_t = 0.01)]
-        bedlam_depth_scale: f64,
+        #[command(flatten)]
+        readers: ReaderFlags,
         /// Write the numbers as JSON.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -246,9 +257,7 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
             min_depth,
             post_clip_max,
             lad2_f32_loss,
-            gta_near,
-            behave_camera,
-            bedlam_depth_scale,
+            readers,
             json: json_out,
         } => {
             let p: Option<Protocol> = proto.as_deref().map(protocol).transpose()?;
@@ -271,12 +280,7 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
                 opts.post_clip_max = Some(*c);
             }
             opts.lad2_f32_loss |= *lad2_f32_loss;
-            let ro = ReaderOptions {
-                gta_near: *gta_near,
-                behave_camera: *behave_camera,
-                bedlam_depth_scale: *bedlam_depth_scale,
-                ..ReaderOptions::default()
-            };
+            let ro = readers.options();
             let mut rows = Vec::new();
             if let (Some(pn), Some(gn)) = (pred_npy, gt_npy) {
                 let pr = read_npy_stack(pn)?;
@@ -417,9 +421,7 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
             align_iters,
             image_size,
             align,
-            gta_near,
-            behave_camera,
-            bedlam_depth_scale,
+            readers,
             priors,
             json,
         } => {
@@ -434,12 +436,7 @@ pub fn run(cmd: &EvalCmd, device: &huprior3r_engine::DeviceOptions) -> Result<()
                 align_iters: *align_iters,
                 image_size: *image_size,
                 depth_align: align.as_deref().map(Align::parse).transpose()?,
-                readers: ReaderOptions {
-                    gta_near: *gta_near,
-                    behave_camera: *behave_camera,
-                    bedlam_depth_scale: *bedlam_depth_scale,
-                    ..ReaderOptions::default()
-                },
+                readers: readers.options(),
                 priors: priors.clone(),
                 device: device.clone(),
             })?;

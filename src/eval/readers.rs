@@ -394,8 +394,8 @@ pub fn read_gta_poses(seq: &Path, sel: FrameSel) -> Result<Trajectory> {
     Ok(tr.reduce_to_ids(&ids))
 }
 
-/// BEHAVE depth: sorted `t*.000/k{cam}.depth.png`, uint16 millimetres / 1000.
-pub fn read_behave_depth(seq: &Path, sel: FrameSel, o: &ReaderOptions) -> Result<DepthStack> {
+/// A BEHAVE sequence's frame folders `t*.000/`, sorted; none is an error naming the sequence.
+fn behave_frame_dirs(seq: &Path) -> Result<Vec<PathBuf>> {
     let mut dirs: Vec<PathBuf> = fs::read_dir(seq)
         .map_err(|e| io(seq, e))?
         .filter_map(|e| e.ok())
@@ -406,6 +406,12 @@ pub fn read_behave_depth(seq: &Path, sel: FrameSel, o: &ReaderOptions) -> Result
     if dirs.is_empty() {
         return Err(err(format!("{}: no t*.000 frame folder", seq.display())));
     }
+    Ok(dirs)
+}
+
+/// BEHAVE depth: sorted `t*.000/k{cam}.depth.png`, uint16 millimetres / 1000.
+pub fn read_behave_depth(seq: &Path, sel: FrameSel, o: &ReaderOptions) -> Result<DepthStack> {
+    let dirs = behave_frame_dirs(seq)?;
     let mut frames = Vec::new();
     for d in sel.apply(&dirs) {
         let f = d.join(format!("k{}.depth.png", o.behave_camera));
@@ -872,16 +878,7 @@ pub fn read_behave_intrinsics(seq: &Path, cam: u32) -> Result<Matrix3<f64>> {
 /// `k{cam}.depth.png` (uint16 mm) and `k{cam}.person_mask.png` (else `.jpg`; person where the
 /// grey value > 127, as the official `get_mask`). The Kinects are static: no pose ground truth.
 pub fn read_behave_sequence(seq: &Path, sel: FrameSel, o: &ReaderOptions) -> Result<GtSequence> {
-    let mut dirs: Vec<PathBuf> = fs::read_dir(seq)
-        .map_err(|e| io(seq, e))?
-        .filter_map(|e| e.ok())
-        .map(|e| e.path())
-        .filter(|p| p.is_dir() && name_of(p).starts_with('t'))
-        .collect();
-    dirs.sort();
-    if dirs.is_empty() {
-        return Err(err(format!("{}: no t*.000 frame folder", seq.display())));
-    }
+    let dirs = behave_frame_dirs(seq)?;
     let c = o.behave_camera;
     let k = read_behave_intrinsics(seq, c)?;
     let mut out = Builder::default();
