@@ -31,23 +31,7 @@ fn run_ok(frames: &Path, out: &Path) {
 
 /// A child paused at `point` (the `HUPRIOR3R_PAUSE_AT` hook), once it is there.
 fn spawn_paused(frames: &Path, out: &Path, point: &str, marker: &Path) -> Child {
-    let _ = std::fs::remove_file(marker);
-    let mut child = command(frames, out)
-        .env("HUPRIOR3R_PAUSE_AT", point)
-        .env("HUPRIOR3R_PAUSE_FILE", marker)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let t = Instant::now();
-    while !marker.exists() {
-        if let Some(s) = child.try_wait().unwrap() {
-            panic!("the child exited ({s}) before reaching `{point}`");
-        }
-        assert!(t.elapsed() < Duration::from_secs(120), "`{point}` not reached");
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    child
+    common::spawn_paused(command(frames, out), point, marker)
 }
 
 /// SIGKILLs the child (`Child::kill` sends SIGKILL to its pid); whether the signal ended it (a

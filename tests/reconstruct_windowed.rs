@@ -5,11 +5,12 @@
 //! window options' bad inputs refused before the output folder exists.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
 
 mod common;
-use common::{reconstruct_command, result_files as results, scratch, summary_json as summary, write_frames};
+use common::{
+    reconstruct_command, result_files as results, scratch, spawn_paused, summary_json as summary, write_frames,
+};
 
 const N: usize = 14;
 
@@ -108,22 +109,7 @@ fn windows_are_chained_cached_and_resumed() {
     // killed right after window 1 is cached: the re-run aligns window 2 only and ends identical
     let out2 = dir.join("out_killed");
     let marker = dir.join("paused");
-    let mut child = command(&fr, &out2, &args)
-        .env("HUPRIOR3R_PAUSE_AT", "window-1")
-        .env("HUPRIOR3R_PAUSE_FILE", &marker)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let t = Instant::now();
-    while !marker.exists() {
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the child exited before window 1 was cached"
-        );
-        assert!(t.elapsed() < Duration::from_secs(120), "window-1 not reached");
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    let mut child = spawn_paused(command(&fr, &out2, &args), "window-1", &marker);
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!out2.join("summary.json").exists(), "a killed run left a result");

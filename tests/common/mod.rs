@@ -145,3 +145,28 @@ pub fn max_err_and_ref(got: &[f32], want: &[f32]) -> (f32, f32) {
     let max_err = got.iter().zip(want).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
     (max_err, max_ref)
 }
+
+/// `cmd` spawned with the `HUPRIOR3R_PAUSE_AT` hook at `point`, returned once it is paused there
+/// (it has created `marker`); panics if it exits first or takes over two minutes.
+pub fn spawn_paused(mut cmd: std::process::Command, point: &str, marker: &Path) -> std::process::Child {
+    let _ = std::fs::remove_file(marker);
+    let mut child = cmd
+        .env("HUPRIOR3R_PAUSE_AT", point)
+        .env("HUPRIOR3R_PAUSE_FILE", marker)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t = std::time::Instant::now();
+    while !marker.exists() {
+        if let Some(s) = child.try_wait().unwrap() {
+            panic!("the child exited ({s}) before reaching `{point}`");
+        }
+        assert!(
+            t.elapsed() < std::time::Duration::from_secs(120),
+            "`{point}` not reached"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child
+}
