@@ -28,7 +28,7 @@ pub fn path(cache: &Path, w: usize) -> PathBuf {
 }
 
 /// The key of a window: its pairs' keys in order (each covers the model, the options and both
-/// frames' inputs) and every alignment option.
+/// frames' inputs) and every alignment option but the thread count.
 pub fn key(pair_keys: &[String], align: &AlignOptions, frames: std::ops::Range<usize>) -> String {
     let mut h = Sha256::new();
     h.update(KEY_VERSION.as_bytes());
@@ -37,7 +37,12 @@ pub fn key(pair_keys: &[String], align: &AlignOptions, frames: std::ops::Range<u
     for k in pair_keys {
         h.update(k.as_bytes());
     }
-    // Debug prints every field with f64's shortest exact form: a changed option changes the key
+    // Debug prints every field with f64's shortest exact form: a changed option changes the key.
+    // The thread count changes no bit (docs/pipeline.md §2.7), so it is not part of it.
+    let align = AlignOptions {
+        threads: 0,
+        ..align.clone()
+    };
     h.update(format!("{align:?}").as_bytes());
     hex(&h.finalize())
 }
@@ -180,4 +185,28 @@ pub fn write(path: &Path, key: &str, w: usize, al: &Alignment) -> Result<()> {
         &[("depths", &depths), ("conf", &conf)],
         Some(HashMap::from([(META_KEY.to_string(), meta.to_string())])),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_key_covers_the_options_that_change_bits_and_not_the_thread_count() {
+        let pairs = vec!["a".to_string(), "b".to_string()];
+        let base = AlignOptions::default();
+        let k = key(&pairs, &base, 0..4);
+        let threads = AlignOptions {
+            threads: 1,
+            ..base.clone()
+        };
+        assert_eq!(key(&pairs, &threads, 0..4), k);
+        let iters = AlignOptions {
+            iters: base.iters + 1,
+            ..base.clone()
+        };
+        assert_ne!(key(&pairs, &iters, 0..4), k);
+        assert_ne!(key(&pairs, &base, 1..5), k);
+        assert_ne!(key(&pairs[..1], &base, 0..4), k);
+    }
 }
