@@ -60,6 +60,7 @@ pub mod pair;
 pub mod pair_cache;
 mod pair_options;
 mod pair_walk;
+mod parallel;
 #[doc(hidden)]
 pub mod pil_resize;
 #[doc(hidden)]

@@ -111,7 +111,7 @@ impl PairRunner<'_> {
                     .collect();
                 need.sort_unstable();
                 need.dedup();
-                let loaded = crate::reconstruct::parallel_map(need.len(), |q| load(need[q]));
+                let loaded = crate::parallel::parallel_map(need.len(), |q| load(need[q]));
                 for (k, f) in need.into_iter().zip(loaded) {
                     slots[k] = Some(f?);
                 }
